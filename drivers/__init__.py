@@ -1,0 +1,1 @@
+"""The drive protocol: frame table, codecs and the controller-side drive client (see issue [can])."""

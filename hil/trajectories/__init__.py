@@ -1,0 +1,42 @@
+"""Desired trajectories of the two papers, with analytic derivatives, loaded from TOML.
+
+A trajectory file of ``configs/trajectories/`` has ``kind = "bertol-wave"`` (paper 000,
+operational space) or ``kind = "kelly-joint"`` (paper 001, joint space) and optional overrides
+of the paper's parameters.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hil import CONFIG_DIR
+from hil.config import load_toml
+from hil.trajectories.base import JOINT, OPERATIONAL, Reference, Trajectory
+from hil.trajectories.bertol_wave import BertolWave
+from hil.trajectories.kelly_joint import KellyJoint
+
+KINDS = {"bertol-wave": BertolWave.from_table, "kelly-joint": KellyJoint.from_table}
+
+__all__ = ["BertolWave", "JOINT", "KellyJoint", "OPERATIONAL", "Reference", "Trajectory", "load_trajectory"]
+
+
+def trajectory_path(name_or_path: str | Path) -> Path:
+    """Resolve a trajectory name to ``configs/trajectories/<name>.toml``; paths pass through."""
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml" or candidate.exists():
+        return candidate
+    return CONFIG_DIR / "trajectories" / f"{name_or_path}.toml"
+
+
+def load_trajectory(name_or_path: str | Path, duration_s: float | None = None) -> Trajectory:
+    """Read a trajectory file; ``duration_s`` overrides its length."""
+    top = load_toml(trajectory_path(name_or_path))
+    kind = top.string("kind", choices=sorted(KINDS))
+    params = top.table("parameters", optional=True)
+    top.finish()
+    trajectory = KINDS[kind](params)
+    if duration_s is not None:
+        import dataclasses
+
+        trajectory = dataclasses.replace(trajectory, duration_s=duration_s)
+    return trajectory

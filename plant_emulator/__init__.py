@@ -1,0 +1,1 @@
+"""Arm models, integrator and (later) the emulated drives of the plant emulator process."""

@@ -1,0 +1,128 @@
+"""A robot file of ``configs/robots/``: which model, its parameters, limits and paper defaults."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from hil import CONFIG_DIR
+from hil.config import ConfigError, Table, load_toml
+from plant_emulator.models import cicese, scara
+from plant_emulator.models.two_link import TwoLinkArm
+
+ELBOW_SIGNS = {"right": -1, "left": 1}
+
+# model name → (parameter dataclass, builder)
+_MODELS: dict[str, tuple[Callable[[Table], object], Callable[..., TwoLinkArm]]] = {
+    "scara": (scara.ScaraParams.from_table, scara.build),
+    "cicese": (cicese.CiceseParams.from_table, cicese.build),
+}
+
+
+@dataclass(frozen=True)
+class Robot:
+    """A robot as configured.
+
+    Attributes
+    ----------
+    name
+        Short name used on the CLI and in telemetry (``scara``, ``cicese``).
+    description
+        One line for humans.
+    model
+        Model module name (a key of the model registry).
+    params
+        The model's frozen parameter dataclass (``ScaraParams`` or ``CiceseParams``).
+    arm
+        Kinematics and dynamics built from ``params``.
+    elbow
+        Inverse-kinematics branch: ``right`` (q2 < 0) or ``left`` (q2 > 0).
+    torque_limit_nm
+        Symmetric joint torque limits (τ1max, τ2max) [N·m].
+    control_period_s
+        The paper's control period [s].
+    integrator_substeps
+        RK4 substeps per control period in simulation and emulation.
+    trajectory
+        Path of the paper's trajectory file.
+    start
+        Default start state: ``on-trajectory`` or ``hanging``.
+    duration_s
+        Default run length [s].
+    path
+        The file this robot was read from.
+    """
+
+    name: str
+    description: str
+    model: str
+    params: object
+    arm: TwoLinkArm
+    elbow: str
+    torque_limit_nm: tuple[float, float]
+    control_period_s: float
+    integrator_substeps: int
+    trajectory: Path
+    start: str
+    duration_s: float
+    path: Path
+
+
+def robot_path(name_or_path: str | Path) -> Path:
+    """Resolve ``scara`` / ``cicese`` to ``configs/robots/<name>.toml``; paths pass through."""
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml" or candidate.exists():
+        return candidate
+    return CONFIG_DIR / "robots" / f"{name_or_path}.toml"
+
+
+def load_robot(name_or_path: str | Path) -> Robot:
+    """Read and validate a robot file.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file and key of the first problem.
+    """
+    path = robot_path(name_or_path)
+    top = load_toml(path)
+    name = top.string("name")
+    description = top.string("description")
+    model = top.string("model", choices=sorted(_MODELS))
+    read_params, build = _MODELS[model]
+    params = read_params(top.table("parameters"))
+
+    kinematics = top.table("kinematics")
+    elbow = kinematics.string("elbow", choices=sorted(ELBOW_SIGNS))
+    kinematics.finish()
+
+    limits = top.table("limits")
+    torque_limit = limits.numbers("torque_nm", 2, positive=True)
+    limits.finish()
+
+    defaults = top.table("defaults")
+    period = defaults.number("control_period_s", positive=True)
+    substeps = defaults.integer("integrator_substeps", minimum=1)
+    trajectory = defaults.path_relative("trajectory")
+    start = defaults.string("start", choices=["on-trajectory", "hanging"])
+    duration = defaults.number("duration_s", positive=True)
+    defaults.finish()
+    top.finish()
+    if not trajectory.exists():
+        raise ConfigError(path, "defaults.trajectory", f"no such file {trajectory}")
+    return Robot(
+        name=name,
+        description=description,
+        model=model,
+        params=params,
+        arm=build(params, ELBOW_SIGNS[elbow]),
+        elbow=elbow,
+        torque_limit_nm=(torque_limit[0], torque_limit[1]),
+        control_period_s=period,
+        integrator_substeps=substeps,
+        trajectory=trajectory,
+        start=start,
+        duration_s=duration,
+        path=path,
+    )
