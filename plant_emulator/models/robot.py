@@ -40,6 +40,9 @@ class Robot:
         Inverse-kinematics branch: ``right`` (q2 < 0) or ``left`` (q2 > 0).
     torque_limit_nm
         Symmetric joint torque limits (τ1max, τ2max) [N·m].
+    min_abs_sin_q2
+        Singularity margin: operational-space trajectories whose inverse kinematics gives
+        |sin q2| below this are refused before a run (|det J| = l1 l2 |sin q2|).
     control_period_s
         The paper's control period [s].
     integrator_substeps
@@ -61,6 +64,7 @@ class Robot:
     arm: TwoLinkArm
     elbow: str
     torque_limit_nm: tuple[float, float]
+    min_abs_sin_q2: float
     control_period_s: float
     integrator_substeps: int
     trajectory: Path
@@ -99,6 +103,7 @@ def load_robot(name_or_path: str | Path) -> Robot:
 
     limits = top.table("limits")
     torque_limit = limits.numbers("torque_nm", 2, positive=True)
+    min_abs_sin_q2 = limits.number("min_abs_sin_q2", positive=True)
     limits.finish()
 
     defaults = top.table("defaults")
@@ -119,6 +124,7 @@ def load_robot(name_or_path: str | Path) -> Robot:
         arm=build(params, ELBOW_SIGNS[elbow]),
         elbow=elbow,
         torque_limit_nm=(torque_limit[0], torque_limit[1]),
+        min_abs_sin_q2=min_abs_sin_q2,
         control_period_s=period,
         integrator_substeps=substeps,
         trajectory=trajectory,

@@ -1,0 +1,42 @@
+"""The ``hil`` command: one subcommand per module of this package, each with ``main(argv)``."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+#: subcommand → (module, one-line help)
+SUBCOMMANDS = {
+    "simulate": ("hil.cli.simulate", "closed-loop simulation of a robot and controller, no bus"),
+    "fit-maps": ("hil.cli.fit_maps", "fit or check fuzzy maps of J^T and B·J^-1 (ANFIS hybrid learning)"),
+    "bench": ("hil.cli.bench", "benchmarks (hil bench controllers)"),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: hil COMMAND [ARGS] (hil COMMAND --help for each)", "", "commands:"]
+    lines += [f"  {name:<10} {text}" for name, (_, text) in SUBCOMMANDS.items()]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``hil`` console script; returns the exit status."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    if not args or args[0] in ("-h", "--help"):
+        print(_usage())
+        return 0 if args else 2
+    if args[0] == "--version":
+        from hil import __version__
+
+        print(__version__)
+        return 0
+    name, rest = args[0], args[1:]
+    if name not in SUBCOMMANDS:
+        print(f"hil: error: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    module = importlib.import_module(SUBCOMMANDS[name][0])
+    return int(module.main(rest))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""``hil simulate``: the closed loop without a bus, at the paper's control period, exact state
+feedback. Prints a table (or ``--json``), optionally a PNG (``--plot``); ``--compare`` runs every
+controller available for the robot and sets the papers' figures alongside.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from typing import Any
+
+from hil.cli.common import add_debug_flag, run
+from hil.control import PairingError, available_controllers, load_controller
+from hil.control.registry import PAPER_CONTROLLERS
+from hil.sim.paper_figures import PAPER
+from hil.sim.simulate import SimulationError, simulate, summarise
+from hil.sim.start import TrajectoryError, check_reachable, start_state
+from hil.trajectories import OPERATIONAL, load_trajectory
+from plant_emulator.models import load_robot
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Arguments of ``hil simulate``."""
+    parser = argparse.ArgumentParser(prog="hil simulate", description=__doc__)
+    parser.add_argument("--robot", default="scara", help="robot name or file (default: scara)")
+    parser.add_argument("--controller", help="controller name or file (default: the paper's proposed law)")
+    parser.add_argument("--compare", action="store_true", help="run every controller available for the robot")
+    parser.add_argument("--trajectory", help="trajectory name or file (default: the robot's paper task)")
+    parser.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: the robot's)")
+    parser.add_argument("--period", type=float, metavar="S", help="control period [s] (default: the paper's)")
+    parser.add_argument("--substeps", type=int, metavar="N", help="RK4 substeps per period (default: the robot's)")
+    parser.add_argument(
+        "--start",
+        help="on-trajectory | hanging | Q1,Q2 [rad], at rest (default: the robot's)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    parser.add_argument("--plot", metavar="PNG", help="write a figure (path, errors, torques)")
+    add_debug_flag(parser)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``hil simulate``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    return run(_simulate, args, "hil simulate", (PairingError, TrajectoryError, ValueError))
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    robot = load_robot(args.robot)
+    trajectory = load_trajectory(args.trajectory or robot.trajectory, args.duration)
+    duration = args.duration or trajectory.duration_s
+    period = args.period or robot.control_period_s
+    substeps = args.substeps or robot.integrator_substeps
+    if period <= 0 or duration <= 0 or substeps < 1:
+        raise ValueError("--period and --duration must be positive and --substeps at least 1")
+    start = args.start or robot.start
+    if args.compare:
+        names = available_controllers(robot.name)
+    else:
+        names = [args.controller or PAPER_CONTROLLERS.get(robot.name, ("pd",))[-1]]
+    controllers = [load_controller(name, robot) for name in names]
+    check_reachable(robot.arm, trajectory, robot.min_abs_sin_q2, duration)
+    q0, dq0 = start_state(robot.arm, trajectory, start)
+
+    results, runs = [], []
+    for controller in controllers:
+        begun = time.perf_counter()
+        try:
+            series = simulate(robot, controller, trajectory, q0, dq0, duration, period, substeps)
+        except SimulationError as error:
+            print(f"hil simulate: {controller.name}: {error}", file=sys.stderr)
+            return 1
+        result = summarise(robot, controller, series, period)
+        result.update(
+            trajectory=trajectory.name,
+            start=start,
+            integrator_substeps=substeps,
+            coulomb_friction_nm=list(robot.arm.coefficients.coulomb_friction_nm),
+            wall_s=time.perf_counter() - begun,
+        )
+        results.append(result)
+        runs.append((controller.name, series))
+
+    if args.plot:
+        from hil.sim.plot import plot_runs
+
+        title = f"{robot.description}: {', '.join(names)} ({trajectory.name}, start {start})"
+        plot_runs(runs, trajectory.space, args.plot, title)
+    if args.json:
+        payload: Any = results[0] if len(results) == 1 and not args.compare else {"runs": results}
+        print(json.dumps(payload, indent=None))
+    else:
+        print(format_table(results, trajectory.space))
+        if args.plot:
+            print(f"figure: {args.plot}")
+    return 0
+
+
+def _num(value: float | None, fmt: str) -> str:
+    return "—" if value is None or (isinstance(value, float) and math.isnan(value)) else format(value, fmt)
+
+
+def format_table(results: list[dict[str, Any]], space: str) -> str:
+    """A plain-text table of results with the papers' figures alongside."""
+    head = results[0]
+    lines = [
+        f"robot {head['robot']}, trajectory {head['trajectory']}, {head['duration_s']:.1f} s at "
+        f"{head['period_s'] * 1e3:.2f} ms, start {head['start']}, {head['integrator_substeps']} RK4 substeps, "
+        f"Coulomb friction {head['coulomb_friction_nm']} N·m",
+    ]
+    if space == OPERATIONAL:
+        lines.append(
+            f"{'controller':<16}{'max err m':>11}{'(paper)':>9}{'rms err m':>11}{'var m²':>10}"
+            f"{'peak τ N·m':>16}{'(paper)':>8}{'sat %':>7}{'law µs':>8}{'wall s':>8}"
+        )
+        for r in results:
+            paper = PAPER.get(r["controller"], {})
+            peak = "/".join(f"{v:.1f}" for v in r["peak_torque_nm"])
+            lines.append(
+                f"{r['controller']:<16}{r['max_error_m']:>11.3e}{_num(paper.get('max_error_m'), '.1e'):>9}"
+                f"{r['rms_error_m']:>11.3e}{r['var_error_m2']:>10.2e}{peak:>16}"
+                f"{_num(paper.get('torque_nm'), '.0f'):>8}{100 * r['saturated_fraction']:>7.1f}"
+                f"{r['compute_us_median']:>8.2f}{r['wall_s']:>8.2f}"
+            )
+        lines.append(
+            "paper: simulated max error and torque magnitude of paper 000 Sec. 6.2 "
+            "(the experimental rms/variance of Sec. 7 include encoder noise and are not comparable)"
+        )
+    else:
+        lines.append(
+            f"{'controller':<12}{'q̃1 deg':>9}{'(paper)':>9}{'q̃1 ss':>9}{'(paper)':>9}{'q̃2 deg':>9}"
+            f"{'(paper)':>9}{'q̃2 ss':>9}{'(paper)':>9}{'peak τ N·m':>14}{'sat %':>7}{'law µs':>8}{'wall s':>8}"
+        )
+        for r in results:
+            paper = PAPER.get(r["controller"], {})
+            rms, ss = r["rms_joint_error_deg"], r["rms_joint_error_ss_deg"]
+            p_rms = paper.get("rms_joint_error_deg") or [None, None]
+            p_ss = paper.get("rms_joint_error_ss_deg") or [None, None]
+            peak = "/".join(f"{v:.1f}" for v in r["peak_torque_nm"])
+            lines.append(
+                f"{r['controller']:<12}{rms[0]:>9.3f}{_num(p_rms[0], '.3f'):>9}{ss[0]:>9.3f}{_num(p_ss[0], '.3f'):>9}"
+                f"{rms[1]:>9.3f}{_num(p_rms[1], '.3f'):>9}{ss[1]:>9.3f}{_num(p_ss[1], '.3f'):>9}{peak:>14}"
+                f"{100 * r['saturated_fraction']:>7.1f}{r['compute_us_median']:>8.2f}{r['wall_s']:>8.2f}"
+            )
+        lines.append("paper: experimental RMS errors of paper 001 Table 2 (ss: t ≥ 5 s)")
+    return "\n".join(lines)

@@ -1,0 +1,89 @@
+"""What a control law is: a pure function of (measured state, reference, parameters, memory).
+
+A law maps the measured joint state (q [rad], q̇ [rad/s]) and the reference of its space (x_d,
+ẋ_d, ẍ_d in operational space or q_d, q̇_d, q̈_d in joint space) to joint torques τ [N·m]. It
+does no I/O, reads no clock and keeps no hidden state: anything it must remember between cycles
+is the ``memory`` it receives and returns (``None`` for the six laws of the papers).
+Saturation is not the law's business: the plant (and later the drives) limit torque.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from hil.trajectories.base import Reference, Vec2
+
+#: law(q, dq, ref, params, memory) -> (tau, memory)
+LawFunction = Callable[[Vec2, Vec2, Reference, Any, Any], tuple[Vec2, Any]]
+
+
+class NonFiniteInputError(ValueError):
+    """A state or reference given to a law holds NaN or ±inf.
+
+    Attributes
+    ----------
+    q, dq
+        The measured state [rad], [rad/s].
+    reference
+        The reference given.
+    """
+
+    def __init__(self, q: Vec2, dq: Vec2, reference: Reference) -> None:
+        self.q = q
+        self.dq = dq
+        self.reference = reference
+        super().__init__(
+            f"non-finite input to control law: q={q}, dq={dq}, "
+            f"ref pos={reference.pos}, vel={reference.vel}, acc={reference.acc}"
+        )
+
+
+def check_finite(q: Vec2, dq: Vec2, ref: Reference) -> None:
+    """Raise :class:`NonFiniteInputError` if any input is NaN or ±inf.
+
+    One sum of all inputs is non-finite exactly when one of them is NaN or infinite (inf − inf
+    is NaN too), which keeps the check to ~0.1 µs per cycle.
+    """
+    p, v, a = ref
+    total = q[0] + q[1] + dq[0] + dq[1] + p[0] + p[1] + v[0] + v[1] + a[0] + a[1]
+    if not math.isfinite(total):
+        raise NonFiniteInputError(q, dq, ref)
+
+
+@dataclass(frozen=True)
+class Controller:
+    """A configured control law, ready to be evaluated each cycle.
+
+    Attributes
+    ----------
+    name
+        Controller name used on the CLI, in configs and in telemetry (``pd``, ``pd-mbt``,
+        ``pd-fm-accurate``, ``pd-fm-lowcost``, ``pd-ff``, ``sfc-ff``).
+    law
+        The law's function.
+    params
+        The law's frozen parameters (gains, model, maps).
+    space
+        ``operational`` or ``joint``: which reference the law takes.
+    robot
+        Name of the robot these parameters are for.
+    description
+        One line for tables and reports.
+    """
+
+    name: str
+    law: LawFunction
+    params: Any
+    space: str
+    robot: str
+    description: str
+
+    def initial_memory(self) -> Any:
+        """Memory at the start of a run (``None`` for memoryless laws)."""
+        return None
+
+    def torque(self, q: Vec2, dq: Vec2, ref: Reference, memory: Any = None) -> tuple[Vec2, Any]:
+        """Evaluate the law once; see :data:`LawFunction`."""
+        return self.law(q, dq, ref, self.params, memory)

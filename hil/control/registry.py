@@ -1,0 +1,180 @@
+"""Controller files of ``configs/controllers/``: which law, for which robot, with which gains.
+
+A controller file names its ``law`` (one of :data:`LAWS`) and the ``robot`` its gains and maps
+were designed for. Pairing a controller with another robot is refused with a message saying
+what is missing and how to make it: gains are per robot, and fuzzy maps are fitted to one
+arm's Jᵀ and B·J⁻¹ over one workspace.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable
+
+from hil import CONFIG_DIR
+from hil.config import ConfigError, Table, load_toml
+from hil.control import joint, operational
+from hil.control.base import Controller, LawFunction
+from hil.trajectories.base import JOINT, OPERATIONAL
+from plant_emulator.models.robot import Robot
+
+#: The controller names of the papers, in the order of their tables.
+PAPER_CONTROLLERS = {
+    "scara": ("pd", "pd-mbt", "pd-fm-accurate", "pd-fm-lowcost"),
+    "cicese": ("pd-ff", "sfc-ff"),
+}
+
+
+class PairingError(ValueError):
+    """A controller cannot run on the requested robot (no gains or maps for it)."""
+
+
+def _pd(table: Table, robot: Robot) -> Any:
+    gains = table.table("gains")
+    params = operational.PdParams(
+        arm=robot.arm,
+        kp_n_per_m=gains.number("kp_n_per_m", positive=True),
+        kd_ns_per_m=gains.number("kd_ns_per_m", non_negative=True),
+    )
+    gains.finish()
+    return params
+
+
+def _slotine_li_gains(table: Table) -> tuple[float, float]:
+    gains = table.table("gains")
+    kp = gains.number("kp_per_s", positive=True)
+    kd = gains.number("kd_ns_per_m", positive=True)
+    gains.finish()
+    return kp, kd
+
+
+def _pd_mbt(table: Table, robot: Robot) -> Any:
+    kp, kd = _slotine_li_gains(table)
+    return operational.SlotineLiParams(arm=robot.arm, kp_per_s=kp, kd_ns_per_m=kd)
+
+
+def _pd_fm(table: Table, robot: Robot) -> Any:
+    from hil.fuzzy.maps import load_map
+
+    kp, kd = _slotine_li_gains(table)
+    maps = table.table("maps")
+    loaded = {}
+    for key, kind in (("jt", "JT"), ("bjinv", "BJinv")):
+        path = maps.path_relative(key)
+        fuzzy_map = load_map(path)
+        if fuzzy_map.matrix != kind:
+            raise maps.error(key, f"{path} maps {fuzzy_map.matrix}, expected {kind}")
+        loaded[key] = fuzzy_map
+    maps.finish()
+    return operational.SlotineLiParams(
+        arm=robot.arm,
+        kp_per_s=kp,
+        kd_ns_per_m=kd,
+        jt_map=loaded["jt"].evaluate,
+        bjinv_map=loaded["bjinv"].evaluate,
+    )
+
+
+def _viscous(robot: Robot) -> tuple[float, float]:
+    return robot.arm.coefficients.viscous_friction_nms_per_rad
+
+
+def _pd_ff(table: Table, robot: Robot) -> Any:
+    gains = table.table("gains")
+    params = joint.PdFeedforwardParams(
+        arm=robot.arm,
+        kp_nm_per_rad=gains.numbers("kp_nm_per_rad", 2, positive=True),  # type: ignore[arg-type]
+        kv_nms_per_rad=gains.numbers("kv_nms_per_rad", 2, positive=True),  # type: ignore[arg-type]
+        viscous_nms_per_rad=_viscous(robot),
+    )
+    gains.finish()
+    return params
+
+
+def _sfc_ff(table: Table, robot: Robot) -> Any:
+    from hil.fuzzy.sectorial import load_sectorial
+
+    sfcs = load_sectorial(table.table("sfc"))
+    if len(sfcs) != 2:
+        raise table.error("sfc", f"expected one sectorial controller per joint (2), got {len(sfcs)}")
+    return joint.SfcFeedforwardParams(
+        arm=robot.arm,
+        phi=(sfcs[0].compile(), sfcs[1].compile()),
+        viscous_nms_per_rad=_viscous(robot),
+    )
+
+
+#: law name → (function, reference space, parameter reader, what its file must provide)
+LAWS: dict[str, tuple[LawFunction, str, Callable[[Table, Robot], Any], str]] = {
+    "pd": (operational.pd_law, OPERATIONAL, _pd, "[gains] kp_n_per_m, kd_ns_per_m"),
+    "pd-mbt": (operational.pd_mbt_law, OPERATIONAL, _pd_mbt, "[gains] kp_per_s, kd_ns_per_m"),
+    "pd-fm": (
+        operational.pd_fm_law,
+        OPERATIONAL,
+        _pd_fm,
+        "[gains] kp_per_s, kd_ns_per_m and [maps] jt, bjinv: fuzzy map files of this robot's "
+        "Jᵀ and B·J⁻¹ (make them with `hil fit-maps --robot ROBOT --matrix JT|BJinv --out FILE`)",
+    ),
+    "pd-ff": (joint.pd_ff_law, JOINT, _pd_ff, "[gains] kp_nm_per_rad, kv_nms_per_rad (2 each)"),
+    "sfc-ff": (
+        joint.sfc_ff_law,
+        JOINT,
+        _sfc_ff,
+        "[sfc] rules and [sfc.joint1], [sfc.joint2] support points and singletons",
+    ),
+}
+
+
+def controller_path(name_or_path: str | Path) -> Path:
+    """Resolve a controller name to ``configs/controllers/<name>.toml``; paths pass through."""
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml" or candidate.exists():
+        return candidate
+    return CONFIG_DIR / "controllers" / f"{name_or_path}.toml"
+
+
+def available_controllers(robot_name: str) -> list[str]:
+    """Names of the controller files in ``configs/controllers/`` made for ``robot_name``."""
+    names = []
+    for path in sorted((CONFIG_DIR / "controllers").glob("*.toml")):
+        try:
+            if load_toml(path).string("robot") == robot_name:
+                names.append(path.stem)
+        except ConfigError:
+            continue
+    order = PAPER_CONTROLLERS.get(robot_name, ())
+    return sorted(names, key=lambda n: (order.index(n) if n in order else len(order), n))
+
+
+def load_controller(name_or_path: str | Path, robot: Robot) -> Controller:
+    """Read a controller file and bind it to ``robot``.
+
+    Raises
+    ------
+    ConfigError
+        For a bad file (naming file and key).
+    PairingError
+        When the file is for another robot, or the law's reference space does not suit the
+        robot's task.
+    """
+    path = controller_path(name_or_path)
+    if not path.exists():
+        known = ", ".join(available_controllers(robot.name)) or "none"
+        raise PairingError(
+            f"no controller file {path}; controllers for robot {robot.name!r}: {known}"
+        )
+    top = load_toml(path)
+    name = top.string("name")
+    law_name = top.string("law", choices=sorted(LAWS))
+    robot_name = top.string("robot")
+    description = top.string("description", "")
+    law, space, read_params, needs = LAWS[law_name]
+    if robot_name != robot.name:
+        raise PairingError(
+            f"controller {name!r} ({path}) has gains for robot {robot_name!r}, not {robot.name!r}: "
+            f"write a controller file with law = {law_name!r}, robot = {robot.name!r} and {needs}, "
+            f"then pass its path to --controller"
+        )
+    params = read_params(top, robot)
+    top.finish()
+    return Controller(name=name, law=law, params=params, space=space, robot=robot.name, description=description)

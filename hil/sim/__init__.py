@@ -1,0 +1,1 @@
+"""Offline simulation of the closed loop (``hil simulate``), its metrics and plots."""

@@ -1,0 +1,81 @@
+"""The result keys of a run, defined once (SEED_NOTES 000-7 and 001-8).
+
+Operational space (paper 000): with e(t) = ‖x_d(t) − x(t)‖ the Euclidean tracking-error norm
+over the control instants,
+
+- ``max_error_m``   = max e                  (Sec. 6.2 "maximum position error")
+- ``rms_error_m``   = sqrt(mean e²)          (Sec. 7 "quadratic error")
+- ``var_error_m2``  = mean (e − mean e)²     (Sec. 7 "variance", population variance)
+
+Joint space (paper 001): per joint, ``rms_joint_error_deg`` = sqrt(mean q̃ᵢ²) in degrees over
+the whole run and ``rms_joint_error_ss_deg`` over t ≥ 5 s (Table 2 "ss").
+
+Keys that do not apply to a run's space are None. Keep these names stable: scripts use them.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+#: Keys of ``hil simulate --json``, in order.
+RESULT_KEYS = (
+    "robot",
+    "controller",
+    "duration_s",
+    "period_s",
+    "max_error_m",
+    "rms_error_m",
+    "var_error_m2",
+    "peak_torque_nm",
+    "rms_joint_error_deg",
+    "rms_joint_error_ss_deg",
+    "saturated_fraction",
+    "compute_us_median",
+)
+
+#: Start of the "steady state" of paper 001's Table 2 [s].
+STEADY_STATE_FROM_S = 5.0
+
+
+def operational_errors(error_xy_m: np.ndarray) -> dict[str, float]:
+    """Paper 000's figures from the Cartesian errors.
+
+    Parameters
+    ----------
+    error_xy_m
+        (N, 2) array of x_d − x [m] at the control instants.
+    """
+    norm = np.hypot(error_xy_m[:, 0], error_xy_m[:, 1])
+    return {
+        "max_error_m": float(norm.max()),
+        "rms_error_m": float(math.sqrt(float(np.mean(norm**2)))),
+        "var_error_m2": float(np.var(norm)),
+    }
+
+
+def joint_errors(time_s: np.ndarray, error_q_rad: np.ndarray) -> dict[str, list[float]]:
+    """Paper 001's Table 2 figures from the joint errors.
+
+    Parameters
+    ----------
+    time_s
+        (N,) control instants [s].
+    error_q_rad
+        (N, 2) array of q_d − q [rad].
+    """
+    error_deg = np.degrees(error_q_rad)
+    steady = error_deg[time_s >= STEADY_STATE_FROM_S]
+    rms = np.sqrt(np.mean(error_deg**2, axis=0))
+    rms_ss = np.sqrt(np.mean(steady**2, axis=0)) if len(steady) else np.full(2, math.nan)
+    return {
+        "rms_joint_error_deg": [float(v) for v in rms],
+        "rms_joint_error_ss_deg": [float(v) for v in rms_ss],
+    }
+
+
+def empty_result() -> dict[str, Any]:
+    """A result dict with every key present and None."""
+    return {key: None for key in RESULT_KEYS}

@@ -1,0 +1,138 @@
+"""Offline closed-loop simulation: control law + arm model, no bus, exact state feedback.
+
+Each control period: sample the reference, evaluate the law on the exact state, saturate at the
+robot's torque limits (saturation is part of the plant), hold the torque over the period and
+integrate the arm with RK4 substeps.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from hil.control.base import Controller, NonFiniteInputError
+from hil.sim import metrics
+from hil.trajectories.base import OPERATIONAL, Trajectory
+from plant_emulator.models.integrator import Rk4Integrator
+from plant_emulator.models.robot import Robot
+
+
+class SimulationError(RuntimeError):
+    """The simulation had to stop (non-finite state or reference); the message says where."""
+
+
+@dataclass
+class Run:
+    """Time series of one run, one row per control instant.
+
+    Attributes
+    ----------
+    time_s
+        (N,) control instants [s].
+    q_rad, dq_rad_s
+        (N, 2) joint state.
+    reference
+        (N, 2) desired position (x_d [m] or q_d [rad], per the trajectory's space).
+    position
+        (N, 2) actual position in the same space as ``reference``.
+    torque_nm
+        (N, 2) applied (saturated) torque.
+    saturated
+        (N,) whether any joint's demand exceeded its limit.
+    compute_ns
+        (N,) time to evaluate the law [ns].
+    """
+
+    time_s: np.ndarray
+    q_rad: np.ndarray
+    dq_rad_s: np.ndarray
+    reference: np.ndarray
+    position: np.ndarray
+    torque_nm: np.ndarray
+    saturated: np.ndarray
+    compute_ns: np.ndarray
+
+
+def simulate(
+    robot: Robot,
+    controller: Controller,
+    trajectory: Trajectory,
+    q0: tuple[float, float],
+    dq0: tuple[float, float],
+    duration_s: float,
+    period_s: float,
+    substeps: int,
+) -> Run:
+    """Run the closed loop for ``duration_s`` at ``period_s`` from (q0, dq0).
+
+    Raises
+    ------
+    SimulationError
+        When the law receives a non-finite state or reference; the message gives the time and
+        cycle.
+    """
+    if controller.space != trajectory.space:
+        raise ValueError(
+            f"controller {controller.name} works in {controller.space} space but trajectory "
+            f"{trajectory.name} is in {trajectory.space} space"
+        )
+    arm = robot.arm
+    integrator = Rk4Integrator(arm, substeps)
+    lim1, lim2 = robot.torque_limit_nm
+    operational = trajectory.space == OPERATIONAL
+    cycles = int(round(duration_s / period_s))
+    rows = np.empty((cycles, 13))  # t, q(2), dq(2), ref(2), pos(2), tau(2), saturated, compute_ns
+    q, dq = q0, dq0
+    memory = controller.initial_memory()
+    law, params = controller.law, controller.params
+    clock = time.perf_counter_ns
+    for k in range(cycles):
+        t = k * period_s
+        ref = trajectory.sample(t)
+        started = clock()
+        try:
+            demand, memory = law(q, dq, ref, params, memory)
+        except NonFiniteInputError as error:
+            raise SimulationError(f"stopped at t = {t:.4f} s (cycle {k}): {error}") from None
+        compute = clock() - started
+        tau1 = min(max(demand[0], -lim1), lim1)
+        tau2 = min(max(demand[1], -lim2), lim2)
+        position = arm.forward_kinematics(q) if operational else q
+        rows[k] = (
+            t, q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
+            tau1, tau2, tau1 != demand[0] or tau2 != demand[1], compute,
+        )
+        q, dq = integrator.step(q, dq, (tau1, tau2), period_s)
+    return Run(
+        time_s=rows[:, 0],
+        q_rad=rows[:, 1:3],
+        dq_rad_s=rows[:, 3:5],
+        reference=rows[:, 5:7],
+        position=rows[:, 7:9],
+        torque_nm=rows[:, 9:11],
+        saturated=rows[:, 11].astype(bool),
+        compute_ns=rows[:, 12],
+    )
+
+
+def summarise(robot: Robot, controller: Controller, run: Run, period_s: float) -> dict[str, Any]:
+    """The result dict of a run (:data:`hil.sim.metrics.RESULT_KEYS` first, then extras)."""
+    result = metrics.empty_result()
+    error = run.reference - run.position
+    if controller.space == OPERATIONAL:
+        result.update(metrics.operational_errors(error))
+    else:
+        result.update(metrics.joint_errors(run.time_s, error))
+    result.update(
+        robot=robot.name,
+        controller=controller.name,
+        duration_s=float(len(run.time_s) * period_s),
+        period_s=period_s,
+        peak_torque_nm=[float(v) for v in np.max(np.abs(run.torque_nm), axis=0)],
+        saturated_fraction=float(np.mean(run.saturated)),
+        compute_us_median=float(np.median(run.compute_ns) / 1000.0),
+    )
+    return result
