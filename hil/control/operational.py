@@ -74,11 +74,13 @@ class SlotineLiParams:
 
 
 def _measure(arm: TwoLinkArm, q: Vec2, dq: Vec2) -> tuple[Vec2, Vec2, tuple[tuple[float, float], tuple[float, float]]]:
-    """x [m], ẋ [m/s] and J [m/rad] from the measured joint state."""
+    """x [m], ẋ [m/s] and J [m/rad] from the measured joint state.
+
+    The position comes with the Jacobian for free: for a two-link arm J11 = −y and J21 = x.
+    """
     jac = arm.jacobian(q)
     (j11, j12), (j21, j22) = jac
-    x = arm.forward_kinematics(q)
-    return x, (j11 * dq[0] + j12 * dq[1], j21 * dq[0] + j22 * dq[1]), jac
+    return (j21, -j11), (j11 * dq[0] + j12 * dq[1], j21 * dq[0] + j22 * dq[1]), jac
 
 
 def pd_law(q: Vec2, dq: Vec2, ref: Reference, p: PdParams, memory: Any) -> tuple[Vec2, Any]:

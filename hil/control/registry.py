@@ -70,8 +70,8 @@ def _pd_fm(table: Table, robot: Robot) -> Any:
         arm=robot.arm,
         kp_per_s=kp,
         kd_ns_per_m=kd,
-        jt_map=loaded["jt"].evaluate,
-        bjinv_map=loaded["bjinv"].evaluate,
+        jt_map=loaded["jt"].evaluator(),
+        bjinv_map=loaded["bjinv"].evaluator(),
     )
 
 

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from hil.control.base import Controller, NonFiniteInputError
+from hil.fuzzy.takagi_sugeno import FuzzyDomainError
 from hil.sim import metrics
 from hil.trajectories.base import OPERATIONAL, Trajectory
 from plant_emulator.models.integrator import Rk4Integrator
@@ -21,7 +22,7 @@ from plant_emulator.models.robot import Robot
 
 
 class SimulationError(RuntimeError):
-    """The simulation had to stop (non-finite state or reference); the message says where."""
+    """The simulation had to stop (non-finite input, or outside a fuzzy map); the message says where."""
 
 
 @dataclass
@@ -71,8 +72,8 @@ def simulate(
     Raises
     ------
     SimulationError
-        When the law receives a non-finite state or reference; the message gives the time and
-        cycle.
+        When the law receives a non-finite state or reference, or a fuzzy map is evaluated
+        where none of its rules fires; the message gives the time and cycle.
     """
     if controller.space != trajectory.space:
         raise ValueError(
@@ -95,7 +96,7 @@ def simulate(
         started = clock()
         try:
             demand, memory = law(q, dq, ref, params, memory)
-        except NonFiniteInputError as error:
+        except (NonFiniteInputError, FuzzyDomainError) as error:
             raise SimulationError(f"stopped at t = {t:.4f} s (cycle {k}): {error}") from None
         compute = clock() - started
         tau1 = min(max(demand[0], -lim1), lim1)

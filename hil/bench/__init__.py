@@ -1,0 +1,1 @@
+"""Benchmarks that print numbers: ``hil bench controllers``."""

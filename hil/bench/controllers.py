@@ -1,0 +1,136 @@
+"""``hil bench controllers``: cost of one evaluation of every law, kinematics included.
+
+Inputs are states near the paper's trajectory of each robot (so fuzzy maps are evaluated inside
+their workspace). Laws are timed round-robin, batch by batch, in one process, so every ratio
+compares numbers measured under the same conditions: per batch, the mean time per call over
+all inputs; per law, the median and 99th percentile of those batch means.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from hil.bench.opcount import count_operations, counting
+from hil.control import Controller, load_controller
+from hil.control.registry import PAPER_CONTROLLERS
+from hil.trajectories import OPERATIONAL, Reference, load_trajectory
+from plant_emulator.models import load_robot
+
+Case = tuple[tuple[float, float], tuple[float, float], Reference]
+
+
+def sample_cases(robot_name: str, count: int, seed: int = 1) -> list[Case]:
+    """States and references along the robot's paper trajectory, slightly off it."""
+    robot = load_robot(robot_name)
+    trajectory = load_trajectory(robot.trajectory)
+    rng = random.Random(seed)
+    cases = []
+    for i in range(count):
+        ref = trajectory.sample(trajectory.duration_s * (i + 0.5) / count)
+        if trajectory.space == OPERATIONAL:
+            q_d = robot.arm.inverse_kinematics(ref.pos)
+        else:
+            q_d = ref.pos
+        q = (q_d[0] + rng.gauss(0.0, 0.005), q_d[1] + rng.gauss(0.0, 0.005))
+        dq = (rng.gauss(0.0, 0.3), rng.gauss(0.0, 0.3))
+        cases.append((q, dq, ref))
+    return cases
+
+
+def _batch_timer(controller: Controller, cases: list[Case]) -> Callable[[], float]:
+    law, params = controller.law, controller.params
+    clock = time.perf_counter_ns
+
+    def one_batch() -> float:
+        started = clock()
+        for q, dq, ref in cases:
+            law(q, dq, ref, params, None)
+        return (clock() - started) / len(cases) / 1000.0
+
+    return one_batch
+
+
+def operation_counts(controller: Controller, case: Case) -> dict[str, int]:
+    """Arithmetic operations of one evaluation on ``case`` (see :mod:`hil.bench.opcount`)."""
+    q, dq, ref = case
+    counted_ref = Reference(counting(ref.pos), counting(ref.vel), counting(ref.acc))
+    generated = [
+        fn.__globals__ for fn in _generated_functions(controller.params) if hasattr(fn, "__globals__")
+    ]
+    return count_operations(lambda: controller.torque(counting(q), counting(dq), counted_ref), generated)
+
+
+def _generated_functions(params: Any) -> list[Any]:
+    """Functions held by a law's parameters (compiled fuzzy maps), whose globals need the shim."""
+    found = []
+    for value in vars(params).values():
+        if callable(value):
+            found.append(value)
+            owner = getattr(value, "__self__", None)
+            if owner is not None:
+                found.extend(v for v in vars(owner).values() if callable(v)) if hasattr(owner, "__dict__") else None
+        elif isinstance(value, tuple):
+            found.extend(v for v in value if callable(v))
+    return found
+
+
+def run_benchmark(batches: int = 300, cases_per_batch: int = 200) -> dict[str, Any]:
+    """Time and count every paper law; return the results (µs per evaluation)."""
+    controllers: list[Controller] = []
+    cases: dict[str, list[Case]] = {}
+    for robot_name, names in PAPER_CONTROLLERS.items():
+        robot = load_robot(robot_name)
+        cases[robot_name] = sample_cases(robot_name, cases_per_batch)
+        controllers += [load_controller(name, robot) for name in names]
+    timers = {c.name: _batch_timer(c, cases[c.robot]) for c in controllers}
+    for timer in timers.values():  # warm-up
+        timer()
+    samples: dict[str, list[float]] = {name: [] for name in timers}
+    for _ in range(batches):
+        for name, timer in timers.items():
+            samples[name].append(timer())
+    laws = {}
+    for controller in controllers:
+        values = np.array(samples[controller.name])
+        laws[controller.name] = {
+            "robot": controller.robot,
+            "median_us": float(np.median(values)),
+            "p99_us": float(np.percentile(values, 99)),
+            "operations": operation_counts(controller, cases[controller.robot][0]),
+        }
+    reference = laws["pd-mbt"]
+    for entry in laws.values():
+        entry["ratio_to_pd_mbt"] = entry["median_us"] / reference["median_us"]
+        entry["operations_ratio_to_pd_mbt"] = entry["operations"]["total"] / reference["operations"]["total"]
+    return {"batches": batches, "cases_per_batch": cases_per_batch, "laws": laws}
+
+
+def format_results(results: dict[str, Any]) -> str:
+    """A Markdown table of the results."""
+    lines = [
+        "| law | robot | median µs | p99 µs | ÷ pd-mbt (time) | operations | ÷ pd-mbt (ops) | of which transcendental |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    basic = {"add/sub", "mul", "div", "compare", "pow", "total"}
+    for name, entry in results["laws"].items():
+        ops = entry["operations"]
+        transcendental = sum(v for k, v in ops.items() if k not in basic)
+        lines.append(
+            f"| {name} | {entry['robot']} | {entry['median_us']:.2f} | {entry['p99_us']:.2f} | "
+            f"{entry['ratio_to_pd_mbt']:.2f} | {ops['total']} | {entry['operations_ratio_to_pd_mbt']:.2f} | "
+            f"{transcendental} |"
+        )
+    return "\n".join(lines)
+
+
+def is_finite_result(results: dict[str, Any]) -> bool:
+    """Every median and p99 is a finite positive number."""
+    return all(
+        math.isfinite(e["median_us"]) and e["median_us"] > 0 and math.isfinite(e["p99_us"])
+        for e in results["laws"].values()
+    )
