@@ -68,14 +68,14 @@ def test_result_keys_are_the_documented_ones():
 
 def test_unreachable_trajectory_is_refused_naming_time_and_point():
     robot = load_robot("scara")
-    too_far = BertolWave(radius_m=0.47, amplitude_m=0.075)  # reaches 0.545 m > l1 + l2
+    too_far = BertolWave(radius_m=0.52, amplitude_m=0.01)  # starts at 0.52 m > l1 + l2
     with pytest.raises(TrajectoryError, match=r"t = \d+\.\d+ s.*out of reach"):
         check_reachable(robot.arm, too_far, robot.min_abs_sin_q2, too_far.duration_s)
 
 
 def test_trajectory_near_singularity_is_refused():
     robot = load_robot("scara")
-    nearly_stretched = BertolWave(radius_m=0.44, amplitude_m=0.058)  # touches 0.498 m: |sin q2| < 0.1
+    nearly_stretched = BertolWave(radius_m=0.45, amplitude_m=0.0497)  # touches 0.4997 m: |sin q2| < 0.1
     with pytest.raises(TrajectoryError, match="singularity"):
         check_reachable(robot.arm, nearly_stretched, robot.min_abs_sin_q2, nearly_stretched.duration_s)
 
