@@ -1,0 +1,110 @@
+"""Timing of the fuzzy evaluators (SEED_NOTES 000-11: measure, do not assume).
+
+``python -m hil.fuzzy.benchmark`` prints the median and 99th-percentile time per call of the
+compiled paths used in the control loop.
+"""
+
+from __future__ import annotations
+
+import itertools
+import statistics
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from hil.config import load_toml
+from hil.fuzzy.maps import load_map
+from hil.fuzzy.sectorial import load_sectorial
+
+__all__ = ["CONFIGS", "benchmark_fuzzy", "time_callable"]
+
+CONFIGS = Path(__file__).resolve().parents[2] / "configs"
+"""The repository's ``configs/`` directory."""
+
+
+def time_callable(
+    fn: Callable[..., Any], args: Sequence[Any], repeats: int = 200, batch: int = 1000
+) -> dict[str, float]:
+    """Time ``fn(*args)``.
+
+    Runs ``repeats`` batches of ``batch`` calls, timing each batch with
+    :func:`time.perf_counter_ns`; statistics are over the per-call means of the batches.
+
+    Parameters
+    ----------
+    fn
+        The function.
+    args
+        Its positional arguments (the same every call).
+    repeats
+        Number of batches.
+    batch
+        Calls per batch.
+
+    Returns
+    -------
+    dict
+        ``median_us``, ``p99_us``, ``min_us``, ``mean_us`` [µs per call, loop overhead included],
+        ``loop_overhead_us`` (an empty loop of the same shape, per iteration) and
+        ``batches``, ``calls_per_batch``.
+    """
+    args = tuple(args)
+    per_call: list[float] = []
+    overhead: list[float] = []
+    repeat = itertools.repeat
+    for _ in range(repeats):
+        start = time.perf_counter_ns()
+        for _ in repeat(None, batch):
+            fn(*args)
+        per_call.append((time.perf_counter_ns() - start) / batch / 1000.0)
+        start = time.perf_counter_ns()
+        for _ in repeat(None, batch):
+            pass
+        overhead.append((time.perf_counter_ns() - start) / batch / 1000.0)
+    ordered = sorted(per_call)
+    return {
+        "median_us": statistics.median(per_call),
+        "p99_us": ordered[min(len(ordered) - 1, int(0.99 * len(ordered)))],
+        "min_us": ordered[0],
+        "mean_us": statistics.fmean(per_call),
+        "loop_overhead_us": statistics.median(overhead),
+        "batches": float(repeats),
+        "calls_per_batch": float(batch),
+    }
+
+
+def benchmark_fuzzy(configs: Path = CONFIGS, repeats: int = 200) -> dict[str, dict[str, float]]:
+    """Time the compiled fuzzy paths at a mid-workspace point.
+
+    Returns
+    -------
+    dict
+        Name → :func:`time_callable` result, for: Table 7 element (1,1) compiled, Table 11
+        element (1,1) compiled, the whole accurate and low-cost B·J⁻¹ maps, the Jᵀ map, and the
+        SFC ``phi`` of joint 1.
+    """
+    accurate = load_map(configs / "fuzzy" / "bjinv_accurate_tables7-10.toml")
+    low_cost = load_map(configs / "fuzzy" / "bjinv_lowcost_tables11-14.toml")
+    jt = load_map(configs / "fuzzy" / "jt_table6.toml")
+    sfc = load_sectorial(load_toml(configs / "controllers" / "sfc-ff.toml").table("sfc"))
+    point = (0.6, 0.4)  # angle [rad], radius [m]
+    cases: dict[str, tuple[Callable[..., Any], tuple[Any, ...]]] = {
+        "table7_element_compiled": (accurate.elements[1, 1].compile(), point),
+        "table11_element_compiled": (low_cost.elements[1, 1].compile(), point),
+        "table11_element_unrolled": (low_cost.elements[1, 1].compile("unrolled"), point),
+        "bjinv_accurate_map_evaluate": (accurate.evaluate, point),
+        "bjinv_lowcost_map_evaluate": (low_cost.evaluate, point),
+        "bjinv_lowcost_map_unrolled": (low_cost.compile("unrolled"), point),
+        "jt_map_evaluate": (jt.evaluate, point),
+        "jt_map_unrolled": (jt.compile("unrolled"), point),
+        "sfc_phi_joint1": (sfc[0].compile(), (3.0, 40.0)),
+        "sfc_reference_evaluate_joint1": (sfc[0].evaluate, (3.0, 40.0)),
+    }
+    return {name: time_callable(fn, args, repeats) for name, (fn, args) in cases.items()}
+
+
+if __name__ == "__main__":
+    results = benchmark_fuzzy()
+    print(f"{'case':34s} {'median_us':>10s} {'p99_us':>8s} {'loop_us':>8s}")
+    for name, r in results.items():
+        print(f"{name:34s} {r['median_us']:10.3f} {r['p99_us']:8.3f} {r['loop_overhead_us']:8.3f}")
