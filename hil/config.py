@@ -204,6 +204,15 @@ class Table:
             raise self.error(key, f"expected a list of strings, got {value!r}")
         return tuple(value)
 
+    def string_rows(self, key: str) -> tuple[tuple[str, ...], ...]:
+        """A list of lists of strings (a table of labels, row by row)."""
+        value = self._get(key, _MISSING)
+        if not isinstance(value, list) or not all(
+            isinstance(row, list) and all(isinstance(item, str) for item in row) for row in value
+        ):
+            raise self.error(key, f"expected a list of lists of strings, got {value!r}")
+        return tuple(tuple(row) for row in value)
+
     # -- nesting -----------------------------------------------------------------------
     def table(self, key: str, *, optional: bool = False) -> "Table":
         """A sub-table. With ``optional=True`` a missing key gives an empty table."""

@@ -293,19 +293,6 @@ def _pieces(mfs: Sequence[MembershipFunction], cell: tuple[float, float]) -> tup
 # -- configuration ---------------------------------------------------------------------------
 
 
-def _label_rows(table: Table, key: str) -> tuple[tuple[str, ...], ...]:
-    """A list of lists of strings (config.Table has no reader for one)."""
-    if not table.has(key):
-        raise table.error(key, "missing key")
-    raw = table.data[key]
-    table._read.add(key)  # noqa: SLF001 - mark as read so Table.finish() accepts it
-    if not isinstance(raw, list) or not all(
-        isinstance(row, list) and all(isinstance(item, str) for item in row) for row in raw
-    ):
-        raise table.error(key, 'expected a list of lists of labels, e.g. [["NB", "NB", "NS", "Z", "Z"], ...]')
-    return tuple(tuple(row) for row in raw)
-
-
 def load_sectorial(table: Table) -> tuple[SectorialFuzzy, ...]:
     """Read the ``[sfc]`` table of a controller config.
 
@@ -330,7 +317,7 @@ def load_sectorial(table: Table) -> tuple[SectorialFuzzy, ...]:
         strictly increasing from 0, outputs not strictly increasing from 0, or a rule table that
         is not 5×5 of NB..PB, monotone, Z at the centre and odd-symmetric.
     """
-    rules = _label_rows(table, "rules")
+    rules = table.string_rows("rules")
     problem = validate_rule_table(rules)
     if problem:
         raise table.error("rules", problem)
