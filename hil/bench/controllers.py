@@ -8,6 +8,7 @@ all inputs; per law, the median and 99th percentile of those batch means.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 import time
@@ -17,7 +18,8 @@ import numpy as np
 
 from hil.bench.opcount import count_operations, counting
 from hil.control import Controller, load_controller
-from hil.control.registry import PAPER_CONTROLLERS
+from hil.config import load_toml
+from hil.control.registry import PAPER_CONTROLLERS, controller_path
 from hil.trajectories import OPERATIONAL, Reference, load_trajectory
 from plant_emulator.models import load_robot
 
@@ -56,37 +58,40 @@ def _batch_timer(controller: Controller, cases: list[Case]) -> Callable[[], floa
 
 
 def operation_counts(controller: Controller, case: Case) -> dict[str, int]:
-    """Arithmetic operations of one evaluation on ``case`` (see :mod:`hil.bench.opcount`)."""
+    """Arithmetic operations of one evaluation on ``case`` (see :mod:`hil.bench.opcount`).
+
+    Generated fuzzy evaluators keep ``math`` in their own globals, which get the counting shim.
+    """
     q, dq, ref = case
     counted_ref = Reference(counting(ref.pos), counting(ref.vel), counting(ref.acc))
-    generated = [
-        fn.__globals__ for fn in _generated_functions(controller.params) if hasattr(fn, "__globals__")
-    ]
+    held = [v for v in vars(controller.params).values() if callable(v)]
+    held += [f for v in vars(controller.params).values() if isinstance(v, tuple) for f in v if callable(f)]
+    generated = [f.__globals__ for f in held if hasattr(f, "__globals__")]
     return count_operations(lambda: controller.torque(counting(q), counting(dq), counted_ref), generated)
 
 
-def _generated_functions(params: Any) -> list[Any]:
-    """Functions held by a law's parameters (compiled fuzzy maps), whose globals need the shim."""
-    found = []
-    for value in vars(params).values():
-        if callable(value):
-            found.append(value)
-            owner = getattr(value, "__self__", None)
-            if owner is not None:
-                found.extend(v for v in vars(owner).values() if callable(v)) if hasattr(owner, "__dict__") else None
-        elif isinstance(value, tuple):
-            found.extend(v for v in value if callable(v))
-    return found
+def exact_map_variant(controller: Controller) -> Controller:
+    """``controller`` with its B·J⁻¹ map evaluated by fuzzy inference instead of a table."""
+    from hil.fuzzy.maps import load_map
+
+    path = load_toml(controller_path(controller.name)).table("maps").path_relative("bjinv")
+    params = dataclasses.replace(controller.params, bjinv_map=load_map(path).evaluator())
+    return dataclasses.replace(controller, name=f"{controller.name} (exact maps)", params=params)
 
 
 def run_benchmark(batches: int = 300, cases_per_batch: int = 200) -> dict[str, Any]:
-    """Time and count every paper law; return the results (µs per evaluation)."""
+    """Time and count every paper law; return the results (µs per evaluation).
+
+    ``pd-fm-accurate`` reads its B·J⁻¹ map from a precomputed table (its controller file says
+    so); the same law with the fuzzy inference evaluated exactly is timed alongside.
+    """
     controllers: list[Controller] = []
     cases: dict[str, list[Case]] = {}
     for robot_name, names in PAPER_CONTROLLERS.items():
         robot = load_robot(robot_name)
         cases[robot_name] = sample_cases(robot_name, cases_per_batch)
         controllers += [load_controller(name, robot) for name in names]
+    controllers.append(exact_map_variant(next(c for c in controllers if c.name == "pd-fm-accurate")))
     timers = {c.name: _batch_timer(c, cases[c.robot]) for c in controllers}
     for timer in timers.values():  # warm-up
         timer()
@@ -113,10 +118,10 @@ def run_benchmark(batches: int = 300, cases_per_batch: int = 200) -> dict[str, A
 def format_results(results: dict[str, Any]) -> str:
     """A Markdown table of the results."""
     lines = [
-        "| law | robot | median µs | p99 µs | ÷ pd-mbt (time) | operations | ÷ pd-mbt (ops) | of which transcendental |",
+        "| law | robot | median µs | p99 µs | ÷ pd-mbt (time) | operations | ÷ pd-mbt (ops) | of which pow / transcendental |",
         "|---|---|---:|---:|---:|---:|---:|---:|",
     ]
-    basic = {"add/sub", "mul", "div", "compare", "pow", "total"}
+    basic = {"add/sub", "mul", "div", "compare", "total"}
     for name, entry in results["laws"].items():
         ops = entry["operations"]
         transcendental = sum(v for k, v in ops.items() if k not in basic)

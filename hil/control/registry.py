@@ -55,23 +55,23 @@ def _pd_mbt(table: Table, robot: Robot) -> Any:
 
 def _pd_fm(table: Table, robot: Robot) -> Any:
     from hil.fuzzy.maps import load_map
+    from hil.fuzzy.tabulated import tabulate
 
     kp, kd = _slotine_li_gains(table)
     maps = table.table("maps")
-    loaded = {}
+    evaluators = {}
     for key, kind in (("jt", "JT"), ("bjinv", "BJinv")):
         path = maps.path_relative(key)
         fuzzy_map = load_map(path)
         if fuzzy_map.matrix != kind:
             raise maps.error(key, f"{path} maps {fuzzy_map.matrix}, expected {kind}")
-        loaded[key] = fuzzy_map
+        # "exact": the generated fuzzy inference; "table": the same map precomputed on a grid
+        # and read back by bilinear interpolation (cheaper for gbellmf maps, see hil.fuzzy.tabulated).
+        representation = maps.string(f"{key}_representation", "exact", choices=["exact", "table"])
+        evaluators[key] = tabulate(fuzzy_map) if representation == "table" else fuzzy_map.evaluator()
     maps.finish()
     return operational.SlotineLiParams(
-        arm=robot.arm,
-        kp_per_s=kp,
-        kd_ns_per_m=kd,
-        jt_map=loaded["jt"].evaluator(),
-        bjinv_map=loaded["bjinv"].evaluator(),
+        arm=robot.arm, kp_per_s=kp, kd_ns_per_m=kd, jt_map=evaluators["jt"], bjinv_map=evaluators["bjinv"]
     )
 
 
