@@ -1,6 +1,10 @@
-"""``hil bench controllers``: median and p99 µs per evaluation of every law, its cost relative
-to ``pd-mbt`` measured in the same run, and its arithmetic operation count. Results go to
-``benchmarks/results/`` with the command and the machine.
+"""``hil bench SUITE``: benchmarks that print numbers and keep them, with the command and the
+machine, in ``benchmarks/results/<suite>.md`` and ``.json``.
+
+- ``controllers``: median and p99 µs per evaluation of every law (kinematics included), its
+  cost relative to ``pd-mbt`` measured in the same run, and its arithmetic operation count;
+- ``fuzzy``: µs per call of the compiled fuzzy evaluators (TS elements, whole maps, SFC);
+- ``simulate``: wall time of each paper pairing's full offline run.
 """
 
 from __future__ import annotations
@@ -9,20 +13,52 @@ import argparse
 import datetime
 import json
 import shlex
-import sys
 from pathlib import Path
+from typing import Any, Callable
 
 from hil.cli.common import add_debug_flag, run
 
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
 
 
+def _controllers(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
+    from hil.bench.controllers import format_results, run_benchmark
+
+    results = run_benchmark(args.batches, args.cases)
+    note = (f"{args.batches} batches × {args.cases} inputs per law, laws interleaved batch by batch; "
+            "µs per evaluation, kinematics included.")
+    return results, format_results(results), note
+
+
+def _fuzzy(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
+    from hil.fuzzy.benchmark import benchmark_fuzzy, format_fuzzy
+
+    results = benchmark_fuzzy(repeats=args.batches)
+    return {"cases": results}, format_fuzzy(results), f"{args.batches} batches of 1000 calls per case."
+
+
+def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
+    from hil.bench.simulation import benchmark_simulation, format_simulation
+
+    results = benchmark_simulation(args.repeats)
+    return results, format_simulation(results), f"{args.repeats} runs per pairing, median and max wall time."
+
+
+SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]]] = {
+    "controllers": _controllers,
+    "fuzzy": _fuzzy,
+    "simulate": _simulate,
+}
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil bench``."""
-    parser = argparse.ArgumentParser(prog="hil bench", description=__doc__)
-    parser.add_argument("suite", choices=["controllers"], help="what to benchmark")
-    parser.add_argument("--batches", type=int, default=300, help="timed batches per law (default 300)")
-    parser.add_argument("--cases", type=int, default=200, help="inputs per batch (default 200)")
+    parser = argparse.ArgumentParser(prog="hil bench", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("suite", choices=sorted(SUITES), help="what to benchmark")
+    parser.add_argument("--batches", type=int, default=300, help="timed batches (controllers, fuzzy; default 300)")
+    parser.add_argument("--cases", type=int, default=200, help="inputs per batch (controllers; default 200)")
+    parser.add_argument("--repeats", type=int, default=3, help="runs per pairing (simulate; default 3)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="results directory (default benchmarks/results)")
     parser.add_argument("--no-write", action="store_true", help="print only, write no files")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
@@ -32,38 +68,36 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``hil bench``; returns the exit status."""
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.command = "hil bench " + " ".join(shlex.quote(a) for a in (argv if argv is not None else []))
+    if argv is None:
+        import sys
+
+        args.command = "hil bench " + " ".join(shlex.quote(a) for a in sys.argv[2:])
     return run(_bench, args, "hil bench")
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from hil.bench.controllers import format_results, run_benchmark
     from hil.bench.machine import machine_info
 
-    if args.batches < 1 or args.cases < 1:
-        raise ValueError("--batches and --cases must be at least 1")
-    results = run_benchmark(args.batches, args.cases)
-    command = "hil bench " + " ".join(shlex.quote(a) for a in sys.argv[2:]) if sys.argv[1:2] == ["bench"] else "hil bench controllers"
+    if min(args.batches, args.cases, args.repeats) < 1:
+        raise ValueError("--batches, --cases and --repeats must be at least 1")
+    results, table, note = SUITES[args.suite](args)
     record = {
-        "command": command,
+        "command": args.command,
         "date": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "machine": machine_info(),
         **results,
     }
-    table = format_results(results)
-    if args.json:
-        print(json.dumps(record))
-    else:
-        print(table)
+    print(json.dumps(record) if args.json else table)
     if not args.no_write:
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "controllers.json").write_text(json.dumps(record, indent=2) + "\n")
+        (args.out / f"{args.suite}.json").write_text(json.dumps(record, indent=2) + "\n")
         machine = ", ".join(f"{k} {v}" for k, v in record["machine"].items())
-        (args.out / "controllers.md").write_text(
-            f"# hil bench controllers\n\nCommand: `{command}`  \nDate: {record['date']}  \nMachine: {machine}\n\n"
-            f"{args.batches} batches × {args.cases} inputs per law, laws interleaved batch by batch; "
-            f"µs per evaluation, kinematics included.\n\n{table}\n"
+        (args.out / f"{args.suite}.md").write_text(
+            f"# {args.command}\n\nDate: {record['date']}  \nMachine: {machine}\n\n{note}\n\n{table}\n"
         )
         if not args.json:
-            print(f"results: {args.out / 'controllers.md'}")
+            print(f"results: {args.out / (args.suite + '.md')}")
     return 0

@@ -12,14 +12,13 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
+from hil import CONFIG_DIR
 from hil.config import load_toml
 from hil.fuzzy.maps import load_map
 from hil.fuzzy.sectorial import load_sectorial
+from hil.fuzzy.tabulated import tabulate
 
-__all__ = ["CONFIGS", "benchmark_fuzzy", "time_callable"]
-
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
-"""The repository's ``configs/`` directory."""
+__all__ = ["benchmark_fuzzy", "format_fuzzy", "time_callable"]
 
 
 def time_callable(
@@ -73,7 +72,7 @@ def time_callable(
     }
 
 
-def benchmark_fuzzy(configs: Path = CONFIGS, repeats: int = 200) -> dict[str, dict[str, float]]:
+def benchmark_fuzzy(configs: Path = CONFIG_DIR, repeats: int = 200) -> dict[str, dict[str, float]]:
     """Time the compiled fuzzy paths at a mid-workspace point.
 
     Returns
@@ -93,6 +92,7 @@ def benchmark_fuzzy(configs: Path = CONFIGS, repeats: int = 200) -> dict[str, di
         "table11_element_compiled": (low_cost.elements[1, 1].compile(), point),
         "table11_element_unrolled": (low_cost.elements[1, 1].compile("unrolled"), point),
         "bjinv_accurate_map_evaluate": (accurate.evaluate, point),
+        "bjinv_accurate_map_table": (tabulate(accurate), point),
         "bjinv_lowcost_map_evaluate": (low_cost.evaluate, point),
         "bjinv_lowcost_map_unrolled": (low_cost.compile("unrolled"), point),
         "jt_map_evaluate": (jt.evaluate, point),
@@ -103,8 +103,13 @@ def benchmark_fuzzy(configs: Path = CONFIGS, repeats: int = 200) -> dict[str, di
     return {name: time_callable(fn, args, repeats) for name, (fn, args) in cases.items()}
 
 
-if __name__ == "__main__":
-    results = benchmark_fuzzy()
-    print(f"{'case':34s} {'median_us':>10s} {'p99_us':>8s} {'loop_us':>8s}")
+def format_fuzzy(results: dict[str, dict[str, float]]) -> str:
+    """A Markdown table of :func:`benchmark_fuzzy` results."""
+    lines = ["| case | median µs | p99 µs | empty-loop µs |", "|---|---:|---:|---:|"]
     for name, r in results.items():
-        print(f"{name:34s} {r['median_us']:10.3f} {r['p99_us']:8.3f} {r['loop_overhead_us']:8.3f}")
+        lines.append(f"| {name} | {r['median_us']:.3f} | {r['p99_us']:.3f} | {r['loop_overhead_us']:.3f} |")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(format_fuzzy(benchmark_fuzzy()))

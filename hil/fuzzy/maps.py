@@ -69,6 +69,10 @@ Matrix2 = tuple[tuple[float, float], tuple[float, float]]
 """A 2×2 matrix as nested tuples ``((m11, m12), (m21, m22))``."""
 
 
+#: Distance [rad or m] within which a point on the workspace boundary counts as inside.
+BOUNDARY_TOLERANCE = 1e-9
+
+
 @dataclass(frozen=True)
 class Workspace:
     """The annulus sector the map was fitted on (paper 000, Fig. 4).
@@ -93,23 +97,32 @@ class Workspace:
             raise ValueError(f"radius range [{self.radius_min_m}, {self.radius_max_m}] is empty or negative")
 
     def contains(self, angle_rad: ArrayLike, radius_m: ArrayLike) -> NDArray[np.bool_]:
-        """Whether points lie in the workspace (bounds included); broadcast shape."""
+        """Whether points lie in the closed workspace; broadcast shape.
+
+        Points within 1e-9 (rad or m) of the boundary count as inside, so that lattice points
+        exactly on it (e.g. (0.495, 0) m) do not fall out by rounding.
+        """
         angle = np.asarray(angle_rad, dtype=float)
         radius = np.asarray(radius_m, dtype=float)
+        tol = BOUNDARY_TOLERANCE
         return (
-            (angle >= self.angle_min_rad)
-            & (angle <= self.angle_max_rad)
-            & (radius >= self.radius_min_m)
-            & (radius <= self.radius_max_m)
+            (angle >= self.angle_min_rad - tol)
+            & (angle <= self.angle_max_rad + tol)
+            & (radius >= self.radius_min_m - tol)
+            & (radius <= self.radius_max_m + tol)
         )
 
-    def cartesian_grid(self, step_m: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The points of a uniform Cartesian grid (nodes at integer multiples of ``step_m``) inside.
+    def cartesian_grid(self, step_m: float = 0.005) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """The points of the lattice (i·h, j·h), i, j integers, inside the closed workspace.
+
+        With h = 5 mm (the default) this is the grid on which the transcribed Tables 6 and 11–14
+        reproduce the "quadratic errors" of Tables 2 and 4 to their three printed digits
+        (SEED_NOTES 000-7; 5003 points for paper 000's workspace).
 
         Parameters
         ----------
         step_m
-            Grid spacing [m], > 0.
+            Grid spacing h [m], > 0.
 
         Returns
         -------
@@ -117,8 +130,10 @@ class Workspace:
             Coordinates [m] of the N grid points in the workspace, shape (N,) each.
         """
         if not step_m > 0.0:
-            raise ValueError(f"step_m must be positive, got {step_m!r}")
-        n = math.ceil(self.radius_max_m / step_m)
+            raise ValueError(f"grid spacing must be positive, got {step_m!r}")
+        n = math.ceil(self.radius_max_m / step_m - 1e-9)
+        if n > 4000:
+            raise ValueError(f"grid spacing {step_m} m is too fine for radius {self.radius_max_m} m")
         axis = step_m * np.arange(-n, n + 1)
         x, y = (g.ravel() for g in np.meshgrid(axis, axis))
         angle, radius = to_polar(x, y)
@@ -249,7 +264,7 @@ class FuzzyMatrixMap:
 def grid_rms_error(
     fmap: FuzzyMatrixMap,
     exact: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]],
-    step_m: float = 0.001,
+    step_m: float = 0.005,
 ) -> NDArray[np.float64]:
     """RMS error of a map on a uniform Cartesian grid over its workspace (SEED_NOTES 000-7).
 

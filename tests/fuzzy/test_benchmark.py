@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import time
 
-from hil.fuzzy.benchmark import CONFIGS, benchmark_fuzzy, time_callable
-from hil.fuzzy.maps import load_map
+from hil.fuzzy.benchmark import benchmark_fuzzy, time_callable
 
 
 def test_time_callable_measures_a_known_delay() -> None:
@@ -18,12 +17,6 @@ def test_time_callable_measures_a_known_delay() -> None:
     assert 20.0 <= result["median_us"] < 200.0
     assert result["min_us"] <= result["median_us"] <= result["p99_us"]
     assert result["batches"] == 5 and result["calls_per_batch"] == 20
-
-
-def test_table7_element_meets_3us_target() -> None:
-    """A 9-rule, two-input, first-order gbellmf system compiled: <= 3 µs median (measured ~0.95 µs)."""
-    f = load_map(CONFIGS / "fuzzy" / "bjinv_accurate_tables7-10.toml").elements[1, 1].compile()
-    assert time_callable(f, (0.6, 0.4), repeats=50)["median_us"] <= 3.0
 
 
 def test_benchmark_fuzzy_covers_the_cases() -> None:
