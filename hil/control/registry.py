@@ -113,7 +113,7 @@ LAWS: dict[str, tuple[LawFunction, str, Callable[[Table, Robot], Any], str]] = {
         OPERATIONAL,
         _pd_fm,
         "[gains] kp_per_s, kd_ns_per_m and [maps] jt, bjinv: fuzzy map files of this robot's "
-        "Jᵀ and B·J⁻¹ (make them with `hil fit-maps --robot ROBOT --matrix JT|BJinv --out FILE`)",
+        "Jᵀ and B·J⁻¹ (make them with `hil fit-maps --robot {robot} --matrix JT|BJinv --out FILE`)",
     ),
     "pd-ff": (joint.pd_ff_law, JOINT, _pd_ff, "[gains] kp_nm_per_rad, kv_nms_per_rad (2 each)"),
     "sfc-ff": (
@@ -172,7 +172,8 @@ def load_controller(name_or_path: str | Path, robot: Robot) -> Controller:
     if robot_name != robot.name:
         raise PairingError(
             f"controller {name!r} ({path}) has gains for robot {robot_name!r}, not {robot.name!r}: "
-            f"write a controller file with law = {law_name!r}, robot = {robot.name!r} and {needs}, "
+            f"write a controller file with law = {law_name!r}, robot = {robot.name!r} and "
+            f"{needs.format(robot=robot.name)}, "
             f"then pass its path to --controller"
         )
     params = read_params(top, robot)
