@@ -129,14 +129,14 @@ class Table:
         where = key if index is None else f"{key}[{index}]"
         if not _is_number(value):
             raise self.error(where, f"expected a number, got {type(value).__name__} {value!r}")
-        value = float(value)
-        if not math.isfinite(value):
-            raise self.error(where, f"expected a finite number, got {value!r}")
-        if positive and value <= 0.0:
-            raise self.error(where, f"must be positive, got {value!r}")
-        if non_negative and value < 0.0:
-            raise self.error(where, f"must not be negative, got {value!r}")
-        return value
+        number = float(value)
+        if not math.isfinite(number):
+            raise self.error(where, f"expected a finite number, got {number!r}")
+        if positive and number <= 0.0:
+            raise self.error(where, f"must be positive, got {number!r}")
+        if non_negative and number < 0.0:
+            raise self.error(where, f"must not be negative, got {number!r}")
+        return number
 
     def integer(self, key: str, default: int | None = None, *, minimum: int | None = None) -> int:
         """An integer, optionally bounded below."""

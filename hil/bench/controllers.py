@@ -99,7 +99,7 @@ def run_benchmark(batches: int = 300, cases_per_batch: int = 200) -> dict[str, A
     for _ in range(batches):
         for name, timer in timers.items():
             samples[name].append(timer())
-    laws = {}
+    laws: dict[str, dict[str, Any]] = {}
     for controller in controllers:
         values = np.array(samples[controller.name])
         laws[controller.name] = {

@@ -108,6 +108,6 @@ def count_operations(call: Callable[[], Any], extra_globals: list[dict[str, Any]
     return counts
 
 
-def counting(values: tuple[float, ...]) -> tuple[CountingFloat, ...]:
-    """Wrap a tuple of floats as CountingFloats."""
-    return tuple(CountingFloat(v) for v in values)
+def counting(values: tuple[float, float]) -> tuple[float, float]:
+    """Wrap a pair of floats as CountingFloats."""
+    return (CountingFloat(values[0]), CountingFloat(values[1]))

@@ -7,15 +7,20 @@ of the paper's parameters.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
+from typing import Callable
 
 from hil import CONFIG_DIR
-from hil.config import load_toml
+from hil.config import Table, load_toml
 from hil.trajectories.base import JOINT, OPERATIONAL, Reference, Trajectory
 from hil.trajectories.bertol_wave import BertolWave
 from hil.trajectories.kelly_joint import KellyJoint
 
-KINDS = {"bertol-wave": BertolWave.from_table, "kelly-joint": KellyJoint.from_table}
+KINDS: dict[str, Callable[[Table], BertolWave | KellyJoint]] = {
+    "bertol-wave": BertolWave.from_table,
+    "kelly-joint": KellyJoint.from_table,
+}
 
 __all__ = ["BertolWave", "JOINT", "KellyJoint", "OPERATIONAL", "Reference", "Trajectory", "load_trajectory"]
 
@@ -36,7 +41,5 @@ def load_trajectory(name_or_path: str | Path, duration_s: float | None = None) -
     top.finish()
     trajectory = KINDS[kind](params)
     if duration_s is not None:
-        import dataclasses
-
         trajectory = dataclasses.replace(trajectory, duration_s=duration_s)
     return trajectory

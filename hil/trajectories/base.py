@@ -25,9 +25,20 @@ class Reference(NamedTuple):
 class Trajectory(Protocol):
     """A desired motion with analytic first and second derivatives."""
 
-    name: str
-    space: str  # OPERATIONAL or JOINT
-    duration_s: float
+    @property
+    def name(self) -> str:
+        """Short name for tables and telemetry."""
+        ...
+
+    @property
+    def space(self) -> str:
+        """:data:`OPERATIONAL` or :data:`JOINT`."""
+        ...
+
+    @property
+    def duration_s(self) -> float:
+        """Length of the motion [s]."""
+        ...
 
     def sample(self, t_s: float) -> Reference:
         """The reference at time ``t_s`` [s] (0 ≤ t_s ≤ duration_s)."""
