@@ -7,6 +7,9 @@ Cartesian axes, as in Table 5.
 - ``pd``      Eq. (8):  τ = Jᵀ (kp x̃ + kd x̃̇)            kp [N/m], kd [N·s/m]
 - ``pd-mbt``  Eq. (11): τ = Jᵀ kd σ + B J⁻¹ ẍ_r           kp [1/s], kd [N·s/m]
 - ``pd-fm``   Eq. (12): τ = Ĵᵀ kd σ + (B J⁻¹)^ ẍ_r        the same with fuzzy maps
+- ``slotine-li`` (not in paper 000, offered for comparison): the full Slotine–Li law
+  τ = Jᵀ kd σ + B J⁻¹ (ẍ_r − J̇ q̇_r) + C(q, q̇) q̇_r + f(q̇_r), with q̇_r = J⁻¹ ẋ_r, i.e. Eq. (10)
+  with all of Eq. (2)'s terms B̄ ẍ_r + C̄ ẋ_r + F̄ ẋ_r instead of the inertia term alone
 
 with the filtered error σ = x̃̇ + kp x̃ and ẍ_r = ẍ_d + kp (ẋ_d − ẋ), the time derivative of
 the reference velocity ẋ_r = ẋ_d + kp x̃ (SEED_NOTES 000-3). As printed, the MBT law keeps
@@ -130,4 +133,35 @@ def pd_fm_law(q: Vec2, dq: Vec2, ref: Reference, p: SlotineLiParams, memory: Any
     return (
         t11 * fx + t12 * fy + m11 * ax + m12 * ay,
         t21 * fx + t22 * fy + m21 * ax + m22 * ay,
+    ), memory
+
+
+def slotine_li_law(q: Vec2, dq: Vec2, ref: Reference, p: SlotineLiParams, memory: Any) -> tuple[Vec2, Any]:
+    """Full Slotine–Li law in operational space [N·m] (see the module docstring).
+
+    Not one of paper 000's laws: SEED_NOTES 000-3 keeps ``pd-mbt`` as printed (inertia term
+    only) and allows the full law as an extra controller, named as such.
+    """
+    check_finite(q, dq, ref)
+    x, xdot, ((j11, j12), (j21, j22)) = _measure(p.arm, q, dq)
+    kp = p.kp_per_s
+    fx, fy, ax, ay = _sigma_and_xr(x, xdot, ref, kp, p.kd_ns_per_m)
+    # Reference velocity ẋ_r = ẋ_d + kp x̃ and its joint-space image q̇_r = J⁻¹ ẋ_r.
+    vrx = ref.vel[0] + kp * (ref.pos[0] - x[0])
+    vry = ref.vel[1] + kp * (ref.pos[1] - x[1])
+    det = j11 * j22 - j12 * j21
+    qr1 = (j22 * vrx - j12 * vry) / det
+    qr2 = (j11 * vry - j21 * vrx) / det
+    # q̈_r = J⁻¹ (ẍ_r − J̇ q̇_r): the joint acceleration whose image is ẍ_r.
+    (d11, d12), (d21, d22) = p.arm.jacobian_derivative(q, dq)
+    bx = ax - (d11 * qr1 + d12 * qr2)
+    by = ay - (d21 * qr1 + d22 * qr2)
+    qa1 = (j22 * bx - j12 * by) / det
+    qa2 = (j11 * by - j21 * bx) / det
+    (b11, b12), (_, b22) = p.arm.inertia(q)
+    (c11, c12), (c21, c22) = p.arm.coriolis(q, dq)
+    f1, f2 = p.arm.friction((qr1, qr2))
+    return (
+        j11 * fx + j21 * fy + b11 * qa1 + b12 * qa2 + c11 * qr1 + c12 * qr2 + f1,
+        j12 * fx + j22 * fy + b12 * qa1 + b22 * qa2 + c21 * qr1 + c22 * qr2 + f2,
     ), memory

@@ -115,6 +115,7 @@ LAWS: dict[str, tuple[LawFunction, str, Callable[[Table, Robot], Any], str]] = {
         "[gains] kp_per_s, kd_ns_per_m and [maps] jt, bjinv: fuzzy map files of this robot's "
         "Jᵀ and B·J⁻¹ (make them with `hil fit-maps --robot {robot} --matrix JT|BJinv --out FILE`)",
     ),
+    "slotine-li": (operational.slotine_li_law, OPERATIONAL, _pd_mbt, "[gains] kp_per_s, kd_ns_per_m"),
     "pd-ff": (joint.pd_ff_law, JOINT, _pd_ff, "[gains] kp_nm_per_rad, kv_nms_per_rad (2 each)"),
     "sfc-ff": (
         joint.sfc_ff_law,

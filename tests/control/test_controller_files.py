@@ -49,5 +49,6 @@ def test_map_file_of_the_wrong_matrix_is_refused(tmp_path):
 
 
 def test_available_controllers_are_the_papers_pairings():
-    assert available_controllers("scara") == ["pd", "pd-mbt", "pd-fm-accurate", "pd-fm-lowcost"]
+    # The paper's four first, in its order; extras (named as such) after them.
+    assert available_controllers("scara") == ["pd", "pd-mbt", "pd-fm-accurate", "pd-fm-lowcost", "slotine-li"]
     assert available_controllers("cicese") == ["pd-ff", "sfc-ff"]

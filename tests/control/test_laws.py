@@ -71,6 +71,29 @@ def test_pd_mbt_is_eq11_with_seed_notes_xr(scara):
         np.testing.assert_allclose(tau, expected, rtol=1e-10, atol=1e-9)
 
 
+def test_slotine_li_is_eq10_with_all_of_eq2s_terms(scara):
+    """τ = Jᵀ (kd σ + B̄ ẍ_r + C̄ ẋ_r + F̄ ẋ_r) with the operational-space terms of Eq. (2)."""
+    controller = load_controller("slotine-li", scara)
+    arm = scara.arm
+    kp, kd = 100.0, 200.0
+    friction = np.diag(arm.coefficients.viscous_friction_nms_per_rad)
+    for _ in range(50):
+        q, dq, ref = _random_operational_case(scara)
+        jac, x, xdot, inertia = _matrices(scara, q, dq)
+        jinv = np.linalg.inv(jac)
+        jdot = np.array(arm.jacobian_derivative(q, dq))
+        coriolis = np.array(arm.coriolis(q, dq))
+        b_bar = jinv.T @ inertia @ jinv
+        c_bar = jinv.T @ (coriolis @ jinv - inertia @ jinv @ jdot @ jinv)
+        f_bar = jinv.T @ friction @ jinv
+        e, de = np.array(ref.pos) - x, np.array(ref.vel) - xdot
+        xr_dot = np.array(ref.vel) + kp * e
+        xr_dd = np.array(ref.acc) + kp * (np.array(ref.vel) - xdot)
+        expected = jac.T @ (kd * (de + kp * e) + b_bar @ xr_dd + c_bar @ xr_dot + f_bar @ xr_dot)
+        tau, _ = controller.torque(q, dq, ref)
+        np.testing.assert_allclose(tau, expected, rtol=1e-9, atol=1e-8)
+
+
 @pytest.mark.parametrize("name", ["pd-fm-accurate", "pd-fm-lowcost"])
 def test_pd_fm_is_close_to_pd_mbt_inside_the_workspace(scara, name):
     """Eq. (12) replaces Jᵀ and B·J⁻¹ by maps: on the workspace it must stay near Eq. (11)."""

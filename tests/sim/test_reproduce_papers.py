@@ -44,6 +44,12 @@ def test_scara_model_terms_halve_the_torque_of_pd(scara_results):
         assert max(scara_results[name]["peak_torque_nm"]) < 0.75 * pd_peak
 
 
+def test_full_slotine_li_with_an_exact_model_tracks_far_better_than_the_printed_mbt(scara_results):
+    """The extra law keeps C̄ẋ_r and F̄ẋ_r, which pd-mbt (as printed) drops (SEED_NOTES 000-3)."""
+    full = run_paper_task("scara", "slotine-li")
+    assert full["max_error_m"] < 0.05 * scara_results["pd-mbt"]["max_error_m"]
+
+
 def test_scara_runs_never_saturate(scara_results):
     assert all(result["saturated_fraction"] == 0.0 for result in scara_results.values())
 
