@@ -9,7 +9,7 @@ import sys
 SUBCOMMANDS = {
     "simulate": ("hil.cli.simulate", "closed-loop simulation of a robot and controller, no bus"),
     "fit-maps": ("hil.cli.fit_maps", "fit or check fuzzy maps of J^T and B·J^-1 (ANFIS hybrid learning)"),
-    "bench": ("hil.cli.bench", "benchmarks (hil bench controllers)"),
+    "bench": ("hil.cli.bench", "benchmarks that print and keep numbers: controllers, fuzzy, simulate"),
 }
 
 
@@ -22,9 +22,12 @@ def _usage() -> str:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``hil`` console script; returns the exit status."""
     args = sys.argv[1:] if argv is None else list(argv)
-    if not args or args[0] in ("-h", "--help"):
+    if not args:
+        print(_usage(), file=sys.stderr)
+        return 2
+    if args[0] in ("-h", "--help"):
         print(_usage())
-        return 0 if args else 2
+        return 0
     if args[0] == "--version":
         from hil import __version__
 

@@ -136,13 +136,14 @@ def format_table(results: list[dict[str, Any]], space: str) -> str:
         )
         for r in results:
             paper = PAPER.get(r["controller"], {})
-            rms, ss = r["rms_joint_error_deg"], r["rms_joint_error_ss_deg"]
+            rms, ss = r["rms_joint_error_deg"], r["rms_joint_error_ss_deg"] or [None, None]
             p_rms = paper.get("rms_joint_error_deg") or [None, None]
             p_ss = paper.get("rms_joint_error_ss_deg") or [None, None]
             peak = "/".join(f"{v:.1f}" for v in r["peak_torque_nm"])
             lines.append(
-                f"{r['controller']:<12}{rms[0]:>9.3f}{_num(p_rms[0], '.3f'):>9}{ss[0]:>9.3f}{_num(p_ss[0], '.3f'):>9}"
-                f"{rms[1]:>9.3f}{_num(p_rms[1], '.3f'):>9}{ss[1]:>9.3f}{_num(p_ss[1], '.3f'):>9}{peak:>14}"
+                f"{r['controller']:<12}{rms[0]:>9.3f}{_num(p_rms[0], '.3f'):>9}{_num(ss[0], '.3f'):>9}"
+                f"{_num(p_ss[0], '.3f'):>9}{rms[1]:>9.3f}{_num(p_rms[1], '.3f'):>9}{_num(ss[1], '.3f'):>9}"
+                f"{_num(p_ss[1], '.3f'):>9}{peak:>14}"
                 f"{100 * r['saturated_fraction']:>7.1f}{r['compute_us_median']:>8.2f}{r['wall_s']:>8.2f}"
             )
         lines.append("paper: experimental RMS errors of paper 001 Table 2 (ss: t ≥ 5 s)")

@@ -15,7 +15,6 @@ Keys that do not apply to a run's space are None. Keep these names stable: scrip
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -51,12 +50,12 @@ def operational_errors(error_xy_m: np.ndarray) -> dict[str, float]:
     norm = np.hypot(error_xy_m[:, 0], error_xy_m[:, 1])
     return {
         "max_error_m": float(norm.max()),
-        "rms_error_m": float(math.sqrt(float(np.mean(norm**2)))),
+        "rms_error_m": float(np.sqrt(np.mean(norm**2))),
         "var_error_m2": float(np.var(norm)),
     }
 
 
-def joint_errors(time_s: np.ndarray, error_q_rad: np.ndarray) -> dict[str, list[float]]:
+def joint_errors(time_s: np.ndarray, error_q_rad: np.ndarray) -> dict[str, list[float] | None]:
     """Paper 001's Table 2 figures from the joint errors.
 
     Parameters
@@ -65,15 +64,17 @@ def joint_errors(time_s: np.ndarray, error_q_rad: np.ndarray) -> dict[str, list[
         (N,) control instants [s].
     error_q_rad
         (N, 2) array of q_d − q [rad].
+
+    Returns
+    -------
+    ``rms_joint_error_deg`` and ``rms_joint_error_ss_deg`` (None when the run ends before the
+    steady state begins).
     """
     error_deg = np.degrees(error_q_rad)
     steady = error_deg[time_s >= STEADY_STATE_FROM_S]
     rms = np.sqrt(np.mean(error_deg**2, axis=0))
-    rms_ss = np.sqrt(np.mean(steady**2, axis=0)) if len(steady) else np.full(2, math.nan)
-    return {
-        "rms_joint_error_deg": [float(v) for v in rms],
-        "rms_joint_error_ss_deg": [float(v) for v in rms_ss],
-    }
+    rms_ss = [float(v) for v in np.sqrt(np.mean(steady**2, axis=0))] if len(steady) else None
+    return {"rms_joint_error_deg": [float(v) for v in rms], "rms_joint_error_ss_deg": rms_ss}
 
 
 def empty_result() -> dict[str, Any]:

@@ -83,3 +83,18 @@ def test_console_script_runs_as_a_process():
     )
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["controller"] == "pd"
+
+
+def test_run_shorter_than_the_steady_state_gives_null_not_nan(capsys):
+    assert main(["simulate", "--robot", "cicese", "--controller", "pd-ff", "--duration", "0.5", "--json"]) == 0
+
+    def refuse(constant):
+        raise AssertionError(f"invalid JSON constant {constant}")
+
+    result = json.loads(capsys.readouterr().out, parse_constant=refuse)
+    assert result["rms_joint_error_ss_deg"] is None and len(result["rms_joint_error_deg"]) == 2
+
+
+def test_no_command_prints_usage_to_stderr_and_exits_2(capsys):
+    assert main([]) == 2
+    assert "usage: hil COMMAND" in capsys.readouterr().err
