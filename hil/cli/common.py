@@ -8,8 +8,12 @@ from typing import Callable
 
 from hil.config import ConfigError
 
+class UsageError(ValueError):
+    """A command-line argument that cannot be used (e.g. a non-positive period)."""
+
+
 #: Errors that are the user's input, not our bug: one line, exit status 2.
-USAGE_ERRORS: tuple[type[BaseException], ...] = (ConfigError,)
+USAGE_ERRORS: tuple[type[BaseException], ...] = (ConfigError, UsageError)
 
 
 def add_debug_flag(parser: argparse.ArgumentParser) -> None:

@@ -12,12 +12,12 @@ import sys
 import time
 from typing import Any
 
-from hil.cli.common import add_debug_flag, run
+from hil.cli.common import UsageError, add_debug_flag, run
 from hil.control import PairingError, available_controllers, load_controller
 from hil.control.registry import PAPER_CONTROLLERS
 from hil.sim.paper_figures import PAPER
 from hil.sim.simulate import SimulationError, simulate, summarise
-from hil.sim.start import TrajectoryError, check_reachable, start_state
+from hil.sim.start import StartError, TrajectoryError, check_reachable, check_start, start_state
 from hil.trajectories import OPERATIONAL, load_trajectory
 from plant_emulator.models import load_robot
 
@@ -45,25 +45,30 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``hil simulate``; returns the exit status."""
     args = build_parser().parse_args(argv)
-    return run(_simulate, args, "hil simulate", (PairingError, TrajectoryError, ValueError))
+    return run(_simulate, args, "hil simulate", (PairingError, TrajectoryError, StartError))
 
 
 def _simulate(args: argparse.Namespace) -> int:
     robot = load_robot(args.robot)
     trajectory = load_trajectory(args.trajectory or robot.trajectory, args.duration)
-    duration = args.duration or trajectory.duration_s
-    period = args.period or robot.control_period_s
-    substeps = args.substeps or robot.integrator_substeps
-    if period <= 0 or duration <= 0 or substeps < 1:
-        raise ValueError("--period and --duration must be positive and --substeps at least 1")
+    duration = trajectory.duration_s
+    period = robot.control_period_s if args.period is None else args.period
+    substeps = robot.integrator_substeps if args.substeps is None else args.substeps
+    if not (period > 0 and duration > 0 and substeps >= 1):
+        raise UsageError("--period and --duration must be positive and --substeps at least 1")
+    if duration < period:
+        raise UsageError(f"--duration {duration} s is shorter than one control period ({period} s)")
     start = args.start or robot.start
     if args.compare:
         names = available_controllers(robot.name)
     else:
         names = [args.controller or PAPER_CONTROLLERS.get(robot.name, ("pd",))[-1]]
     controllers = [load_controller(name, robot) for name in names]
-    check_reachable(robot.arm, trajectory, robot.min_abs_sin_q2, duration)
+    maps = [fuzzy_map for controller in controllers for fuzzy_map in controller.maps]
+    check_reachable(robot.arm, trajectory, robot.min_abs_sin_q2, duration, maps)
     q0, dq0 = start_state(robot.arm, trajectory, start)
+    check_start(robot.arm, trajectory, q0, robot.min_abs_sin_q2)
+    qualities = map_qualities(robot, maps)
 
     results, runs = [], []
     for controller in controllers:
@@ -79,6 +84,7 @@ def _simulate(args: argparse.Namespace) -> int:
             start=start,
             integrator_substeps=substeps,
             coulomb_friction_nm=list(robot.arm.coefficients.coulomb_friction_nm),
+            map_psi_max={m.matrix: qualities[m.source].psi_max for m in controller.maps} or None,
             wall_s=time.perf_counter() - begun,
         )
         results.append(result)
@@ -94,9 +100,35 @@ def _simulate(args: argparse.Namespace) -> int:
         print(json.dumps(payload, indent=None))
     else:
         print(format_table(results, trajectory.space))
+        for source, quality in qualities.items():
+            print(map_note(source, quality))
         if args.plot:
             print(f"figure: {args.plot}")
     return 0
+
+
+def map_qualities(robot: Any, maps: list[Any]) -> dict[str, Any]:
+    """Map source → its :class:`hil.fitting.quality.MapQuality` over its workspace, for the
+    max ‖Ψ‖ of paper 000 Sec. 4 (SEED_NOTES 000-10: worth reporting when maps are loaded)."""
+    from hil.fitting.quality import assess
+    from hil.fitting.workspace import exact_matrices
+    from hil.fuzzy.maps import to_polar
+
+    qualities = {}
+    for fuzzy_map in maps:
+        if fuzzy_map.source not in qualities:
+            x, y = fuzzy_map.workspace.cartesian_grid()
+            mapped = fuzzy_map.evaluate_grid(*to_polar(x, y))
+            exact = exact_matrices(robot.arm, x, y)[fuzzy_map.matrix]
+            qualities[fuzzy_map.source] = assess(fuzzy_map.matrix, mapped, exact, x, y)
+    return qualities
+
+
+def map_note(source: str, quality: Any) -> str:
+    """One line on a map's stability precondition."""
+    name = quality.psi_name
+    verdict = "holds" if quality.psi_max < 1.0 else f"FAILS on {100 * quality.psi_unstable_fraction:.1f} % of the workspace"
+    return f"map {quality.matrix} ({source}): max ||{name}|| = {quality.psi_max:.3f}; Sec. 4 precondition ||{name}|| < 1 {verdict}"
 
 
 def _num(value: float | None, fmt: str) -> str:

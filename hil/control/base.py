@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from hil.fuzzy.maps import FuzzyMatrixMap
 from hil.trajectories.base import Reference, Vec2
 
 #: law(q, dq, ref, params, memory) -> (tau, memory)
@@ -38,6 +39,24 @@ class NonFiniteInputError(ValueError):
             f"non-finite input to control law: q={q}, dq={dq}, "
             f"ref pos={reference.pos}, vel={reference.vel}, acc={reference.acc}"
         )
+
+
+class SingularConfigurationError(ValueError):
+    """The arm is at (or numerically at) a kinematic singularity, where J⁻¹ does not exist.
+
+    Attributes
+    ----------
+    q
+        The measured joint angles [rad].
+    """
+
+    def __init__(self, q: Vec2) -> None:
+        self.q = q
+        super().__init__(f"arm at a kinematic singularity (det J = 0): q = ({q[0]:.6g}, {q[1]:.6g}) rad")
+
+
+#: |det J| [m²] below which an operational-space law refuses to invert the Jacobian.
+SINGULAR_DET_M2 = 1e-9
 
 
 def check_finite(q: Vec2, dq: Vec2, ref: Reference) -> None:
@@ -71,6 +90,9 @@ class Controller:
         Name of the robot these parameters are for.
     description
         One line for tables and reports.
+    maps
+        The fuzzy maps the law reads (``pd-fm``), for reporting and for checking that a
+        trajectory stays inside their workspace; empty for the other laws.
     """
 
     name: str
@@ -79,6 +101,7 @@ class Controller:
     space: str
     robot: str
     description: str
+    maps: tuple[FuzzyMatrixMap, ...] = ()
 
     def initial_memory(self) -> Any:
         """Memory at the start of a run (``None`` for memoryless laws)."""

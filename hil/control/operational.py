@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from hil.control.base import check_finite
+from hil.control.base import SINGULAR_DET_M2, SingularConfigurationError, check_finite
 from hil.trajectories.base import Reference, Vec2
 from plant_emulator.models.two_link import TwoLinkArm
 
@@ -112,6 +112,8 @@ def pd_mbt_law(q: Vec2, dq: Vec2, ref: Reference, p: SlotineLiParams, memory: An
     fx, fy, ax, ay = _sigma_and_xr(x, xdot, ref, p.kp_per_s, p.kd_ns_per_m)
     # J⁻¹ ẍ_r is the joint acceleration that produces ẍ_r (without the J̇ q̇ term, as printed).
     det = j11 * j22 - j12 * j21
+    if -SINGULAR_DET_M2 < det < SINGULAR_DET_M2:
+        raise SingularConfigurationError(q)
     qa1 = (j22 * ax - j12 * ay) / det
     qa2 = (j11 * ay - j21 * ax) / det
     (b11, b12), (_, b22) = p.arm.inertia(q)
@@ -150,6 +152,8 @@ def slotine_li_law(q: Vec2, dq: Vec2, ref: Reference, p: SlotineLiParams, memory
     vrx = ref.vel[0] + kp * (ref.pos[0] - x[0])
     vry = ref.vel[1] + kp * (ref.pos[1] - x[1])
     det = j11 * j22 - j12 * j21
+    if -SINGULAR_DET_M2 < det < SINGULAR_DET_M2:
+        raise SingularConfigurationError(q)
     qr1 = (j22 * vrx - j12 * vry) / det
     qr2 = (j11 * vry - j21 * vrx) / det
     # q̈_r = J⁻¹ (ẍ_r − J̇ q̇_r): the joint acceleration whose image is ẍ_r.

@@ -15,6 +15,8 @@ from hil import CONFIG_DIR
 from hil.config import ConfigError, Table, load_toml
 from hil.control import joint, operational
 from hil.control.base import Controller, LawFunction
+from hil.fuzzy.maps import FuzzyMatrixMap, load_map
+from hil.fuzzy.tabulated import tabulate
 from hil.trajectories.base import JOINT, OPERATIONAL
 from plant_emulator.models.robot import Robot
 
@@ -29,7 +31,11 @@ class PairingError(ValueError):
     """A controller cannot run on the requested robot (no gains or maps for it)."""
 
 
-def _pd(table: Table, robot: Robot) -> Any:
+#: What a parameter reader returns: the law's parameters and the fuzzy maps it reads.
+ReadParams = tuple[Any, tuple[FuzzyMatrixMap, ...]]
+
+
+def _pd(table: Table, robot: Robot) -> ReadParams:
     gains = table.table("gains")
     params = operational.PdParams(
         arm=robot.arm,
@@ -37,7 +43,7 @@ def _pd(table: Table, robot: Robot) -> Any:
         kd_ns_per_m=gains.number("kd_ns_per_m", non_negative=True),
     )
     gains.finish()
-    return params
+    return params, ()
 
 
 def _slotine_li_gains(table: Table) -> tuple[float, float]:
@@ -48,38 +54,46 @@ def _slotine_li_gains(table: Table) -> tuple[float, float]:
     return kp, kd
 
 
-def _pd_mbt(table: Table, robot: Robot) -> Any:
+def _pd_mbt(table: Table, robot: Robot) -> ReadParams:
     kp, kd = _slotine_li_gains(table)
-    return operational.SlotineLiParams(arm=robot.arm, kp_per_s=kp, kd_ns_per_m=kd)
+    return operational.SlotineLiParams(arm=robot.arm, kp_per_s=kp, kd_ns_per_m=kd), ()
 
 
-def _pd_fm(table: Table, robot: Robot) -> Any:
-    from hil.fuzzy.maps import load_map
-    from hil.fuzzy.tabulated import tabulate
+def _load_map(maps: Table, key: str, kind: str) -> FuzzyMatrixMap:
+    """The map file named by ``maps.<key>``; its problems are reported under that key."""
+    path = maps.path_relative(key)
+    try:
+        fuzzy_map = load_map(path)
+    except ConfigError as error:
+        raise maps.error(key, str(error)) from None
+    if fuzzy_map.matrix != kind:
+        raise maps.error(key, f"{path} maps {fuzzy_map.matrix}, expected {kind}")
+    return fuzzy_map
 
+
+def _pd_fm(table: Table, robot: Robot) -> ReadParams:
     kp, kd = _slotine_li_gains(table)
     maps = table.table("maps")
-    evaluators = {}
+    evaluators, loaded = {}, []
     for key, kind in (("jt", "JT"), ("bjinv", "BJinv")):
-        path = maps.path_relative(key)
-        fuzzy_map = load_map(path)
-        if fuzzy_map.matrix != kind:
-            raise maps.error(key, f"{path} maps {fuzzy_map.matrix}, expected {kind}")
+        fuzzy_map = _load_map(maps, key, kind)
+        loaded.append(fuzzy_map)
         # "exact": the generated fuzzy inference; "table": the same map precomputed on a grid
         # and read back by bilinear interpolation (cheaper for gbellmf maps, see hil.fuzzy.tabulated).
         representation = maps.string(f"{key}_representation", "exact", choices=["exact", "table"])
         evaluators[key] = tabulate(fuzzy_map) if representation == "table" else fuzzy_map.evaluator()
     maps.finish()
-    return operational.SlotineLiParams(
+    params = operational.SlotineLiParams(
         arm=robot.arm, kp_per_s=kp, kd_ns_per_m=kd, jt_map=evaluators["jt"], bjinv_map=evaluators["bjinv"]
     )
+    return params, tuple(loaded)
 
 
 def _viscous(robot: Robot) -> tuple[float, float]:
     return robot.arm.coefficients.viscous_friction_nms_per_rad
 
 
-def _pd_ff(table: Table, robot: Robot) -> Any:
+def _pd_ff(table: Table, robot: Robot) -> ReadParams:
     gains = table.table("gains")
     params = joint.PdFeedforwardParams(
         arm=robot.arm,
@@ -88,24 +102,25 @@ def _pd_ff(table: Table, robot: Robot) -> Any:
         viscous_nms_per_rad=_viscous(robot),
     )
     gains.finish()
-    return params
+    return params, ()
 
 
-def _sfc_ff(table: Table, robot: Robot) -> Any:
+def _sfc_ff(table: Table, robot: Robot) -> ReadParams:
     from hil.fuzzy.sectorial import load_sectorial
 
     sfcs = load_sectorial(table.table("sfc"))
     if len(sfcs) != 2:
         raise table.error("sfc", f"expected one sectorial controller per joint (2), got {len(sfcs)}")
-    return joint.SfcFeedforwardParams(
+    params = joint.SfcFeedforwardParams(
         arm=robot.arm,
         phi=(sfcs[0].compile(), sfcs[1].compile()),
         viscous_nms_per_rad=_viscous(robot),
     )
+    return params, ()
 
 
 #: law name → (function, reference space, parameter reader, what its file must provide)
-LAWS: dict[str, tuple[LawFunction, str, Callable[[Table, Robot], Any], str]] = {
+LAWS: dict[str, tuple[LawFunction, str, Callable[[Table, Robot], ReadParams], str]] = {
     "pd": (operational.pd_law, OPERATIONAL, _pd, "[gains] kp_n_per_m, kd_ns_per_m"),
     "pd-mbt": (operational.pd_mbt_law, OPERATIONAL, _pd_mbt, "[gains] kp_per_s, kd_ns_per_m"),
     "pd-fm": (
@@ -177,6 +192,8 @@ def load_controller(name_or_path: str | Path, robot: Robot) -> Controller:
             f"{needs.format(robot=robot.name)}, "
             f"then pass its path to --controller"
         )
-    params = read_params(top, robot)
+    params, maps = read_params(top, robot)
     top.finish()
-    return Controller(name=name, law=law, params=params, space=space, robot=robot.name, description=description)
+    return Controller(
+        name=name, law=law, params=params, space=space, robot=robot.name, description=description, maps=maps
+    )

@@ -7,15 +7,17 @@ integrate the arm with RK4 substeps.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from hil.control.base import Controller, NonFiniteInputError
+from hil.control.base import Controller, NonFiniteInputError, SingularConfigurationError
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
 from hil.sim import metrics
+from hil.sim.start import TrajectoryError
 from hil.trajectories.base import OPERATIONAL, Trajectory
 from plant_emulator.models.integrator import Rk4Integrator
 from plant_emulator.models.robot import Robot
@@ -36,9 +38,10 @@ class Run:
     q_rad, dq_rad_s
         (N, 2) joint state.
     reference
-        (N, 2) desired position (x_d [m] or q_d [rad], per the trajectory's space).
+        (N, 2) desired position: x_d [m] for an operational-space run, q_d [rad] for a
+        joint-space run.
     position
-        (N, 2) actual position in the same space as ``reference``.
+        (N, 2) actual position in the same space and unit as ``reference``.
     torque_nm
         (N, 2) applied (saturated) torque.
     saturated
@@ -69,14 +72,39 @@ def simulate(
 ) -> Run:
     """Run the closed loop for ``duration_s`` at ``period_s`` from (q0, dq0).
 
+    Parameters
+    ----------
+    robot
+        The plant: arm model and torque limits.
+    controller
+        The law and its parameters.
+    trajectory
+        The reference, in the controller's space.
+    q0, dq0
+        Initial joint angles [rad] and velocities [rad/s].
+    duration_s
+        Simulated time [s]; at least one control period.
+    period_s
+        Control period [s]; the torque is held over it.
+    substeps
+        RK4 substeps per period.
+
+    Returns
+    -------
+    Run
+        One row per control instant.
+
     Raises
     ------
+    TrajectoryError
+        When the trajectory's space is not the controller's, or the run is shorter than a period.
     SimulationError
-        When the law receives a non-finite state or reference, or a fuzzy map is evaluated
-        where none of its rules fires; the message gives the time and cycle.
+        When the law receives a non-finite state or reference, meets a singularity, a fuzzy
+        map is evaluated where none of its rules fires, or the law returns a non-finite torque;
+        the message gives the time and cycle.
     """
     if controller.space != trajectory.space:
-        raise ValueError(
+        raise TrajectoryError(
             f"controller {controller.name} works in {controller.space} space but trajectory "
             f"{trajectory.name} is in {trajectory.space} space"
         )
@@ -85,6 +113,8 @@ def simulate(
     lim1, lim2 = robot.torque_limit_nm
     operational = trajectory.space == OPERATIONAL
     cycles = int(round(duration_s / period_s))
+    if cycles < 1:
+        raise TrajectoryError(f"duration {duration_s} s is shorter than one control period ({period_s} s)")
     rows = np.empty((cycles, 13))  # t, q(2), dq(2), ref(2), pos(2), tau(2), saturated, compute_ns
     q, dq = q0, dq0
     memory = controller.initial_memory()
@@ -96,9 +126,11 @@ def simulate(
         started = clock()
         try:
             demand, memory = law(q, dq, ref, params, memory)
-        except (NonFiniteInputError, FuzzyDomainError) as error:
+        except (NonFiniteInputError, SingularConfigurationError, FuzzyDomainError) as error:
             raise SimulationError(f"stopped at t = {t:.4f} s (cycle {k}): {error}") from None
         compute = clock() - started
+        if not math.isfinite(demand[0] + demand[1]):
+            raise SimulationError(f"stopped at t = {t:.4f} s (cycle {k}): law returned torque {demand}")
         tau1 = min(max(demand[0], -lim1), lim1)
         tau2 = min(max(demand[1], -lim2), lim2)
         position = arm.forward_kinematics(q) if operational else q
@@ -120,7 +152,17 @@ def simulate(
 
 
 def summarise(robot: Robot, controller: Controller, run: Run, period_s: float) -> dict[str, Any]:
-    """The result dict of a run (:data:`hil.sim.metrics.RESULT_KEYS` first, then extras)."""
+    """The result dict of a run (:data:`hil.sim.metrics.RESULT_KEYS` first, then extras).
+
+    Parameters
+    ----------
+    robot, controller
+        What ran.
+    run
+        Its time series.
+    period_s
+        Its control period [s].
+    """
     result = metrics.empty_result()
     error = run.reference - run.position
     if controller.space == OPERATIONAL:

@@ -98,3 +98,29 @@ def test_run_shorter_than_the_steady_state_gives_null_not_nan(capsys):
 def test_no_command_prints_usage_to_stderr_and_exits_2(capsys):
     assert main([]) == 2
     assert "usage: hil COMMAND" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--period", "0"], "--period"),
+        (["--substeps", "0"], "--substeps"),
+        (["--duration", "0.0001"], "shorter than one control period"),
+        (["--start", "hanging", "--controller", "pd-mbt"], "singularity"),
+        (["--start", "1,2,3"], "Q1,Q2"),
+        (["--trajectory", "kelly-joint", "--controller", "pd"], "joint space"),
+    ],
+)
+def test_unusable_arguments_exit_2_with_one_line(capsys, extra, message):
+    assert main(["simulate", "--robot", "scara", *extra]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and "\n" not in err
+
+
+def test_fuzzy_map_stability_precondition_is_reported(capsys):
+    assert main(["simulate", "--controller", "pd-fm-lowcost", "--duration", "0.2"]) == 0
+    out = capsys.readouterr().out
+    assert "max ||Psi1|| = 3.03" in out and "FAILS" in out and "max ||Psi2|| = 0.329" in out
+    assert main(["simulate", "--controller", "pd-fm-lowcost", "--duration", "0.2", "--json"]) == 0
+    psi = json.loads(capsys.readouterr().out)["map_psi_max"]
+    assert psi["JT"] > 1.0 > psi["BJinv"]

@@ -29,7 +29,7 @@ def _copy(tmp_path, name: str, old: str, new: str):
         ("pd-mbt", "kp_per_s = 100.0", "", "gains.kp_per_s"),
         ("pd-ff", "kp_nm_per_rad = [70.7137, 41.7283]", "kp_nm_per_rad = [70.7137]", "gains.kp_nm_per_rad"),
         ("pd", 'law = "pd"', 'law = "pid"', "law"),
-        ("pd-fm-lowcost", 'bjinv = "', 'bjinv = "missing-', "bjinv"),
+        ("pd-fm-lowcost", 'bjinv = "', 'bjinv = "missing-', ": maps.bjinv: "),
         ("pd-fm-lowcost", 'jt = "', 'typo = "x"\njt = "', "maps.typo"),
     ],
 )

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from hil.control import NonFiniteInputError, PairingError, load_controller
+from hil.control.base import SingularConfigurationError
 from hil.control.joint import DEG_PER_RAD
 from hil.trajectories import Reference
 from plant_emulator.models import load_robot
@@ -141,6 +142,14 @@ def test_sfc_ff_feeds_degrees_to_the_sectorial_map(cicese):
     tau_sfc, _ = controller.torque(q, (0.0, 0.0), ref)
     tau_ff = np.subtract(pdff.torque(q, (0.0, 0.0), ref)[0], [70.7137 * small_deg / DEG_PER_RAD, 41.7283 * small_deg / DEG_PER_RAD])
     np.testing.assert_allclose(np.subtract(tau_sfc, tau_ff), [82.29 / 6.518, 15.0 / 5.982], rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["pd-mbt", "slotine-li"])
+def test_laws_that_invert_the_jacobian_refuse_a_singular_arm(scara, name):
+    controller = load_controller(name, scara)
+    ref = Reference((0.5, 0.0), (0.0, 0.0), (0.0, 0.0))
+    with pytest.raises(SingularConfigurationError):
+        controller.torque((0.0, 0.0), (0.0, 0.0), ref)
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])

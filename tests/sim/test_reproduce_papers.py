@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import pytest
 
 from hil.control import load_controller
 from hil.sim.simulate import SimulationError, simulate, summarise
-from hil.sim.start import TrajectoryError, check_reachable, start_state
+from hil.sim.start import TrajectoryError, check_reachable, check_start, start_state
 from hil.trajectories import BertolWave, load_trajectory
 from plant_emulator.models import load_robot
 
@@ -84,6 +85,33 @@ def test_trajectory_near_singularity_is_refused():
     nearly_stretched = BertolWave(radius_m=0.45, amplitude_m=0.0497)  # touches 0.4997 m: |sin q2| < 0.1
     with pytest.raises(TrajectoryError, match="singularity"):
         check_reachable(robot.arm, nearly_stretched, robot.min_abs_sin_q2, nearly_stretched.duration_s)
+
+
+def test_trajectory_outside_the_fuzzy_maps_workspace_is_refused():
+    robot = load_robot("scara")
+    controller = load_controller("pd-fm-lowcost", robot)
+    inside_reach = BertolWave(radius_m=0.22, amplitude_m=0.02)  # reachable, but inside r = 0.295 m
+    with pytest.raises(TrajectoryError, match=r"t = 0\.000 s.*leaves the workspace of the JT map"):
+        check_reachable(robot.arm, inside_reach, robot.min_abs_sin_q2, 1.0, controller.maps)
+    check_reachable(robot.arm, inside_reach, robot.min_abs_sin_q2, 1.0)  # fine for a law without maps
+
+
+def test_singular_start_is_refused_for_operational_laws():
+    robot = load_robot("scara")
+    trajectory = load_trajectory(robot.trajectory)
+    with pytest.raises(TrajectoryError, match="singularity"):
+        check_start(robot.arm, trajectory, (0.3, 0.0), robot.min_abs_sin_q2)
+    check_start(robot.arm, load_trajectory("kelly-joint"), (0.0, 0.0), robot.min_abs_sin_q2)
+
+
+def test_non_finite_torque_from_a_law_stops_the_simulation():
+    robot = load_robot("scara")
+    trajectory = load_trajectory(robot.trajectory)
+    good = load_controller("pd", robot)
+    broken = dataclasses.replace(good, params=dataclasses.replace(good.params, kp_n_per_m=math.inf))
+    q0, dq0 = start_state(robot.arm, trajectory, "on-trajectory")
+    with pytest.raises(SimulationError, match=r"cycle \d+\): law returned torque"):
+        simulate(robot, broken, trajectory, q0, dq0, 0.1, 0.001, 2)
 
 
 def test_paper_trajectories_pass_the_check():
