@@ -1,1 +1,1 @@
-"""Benchmarks that print numbers: ``hil bench controllers``."""
+"""Benchmarks that print numbers and keep them: ``hil bench controllers|fuzzy|simulate``."""

@@ -31,7 +31,7 @@ def _controllers(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
 
 
 def _fuzzy(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.fuzzy.benchmark import benchmark_fuzzy, format_fuzzy
+    from hil.bench.fuzzy import benchmark_fuzzy, format_fuzzy
 
     results = benchmark_fuzzy(repeats=args.batches)
     return {"cases": results}, format_fuzzy(results), f"{args.batches} batches of 1000 calls per case."

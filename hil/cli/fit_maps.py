@@ -12,6 +12,9 @@ Checking::
 Both print, per element, the RMS error on the uniform 5 mm Cartesian grid of the workspace (the
 paper's "quadratic error", with Tables 2–4 alongside when the setup is one of the paper's) and
 max ‖Ψ1‖ (Jᵀ) or ‖Ψ2‖ (B·J⁻¹) of Sec. 4, which must stay below 1. Progress goes to stderr.
+
+A fitted map records the robot it was fitted on (``robot`` key); ``--check`` compares a map with
+the exact matrices of that robot, and refuses a ``--robot`` naming another one.
 """
 
 from __future__ import annotations
@@ -28,23 +31,18 @@ from typing import Any, NoReturn, Sequence, TextIO
 import numpy as np
 
 from hil.cli.common import add_debug_flag, run
+from hil.config import ConfigError
 from hil.fitting import fit_matrix, to_fuzzy_map
 from hil.fitting.anfis import MF_TYPES, AnfisOptions, ElementSpec, FitResult, TSModel
 from hil.fitting.quality import PAPER_ERRORS, MapQuality, PaperReference, assess, match_paper
-from hil.fitting.workspace import (
-    ELEMENTS,
-    MATRICES,
-    Workspace,
-    exact_matrices,
-    polar_grid,
-    random_points,
-    to_polar,
-)
-from hil.fuzzy.maps import FuzzyMatrixMap, load_map, write_map
+from hil.fitting.workspace import exact_matrices, polar_grid, random_points
+from hil.fuzzy.maps import ELEMENT_NAMES, MATRIX_KINDS, FuzzyMatrixMap, Workspace, load_map, to_polar, write_map
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
-from plant_emulator.models import KinematicsError, load_robot
+from plant_emulator.models import KinematicsError, Robot, load_robot
 
 PROG = "hil fit-maps"
+#: The robot fitted on unless ``--robot`` says otherwise: paper 000's SCARA.
+DEFAULT_ROBOT = "scara"
 INPUT_CHOICES = {"angle": ("angle",), "angle+radius": ("angle", "radius")}
 
 
@@ -65,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--check", nargs="+", metavar="FILE", help="evaluate existing map files instead of fitting")
     setup = parser.add_argument_group("map structure (a preset sets all; explicit flags override it)")
     setup.add_argument("--preset", choices=sorted(PAPER_ERRORS), help="paper 000's setup of Table 2, 3 or 4")
-    setup.add_argument("--matrix", choices=MATRICES, help="JT = J^T, BJinv = B·J^-1")
+    setup.add_argument("--matrix", choices=MATRIX_KINDS, help="JT = J^T, BJinv = B·J^-1")
     setup.add_argument("--mf", choices=MF_TYPES, help="input membership-function type (default trimf)")
     setup.add_argument(
         "--mfs",
@@ -90,7 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
     learning.add_argument("--seed", type=int, default=0, help="seed of the random training set (default 0)")
     learning.add_argument("--out", metavar="FILE", help="write the fitted map here (TOML map file)")
     domain = parser.add_argument_group("workspace and evaluation grid (defaults: paper 000 Sec. 5)")
-    domain.add_argument("--robot", default="scara", help="robot name or file (default scara)")
+    domain.add_argument(
+        "--robot", help=f"robot name or file (default {DEFAULT_ROBOT}; with --check, the robot the map file names)"
+    )
     domain.add_argument("--angle-min", type=float, metavar="RAD", help="default 0")
     domain.add_argument("--angle-max", type=float, metavar="RAD", help="default pi/2")
     domain.add_argument("--radius-min", type=float, metavar="M", help="default 0.295")
@@ -195,7 +195,7 @@ def _parse_mfs(text: str, n_inputs: int) -> dict[str, tuple[int, ...]]:
         counts.append(values)
     if len(counts) == 1:
         counts *= 4
-    return dict(zip(ELEMENTS, counts))
+    return dict(zip(ELEMENT_NAMES, counts))
 
 
 def _specs(args: argparse.Namespace) -> tuple[str, dict[str, ElementSpec], PaperReference | None]:
@@ -210,10 +210,10 @@ def _specs(args: argparse.Namespace) -> tuple[str, dict[str, ElementSpec], Paper
     if args.mfs:
         counts = _parse_mfs(args.mfs, len(inputs))
     elif preset is not None and inputs == base.inputs:
-        counts = {e: preset.specs[e].n_mfs for e in ELEMENTS}
+        counts = {e: preset.specs[e].n_mfs for e in ELEMENT_NAMES}
     else:
         counts = _parse_mfs("3", len(inputs))
-    specs = {e: ElementSpec(inputs, mf, counts[e], order) for e in ELEMENTS}
+    specs = {e: ElementSpec(inputs, mf, counts[e], order) for e in ELEMENT_NAMES}
     return matrix, specs, match_paper(matrix, specs)
 
 
@@ -256,13 +256,26 @@ def _structure(fmap: FuzzyMatrixMap) -> dict[str, ElementSpec] | None:
         return None
 
 
+def _map_robot(args: argparse.Namespace, path: str, fmap: FuzzyMatrixMap) -> Robot:
+    """The robot a map file was made for; ``--robot``, if given, must be that one."""
+    if args.robot is None:
+        try:
+            return load_robot(fmap.robot)
+        except ConfigError as error:
+            raise ConfigError(path, "robot", f"cannot load robot {fmap.robot!r} ({error})") from None
+    robot = load_robot(args.robot)
+    if robot.name != fmap.robot:
+        raise UsageError(f"{path} was made for robot {fmap.robot!r}, not {robot.name!r} (--robot {args.robot})")
+    return robot
+
+
 def _check(args: argparse.Namespace) -> int:
-    arm = load_robot(args.robot).arm
     reports = []
     for path in args.check:
         fmap = load_map(path)
+        robot = _map_robot(args, path, fmap)
         workspace = _workspace(args, fmap.workspace)
-        grid = _grid(arm, workspace, args.grid_spacing)
+        grid = _grid(robot.arm, workspace, args.grid_spacing)
         quality = assess(fmap.matrix, _mapped(fmap, grid), grid.exact[fmap.matrix], grid.x, grid.y)
         structure = _structure(fmap)
         paper = match_paper(fmap.matrix, structure) if structure else None
@@ -283,7 +296,7 @@ def _fit(args: argparse.Namespace) -> int:
         raise UsageError(f"--epochs must not be negative, got {args.epochs}")
     if not args.step > 0.0:
         raise UsageError(f"--step must be positive, got {args.step}")
-    robot = load_robot(args.robot)
+    robot = load_robot(args.robot or DEFAULT_ROBOT)
     grid = _grid(robot.arm, _workspace(args, Workspace()), args.grid_spacing)
     x, y, train_text = _training_set(args, grid)
     targets = exact_matrices(robot.arm, x, y)[matrix]
@@ -301,7 +314,7 @@ def _fit(args: argparse.Namespace) -> int:
         f"hil fit-maps ({setup}): ANFIS hybrid learning on robot {robot.name}, {_describe_specs(specs)}, "
         f"{args.epochs} epochs, training set {train_text}"
     )
-    fmap = to_fuzzy_map(matrix, {e: r.model for e, r in results.items()}, grid.workspace, source)
+    fmap = to_fuzzy_map(matrix, robot.name, {e: r.model for e, r in results.items()}, grid.workspace, source)
     quality = assess(matrix, _mapped(fmap, grid), grid.exact[matrix], grid.x, grid.y)
     report = _report(args.out, fmap, quality, paper, grid, specs, results)
     report["fit"] = {"epochs": args.epochs, "training_set": train_text, "wall_time_s": elapsed, "setup": setup}
@@ -321,7 +334,7 @@ def _fit(args: argparse.Namespace) -> int:
 
 def _describe_specs(specs: dict[str, ElementSpec]) -> str:
     first = specs["11"]
-    counts = "/".join("x".join(map(str, specs[e].n_mfs)) for e in ELEMENTS)
+    counts = "/".join("x".join(map(str, specs[e].n_mfs)) for e in ELEMENT_NAMES)
     return f"{first.mf_type}, inputs {'+'.join(first.inputs)}, order {first.order}, MFs {counts}"
 
 
@@ -335,7 +348,7 @@ def _report(
     results: dict[str, FitResult] | None,
 ) -> dict[str, Any]:
     elements: dict[str, Any] = {}
-    for e in ELEMENTS:
+    for e in ELEMENT_NAMES:
         entry: dict[str, Any] = {"rms": quality.rms[e], "max_abs": quality.max_abs[e]}
         if structure:
             entry["mfs"] = list(structure[e].n_mfs)
@@ -351,6 +364,7 @@ def _report(
     return {
         "file": path,
         "matrix": fmap.matrix,
+        "robot": fmap.robot,
         "source": fmap.source,
         "setup": _describe_specs(structure) if structure else "not a trimf/gbellmf grid map",
         "paper": {"table": paper.table, "key": paper.key, "note": paper.note} if paper else None,
@@ -364,7 +378,7 @@ def _table(report: dict[str, Any]) -> list[str]:
     paper = report["paper"]
     fitted = "training_rms" in report["elements"]["11"]
     title = f"{report['matrix']} map" + (f" {report['file']}" if report["file"] else "")
-    lines = [title, f"  source: {report['source']}", f"  setup:  {report['setup']}"]
+    lines = [title, f"  robot:  {report['robot']}", f"  source: {report['source']}", f"  setup:  {report['setup']}"]
     header = f"  {'element':<8}{'MFs':<6}{'RMS':>10}"
     if paper:
         header += f"{paper['table']:>10}{'ratio':>8}"

@@ -87,7 +87,32 @@ def _measure(arm: TwoLinkArm, q: Vec2, dq: Vec2) -> tuple[Vec2, Vec2, tuple[tupl
 
 
 def pd_law(q: Vec2, dq: Vec2, ref: Reference, p: PdParams, memory: Any) -> tuple[Vec2, Any]:
-    """Paper 000 Eq. (8): τ = Jᵀ (kp x̃ + kd x̃̇) [N·m]."""
+    """Paper 000 Eq. (8): τ = Jᵀ (kp x̃ + kd x̃̇).
+
+    Every law of this module and of :mod:`hil.control.joint` has this signature.
+
+    Parameters
+    ----------
+    q, dq
+        Measured joint angles [rad] and velocities [rad/s].
+    ref
+        The reference: x_d [m], ẋ_d [m/s], ẍ_d [m/s²] here; q_d [rad], q̇_d [rad/s], q̈_d
+        [rad/s²] for the joint-space laws.
+    p
+        The law's parameters.
+    memory
+        Returned unchanged (the laws of the papers keep no state).
+
+    Returns
+    -------
+    tau, memory
+        Joint torques (τ1, τ2) [N·m] before saturation, and the memory for the next cycle.
+
+    Raises
+    ------
+    NonFiniteInputError
+        When an input is NaN or ±inf.
+    """
     check_finite(q, dq, ref)
     x, xdot, ((j11, j12), (j21, j22)) = _measure(p.arm, q, dq)
     fx = p.kp_n_per_m * (ref.pos[0] - x[0]) + p.kd_ns_per_m * (ref.vel[0] - xdot[0])

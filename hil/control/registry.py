@@ -59,8 +59,11 @@ def _pd_mbt(table: Table, robot: Robot) -> ReadParams:
     return operational.SlotineLiParams(arm=robot.arm, kp_per_s=kp, kd_ns_per_m=kd), ()
 
 
-def _load_map(maps: Table, key: str, kind: str) -> FuzzyMatrixMap:
-    """The map file named by ``maps.<key>``; its problems are reported under that key."""
+def _load_map(maps: Table, key: str, kind: str, robot: Robot) -> FuzzyMatrixMap:
+    """The map file named by ``maps.<key>``; its problems are reported under that key.
+
+    A map is a function of one arm's kinematics and inertia, so it must be of ``robot``.
+    """
     path = maps.path_relative(key)
     try:
         fuzzy_map = load_map(path)
@@ -68,6 +71,12 @@ def _load_map(maps: Table, key: str, kind: str) -> FuzzyMatrixMap:
         raise maps.error(key, str(error)) from None
     if fuzzy_map.matrix != kind:
         raise maps.error(key, f"{path} maps {fuzzy_map.matrix}, expected {kind}")
+    if fuzzy_map.robot != robot.name:
+        raise maps.error(
+            key,
+            f"{path} was made for robot {fuzzy_map.robot!r}, not {robot.name!r} "
+            f"(fit one with `hil fit-maps --robot {robot.name} --matrix {kind} --out FILE`)",
+        )
     return fuzzy_map
 
 
@@ -76,7 +85,7 @@ def _pd_fm(table: Table, robot: Robot) -> ReadParams:
     maps = table.table("maps")
     evaluators, loaded = {}, []
     for key, kind in (("jt", "JT"), ("bjinv", "BJinv")):
-        fuzzy_map = _load_map(maps, key, kind)
+        fuzzy_map = _load_map(maps, key, kind, robot)
         loaded.append(fuzzy_map)
         # "exact": the generated fuzzy inference; "table": the same map precomputed on a grid
         # and read back by bilinear interpolation (cheaper for gbellmf maps, see hil.fuzzy.tabulated).

@@ -22,10 +22,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hil.fitting.anfis import AnfisOptions, ElementSpec, FitResult, TSModel, fit
-from hil.fitting.workspace import ELEMENTS, MATRICES, Workspace, inputs_of, range_of
-from hil.fuzzy.maps import FuzzyMatrixMap
+from hil.fitting.workspace import inputs_of, range_of
+from hil.fuzzy.maps import ELEMENT_NAMES, ELEMENTS, MATRIX_KINDS, FuzzyMatrixMap, Workspace
 
-__all__ = ["ElementProgress", "fit_matrix", "mapped_values", "models_of", "to_fuzzy_map"]
+__all__ = ["ElementProgress", "fit_matrix", "mapped_values", "to_fuzzy_map"]
 
 ElementProgress = Callable[[str, int, float, float], None]
 """``progress(element, epoch, training_rms, step)``, element ``"11"`` … ``"22"``."""
@@ -64,7 +64,7 @@ def fit_matrix(
     """
     targets = np.asarray(targets, dtype=float).reshape(-1, 4)
     results: dict[str, FitResult] = {}
-    for index, element in enumerate(ELEMENTS):
+    for index, element in enumerate(ELEMENT_NAMES):
         spec = specs[element]
         X = inputs_of(x, y, spec.inputs)
         ranges = [range_of(workspace, name) for name in spec.inputs]
@@ -77,12 +77,12 @@ def fit_matrix(
 
 def mapped_values(models: Mapping[str, TSModel], x: NDArray[np.float64], y: NDArray[np.float64]) -> NDArray[np.float64]:
     """The fitter's own prediction of the matrix at positions [m]; shape (N, 2, 2)."""
-    columns = [models[element].evaluate(inputs_of(x, y, models[element].inputs)) for element in ELEMENTS]
+    columns = [models[element].evaluate(inputs_of(x, y, models[element].inputs)) for element in ELEMENT_NAMES]
     return np.stack(columns, axis=1).reshape(-1, 2, 2)
 
 
 def to_fuzzy_map(
-    matrix: str, models: Mapping[str, TSModel], workspace: Workspace, source: str
+    matrix: str, robot: str, models: Mapping[str, TSModel], workspace: Workspace, source: str
 ) -> FuzzyMatrixMap:
     """The map file content of four fitted element systems.
 
@@ -90,6 +90,8 @@ def to_fuzzy_map(
     ----------
     matrix
         ``"JT"`` or ``"BJinv"``.
+    robot
+        Name of the robot whose matrices were fitted (the file's ``robot`` key).
     models
         Element → fitted system.
     workspace
@@ -97,12 +99,7 @@ def to_fuzzy_map(
     source
         Free text for the file's ``source`` key.
     """
-    if matrix not in MATRICES:
-        raise ValueError(f"unknown matrix {matrix!r}; expected one of {', '.join(MATRICES)}")
-    elements = {(int(e[0]), int(e[1])): models[e].to_takagi_sugeno() for e in ELEMENTS}
-    return FuzzyMatrixMap(matrix, source, workspace, elements)
-
-
-def models_of(fmap: FuzzyMatrixMap) -> dict[str, TSModel]:
-    """Fitter-side copies of a loaded map's element systems (for warm starts)."""
-    return {f"{i}{j}": TSModel.from_takagi_sugeno(ts) for (i, j), ts in fmap.elements.items()}
+    if matrix not in MATRIX_KINDS:
+        raise ValueError(f"unknown matrix {matrix!r}; expected one of {', '.join(MATRIX_KINDS)}")
+    elements = {key: models[name].to_takagi_sugeno() for key, name in zip(ELEMENTS, ELEMENT_NAMES)}
+    return FuzzyMatrixMap(matrix, robot, source, workspace, elements)

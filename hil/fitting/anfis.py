@@ -473,7 +473,6 @@ def fit(
     ranges: Sequence[tuple[float, float]],
     options: AnfisOptions = AnfisOptions(),
     progress: ProgressCallback | None = None,
-    initial: Sequence[FloatArray] | None = None,
 ) -> FitResult:
     """Fit one Takagi–Sugeno system by hybrid learning.
 
@@ -492,8 +491,6 @@ def fit(
         Epochs and step-size rules.
     progress
         Called after every epoch with (epoch, training RMS, step length).
-    initial
-        Initial premises (one (m_k, 3) array per input) instead of the evenly spread ones.
 
     Returns
     -------
@@ -507,12 +504,7 @@ def fit(
     if len(ranges) != len(spec.inputs):
         raise ValueError(f"need one range per input, got {len(ranges)}")
     spans = np.array([hi - lo for lo, hi in ranges], dtype=float)
-    if initial is None:
-        premises = [initial_premises(spec.mf_type, n, lo, hi) for n, (lo, hi) in zip(spec.n_mfs, ranges)]
-    else:
-        premises = [np.array(p, dtype=float) for p in initial]
-        if tuple(p.shape[0] for p in premises) != spec.n_mfs:
-            raise ValueError(f"initial premises have {[p.shape[0] for p in premises]} functions, spec says {spec.n_mfs}")
+    premises = [initial_premises(spec.mf_type, n, lo, hi) for n, (lo, hi) in zip(spec.n_mfs, ranges)]
     # Unit of each parameter for the step: the input's range, except the dimensionless bell slope.
     units = [np.tile([s, 1.0 if spec.mf_type == "gbellmf" else s, s], (n, 1)) for s, n in zip(spans, spec.n_mfs)]
 

@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hil.fitting.anfis import ElementSpec
-from hil.fitting.workspace import ELEMENTS, MATRICES
+from hil.fuzzy.maps import ELEMENT_NAMES, MATRIX_KINDS
 
 __all__ = [
     "PAPER_ERRORS",
@@ -84,16 +84,16 @@ _ANGLE_RADIUS = ("angle", "radius")
 PAPER_ERRORS: dict[str, PaperReference] = {
     "paper-jt": PaperReference(
         "paper-jt", "Table 2", "JT", {"11": 0.040, "12": 0.040, "21": 0.046, "22": 0.024},
-        {e: ElementSpec(("angle",), "trimf", (3,), 0) for e in ELEMENTS},
+        {e: ElementSpec(("angle",), "trimf", (3,), 0) for e in ELEMENT_NAMES},
         "Table 2 prints the errors of 21 and 22 swapped (SEED_NOTES 000-6)",
     ),
     "paper-accurate": PaperReference(
         "paper-accurate", "Table 3", "BJinv", {"11": 0.098, "12": 0.070, "21": 0.050, "22": 0.066},
-        {e: ElementSpec(_ANGLE_RADIUS, "gbellmf", (3, 3), 1) for e in ELEMENTS},
+        {e: ElementSpec(_ANGLE_RADIUS, "gbellmf", (3, 3), 1) for e in ELEMENT_NAMES},
     ),
     "paper-lowcost": PaperReference(
         "paper-lowcost", "Table 4", "BJinv", {"11": 0.563, "12": 0.575, "21": 0.424, "22": 0.646},
-        {e: ElementSpec(_ANGLE_RADIUS, "trimf", (3, 2) if e == "11" else (2, 2), 0) for e in ELEMENTS},
+        {e: ElementSpec(_ANGLE_RADIUS, "trimf", (3, 2) if e == "11" else (2, 2), 0) for e in ELEMENT_NAMES},
     ),
 }
 
@@ -121,7 +121,7 @@ def element_rms(mapped: FloatArray, exact: FloatArray) -> dict[str, float]:
     """
     error = (np.asarray(mapped) - np.asarray(exact)).reshape(-1, 4)
     rms = np.sqrt(np.mean(error**2, axis=0))
-    return {name: float(value) for name, value in zip(ELEMENTS, rms)}
+    return {name: float(value) for name, value in zip(ELEMENT_NAMES, rms)}
 
 
 def psi(mapped: FloatArray, exact: FloatArray) -> FloatArray:
@@ -198,8 +198,8 @@ def assess(matrix: str, mapped: FloatArray, exact: FloatArray, x: FloatArray, y:
     -------
     MapQuality
     """
-    if matrix not in MATRICES:
-        raise ValueError(f"unknown matrix {matrix!r}; expected one of {', '.join(MATRICES)}")
+    if matrix not in MATRIX_KINDS:
+        raise ValueError(f"unknown matrix {matrix!r}; expected one of {', '.join(MATRIX_KINDS)}")
     mapped = np.asarray(mapped, dtype=float)
     exact = np.asarray(exact, dtype=float)
     if mapped.shape != exact.shape or mapped.shape[1:] != (2, 2):
@@ -210,7 +210,7 @@ def assess(matrix: str, mapped: FloatArray, exact: FloatArray, x: FloatArray, y:
     return MapQuality(
         matrix=matrix,
         rms=element_rms(mapped, exact),
-        max_abs={name: float(value) for name, value in zip(ELEMENTS, error.max(axis=0))},
+        max_abs={name: float(value) for name, value in zip(ELEMENT_NAMES, error.max(axis=0))},
         psi_name=PSI_NAMES[matrix],
         psi_max=float(norms[peak]),
         psi_max_at_m=(float(x[peak]), float(y[peak])),

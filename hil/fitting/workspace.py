@@ -19,7 +19,8 @@ Point sets:
     Points drawn uniformly by area, for a seeded random training set.
 
 The workspace itself is :class:`hil.fuzzy.maps.Workspace`, the ``[workspace]`` table of a map
-file, so a fitted map carries the region it was fitted on.
+file, so a fitted map carries the region it was fitted on; the names of the matrices, their
+elements and the map inputs are those of :mod:`hil.fuzzy.maps` too.
 
 Robot kinematics and dynamics come from ``plant_emulator.models`` (scalar per point; a few
 thousand points take a few tens of milliseconds).
@@ -32,13 +33,10 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from hil.fuzzy.maps import Workspace, to_polar
+from hil.fuzzy.maps import MAP_INPUTS, Workspace, to_polar
 from plant_emulator.models import KinematicsError, TwoLinkArm
 
 __all__ = [
-    "ELEMENTS",
-    "INPUT_NAMES",
-    "MATRICES",
     "PAPER_WORKSPACE",
     "Workspace",
     "exact_matrices",
@@ -51,13 +49,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-#: Mapped matrices: ``JT`` = Jᵀ [m/rad], ``BJinv`` = B·J⁻¹ [kg·m/rad].
-MATRICES = ("JT", "BJinv")
-#: Element names in row-major order (index 0..3 of a flattened 2×2 matrix).
-ELEMENTS = ("11", "12", "21", "22")
-#: Fuzzy-map input names: columns of the input arrays.
-INPUT_NAMES = ("angle", "radius")
-
 #: |det J| [m²] below which a point counts as singular (J⁻¹ undefined).
 _SINGULAR_DET = 1e-12
 
@@ -68,7 +59,7 @@ def range_of(workspace: Workspace, name: str) -> tuple[float, float]:
         return (workspace.angle_min_rad, workspace.angle_max_rad)
     if name == "radius":
         return (workspace.radius_min_m, workspace.radius_max_m)
-    raise ValueError(f"unknown input {name!r}; expected one of {', '.join(INPUT_NAMES)}")
+    raise ValueError(f"unknown input {name!r}; expected one of {', '.join(MAP_INPUTS)}")
 
 
 #: Paper 000 Sec. 5, Fig. 4: first quadrant, radius 295–495 mm.
@@ -132,7 +123,7 @@ def inputs_of(x: FloatArray, y: FloatArray, names: tuple[str, ...]) -> FloatArra
     columns = {"angle": angle, "radius": radius}
     unknown = [name for name in names if name not in columns]
     if unknown:
-        raise ValueError(f"unknown input {unknown[0]!r}; expected one of {', '.join(INPUT_NAMES)}")
+        raise ValueError(f"unknown input {unknown[0]!r}; expected one of {', '.join(MAP_INPUTS)}")
     return np.column_stack([columns[name] for name in names])
 
 

@@ -4,7 +4,7 @@ matrix maps of paper 000 and the sectorial fuzzy controller of paper 001.
 Pure numpy/stdlib; configuration is read through :mod:`hil.config`.
 """
 
-from hil.fuzzy.maps import FuzzyMatrixMap, Workspace, dumps_map, grid_rms_error, load_map, to_polar, write_map
+from hil.fuzzy.maps import FuzzyMatrixMap, Workspace, dumps_map, load_map, to_polar, write_map
 from hil.fuzzy.membership import (
     MembershipParamError,
     gbellmf,
@@ -16,12 +16,13 @@ from hil.fuzzy.membership import (
     validate_params,
 )
 from hil.fuzzy.sectorial import SectorialFuzzy, load_sectorial, sectorial_mfs
-from hil.fuzzy.takagi_sugeno import FuzzyDomainError, FuzzyInput, MembershipFunction, TakagiSugeno
+from hil.fuzzy.takagi_sugeno import FuzzyDomainError, FuzzyInput, GenerationError, MembershipFunction, TakagiSugeno
 
 __all__ = [
     "FuzzyDomainError",
     "FuzzyInput",
     "FuzzyMatrixMap",
+    "GenerationError",
     "MembershipFunction",
     "MembershipParamError",
     "SectorialFuzzy",
@@ -30,7 +31,6 @@ __all__ = [
     "dumps_map",
     "gbellmf",
     "gbellmf_array",
-    "grid_rms_error",
     "load_map",
     "load_sectorial",
     "sectorial_mfs",

@@ -6,6 +6,7 @@ coordinates of the **measured** end-effector position, ``angle = atan2(y, x)`` [
 ``radius = |x|`` [m] (SEED_NOTES 000-4)::
 
     matrix = "BJinv"                # "JT" or "BJinv"
+    robot = "scara"                 # the robot it was made for (name of a configs/robots/ file)
     source = "paper 000, Table 7"   # free text
     [workspace]                     # optional; defaults are paper 000's workspace
     angle_min_rad = 0.0
@@ -22,9 +23,11 @@ coordinates of the **measured** end-effector position, ``angle = atan2(y, x)`` [
     [elements.11.mf.radius]
     ...
 
-:func:`load_map` validates every key (unknown, missing, wrong type, MF parameters out of order,
-wrong number or width of consequent rows) and raises :class:`~hil.config.ConfigError` naming the
-file and the dotted key. :func:`write_map` writes the same format (round trip exact).
+:func:`load_map` validates every key (unknown, missing, wrong type, MF parameters out of order
+or too extreme for the generated evaluator, wrong number or width of consequent rows) and raises
+:class:`~hil.config.ConfigError` naming the file and the dotted key. :func:`write_map` writes the
+same format (round trip exact). A map is only valid for the arm it was fitted on: whoever pairs
+it with a robot checks :attr:`FuzzyMatrixMap.robot`.
 """
 
 from __future__ import annotations
@@ -40,30 +43,34 @@ from numpy.typing import ArrayLike, NDArray
 
 from hil.config import ConfigError, Table, load_toml
 from hil.fuzzy.membership import KINDS, MembershipParamError, validate_params
-from hil.fuzzy.takagi_sugeno import FuzzyInput, MembershipFunction, TakagiSugeno, compile_systems
+from hil.fuzzy.takagi_sugeno import FuzzyInput, GenerationError, MembershipFunction, TakagiSugeno, compile_systems
 
 __all__ = [
     "ELEMENTS",
+    "ELEMENT_NAMES",
     "FuzzyMatrixMap",
     "MAP_INPUTS",
     "MATRIX_KINDS",
     "Matrix2",
     "Workspace",
     "dumps_map",
-    "grid_rms_error",
     "load_map",
     "to_polar",
     "write_map",
 ]
 
 MATRIX_KINDS = ("JT", "BJinv")
-"""``JT``: Jᵀ; ``BJinv``: B·J⁻¹ (paper 000)."""
+"""The mapped matrices (paper 000): ``JT`` = Jᵀ [m/rad], ``BJinv`` = B·J⁻¹ [kg·m/rad]."""
 
 MAP_INPUTS = ("angle", "radius")
 """Names of the map inputs: angle [rad] and radius [m] of the measured end-effector position."""
 
 ELEMENTS: tuple[tuple[int, int], ...] = ((1, 1), (1, 2), (2, 1), (2, 2))
 """Element keys (row, column), 1-based, in file and output order."""
+
+ELEMENT_NAMES: tuple[str, ...] = tuple(f"{i}{j}" for i, j in ELEMENTS)
+"""The same elements as strings ``"11"``, ``"12"``, ``"21"``, ``"22"``: the tables of a map file,
+and the element names of :mod:`hil.fitting` (index 0..3 of a flattened 2×2 matrix)."""
 
 Matrix2 = tuple[tuple[float, float], tuple[float, float]]
 """A 2×2 matrix as nested tuples ``((m11, m12), (m21, m22))``."""
@@ -167,6 +174,8 @@ class FuzzyMatrixMap:
     ----------
     matrix
         ``"JT"`` or ``"BJinv"``.
+    robot
+        Name of the robot the map was made for (``"scara"``); the matrices are that arm's.
     source
         Free text: where the map comes from.
     workspace
@@ -183,6 +192,7 @@ class FuzzyMatrixMap:
     """
 
     matrix: str
+    robot: str
     source: str
     workspace: Workspace
     elements: Mapping[tuple[int, int], TakagiSugeno]
@@ -191,6 +201,8 @@ class FuzzyMatrixMap:
     def __post_init__(self) -> None:
         if self.matrix not in MATRIX_KINDS:
             raise ValueError(f"matrix must be one of {', '.join(MATRIX_KINDS)}; got {self.matrix!r}")
+        if not self.robot.strip():
+            raise ValueError("robot must name the robot the map was made for, got an empty string")
         if set(self.elements) != set(ELEMENTS):
             raise ValueError(f"elements must be exactly {ELEMENTS}; got {sorted(self.elements)}")
         object.__setattr__(self, "elements", {key: self.elements[key] for key in ELEMENTS})
@@ -208,7 +220,7 @@ class FuzzyMatrixMap:
         strategy
             ``"auto"``, ``"unrolled"`` or ``"piecewise"`` (see :mod:`hil.fuzzy.takagi_sugeno`).
         """
-        systems = [self.elements[key] for key in ELEMENTS]
+        systems = [self.elements[key] for key in ELEMENTS]  # load_map relies on this order
         variables = [[inp.name for inp in ts.inputs] for ts in systems]
         return compile_systems(
             systems, variables, MAP_INPUTS, "(({0}, {1}), ({2}, {3}))", strategy, ("angle_rad", "radius_m")
@@ -261,38 +273,7 @@ class FuzzyMatrixMap:
         return out
 
 
-def grid_rms_error(
-    fmap: FuzzyMatrixMap,
-    exact: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]],
-    step_m: float = 0.005,
-) -> NDArray[np.float64]:
-    """RMS error of a map on a uniform Cartesian grid over its workspace (SEED_NOTES 000-7).
-
-    Parameters
-    ----------
-    fmap
-        The map.
-    exact
-        ``exact(angle_rad, radius_m)`` for arrays of shape (N,), returning shape (N, 2, 2).
-    step_m
-        Grid spacing [m].
-
-    Returns
-    -------
-    numpy.ndarray
-        Shape (2, 2): the RMS error of each element, in the unit of the matrix.
-    """
-    angle, radius = to_polar(*fmap.workspace.cartesian_grid(step_m))
-    error = fmap.evaluate_grid(angle, radius) - exact(angle, radius)
-    rms: NDArray[np.float64] = np.sqrt(np.mean(error**2, axis=0))
-    return rms
-
-
 # -- reading ----------------------------------------------------------------------------------
-
-
-def _element_key(key: tuple[int, int]) -> str:
-    return f"{key[0]}{key[1]}"
 
 
 def _load_element(table: Table) -> TakagiSugeno:
@@ -348,6 +329,9 @@ def load_map(path: str | Path) -> FuzzyMatrixMap:
     """
     top = load_toml(path)
     matrix = top.string("matrix", choices=MATRIX_KINDS)
+    robot = top.string("robot")
+    if not robot.strip():
+        raise top.error("robot", "must name the robot the map was made for, got an empty string")
     source = top.string("source")
     ws = top.table("workspace", optional=True)
     defaults = Workspace()
@@ -361,10 +345,14 @@ def load_map(path: str | Path) -> FuzzyMatrixMap:
     except ValueError as error:
         raise ConfigError(top.path, "workspace", str(error)) from None
     elements_table = top.table("elements")
-    elements = {key: _load_element(elements_table.table(_element_key(key))) for key in ELEMENTS}
+    elements = {key: _load_element(elements_table.table(name)) for key, name in zip(ELEMENTS, ELEMENT_NAMES)}
     elements_table.finish()
     top.finish()
-    return FuzzyMatrixMap(matrix, source, workspace, elements)
+    try:
+        return FuzzyMatrixMap(matrix, robot, source, workspace, elements)
+    except GenerationError as error:  # validated parameters that still make a non-finite number
+        key = elements_table.key_path(ELEMENT_NAMES[error.system])
+        raise ConfigError(top.path, key, f"cannot generate the evaluator: {error.detail}") from None
 
 
 # -- writing ----------------------------------------------------------------------------------
@@ -373,8 +361,9 @@ def load_map(path: str | Path) -> FuzzyMatrixMap:
 def _map_dict(fmap: FuzzyMatrixMap) -> dict[str, object]:
     ws = fmap.workspace
     elements: dict[str, object] = {}
-    for key, ts in fmap.elements.items():
-        elements[_element_key(key)] = {
+    for key, name in zip(ELEMENTS, ELEMENT_NAMES):
+        ts = fmap.elements[key]
+        elements[name] = {
             "inputs": [inp.name for inp in ts.inputs],
             "order": ts.order,
             "consequents": [list(row) for row in ts.consequents],
@@ -388,6 +377,7 @@ def _map_dict(fmap: FuzzyMatrixMap) -> dict[str, object]:
         }
     return {
         "matrix": fmap.matrix,
+        "robot": fmap.robot,
         "source": fmap.source,
         "workspace": {
             "angle_min_rad": ws.angle_min_rad,

@@ -11,9 +11,13 @@ as a vectorised numpy function (same values, any array shape):
     ``min(y1, y2)`` where ``y1`` rises from 0 at ``a`` to 1 at ``b`` and ``y2`` falls from 1 at
     ``c`` to 0 at ``d`` (MATLAB's ``trapmf``). ``a = b = -inf`` or ``c = d = +inf`` give open
     shoulders (1 all the way to that side); no other parameter may be infinite.
-``gbellmf``, params ``[a, b, c]`` with ``a != 0`` and ``b > 0``
+``gbellmf``, params ``[a, b, c]`` with ``|a| >= 1e-150`` and ``b > 0``
     ``1 / (1 + |(x - c) / a| ** (2 b))``: ``a`` the half-width, ``b`` the slope, ``c`` the centre
-    (MATLAB's ``gbellmf``; SEED_NOTES 000-8).
+    (MATLAB's ``gbellmf``; SEED_NOTES 000-8). MATLAB only needs ``a != 0``; the bound keeps
+    ``1 / a²``, which the compiled evaluators embed, a finite float.
+
+All parameters must be finite (except trapmf's open shoulders), and so must the differences
+between them, which the evaluators divide by.
 
 The kinds are data: :data:`KINDS` maps a name to its parameter count, scalar and vectorised
 functions and validator, so callers never branch on the kind.
@@ -29,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "GBELLMF_MIN_HALF_WIDTH",
     "KINDS",
     "MFKind",
     "MembershipParamError",
@@ -202,6 +207,10 @@ def gbellmf_array(x: ArrayLike, params: Sequence[float]) -> NDArray[np.float64]:
 # -- validation and the kind table -----------------------------------------------------------
 
 
+#: Smallest gbellmf half-width |a|: below about 7.5e-155, 1 / a² overflows to inf.
+GBELLMF_MIN_HALF_WIDTH = 1e-150
+
+
 def _check_ordered(params: Sequence[float], names: str) -> None:
     if any(math.isnan(p) for p in params):
         raise MembershipParamError(f"parameters {list(params)} contain NaN")
@@ -210,6 +219,10 @@ def _check_ordered(params: Sequence[float], names: str) -> None:
             order = " <= ".join(names)
             raise MembershipParamError(
                 f"parameters {list(params)} out of order: need {order}, but {name_l} = {left!r} > {name_r} = {right!r}"
+            )
+        if math.isfinite(left) and math.isfinite(right) and not math.isfinite(right - left):
+            raise MembershipParamError(
+                f"parameters {list(params)}: {name_r} - {name_l} overflows (the side is wider than the largest float)"
             )
 
 
@@ -238,6 +251,11 @@ def _validate_gbellmf(params: Sequence[float]) -> None:
         raise MembershipParamError(f"gbellmf parameters must be finite, got {list(params)}")
     if a == 0.0:
         raise MembershipParamError(f"gbellmf parameters {list(params)}: half-width a must not be 0")
+    if abs(a) < GBELLMF_MIN_HALF_WIDTH:
+        raise MembershipParamError(
+            f"gbellmf parameters {list(params)}: half-width |a| = {abs(a)!r} is below {GBELLMF_MIN_HALF_WIDTH!r} "
+            "(1/a² would overflow)"
+        )
     if not b > 0.0:
         raise MembershipParamError(f"gbellmf parameters {list(params)}: slope b must be positive, got {b!r}")
 
@@ -287,8 +305,9 @@ def validate_params(kind: str, params: Sequence[float]) -> None:
     Raises
     ------
     MembershipParamError
-        Unknown kind, wrong parameter count, NaN, or parameters out of order (trimf needs
-        ``a <= b <= c``, trapmf ``a <= b <= c <= d``, gbellmf ``a != 0`` and ``b > 0``).
+        Unknown kind, wrong parameter count, NaN, non-finite parameters (but trapmf's open
+        shoulders) or differences, or parameters out of order (trimf needs ``a <= b <= c``,
+        trapmf ``a <= b <= c <= d``, gbellmf ``|a| >= 1e-150`` and ``b > 0``).
     """
     if kind not in KINDS:
         raise MembershipParamError(f"unknown membership function type {kind!r}; expected one of {', '.join(KINDS)}")

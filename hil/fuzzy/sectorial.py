@@ -4,40 +4,52 @@ Per joint, ``phi(q_err_deg, dq_err_deg_s) -> torque_nm`` maps the position error
 and the velocity error ``x2 = q̃̇`` [deg/s] to a torque [N·m] (SEED_NOTES 001-3,4).
 
 Membership functions
-    Five per input, NB NS Z PS PB, built from support points ``P0 = 0 < P1 < P2 < P3`` and
+    Five per input, NB NS Z PS PB, built from the support points ``P0 = 0 < P1 < P2 < P3`` and
     symmetric about zero (:func:`sectorial_mfs`)::
 
         NB = trapmf(-inf, -inf, -P3, -P2)     shoulder: 1 for x <= -P3
         NS = trapmf(-P3,  -P2,  -P1,  0)
-        Z  = trimf (-P1,   0,    P1)          triangular around zero, as Sec. 3 requires
+        Z  = trimf (-P1,   0,    P1)
         PS = trapmf( 0,    P1,   P2,  P3)
         PB = trapmf( P2,   P3,  inf, inf)     shoulder: 1 for x >= P3
 
-    Adjacent functions are complementary (they sum to 1 everywhere; every x has at most two
-    non-zero grades), the shoulders saturate at 1 beyond their peak ``±P3``, so ``phi`` is
-    constant in an input beyond ``±P3`` (the universe bound). This is the construction of
-    Calcev (1998) that paper 001 cites ("triangular or trapezoidal MFs ... around zero no
-    trapezoidal"); it uses all four support points.
+    The five grades sum to 1 for every x and at most two of them, of adjacent sets, are non-zero
+    (complementary, as Sec. 3 requires); the function around zero, Z, is a triangle (Sec. 3: "around
+    zero no trapezoidal or similar MFs can be used"); beyond ±P3 only a shoulder is non-zero.
+
+    **Deviation.** SEED_NOTES 001-4 and the issue ask for "5 complementary triangular MFs"; here NS
+    and PS are trapezoids (and NB, PB open trapezoids, as shoulders are in any construction).
+    Why: paper 001 gives four support values P_{k,0..3} per input and speaks of "triangular or
+    trapezoidal MFs, which we are using in this paper"; the shapes themselves are in its Figs. 3–4,
+    of which the text we have holds only the captions. Triangles leave P3 without a role
+    (Z = trimf(-P1, 0, P1), PS = trimf(0, P1, P2), PB rising from P1 to P2, mirrored for NS, NB);
+    the trapezoids use all four points. With Table 1 the choice does not change ``phi`` at all
+    (next paragraph; ``tests/fuzzy/test_sectorial.py`` compares both constructions on a grid).
 Rules and output
     Singleton consequents ``{-Y2, -Y1, 0, Y1, Y2}`` [N·m] for labels NB..PB, indexed by the rule
     table (rows q̃̇ NB..PB, columns q̃ NB..PB: Table 1); product inference and centre-average
     defuzzification ``sum(w y) / sum(w)`` (the denominator is 1 by complementarity).
 
-With Table 1, whose NB/NS and PS/PB rows and columns repeat, the output depends on the inputs
-only through the Z grades, so ``P2`` and ``P3`` have no effect (SEED_NOTES 001-4).
+With Table 1, whose NB/NS and PS/PB rows and columns repeat, the consequent of a rule depends only
+on whether each input's set is negative (NB, NS), Z or positive (PS, PB); since the grades of NB
+and NS sum to ``1 - Z`` for negative inputs (PS and PB for positive ones), ``phi`` depends on the
+inputs only through their Z grades and their signs. So ``P2`` and ``P3`` have no effect
+(SEED_NOTES 001-4), and ``phi`` is constant in an input beyond ±P1.
 
 Evaluation paths
     :meth:`SectorialFuzzy.evaluate` is the reference (all 25 rules, explicit division);
-    :meth:`SectorialFuzzy.compile` returns ``phi`` for the control loop. Because at most four rules
-    fire and every grade is linear between consecutive breakpoints, ``phi`` is bilinear on each
-    of the 8×8 cells of the breakpoint grid: ``phi = c0 + c1 u + (c2 + c3 u) v`` with ``u, v``
-    the offsets from the cell corner. ``compile`` tabulates ``(c0..c3)`` once and a call is two
+    :meth:`SectorialFuzzy.compile` returns ``phi`` for the control loop: the generic exact piecewise
+    evaluator of :mod:`hil.fuzzy.takagi_sugeno` (strategy ``"piecewise"``) applied to
+    :meth:`SectorialFuzzy.as_takagi_sugeno`. Every grade is linear between consecutive
+    breakpoints, so ``phi`` is bilinear on each of the 8×8 cells of the breakpoint grid,
+    ``phi = c0 + c1 u + (c2 + c3 u) v`` with ``u, v`` the offsets from the cell corner. The
+    denominator is 1 by complementarity; where its tabulated coefficients come out exactly 1 (as
+    for both configured joints) the generator leaves the division out, and a call is two
     ``bisect`` look-ups and four multiply-adds. Inputs must be finite.
 """
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
@@ -58,7 +70,7 @@ LEVELS = {label: level for level, label in enumerate(LABELS, start=-2)}
 
 
 def sectorial_mfs(support: Sequence[float]) -> tuple[MembershipFunction, ...]:
-    """The five complementary membership functions NB NS Z PS PB.
+    """The five complementary membership functions NB NS Z PS PB (NS, PS trapezoids: module docstring).
 
     Parameters
     ----------
@@ -229,65 +241,10 @@ class SectorialFuzzy:
         Returns
         -------
         callable
-            Equal to :meth:`evaluate` up to rounding (tested to 1e-12).
+            The generated exact piecewise evaluator of :meth:`as_takagi_sugeno` (arguments
+            positional); equal to :meth:`evaluate` up to rounding (tested to 1e-12).
         """
-        error_mfs = sectorial_mfs(self.error_support_deg)
-        rate_mfs = sectorial_mfs(self.rate_support_deg_s)
-        error_knots = _knots(error_mfs)
-        rate_knots = _knots(rate_mfs)
-        error_cells = [_pieces(error_mfs, cell) for cell in _cells(error_knots)]
-        rate_cells = [_pieces(rate_mfs, cell) for cell in _cells(rate_knots)]
-        table: list[tuple[tuple[float, ...], ...]] = []
-        for error_lo, error_pieces in error_cells:
-            row = []
-            for rate_lo, rate_pieces in rate_cells:
-                c = [0.0, 0.0, 0.0, 0.0]
-                for k, (ev, es) in enumerate(error_pieces):
-                    for m, (rv, rs) in enumerate(rate_pieces):
-                        y = self.consequent_nm(m, k)
-                        c[0] += y * ev * rv
-                        c[1] += y * es * rv
-                        c[2] += y * ev * rs
-                        c[3] += y * es * rs
-                row.append((error_lo, rate_lo, *c))
-            table.append(tuple(row))
-        cells = tuple(table)
-        find = bisect.bisect_right
-
-        def phi(q_err_deg: float, dq_err_deg_s: float) -> float:
-            e0, r0, c0, c1, c2, c3 = cells[find(error_knots, q_err_deg)][find(rate_knots, dq_err_deg_s)]
-            u = q_err_deg - e0
-            return c0 + c1 * u + (c2 + c3 * u) * (dq_err_deg_s - r0)
-
-        return phi
-
-
-def _knots(mfs: Sequence[MembershipFunction]) -> tuple[float, ...]:
-    return tuple(sorted({k for mf in mfs for k in (mf.knots() or ())}))
-
-
-def _cells(knots: Sequence[float]) -> list[tuple[float, float]]:
-    edges = [-math.inf, *knots, math.inf]
-    return list(zip(edges[:-1], edges[1:]))
-
-
-def _pieces(mfs: Sequence[MembershipFunction], cell: tuple[float, float]) -> tuple[float, list[tuple[float, float]]]:
-    """Cell origin and each grade's (value at origin, slope) on the cell; checks complementarity."""
-    lo, hi = cell
-    if math.isinf(lo):
-        origin = hi
-        pieces = [(mf(hi - 1.0), 0.0) for mf in mfs]
-    elif math.isinf(hi):
-        origin = lo
-        pieces = [(mf(lo), 0.0) for mf in mfs]
-    else:
-        origin = lo
-        pieces = [(mf(lo), (mf(hi) - mf(lo)) / (hi - lo)) for mf in mfs]
-    total = math.fsum(v for v, _ in pieces)
-    slope = math.fsum(s for _, s in pieces)
-    if abs(total - 1.0) > 1e-12 or abs(slope) > 1e-12 * (1.0 + max(abs(s) for _, s in pieces)):
-        raise AssertionError(f"membership functions not complementary on {cell}")  # construction bug
-    return origin, pieces
+        return self.as_takagi_sugeno().compile("piecewise")
 
 
 # -- configuration ---------------------------------------------------------------------------

@@ -34,17 +34,23 @@ Three evaluation paths give the same values (tested to 1e-12):
         consecutive breakpoints every grade is linear, so the output is *exactly* a ratio of
         (bi)linear functions; the generator tabulates those coefficients per cell, and a call is a
         ``bisect`` per input, one tuple unpack and a handful of float operations. The table is
-        exact on the breakpoints and everywhere else up to rounding, not an interpolation.
+        exact on the breakpoints and everywhere else up to rounding, not an interpolation. Where
+        the grades of every input sum to exactly 1 on every cell (complementary membership
+        functions, as in the sectorial controller), the denominator is 1 and is left out.
 
     ``"auto"`` picks ``"piecewise"`` where it applies and ``"unrolled"`` otherwise; the generated
-    source is kept on the function as ``__fuzzy_source__``.
+    source is kept on the function as ``__fuzzy_source__``. Every number the source embeds, as a
+    literal or in a table, must be finite: the generator raises :class:`GenerationError` (a
+    ``ValueError``) otherwise, and refuses argument names that are not plain identifiers.
 """
 
 from __future__ import annotations
 
 import bisect
 import itertools
+import keyword
 import math
+import re
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -56,6 +62,7 @@ from hil.fuzzy.membership import KINDS, validate_params
 __all__ = [
     "FuzzyDomainError",
     "FuzzyInput",
+    "GenerationError",
     "MembershipFunction",
     "TakagiSugeno",
     "STRATEGIES",
@@ -79,6 +86,23 @@ class FuzzyDomainError(ValueError):
         self.inputs = dict(inputs)
         values = ", ".join(f"{name}={value!r}" for name, value in self.inputs.items())
         super().__init__(f"no fuzzy rule fires at {values} (outside the domain of the membership functions)")
+
+
+class GenerationError(ValueError):
+    """A system cannot be turned into source: a number it needs is not finite.
+
+    Parameters
+    ----------
+    system
+        Index of the offending system in the ``systems`` passed to :func:`generate_source`.
+    detail
+        What is wrong with it.
+    """
+
+    def __init__(self, system: int, detail: str) -> None:
+        self.system = system
+        self.detail = detail
+        super().__init__(f"system {system}: {detail}")
 
 
 # -- data ------------------------------------------------------------------------------------
@@ -169,6 +193,8 @@ class TakagiSugeno:
         for index, row in enumerate(self.consequents):
             if len(row) != self.row_width:
                 raise ValueError(f"consequent row {index}: expected {self.row_width} numbers, got {len(row)}")
+            if not all(math.isfinite(v) for v in row):
+                raise ValueError(f"consequent row {index}: numbers must be finite, got {list(row)}")
 
     @property
     def n_rules(self) -> int:
@@ -315,6 +341,9 @@ _PWL_KNOTS: dict[str, Callable[[tuple[float, ...]], tuple[float, ...] | None]] =
 
 
 def _lit(value: float) -> str:
+    """``value`` as a source literal; repr() of inf or nan would be a name, not a number."""
+    if not math.isfinite(value):
+        raise ValueError(f"the generated code would need the non-finite number {value!r}")
     return f"({value!r})"
 
 
@@ -367,8 +396,12 @@ def _unrolled(ts: TakagiSugeno, variables: Sequence[str], tag: str) -> tuple[lis
     grade_names: list[list[str]] = []
     for k, (inp, x) in enumerate(zip(ts.inputs, variables)):
         names = [f"{tag}_m{k}_{i}" for i in range(len(inp.mfs))]
-        for mf, name in zip(inp.mfs, names):
-            lines += _MF_LINES[mf.kind](mf.params, x, name)
+        for i, (mf, name) in enumerate(zip(inp.mfs, names)):
+            try:
+                lines += _MF_LINES[mf.kind](mf.params, x, name)
+            except ValueError as error:
+                where = f"input {inp.name!r}, membership function {i} ({mf.kind} {list(mf.params)})"
+                raise ValueError(f"{where}: {error}") from None
         grade_names.append(names)
 
     def consequent(rule: int) -> str:
@@ -455,61 +488,100 @@ def _cell_corner(cell: tuple[float, float]) -> float:
 
 def _piecewise_group(
     systems: Sequence[TakagiSugeno],
-    tags: Sequence[str],
+    members: Sequence[int],
     variables: Sequence[str],
     group: int,
     namespace: dict[str, Any],
-) -> tuple[list[str], list[tuple[str, str]]]:
-    """Lines evaluating a group of piecewise systems that share their input variables."""
+) -> tuple[list[str], list[tuple[str, str | None]]]:
+    """Lines evaluating a group of piecewise systems that share their input variables.
+
+    ``members`` are the systems' indices (for their local names and errors). Returns the lines
+    and, per system, its numerator and denominator expressions (``None``: the denominator is 1
+    on every cell, so the division is left out).
+    """
     n_inputs = len(variables)
     knots = [
         sorted({k for ts in systems for mf in ts.inputs[axis].mfs for k in (mf.knots() or ())})
         for axis in range(n_inputs)
     ]
     cells = [_cells_1d(k) for k in knots]
+    cell_grid = list(itertools.product(*cells))  # first input slowest, as the table is indexed
+    n_numerator = 2 if n_inputs == 1 else 4
+    unit_denominator = (1.0, 0.0) * n_inputs  # (p, q[, s, t]): (p + q u)(s + t v) == 1
+    columns: list[list[list[float]]] = []  # per system, per cell: its coefficients
+    coefficient_names: list[list[str]] = []
+    for e, ts in zip(members, systems):
+        try:
+            rows = [_piecewise_coefficients(ts, list(cell)) for cell in cell_grid]
+            finite = all(math.isfinite(c) for row in rows for c in row)
+        except (ValueError, OverflowError):  # math.fsum refuses inf - inf and overflows
+            finite = False
+        if not finite:
+            raise GenerationError(
+                e, "the piecewise table would hold a non-finite coefficient (a membership-function side too narrow?)"
+            )
+        if all(tuple(row[n_numerator:]) == unit_denominator for row in rows):
+            rows = [row[:n_numerator] for row in rows]
+        columns.append(rows)
+        coefficient_names.append([f"e{e}_c{k}" for k in range(len(rows[0]))])
     lines: list[str] = []
     offsets = [f"g{group}_u{axis}" for axis in range(n_inputs)]
-    coefficient_names = [[f"{tag}_c{k}" for k in range(4 if n_inputs == 1 else 8)] for tag in tags]
     unpack = ", ".join([f"g{group}_lo{axis}" for axis in range(n_inputs)] + sum(coefficient_names, []))
     for axis, knot_list in enumerate(knots):
         namespace[f"_K{group}_{axis}"] = tuple(knot_list)
+    entries = [
+        (*(_cell_corner(c) for c in cell), *sum((rows[n] for rows in columns), []))
+        for n, cell in enumerate(cell_grid)
+    ]
     if n_inputs == 1:
-        table = tuple(
-            (_cell_corner(cell), *sum((_piecewise_coefficients(ts, [cell]) for ts in systems), [])) for cell in cells[0]
-        )
-        namespace[f"_T{group}"] = table
+        namespace[f"_T{group}"] = tuple(entries)
         lines.append(f"{unpack} = _T{group}[_bisect(_K{group}_0, {variables[0]})]")
     else:
-        table2 = tuple(
-            tuple(
-                (
-                    _cell_corner(ca),
-                    _cell_corner(cr),
-                    *sum((_piecewise_coefficients(ts, [ca, cr]) for ts in systems), []),
-                )
-                for cr in cells[1]
-            )
-            for ca in cells[0]
-        )
-        namespace[f"_T{group}"] = table2
+        width = len(cells[1])
+        namespace[f"_T{group}"] = tuple(tuple(entries[i : i + width]) for i in range(0, len(entries), width))
         lines.append(
             f"{unpack} = _T{group}[_bisect(_K{group}_0, {variables[0]})][_bisect(_K{group}_1, {variables[1]})]"
         )
     for axis in range(n_inputs):
         lines.append(f"{offsets[axis]} = {variables[axis]} - g{group}_lo{axis}")
-    fractions = []
+    fractions: list[tuple[str, str | None]] = []
     for names in coefficient_names:
         if n_inputs == 1:
-            a, b, g, d = names
             u = offsets[0]
-            fractions.append((f"{a} + {b} * {u}", f"{g} + {d} * {u}"))
+            numerator = f"{names[0]} + {names[1]} * {u}"
+            denominator = f"{names[2]} + {names[3]} * {u}" if len(names) > 2 else None
         else:
-            n0, n1, n2, n3, p, q, s, t = names
             u, v = offsets
-            fractions.append(
-                (f"{n0} + {n1} * {u} + ({n2} + {n3} * {u}) * {v}", f"({p} + {q} * {u}) * ({s} + {t} * {v})")
-            )
+            numerator = f"{names[0]} + {names[1]} * {u} + ({names[2]} + {names[3]} * {u}) * {v}"
+            denominator = None
+            if len(names) > 4:
+                denominator = f"({names[4]} + {names[5]} * {u}) * ({names[6]} + {names[7]} * {v})"
+        fractions.append((numerator, denominator))
     return lines, fractions
+
+
+# Local names of the generated code (grades, coefficients, offsets, cell corners) and its
+# globals (_bisect, _T0, _K0_0, _domain_error): arguments must not shadow them.
+_GENERATED_NAME = re.compile(r"_.*|[eg][0-9]+_.*")
+
+
+def _check_names(systems: Sequence[TakagiSugeno], variables: Sequence[Sequence[str]], arguments: Sequence[str]) -> None:
+    """Refuse argument names that would not make plain Python source (defence in depth)."""
+    for name in arguments:
+        if not (isinstance(name, str) and name.isidentifier()) or keyword.iskeyword(name):
+            raise ValueError(f"argument name {name!r} is not a Python identifier")
+        if _GENERATED_NAME.fullmatch(name):
+            raise ValueError(f"argument name {name!r} may clash with the generated code's own names")
+    if len(set(arguments)) != len(arguments):
+        raise ValueError(f"argument names repeat: {list(arguments)}")
+    if len(variables) != len(systems):
+        raise ValueError(f"need the input variables of {len(systems)} systems, got {len(variables)}")
+    for e, (ts, names) in enumerate(zip(systems, variables)):
+        if len(names) != len(ts.inputs):
+            raise ValueError(f"system {e}: {len(ts.inputs)} inputs but {len(names)} variables")
+        for name in names:
+            if name not in arguments:
+                raise ValueError(f"system {e}: variable {name!r} is not one of the arguments {list(arguments)}")
 
 
 def generate_source(
@@ -528,7 +600,8 @@ def generate_source(
     variables
         For each system, the argument names feeding its inputs, in input order.
     arguments
-        The generated function's positional arguments (valid Python identifiers).
+        The generated function's positional arguments: distinct Python identifiers, not
+        starting with ``_`` and not of the form of the generated locals (``e0_...``, ``g0_...``).
     result
         ``str.format`` template of the returned expression, ``{e}`` standing for the output of
         system ``e`` (e.g. ``"(({0}, {1}), ({2}, {3}))"``).
@@ -540,12 +613,20 @@ def generate_source(
     -------
     source, namespace
         The source of ``def _fuzzy(<arguments>)`` and the globals it needs (tables, ``bisect``).
+
+    Raises
+    ------
+    GenerationError
+        When a system needs a number that is not finite (its ``system`` names which one).
+    ValueError
+        For an unknown strategy, a strategy that does not apply, or bad names.
     """
     if strategy not in STRATEGIES:
         raise ValueError(f"strategy must be one of {', '.join(STRATEGIES)}; got {strategy!r}")
+    _check_names(systems, variables, arguments)
     namespace: dict[str, Any] = {"_bisect": bisect.bisect_right}
     body: list[str] = []
-    fractions: list[tuple[str, str] | None] = [None] * len(systems)
+    fractions: list[tuple[str, str | None] | None] = [None] * len(systems)
     groups: dict[tuple[str, ...], list[int]] = {}
     for e, ts in enumerate(systems):
         piecewise = strategy == "piecewise" or (strategy == "auto" and ts.supports_piecewise())
@@ -554,17 +635,20 @@ def generate_source(
         if piecewise:
             groups.setdefault(tuple(variables[e]), []).append(e)
         else:
-            lines, numerator, denominator = _unrolled(ts, variables[e], f"e{e}")
+            try:
+                lines, numerator, denominator = _unrolled(ts, variables[e], f"e{e}")
+            except ValueError as error:
+                raise GenerationError(e, str(error)) from None
             body += lines
             fractions[e] = (numerator, denominator)
     for group, (group_variables, members) in enumerate(groups.items()):
         lines, group_fractions = _piecewise_group(
-            [systems[e] for e in members], [f"e{e}" for e in members], group_variables, group, namespace
+            [systems[e] for e in members], members, group_variables, group, namespace
         )
         body += lines
         for e, fraction in zip(members, group_fractions):
             fractions[e] = fraction
-    outputs = [f"({n}) / ({d})" for n, d in fractions]  # type: ignore[misc]
+    outputs = [f"({n}) / ({d})" if d is not None else f"({n})" for n, d in fractions]  # type: ignore[misc]
     args = ", ".join(arguments)
     source = "\n".join(
         [f"def _fuzzy({args}):"]

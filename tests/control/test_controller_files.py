@@ -13,10 +13,11 @@ from plant_emulator.models import load_robot
 def _copy(tmp_path, name: str, old: str, new: str):
     text = (CONFIG_DIR / "controllers" / f"{name}.toml").read_text()
     assert old in text, f"{old!r} not in {name}.toml"
+    text = text.replace(old, new)
     # Relative map paths must still point at the real files from the temporary copy.
     text = text.replace('"../fuzzy/', f'"{CONFIG_DIR / "fuzzy"}/')
     path = tmp_path / f"{name}.toml"
-    path.write_text(text.replace(old, new))
+    path.write_text(text)
     return path
 
 
@@ -45,6 +46,16 @@ def test_bad_controller_file_names_file_and_key(tmp_path, name, old, new, key):
 def test_map_file_of_the_wrong_matrix_is_refused(tmp_path):
     path = _copy(tmp_path, "pd-fm-lowcost", "bjinv_lowcost_tables11-14.toml", "jt_table6.toml")
     with pytest.raises(ConfigError, match="maps.bjinv.*expected BJinv"):
+        load_controller(path, load_robot("scara"))
+
+
+def test_map_made_for_another_robot_is_refused(tmp_path):
+    text = (CONFIG_DIR / "fuzzy" / "jt_table6.toml").read_text()
+    assert 'robot = "scara"' in text
+    other = tmp_path / "jt_other.toml"
+    other.write_text(text.replace('robot = "scara"', 'robot = "cicese"'))
+    path = _copy(tmp_path, "pd-fm-lowcost", 'jt = "../fuzzy/jt_table6.toml"', f'jt = "{other}"')
+    with pytest.raises(ConfigError, match="maps.jt.*made for robot 'cicese', not 'scara'"):
         load_controller(path, load_robot("scara"))
 
 

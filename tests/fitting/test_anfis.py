@@ -79,8 +79,8 @@ def test_least_squares_step_is_exact_for_the_right_premises(mf: str, order: int)
     t = truth.evaluate(X)
     consequents = anfis.solve_consequents(mf, truth.premises, X, t, order)
     np.testing.assert_allclose(consequents, truth.consequents, atol=1e-8)
-    result = fit(ElementSpec(("u", "v"), mf, (2, 3), order), X, t, RANGES, AnfisOptions(epochs=0), initial=truth.premises)
-    assert result.rms < 1e-10
+    fitted = TSModel(truth.inputs, mf, truth.premises, consequents)
+    assert float(np.sqrt(np.mean((fitted.evaluate(X) - t) ** 2))) < 1e-10
 
 
 @pytest.mark.parametrize("mf", ["trimf", "gbellmf"])

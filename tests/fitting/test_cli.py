@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -26,7 +27,7 @@ def test_fit_writes_a_map(tmp_path: Path, capsys: pytest.CaptureFixture[str]) ->
     assert "Table 4" in captured.out and "max ||Psi2||" in captured.out and f"wrote {out}" in captured.out
     assert "epoch    5/5" in captured.err  # progress on stderr
     fmap = load_map(out)
-    assert fmap.matrix == "BJinv"
+    assert fmap.matrix == "BJinv" and fmap.robot == "scara"
     assert [len(inp.mfs) for inp in fmap.elements[(1, 1)].inputs] == [3, 2]
     assert [len(inp.mfs) for inp in fmap.elements[(2, 2)].inputs] == [2, 2]
 
@@ -43,6 +44,53 @@ def test_fit_custom_setup_json(tmp_path: Path, capsys: pytest.CaptureFixture[str
     assert report["grid"]["n_points"] == 5003
     loaded = load_map(out)
     assert loaded.elements[(1, 2)].order == 1
+
+
+def _fit_for_cicese(out: Path, capsys: pytest.CaptureFixture[str]) -> dict[str, Any]:
+    argv = ["--robot", "cicese", "--matrix", "JT", "--inputs", "angle", "--mfs", "2", "--epochs", "1"]
+    assert main(argv + ["--out", str(out), "--json", "--quiet"]) == 0
+    report: dict[str, Any] = json.loads(capsys.readouterr().out)["maps"][0]
+    return report
+
+
+def test_fit_records_the_robot_and_check_uses_it(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "cicese_jt.toml"
+    fitted = _fit_for_cicese(out, capsys)
+    assert fitted["robot"] == "cicese" and load_map(out).robot == "cicese"
+    assert main(["--check", str(out), "--json"]) == 0  # no --robot: the file's robot
+    checked = json.loads(capsys.readouterr().out)["maps"][0]
+    assert checked["robot"] == "cicese"
+    for e, entry in checked["elements"].items():
+        assert entry["rms"] == pytest.approx(fitted["elements"][e]["rms"], rel=1e-12)
+    # the same map relabelled for the SCARA is compared with the SCARA's Jᵀ instead
+    relabelled = tmp_path / "relabelled.toml"
+    relabelled.write_text(out.read_text().replace('robot = "cicese"', 'robot = "scara"'), encoding="utf-8")
+    assert main(["--check", str(relabelled), "--json"]) == 0
+    other = json.loads(capsys.readouterr().out)["maps"][0]
+    assert other["robot"] == "scara"
+    # Jᵀ's first row, (-y, x), is that of any two-link arm; its second row holds l2 (0.45 vs 0.25 m)
+    assert other["elements"]["11"]["rms"] == pytest.approx(checked["elements"]["11"]["rms"], rel=1e-12)
+    for e in ("21", "22"):
+        assert other["elements"][e]["rms"] > 1.5 * checked["elements"][e]["rms"], (e, other["elements"][e])
+    # a matching --robot is accepted
+    assert main(["--check", str(out), "--robot", "cicese", "--quiet"]) == 0
+
+
+def test_check_refuses_another_robot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "cicese_jt.toml"
+    _fit_for_cicese(out, capsys)
+    assert main(["--check", str(out), "--robot", "scara"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("hil fit-maps: error:"), err
+    assert "made for robot 'cicese', not 'scara'" in err
+
+
+def test_check_names_an_unknown_robot(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "unknown_robot.toml"
+    path.write_text(LOWCOST.read_text().replace('robot = "scara"', 'robot = "puma560"'), encoding="utf-8")
+    assert main(["--check", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"{path}: robot: cannot load robot 'puma560'" in err, err
 
 
 def test_check_reproduces_the_tables(capsys: pytest.CaptureFixture[str]) -> None:

@@ -52,9 +52,10 @@ def test_written_map_loads_back_and_evaluates_like_the_fitter(grid, tmp_path: Pa
     for key in ("paper-accurate", "paper-lowcost", "paper-jt"):
         reference, models, _ = _fit(key, 3, grid)
         path = tmp_path / f"{key}.toml"
-        write_map(path, to_fuzzy_map(reference.matrix, models, PAPER_WORKSPACE, f"test {key}"))
+        write_map(path, to_fuzzy_map(reference.matrix, "scara", models, PAPER_WORKSPACE, f"test {key}"))
         loaded = load_map(path)
         assert loaded.matrix == reference.matrix and loaded.workspace == PAPER_WORKSPACE
+        assert loaded.robot == "scara"
         angle, radius = to_polar(x, y)
         own = mapped_values(models, x, y)
         np.testing.assert_allclose(loaded.evaluate_grid(angle, radius), own, rtol=1e-12, atol=1e-12)

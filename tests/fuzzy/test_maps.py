@@ -13,7 +13,8 @@ import pytest
 import tomli_w
 
 from hil.config import ConfigError
-from hil.fuzzy.maps import ELEMENTS, FuzzyMatrixMap, Workspace, dumps_map, grid_rms_error, load_map, to_polar, write_map
+from hil.fitting.quality import element_rms
+from hil.fuzzy.maps import ELEMENTS, FuzzyMatrixMap, Workspace, dumps_map, load_map, to_polar, write_map
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "fuzzy"
@@ -49,6 +50,7 @@ def exact_jt(angle: np.ndarray, radius: np.ndarray) -> np.ndarray:
 def test_configured_maps_have_the_papers_structure(path: Path, shapes: dict, order: int, kind: str) -> None:
     fmap = load_map(path)
     assert fmap.workspace == Workspace()
+    assert fmap.robot == "scara"  # paper 000's arm
     for key, ts in fmap.elements.items():
         assert tuple(len(inp.mfs) for inp in ts.inputs) == shapes[key]
         assert ts.order == order
@@ -74,7 +76,10 @@ def test_jt_map_rms_error_matches_table2_with_21_22_swapped() -> None:
     Measured: (1,1) 0.0404, (1,2) 0.0404, (2,1) 0.0464, (2,2) 0.0245 [m]. Table 2 prints
     0.040, 0.040, 0.024, 0.046: the last two are swapped.
     """
-    rms = grid_rms_error(load_map(JT), exact_jt, step_m=0.001)
+    fmap = load_map(JT)
+    angle, radius = to_polar(*fmap.workspace.cartesian_grid(0.001))
+    by_element = element_rms(fmap.evaluate_grid(angle, radius), exact_jt(angle, radius))
+    rms = np.array([[by_element["11"], by_element["12"]], [by_element["21"], by_element["22"]]])
     print("Jᵀ map RMS error per element [m]:", np.round(rms, 4).tolist())
     table2_repaired = np.array([[0.040, 0.040], [0.046, 0.024]])
     np.testing.assert_allclose(rms, table2_repaired, rtol=0.25)
@@ -162,7 +167,18 @@ def test_write_load_round_trip(path: Path, tmp_path: Path) -> None:
 def test_map_needs_all_four_elements() -> None:
     fmap = load_map(JT)
     with pytest.raises(ValueError, match="elements must be exactly"):
-        FuzzyMatrixMap("JT", "x", Workspace(), {(1, 1): fmap.elements[1, 1]})
+        FuzzyMatrixMap("JT", "scara", "x", Workspace(), {(1, 1): fmap.elements[1, 1]})
+
+
+def test_map_needs_a_robot() -> None:
+    fmap = load_map(JT)
+    with pytest.raises(ValueError, match="robot must name"):
+        FuzzyMatrixMap("JT", " ", "x", Workspace(), fmap.elements)
+
+
+def test_robot_is_written_after_the_matrix() -> None:
+    text = dumps_map(load_map(LOW_COST))
+    assert text.startswith('matrix = "BJinv"\nrobot = "scara"\nsource = ')
 
 
 # -- validation ---------------------------------------------------------------------------------
@@ -195,6 +211,9 @@ def _delete(path: str) -> Callable[[dict], None]:
 BAD_MAPS = {
     "unknown top key": (_set("extra", 1), "extra", "unknown key"),
     "missing source": (_delete("source"), "source", "missing key"),
+    "missing robot": (_delete("robot"), "robot", "missing key"),
+    "robot not a string": (_set("robot", 1), "robot", "expected a string"),
+    "empty robot": (_set("robot", ""), "robot", "must name the robot"),
     "bad matrix": (_set("matrix", "J"), "matrix", "must be one of"),
     "unknown workspace key": (_set("workspace.angle_min_deg", 0.0), "workspace.angle_min_deg", "unknown key"),
     "empty workspace": (_set("workspace.radius_max_m", 0.1), "workspace", "empty"),
@@ -233,6 +252,26 @@ BAD_MAPS = {
         ),
         "elements.11.mf.radius.params[0]",
         "slope b must be positive",
+    ),
+    "gbellmf half-width too small": (
+        # 1/a² overflows: the generated evaluator would embed inf (and fail at its first call)
+        lambda d: (
+            _set("elements.11.mf.angle.type", "gbellmf")(d),
+            _set("elements.11.mf.angle.params", [[1e-160, 2.0, 0.0], [0.4, 2.0, 0.79], [0.4, 2.0, 1.57]])(d),
+        ),
+        "elements.11.mf.angle.params[0]",
+        "1/a² would overflow",
+    ),
+    "trimf side overflows": (
+        _set("elements.12.mf.radius.params", [[-1.5e308, 1.5e308, 1.6e308], [0.2446, 0.5457, 0.6949]]),
+        "elements.12.mf.radius.params[0]",
+        "overflows",
+    ),
+    "piecewise table not finite": (
+        # valid parameters, but a side of 5e-324 gives the exact piecewise table an infinite slope
+        _set("elements.21.mf.radius.params", [[0.0, 5e-324, 1.0], [0.2446, 0.5457, 0.6949]]),
+        "elements.21",
+        "non-finite coefficient",
     ),
     "too few consequent rows": (
         _set("elements.11.consequents", [[1.0]] * 5),

@@ -104,6 +104,13 @@ def test_trapmf_open_shoulders() -> None:
         ("trapmf", (0.0, 1.0, 2.0, 1.5), "out of order"),
         ("trapmf", (-math.inf, 0.0, 1.0, 2.0), "infinite"),
         ("gbellmf", (0.0, 2.0, 0.0), "a must not be 0"),
+        ("gbellmf", (1e-160, 2.0, 0.0), "1/a² would overflow"),
+        ("gbellmf", (-1e-160, 2.0, 0.0), "1/a² would overflow"),
+        ("gbellmf", (math.inf, 2.0, 0.0), "finite"),
+        ("gbellmf", (1.0, 2.0, math.nan), "finite"),
+        ("trimf", (-1.5e308, 1.5e308, 1.6e308), "overflows"),
+        ("trapmf", (-math.inf, -math.inf, -1.5e308, 1.5e308), "overflows"),
+        ("trapmf", (0.0, 1.0, 2.0, math.nan), "NaN"),
         ("gbellmf", (1.0, 0.0, 0.0), "slope b must be positive"),
         ("gbellmf", (1.0, -1.0, 0.0), "slope b must be positive"),
         ("bellmf", (1.0, 1.0, 0.0), "unknown membership function type"),
@@ -116,7 +123,14 @@ def test_validate_params_rejects(kind: str, params: tuple[float, ...], fragment:
 
 @pytest.mark.parametrize(
     ("kind", "params"),
-    [("trimf", (0.0, 0.0, 1.0)), ("trapmf", (0.0, 0.0, 1.0, 1.0)), ("gbellmf", (-0.5, 2.0, 1.0))],
+    [
+        ("trimf", (0.0, 0.0, 1.0)),
+        ("trimf", (-1e308, 0.0, 1e308)),  # each side is a float, though c - a is not
+        ("trapmf", (0.0, 0.0, 1.0, 1.0)),
+        ("trapmf", (-math.inf, -math.inf, 0.0, 1.0)),
+        ("gbellmf", (-0.5, 2.0, 1.0)),
+        ("gbellmf", (1e-150, 2.0, 1.0)),  # the smallest half-width: 1/a² = 1e300
+    ],
 )
 def test_validate_params_accepts(kind: str, params: tuple[float, ...]) -> None:
     validate_params(kind, params)

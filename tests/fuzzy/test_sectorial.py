@@ -17,6 +17,7 @@ What holds, on dense grids, for both configured joints (Table 1 rules, Sec. 5.2 
 from __future__ import annotations
 
 import copy
+import math
 import tomllib
 from pathlib import Path
 from typing import Any, Callable
@@ -27,6 +28,7 @@ import tomli_w
 
 from hil.config import ConfigError, load_toml
 from hil.fuzzy.sectorial import LABELS, SectorialFuzzy, load_sectorial, sectorial_mfs
+from hil.fuzzy.takagi_sugeno import FuzzyInput, MembershipFunction, TakagiSugeno
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "controllers" / "sfc-ff.toml"
 JOINTS = load_sectorial(load_toml(CONFIG).table("sfc"))
@@ -202,6 +204,48 @@ def test_p2_and_p3_have_no_effect_with_table1(sfc: SectorialFuzzy, grid) -> None
     e, r = sfc.error_support_deg, sfc.rate_support_deg_s
     other = SectorialFuzzy((0.0, e[1], 2 * e[2], 3 * e[3]), (0.0, r[1], 1.5 * r[2], 9 * r[3]), sfc.output_nm, sfc.rules)
     np.testing.assert_allclose(other.evaluate_many(q, dq), phi, atol=1e-12)
+
+
+def _triangular_mfs(support: tuple[float, ...]) -> tuple[MembershipFunction, ...]:
+    """The construction of SEED_NOTES 001-4: triangles NS, Z, PS on 0, ±P1, ±P2; shoulders from P1 to P2."""
+    _, p1, p2, _ = support
+    inf = math.inf
+    return (
+        MembershipFunction("trapmf", (-inf, -inf, -p2, -p1)),
+        MembershipFunction("trimf", (-p2, -p1, 0.0)),
+        MembershipFunction("trimf", (-p1, 0.0, p1)),
+        MembershipFunction("trimf", (0.0, p1, p2)),
+        MembershipFunction("trapmf", (p1, p2, inf, inf)),
+    )
+
+
+def _triangular_variant(sfc: SectorialFuzzy) -> TakagiSugeno:
+    """``sfc`` with the triangular membership functions (same rules and singletons)."""
+    return TakagiSugeno(
+        (
+            FuzzyInput("q_err_deg", _triangular_mfs(sfc.error_support_deg)),
+            FuzzyInput("dq_err_deg_s", _triangular_mfs(sfc.rate_support_deg_s)),
+        ),
+        0,
+        sfc.as_takagi_sugeno().consequents,
+    )
+
+
+def test_triangular_construction_gives_the_same_phi_with_table1(sfc: SectorialFuzzy, grid) -> None:
+    """The module's trapezoidal NS/PS deviate from SEED_NOTES 001-4's triangles; with Table 1 it does not show."""
+    q, dq, phi = grid
+    for support in (sfc.error_support_deg, sfc.rate_support_deg_s):  # the triangles are complementary too
+        x = _axis(support, 2001)
+        np.testing.assert_allclose(sum(mf.grade_array(x) for mf in _triangular_mfs(support)), 1.0, atol=1e-12)
+        ps_trapezoid, ps_triangle = sectorial_mfs(support)[3], _triangular_mfs(support)[3]
+        assert np.abs(ps_trapezoid.grade_array(x) - ps_triangle.grade_array(x)).max() > 0.5  # they do differ
+    np.testing.assert_allclose(_triangular_variant(sfc).evaluate_many([q, dq]), phi, rtol=0, atol=1e-12)
+    # The identity is Table 1's doing (repeated rows and columns): with a table whose rows and
+    # columns all differ, the two constructions part.
+    diagonal = tuple(tuple(LABELS[min(4, max(0, i + j - 2))] for j in range(5)) for i in range(5))
+    other = SectorialFuzzy(sfc.error_support_deg, sfc.rate_support_deg_s, sfc.output_nm, diagonal)
+    difference = _triangular_variant(other).evaluate_many([q, dq]) - other.evaluate_many(q, dq)
+    assert np.abs(difference).max() > 0.1 * sfc.output_nm[1]
 
 
 # -- validation ---------------------------------------------------------------------------------

@@ -4,12 +4,21 @@ from __future__ import annotations
 
 import itertools
 import math
+import re
 
 import numpy as np
 import pytest
 import skfuzzy
 
-from hil.fuzzy.takagi_sugeno import FuzzyDomainError, FuzzyInput, MembershipFunction, TakagiSugeno
+from hil.fuzzy import takagi_sugeno
+from hil.fuzzy.takagi_sugeno import (
+    FuzzyDomainError,
+    FuzzyInput,
+    GenerationError,
+    MembershipFunction,
+    TakagiSugeno,
+    generate_source,
+)
 
 RNG = np.random.default_rng(7)
 MF = MembershipFunction
@@ -183,3 +192,77 @@ def test_invalid_system(inputs: tuple[FuzzyInput, ...], order: int, consequents:
 def test_membership_function_validates_at_construction() -> None:
     with pytest.raises(ValueError, match="out of order"):
         MF("trimf", (1.0, 0.0, 2.0))
+
+
+def test_invalid_consequents_are_refused() -> None:
+    with pytest.raises(ValueError, match="must be finite"):
+        TakagiSugeno((ANGLE_TRI,), 0, ((1.0,), (math.inf,), (3.0,)))
+
+
+# -- the code generator ---------------------------------------------------------------------
+
+
+def _unvalidated(kind: str, params: tuple[float, ...]) -> MembershipFunction:
+    """A membership function with parameters that validation would refuse (as if it had a gap)."""
+    mf = MF(kind, (1.0, 2.0, 0.0) if kind == "gbellmf" else (0.0, 0.5, 1.0))
+    object.__setattr__(mf, "params", params)
+    return mf
+
+
+@pytest.mark.parametrize("strategy", ["auto", "unrolled"])
+def test_generator_refuses_non_finite_literals(strategy: str) -> None:
+    # 1/(a·a) = inf for a = 1e-160: repr() would write "inf", a NameError at the first call.
+    angle = FuzzyInput("angle", (ANGLE_GBELL.mfs[0], _unvalidated("gbellmf", (1e-160, 2.0, 0.3))))
+    tiny = TakagiSugeno((angle,), 0, ((1.0,), (2.0,)))
+    expected = r"system 0: input 'angle', membership function 1 .*non-finite number inf"
+    with pytest.raises(GenerationError, match=expected) as info:
+        tiny.compile(strategy)
+    assert info.value.system == 0 and isinstance(info.value, ValueError)
+    with pytest.raises(ValueError, match="non-finite number nan"):
+        takagi_sugeno._lit(math.nan)
+
+
+def test_generator_refuses_a_non_finite_piecewise_table() -> None:
+    narrow = TakagiSugeno((FuzzyInput("x", (MF("trimf", (0.0, 5e-324, 1.0)),)),), 0, ((1.0,),))
+    with pytest.raises(GenerationError, match="non-finite coefficient"):
+        narrow.compile("piecewise")
+    assert narrow.compile("unrolled")(0.5) == 1.0  # the same system unrolled is fine
+
+
+@pytest.mark.parametrize(
+    ("arguments", "variables", "fragment"),
+    [
+        (("angle", "radius-m"), [("angle", "radius-m")], "not a Python identifier"),
+        (("angle", "lambda"), [("angle", "lambda")], "not a Python identifier"),
+        (("angle", "x); import os; (y"), [("angle", "x); import os; (y")], "not a Python identifier"),
+        (("angle", "_bisect"), [("angle", "_bisect")], "clash"),
+        (("angle", "e0_m0_1"), [("angle", "e0_m0_1")], "clash"),
+        (("angle", "angle"), [("angle", "angle")], "repeat"),
+        (("angle", "radius"), [("angle", "height")], "not one of the arguments"),
+        (("angle", "radius"), [("angle",)], "2 inputs but 1 variables"),
+        (("angle", "radius"), [("angle", "radius"), ("angle", "radius")], "of 1 systems, got 2"),
+    ],
+)
+def test_generator_refuses_bad_names(
+    arguments: tuple[str, ...], variables: list[tuple[str, ...]], fragment: str
+) -> None:
+    ts = SYSTEMS["2in-order0-tri"]
+    with pytest.raises(ValueError, match=re.escape(fragment)):
+        generate_source([ts], variables, arguments, "{0}")
+
+
+def test_complementary_partition_needs_no_division() -> None:
+    """Grades summing to exactly 1 on every cell: the piecewise evaluator leaves the division out."""
+    inf = math.inf
+    partition = FuzzyInput(
+        "u", (MF("trapmf", (-inf, -inf, 0.0, 1.0)), MF("trimf", (0.0, 1.0, 2.0)), MF("trapmf", (1.0, 2.0, inf, inf)))
+    )
+    complementary = TakagiSugeno((partition, partition), 0, _rows(9, 1))
+    f = complementary.compile("piecewise")
+    assert "/" not in f.__fuzzy_source__
+    grid = np.linspace(-1.0, 3.0, 41)
+    for u in grid.tolist():
+        for v in grid.tolist():
+            assert f(u, v) == pytest.approx(complementary.evaluate(u, v), abs=1e-12)
+    # grades that do not sum to 1 keep the division
+    assert "/" in SYSTEMS["2in-order0-tri"].compile("piecewise").__fuzzy_source__

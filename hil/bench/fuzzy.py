@@ -1,7 +1,8 @@
-"""Timing of the fuzzy evaluators (SEED_NOTES 000-11: measure, do not assume).
+"""``hil bench fuzzy``: timing of the fuzzy evaluators (SEED_NOTES 000-11: measure, do not assume).
 
-``python -m hil.fuzzy.benchmark`` prints the median and 99th-percentile time per call of the
-compiled paths used in the control loop.
+``hil bench fuzzy`` (or ``python -m hil.bench.fuzzy``) prints the median and 99th-percentile time
+per call of the compiled paths used in the control loop. Speed targets are judged from these
+numbers, not asserted by timed tests.
 """
 
 from __future__ import annotations

@@ -1,10 +1,14 @@
-"""Timing helper and the control-loop speed target of the compiled fuzzy paths."""
+"""``hil bench fuzzy``: the timing helper measures what it is given, and the suite runs every case.
+
+Speed targets are read off the benchmark's report (``hil bench fuzzy``), not asserted here: a
+timed test would pass or fail with the machine's load.
+"""
 
 from __future__ import annotations
 
 import time
 
-from hil.fuzzy.benchmark import benchmark_fuzzy, time_callable
+from hil.bench.fuzzy import benchmark_fuzzy, format_fuzzy, time_callable
 
 
 def test_time_callable_measures_a_known_delay() -> None:
@@ -30,3 +34,5 @@ def test_benchmark_fuzzy_covers_the_cases() -> None:
         "sfc_phi_joint1",
     ):
         assert results[name]["median_us"] > 0.0
+    table = format_fuzzy(results)
+    assert all(f"| {name} |" in table for name in results)
