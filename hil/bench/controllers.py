@@ -21,7 +21,7 @@ from hil.control import Controller, load_controller
 from hil.config import load_toml
 from hil.control.registry import PAPER_CONTROLLERS, controller_path
 from hil.trajectories import OPERATIONAL, Reference, load_trajectory
-from plant_emulator.models import load_robot
+from plant_emulator.robots import load_robot
 
 Case = tuple[tuple[float, float], tuple[float, float], Reference]
 

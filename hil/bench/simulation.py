@@ -11,7 +11,7 @@ from hil.control.registry import PAPER_CONTROLLERS
 from hil.sim.simulate import simulate
 from hil.sim.start import start_state
 from hil.trajectories import load_trajectory
-from plant_emulator.models import load_robot
+from plant_emulator.robots import load_robot
 
 
 def benchmark_simulation(repeats: int = 3) -> dict[str, Any]:

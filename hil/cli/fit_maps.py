@@ -38,7 +38,8 @@ from hil.fitting.quality import PAPER_ERRORS, MapQuality, PaperReference, assess
 from hil.fitting.workspace import exact_matrices, polar_grid, random_points
 from hil.fuzzy.maps import ELEMENT_NAMES, MATRIX_KINDS, FuzzyMatrixMap, Workspace, load_map, to_polar, write_map
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
-from plant_emulator.models import KinematicsError, Robot, load_robot
+from plant_emulator.models import KinematicsError
+from plant_emulator.robots import Robot, load_robot
 
 PROG = "hil fit-maps"
 #: The robot fitted on unless ``--robot`` says otherwise: paper 000's SCARA.

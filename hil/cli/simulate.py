@@ -19,7 +19,7 @@ from hil.sim.paper_figures import PAPER
 from hil.sim.simulate import SimulationError, simulate, summarise
 from hil.sim.start import StartError, TrajectoryError, check_reachable, check_start, start_state
 from hil.trajectories import OPERATIONAL, load_trajectory
-from plant_emulator.models import load_robot
+from plant_emulator.robots import load_robot
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -18,7 +18,7 @@ from hil.control.base import Controller, LawFunction
 from hil.fuzzy.maps import FuzzyMatrixMap, load_map
 from hil.fuzzy.tabulated import tabulate
 from hil.trajectories.base import JOINT, OPERATIONAL
-from plant_emulator.models.robot import Robot
+from plant_emulator.robots import Robot
 
 #: The controller names of the papers, in the order of their tables.
 PAPER_CONTROLLERS = {

@@ -20,7 +20,7 @@ from hil.sim import metrics
 from hil.sim.start import TrajectoryError
 from hil.trajectories.base import OPERATIONAL, Trajectory
 from plant_emulator.models.integrator import Rk4Integrator
-from plant_emulator.models.robot import Robot
+from plant_emulator.robots import Robot
 
 
 class SimulationError(RuntimeError):

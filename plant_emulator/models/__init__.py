@@ -1,10 +1,9 @@
-"""Arm models: the two robots of the papers, their parameters and the integrator.
-
-``load_robot(path)`` reads a robot file of ``configs/robots/`` into a :class:`Robot`.
+"""Arm models: the two robots of the papers as frozen parameter dataclasses, the two-link
+dynamics they share and the integrator. Pure numpy/stdlib: robot files are read by
+:mod:`plant_emulator.robots`.
 """
 
 from plant_emulator.models.integrator import Rk4Integrator
-from plant_emulator.models.robot import Robot, load_robot
 from plant_emulator.models.two_link import KinematicsError, TwoLinkArm
 
-__all__ = ["KinematicsError", "Rk4Integrator", "Robot", "TwoLinkArm", "load_robot"]
+__all__ = ["KinematicsError", "Rk4Integrator", "TwoLinkArm"]

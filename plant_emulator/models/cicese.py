@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hil.config import Table
 from plant_emulator.models.two_link import TwoLinkArm, TwoLinkCoefficients
 
 
@@ -33,17 +32,6 @@ class CiceseParams:
     g_m_s2: float
     coulomb_velocity_scale_rad_s: float
 
-    @classmethod
-    def from_table(cls, table: Table) -> "CiceseParams":
-        """Read the ``[parameters]`` table of a CICESE robot file (every key required)."""
-        positive = ["l1_m", "l2_m", "lc1_m", "lc2_m", "m1_kg", "m2_kg", "i1_kgm2", "i2_kgm2",
-                    "coulomb_velocity_scale_rad_s"]
-        non_negative = ["fv1_nms_per_rad", "fv2_nms_per_rad", "fc1_nm", "fc2_nm", "g_m_s2"]
-        values = {key: table.number(key, positive=True) for key in positive}
-        values.update({key: table.number(key, non_negative=True) for key in non_negative})
-        table.finish()
-        return cls(**values)
-
     def coefficients(self) -> TwoLinkCoefficients:
         """The lumped two-link coefficients of the Sec. 5.1 model."""
         m2 = self.m2_kg
@@ -51,12 +39,12 @@ class CiceseParams:
         return TwoLinkCoefficients(
             link_length_m=(self.l1_m, self.l2_m),
             base_angle_rad=-math.pi / 2.0,
-            inertia_a=self.m1_kg * self.lc1_m**2 + m2 * (self.l1_m**2 + self.lc2_m**2) + self.i1_kgm2 + self.i2_kgm2,
-            inertia_b=b,
-            inertia_c=m2 * self.l1_m * self.lc2_m,
-            inertia_d=b,
-            gravity_1=(self.m1_kg * self.lc1_m + m2 * self.l1_m) * self.g_m_s2,
-            gravity_2=m2 * self.lc2_m * self.g_m_s2,
+            inertia_a_kgm2=self.m1_kg * self.lc1_m**2 + m2 * (self.l1_m**2 + self.lc2_m**2) + self.i1_kgm2 + self.i2_kgm2,
+            inertia_b_kgm2=b,
+            inertia_c_kgm2=m2 * self.l1_m * self.lc2_m,
+            inertia_d_kgm2=b,
+            gravity_1_nm=(self.m1_kg * self.lc1_m + m2 * self.l1_m) * self.g_m_s2,
+            gravity_2_nm=m2 * self.lc2_m * self.g_m_s2,
             viscous_friction_nms_per_rad=(self.fv1_nms_per_rad, self.fv2_nms_per_rad),
             coulomb_friction_nm=(self.fc1_nm, self.fc2_nm),
             coulomb_velocity_scale_rad_s=self.coulomb_velocity_scale_rad_s,

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hil.config import Table
 from plant_emulator.models.two_link import TwoLinkArm, TwoLinkCoefficients
 
 
@@ -37,21 +36,6 @@ class ScaraParams:
     coulomb_friction_nm: tuple[float, float]
     coulomb_velocity_scale_rad_s: float
 
-    @classmethod
-    def from_table(cls, table: Table) -> "ScaraParams":
-        """Read the ``[parameters]`` table of a SCARA robot file (every key required)."""
-        positive = [
-            "l1_m", "l2_m", "lc1_m", "lc2_m", "m1_kg", "m2_kg", "i1_kgm2", "i2_kgm2",
-            "j1_kgm2", "j2_kgm2", "kr",
-        ]
-        non_negative = ["m3_kg", "m4_kg", "i3_kgm2", "i4_kgm2", "mu1_nms_per_rad", "mu2_nms_per_rad"]
-        values: dict[str, object] = {key: table.number(key, positive=True) for key in positive}
-        values.update({key: table.number(key, non_negative=True) for key in non_negative})
-        values["coulomb_friction_nm"] = table.numbers("coulomb_friction_nm", 2, non_negative=True)
-        values["coulomb_velocity_scale_rad_s"] = table.number("coulomb_velocity_scale_rad_s", positive=True)
-        table.finish()
-        return cls(**values)  # type: ignore[arg-type]
-
     def coefficients(self) -> TwoLinkCoefficients:
         """The lumped two-link coefficients of Eq. (4)–(5)."""
         m34 = self.m3_kg + self.m4_kg
@@ -67,12 +51,12 @@ class ScaraParams:
         return TwoLinkCoefficients(
             link_length_m=(self.l1_m, self.l2_m),
             base_angle_rad=0.0,
-            inertia_a=b1,
-            inertia_b=b2,
-            inertia_c=b3,
-            inertia_d=b2 + self.j2_kgm2 * self.kr**2,
-            gravity_1=0.0,
-            gravity_2=0.0,
+            inertia_a_kgm2=b1,
+            inertia_b_kgm2=b2,
+            inertia_c_kgm2=b3,
+            inertia_d_kgm2=b2 + self.j2_kgm2 * self.kr**2,
+            gravity_1_nm=0.0,
+            gravity_2_nm=0.0,
             viscous_friction_nms_per_rad=(self.mu1_nms_per_rad, self.mu2_nms_per_rad),
             coulomb_friction_nm=self.coulomb_friction_nm,
             coulomb_velocity_scale_rad_s=self.coulomb_velocity_scale_rad_s,

@@ -48,9 +48,9 @@ class TwoLinkCoefficients:
         (l1, l2) [m].
     base_angle_rad
         θ0 [rad], direction of q1 = 0 in the plane of motion.
-    inertia_a, inertia_b, inertia_c, inertia_d
+    inertia_a_kgm2, inertia_b_kgm2, inertia_c_kgm2, inertia_d_kgm2
         Inertia coefficients a, b, c, d [kg·m²]; c also scales the Coriolis matrix.
-    gravity_1, gravity_2
+    gravity_1_nm, gravity_2_nm
         Gravity torque amplitudes g1, g2 [N·m] (0 for a horizontal arm).
     viscous_friction_nms_per_rad
         Fv diagonal [N·m·s/rad].
@@ -63,12 +63,12 @@ class TwoLinkCoefficients:
 
     link_length_m: Vec2
     base_angle_rad: float
-    inertia_a: float
-    inertia_b: float
-    inertia_c: float
-    inertia_d: float
-    gravity_1: float
-    gravity_2: float
+    inertia_a_kgm2: float
+    inertia_b_kgm2: float
+    inertia_c_kgm2: float
+    inertia_d_kgm2: float
+    gravity_1_nm: float
+    gravity_2_nm: float
     viscous_friction_nms_per_rad: Vec2
     coulomb_friction_nm: Vec2
     coulomb_velocity_scale_rad_s: float
@@ -96,12 +96,12 @@ class TwoLinkArm:
         # Unpacked once: attribute lookups dominate the cost of these small functions.
         self._l1, self._l2 = coefficients.link_length_m
         self._theta0 = coefficients.base_angle_rad
-        self._a = coefficients.inertia_a
-        self._b = coefficients.inertia_b
-        self._c = coefficients.inertia_c
-        self._d = coefficients.inertia_d
-        self._g1 = coefficients.gravity_1
-        self._g2 = coefficients.gravity_2
+        self._a = coefficients.inertia_a_kgm2
+        self._b = coefficients.inertia_b_kgm2
+        self._c = coefficients.inertia_c_kgm2
+        self._d = coefficients.inertia_d_kgm2
+        self._g1 = coefficients.gravity_1_nm
+        self._g2 = coefficients.gravity_2_nm
         self._fv1, self._fv2 = coefficients.viscous_friction_nms_per_rad
         self._fc1, self._fc2 = coefficients.coulomb_friction_nm
         self._vc = coefficients.coulomb_velocity_scale_rad_s

@@ -7,7 +7,7 @@ import pytest
 from hil import CONFIG_DIR
 from hil.config import ConfigError
 from hil.control import available_controllers, load_controller
-from plant_emulator.models import load_robot
+from plant_emulator.robots import load_robot
 
 
 def _copy(tmp_path, name: str, old: str, new: str):

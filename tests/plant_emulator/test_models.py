@@ -13,7 +13,8 @@ import tomllib
 import numpy as np
 import pytest
 
-from plant_emulator.models import KinematicsError, Robot, Rk4Integrator, TwoLinkArm, load_robot
+from plant_emulator.models import KinematicsError, Rk4Integrator, TwoLinkArm
+from plant_emulator.robots import Robot, load_robot
 from plant_emulator.models import cicese, scara
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from hil import CONFIG_DIR
 from hil.config import ConfigError
-from plant_emulator.models import Robot, load_robot
+from plant_emulator.robots import Robot, load_robot
 from plant_emulator.models.cicese import CiceseParams
 from plant_emulator.models.scara import ScaraParams
 

@@ -11,7 +11,7 @@ from hil.control import load_controller
 from hil.sim.simulate import SimulationError, simulate, summarise
 from hil.sim.start import TrajectoryError, check_reachable, check_start, start_state
 from hil.trajectories import BertolWave, load_trajectory
-from plant_emulator.models import load_robot
+from plant_emulator.robots import load_robot
 
 
 def run_paper_task(robot_name: str, controller_name: str, duration_s: float | None = None):

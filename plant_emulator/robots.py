@@ -1,10 +1,14 @@
-"""A robot file of ``configs/robots/``: which model, its parameters, limits and paper defaults."""
+"""Robot files of ``configs/robots/``: which model, its parameters, limits and paper defaults.
+
+The models themselves (``plant_emulator.models``) are pure dataclasses and dynamics; reading
+and validating their files happens here, at the edge.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable
 
 from hil import CONFIG_DIR
 from hil.config import ConfigError, Table, load_toml
@@ -13,10 +17,36 @@ from plant_emulator.models.two_link import TwoLinkArm
 
 ELBOW_SIGNS = {"right": -1, "left": 1}
 
-# model name → (parameter dataclass, builder)
-_MODELS: dict[str, tuple[Callable[[Table], object], Callable[..., TwoLinkArm]]] = {
-    "scara": (scara.ScaraParams.from_table, scara.build),
-    "cicese": (cicese.CiceseParams.from_table, cicese.build),
+
+def read_scara_params(table: Table) -> scara.ScaraParams:
+    """Read the ``[parameters]`` table of a SCARA robot file (every key required)."""
+    positive = [
+        "l1_m", "l2_m", "lc1_m", "lc2_m", "m1_kg", "m2_kg", "i1_kgm2", "i2_kgm2",
+        "j1_kgm2", "j2_kgm2", "kr", "coulomb_velocity_scale_rad_s",
+    ]
+    non_negative = ["m3_kg", "m4_kg", "i3_kgm2", "i4_kgm2", "mu1_nms_per_rad", "mu2_nms_per_rad"]
+    values: dict[str, Any] = {key: table.number(key, positive=True) for key in positive}
+    values.update({key: table.number(key, non_negative=True) for key in non_negative})
+    values["coulomb_friction_nm"] = table.numbers("coulomb_friction_nm", 2, non_negative=True)
+    table.finish()
+    return scara.ScaraParams(**values)
+
+
+def read_cicese_params(table: Table) -> cicese.CiceseParams:
+    """Read the ``[parameters]`` table of a CICESE robot file (every key required)."""
+    positive = ["l1_m", "l2_m", "lc1_m", "lc2_m", "m1_kg", "m2_kg", "i1_kgm2", "i2_kgm2",
+                "coulomb_velocity_scale_rad_s"]
+    non_negative = ["fv1_nms_per_rad", "fv2_nms_per_rad", "fc1_nm", "fc2_nm", "g_m_s2"]
+    values = {key: table.number(key, positive=True) for key in positive}
+    values.update({key: table.number(key, non_negative=True) for key in non_negative})
+    table.finish()
+    return cicese.CiceseParams(**values)
+
+
+# model name → (parameter reader, builder)
+_MODELS: dict[str, tuple[Callable[[Table], Any], Callable[..., TwoLinkArm]]] = {
+    "scara": (read_scara_params, scara.build),
+    "cicese": (read_cicese_params, cicese.build),
 }
 
 
