@@ -13,10 +13,11 @@ import argparse
 import datetime
 import json
 import shlex
+import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from hil.cli.common import add_debug_flag, run
+from hil.cli.common import UsageError, add_debug_flag, run
 
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
 
@@ -68,13 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``hil bench``; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    args.command = "hil bench " + " ".join(shlex.quote(a) for a in (argv if argv is not None else []))
-    if argv is None:
-        import sys
-
-        args.command = "hil bench " + " ".join(shlex.quote(a) for a in sys.argv[2:])
+    given = sys.argv[2:] if argv is None else argv
+    args = build_parser().parse_args(given)
+    args.command = "hil bench " + " ".join(shlex.quote(a) for a in given)
     return run(_bench, args, "hil bench")
 
 
@@ -82,7 +79,7 @@ def _bench(args: argparse.Namespace) -> int:
     from hil.bench.machine import machine_info
 
     if min(args.batches, args.cases, args.repeats) < 1:
-        raise ValueError("--batches, --cases and --repeats must be at least 1")
+        raise UsageError("--batches, --cases and --repeats must be at least 1")
     results, table, note = SUITES[args.suite](args)
     record = {
         "command": args.command,

@@ -20,3 +20,8 @@ def test_bench_controllers_small_run_prints_every_law(capsys, tmp_path):
     assert laws["pd"]["operations"]["total"] < laws["pd-mbt"]["operations"]["total"]
     assert "cpu" in record["machine"] and record["command"].startswith("hil bench")
     assert (tmp_path / "controllers.md").read_text().count("|") > 20
+
+
+def test_bench_refuses_zero_batches_as_bad_input(capsys):
+    assert main(["bench", "controllers", "--batches", "0", "--no-write"]) == 2
+    assert "--batches" in capsys.readouterr().err
