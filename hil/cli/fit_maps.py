@@ -30,7 +30,7 @@ from typing import Any, NoReturn, Sequence, TextIO
 
 import numpy as np
 
-from hil.cli.common import add_debug_flag, run
+from hil.cli.common import UsageError, add_debug_flag, run
 from hil.config import ConfigError
 from hil.fitting import fit_matrix, to_fuzzy_map
 from hil.fitting.anfis import MF_TYPES, AnfisOptions, ElementSpec, FitResult, TSModel
@@ -45,10 +45,6 @@ PROG = "hil fit-maps"
 #: The robot fitted on unless ``--robot`` says otherwise: paper 000's SCARA.
 DEFAULT_ROBOT = "scara"
 INPUT_CHOICES = {"angle": ("angle",), "angle+radius": ("angle", "radius")}
-
-
-class UsageError(ValueError):
-    """Arguments that do not make sense together (exit status 2)."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -113,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     except SystemExit as stop:  # --help (0) or a usage error (2), already printed
         return int(stop.code) if isinstance(stop.code, int) else 2
     args.argv = list(sys.argv[1:] if argv is None else argv)
-    return run(_command, args, PROG, (UsageError, KinematicsError, FuzzyDomainError))
+    return run(_command, args, PROG, (KinematicsError, FuzzyDomainError))
 
 
 def _command(args: argparse.Namespace) -> int:

@@ -110,17 +110,12 @@ def _simulate(args: argparse.Namespace) -> int:
 def map_qualities(robot: Any, maps: list[Any]) -> dict[str, Any]:
     """Map source → its :class:`hil.fitting.quality.MapQuality` over its workspace, for the
     max ‖Ψ‖ of paper 000 Sec. 4 (SEED_NOTES 000-10: worth reporting when maps are loaded)."""
-    from hil.fitting.quality import assess
-    from hil.fitting.workspace import exact_matrices
-    from hil.fuzzy.maps import to_polar
+    from hil.fitting.quality import assess_map
 
     qualities = {}
     for fuzzy_map in maps:
         if fuzzy_map.source not in qualities:
-            x, y = fuzzy_map.workspace.cartesian_grid()
-            mapped = fuzzy_map.evaluate_grid(*to_polar(x, y))
-            exact = exact_matrices(robot.arm, x, y)[fuzzy_map.matrix]
-            qualities[fuzzy_map.source] = assess(fuzzy_map.matrix, mapped, exact, x, y)
+            qualities[fuzzy_map.source] = assess_map(fuzzy_map, robot.arm)
     return qualities
 
 

@@ -27,7 +27,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hil.fitting.anfis import ElementSpec
-from hil.fuzzy.maps import ELEMENT_NAMES, MATRIX_KINDS
+from hil.fitting.workspace import exact_matrices
+from hil.fuzzy.maps import ELEMENT_NAMES, MATRIX_KINDS, FuzzyMatrixMap, to_polar
+from plant_emulator.models import TwoLinkArm
 
 __all__ = [
     "PAPER_ERRORS",
@@ -218,3 +220,11 @@ def assess(matrix: str, mapped: FloatArray, exact: FloatArray, x: FloatArray, y:
         n_points=int(mapped.shape[0]),
         psi_values=norms,
     )
+
+
+def assess_map(fmap: FuzzyMatrixMap, arm: TwoLinkArm, spacing_m: float = 0.005) -> MapQuality:
+    """:func:`assess` of a map against ``arm``'s exact matrix on the Cartesian lattice of the
+    map's own workspace (spacing ``spacing_m`` [m])."""
+    x, y = fmap.workspace.cartesian_grid(spacing_m)
+    mapped = fmap.evaluate_grid(*to_polar(x, y))
+    return assess(fmap.matrix, mapped, exact_matrices(arm, x, y)[fmap.matrix], x, y)
