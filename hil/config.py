@@ -221,6 +221,13 @@ class Table:
             raise self.error(key, f"expected a table, got {type(value).__name__}")
         return Table(value, self.path, self.key_path(key))
 
+    def tables(self, key: str) -> list["Table"]:
+        """A non-empty array of tables (``[[key]]`` in TOML), each read like :meth:`table`."""
+        value = self._get(key, _MISSING)
+        if not isinstance(value, list) or not value or not all(isinstance(item, dict) for item in value):
+            raise self.error(key, "expected one or more [[" + key + "]] tables")
+        return [Table(item, self.path, f"{self.key_path(key)}[{index}]") for index, item in enumerate(value)]
+
     def finish(self) -> None:
         """Refuse any key that was never read (a typo or an unsupported option)."""
         unknown = [key for key in self.data if key not in self._read]

@@ -1,0 +1,340 @@
+"""Rig files of ``configs/rigs/``: the bus, the drives on it and how their units scale.
+
+A rig is what both ends of the bus must agree on: node ids, encoder counts, gear ratios,
+torque constants, the control period and the watchdog. The controller and the emulator each
+read their own copy; each drive reports a CRC of its configuration in STATUS
+(:meth:`Rig.config_crc`) so that a controller refuses to drive a rig that is not the one in
+its file.
+
+All scaling between bus units (counts, amperes) and joint units (rad, N·m) is here.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+from drivers.crc import crc16_ccitt
+from drivers.protocol import CURRENT_RAW_MAX, CURRENT_A_PER_BIT, ENCODER_MODULUS, NODE_ID_RANGE
+from hil import CONFIG_DIR
+from hil.config import ConfigError, Table, load_toml
+
+#: Velocity estimators of the controller (see ``hil.loop.estimator``).
+VELOCITY_ESTIMATORS = ("backward-difference", "bdf2")
+#: Emulator timing modes.
+TIMINGS = ("lockstep", "realtime")
+
+#: Counts per joint radian of the "ideal" encoders of :meth:`Rig.with_ideal_sensors`: 2**22,
+#: i.e. 0.24 µrad per count, and still ±2 rad of start pose within the signed 24-bit count.
+IDEAL_COUNTS_PER_RAD = float(1 << 22)
+
+
+@dataclass(frozen=True)
+class JointDrive:
+    """One joint's drive and its scaling.
+
+    Attributes
+    ----------
+    name
+        Joint name for messages (``joint1``).
+    node_id
+        CANopen-style node id, 1..127.
+    counts_per_motor_rev
+        Encoder counts per motor revolution (after quadrature).
+    gear_ratio
+        Motor revolutions per joint revolution (SCARA harmonic drives 100; direct drive 1).
+    torque_constant_nm_per_a
+        Motor torque per ampere [N·m/A], before the gear.
+    current_limit_a
+        The drive clips its current to ±this [A].
+    direction
+        +1 or −1: sign between motor and joint (position and torque alike).
+    home_count
+        The raw count that reads q = 0 (what homing left in the counter).
+    """
+
+    name: str
+    node_id: int
+    counts_per_motor_rev: float
+    gear_ratio: float
+    torque_constant_nm_per_a: float
+    current_limit_a: float
+    direction: int
+    home_count: int
+
+    @property
+    def counts_per_rad(self) -> float:
+        """Encoder counts per joint radian: the encoder sits on the motor, before the gear."""
+        return self.counts_per_motor_rev * self.gear_ratio / (2.0 * math.pi)
+
+    @property
+    def torque_per_amp_nm(self) -> float:
+        """Joint torque per ampere of motor current [N·m/A] (gear losses neglected)."""
+        return self.torque_constant_nm_per_a * self.gear_ratio
+
+    @property
+    def torque_limit_nm(self) -> float:
+        """The joint torque the current limit allows [N·m]."""
+        return self.current_limit_a * self.torque_per_amp_nm
+
+    def joint_rad(self, counts_from_home: float) -> float:
+        """Joint angle [rad] of an unwrapped count relative to :attr:`home_count`."""
+        return self.direction * counts_from_home / self.counts_per_rad
+
+    def counts_from_home(self, q_rad: float) -> float:
+        """The (real-valued) encoder count relative to home at joint angle ``q_rad``."""
+        return self.direction * q_rad * self.counts_per_rad
+
+    def current_a(self, torque_nm: float) -> float:
+        """The motor current [A] that gives joint torque ``torque_nm``."""
+        return self.direction * torque_nm / self.torque_per_amp_nm
+
+    def torque_nm(self, current_a: float) -> float:
+        """The joint torque [N·m] of motor current ``current_a``."""
+        return self.direction * current_a * self.torque_per_amp_nm
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    """Where the drives are: a python-can interface and channel, and the bit rate [bit/s]."""
+
+    interface: str
+    channel: str
+    bitrate_bit_s: int
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """How the controller runs its cycle.
+
+    Attributes
+    ----------
+    encoder_deadline_s
+        Realtime: how long after SYNC the ENCODER frames may arrive [s].
+    lockstep_deadline_s
+        Lockstep: the same wait, longer, since a lockstep cycle has no wall-clock period [s].
+    max_consecutive_misses
+        A joint whose ENCODER frame is missing this many cycles in a row stops the run.
+    velocity_estimator
+        ``backward-difference`` (q_k − q_{k−1}) / T or ``bdf2`` (3q_k − 4q_{k−1} + q_{k−2}) / 2T.
+    velocity_cutoff_hz
+        First-order low-pass on the estimate; 0 turns it off.
+    startup_timeout_s
+        How long to wait for every drive's first STATUS (and for enabling) [s].
+    """
+
+    encoder_deadline_s: float
+    lockstep_deadline_s: float
+    max_consecutive_misses: int
+    velocity_estimator: str
+    velocity_cutoff_hz: float
+    startup_timeout_s: float
+
+
+@dataclass(frozen=True)
+class EmulatorSettings:
+    """How the plant emulator behaves.
+
+    Attributes
+    ----------
+    encoder_noise_counts
+        Standard deviation of Gaussian noise added to each encoder reading [counts].
+    encoder_latency_cycles
+        The encoder reports the position of this many SYNCs ago.
+    seed
+        Seed of the noise generator (runs are reproducible).
+    """
+
+    encoder_noise_counts: float
+    encoder_latency_cycles: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class Rig:
+    """A rig as configured: robot, bus, drives, timing.
+
+    Attributes
+    ----------
+    name
+        Rig name (``scara``, ``cicese``), used in messages and later in key expressions.
+    description
+        One line for humans.
+    robot
+        Robot name or file (``plant_emulator.robots.load_robot``).
+    controller
+        Default controller name or file.
+    period_s
+        Control period [s]: one SYNC per period.
+    timing
+        ``lockstep``: the emulator advances one period per SYNC and the controller sends the
+        next SYNC as soon as its cycle is done; ``realtime``: both follow the monotonic clock
+        (the only mode for real drives).
+    watchdog_s
+        A drive without a valid CURRENT_CMD this long faults [s].
+    status_period_s
+        Drives send STATUS this often, and on every change [s].
+    bus
+        Interface, channel, bit rate.
+    joints
+        One drive per joint, in joint order.
+    loop
+        Controller settings.
+    emulator
+        Emulator settings.
+    path
+        The file this rig was read from.
+    """
+
+    name: str
+    description: str
+    robot: str
+    controller: str
+    period_s: float
+    timing: str
+    watchdog_s: float
+    status_period_s: float
+    bus: BusSettings
+    joints: tuple[JointDrive, ...]
+    loop: LoopSettings
+    emulator: EmulatorSettings
+    path: Path
+
+    def config_crc(self, joint: JointDrive) -> int:
+        """CRC-16 of what drive and controller must agree on for ``joint`` (sent in STATUS)."""
+        text = (
+            f"{joint.node_id},{joint.counts_per_motor_rev!r},{joint.gear_ratio!r},"
+            f"{joint.torque_constant_nm_per_a!r},{joint.current_limit_a!r},{joint.direction},"
+            f"{joint.home_count},{self.period_s!r},{self.watchdog_s!r}"
+        )
+        return crc16_ccitt(text.encode())
+
+    def with_ideal_sensors(self) -> "Rig":
+        """This rig with "ideal" sensors: 2**22 counts per joint radian, no noise, no latency,
+        and the second-order velocity estimate without low-pass. Both ends must be given the
+        same (the configuration CRC changes)."""
+        joints = tuple(
+            replace(j, counts_per_motor_rev=IDEAL_COUNTS_PER_RAD * 2.0 * math.pi / j.gear_ratio) for j in self.joints
+        )
+        return replace(
+            self,
+            joints=joints,
+            loop=replace(self.loop, velocity_estimator="bdf2", velocity_cutoff_hz=0.0),
+            emulator=replace(self.emulator, encoder_noise_counts=0.0, encoder_latency_cycles=0),
+        )
+
+
+def rig_path(name_or_path: str | Path) -> Path:
+    """Resolve ``scara`` / ``cicese`` to ``configs/rigs/<name>.toml``; paths pass through."""
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml" or candidate.exists():
+        return candidate
+    return CONFIG_DIR / "rigs" / f"{name_or_path}.toml"
+
+
+def _read_joint(table: Table) -> JointDrive:
+    direction = table.integer("direction")
+    if direction not in (1, -1):
+        raise table.error("direction", f"must be 1 or -1, got {direction}")
+    node_id = table.integer("node_id")
+    if node_id not in NODE_ID_RANGE:
+        raise table.error("node_id", f"must be 1..127, got {node_id}")
+    current_limit = table.number("current_limit_a", positive=True)
+    if current_limit / CURRENT_A_PER_BIT > CURRENT_RAW_MAX:
+        raise table.error("current_limit_a", f"must fit the 16-bit current field (≤ 32.767 A), got {current_limit}")
+    home = table.integer("home_count", 0, minimum=0)
+    if home >= ENCODER_MODULUS:
+        raise table.error("home_count", f"must be below 2**24, got {home}")
+    joint = JointDrive(
+        name=table.string("name"),
+        node_id=node_id,
+        counts_per_motor_rev=table.number("counts_per_motor_rev", positive=True),
+        gear_ratio=table.number("gear_ratio", positive=True),
+        torque_constant_nm_per_a=table.number("torque_constant_nm_per_a", positive=True),
+        current_limit_a=current_limit,
+        direction=direction,
+        home_count=home,
+    )
+    table.finish()
+    return joint
+
+
+def load_rig(name_or_path: str | Path) -> Rig:
+    """Read and validate a rig file.
+
+    Raises
+    ------
+    ConfigError
+        Naming the file and key of the first problem.
+    """
+    path = rig_path(name_or_path)
+    top = load_toml(path)
+    name = top.string("name")
+    description = top.string("description")
+    robot = top.string("robot")
+    if robot.endswith(".toml") and not Path(robot).is_absolute():
+        robot = str(path.parent / robot)  # a robot file is found relative to the rig file
+    controller = top.string("controller")
+    period = top.number("period_s", positive=True)
+    timing = top.string("timing", "lockstep", choices=TIMINGS)
+    watchdog = top.number("watchdog_s", 0.020, positive=True)
+    status_period = top.number("status_period_s", 0.1, positive=True)
+
+    bus_table = top.table("bus")
+    bus = BusSettings(
+        interface=bus_table.string("interface"),
+        channel=bus_table.string("channel"),
+        bitrate_bit_s=bus_table.integer("bitrate_bit_s", minimum=10_000),
+    )
+    bus_table.finish()
+
+    joints = tuple(_read_joint(table) for table in top.tables("joints"))
+    if len(joints) != 2:
+        raise ConfigError(path, "joints", f"the arms here have 2 joints; got {len(joints)}")
+    nodes = [j.node_id for j in joints]
+    if len(set(nodes)) != len(nodes):
+        raise ConfigError(path, "joints", f"node ids must differ, got {nodes}")
+
+    loop_table = top.table("controller_loop", optional=True)
+    loop = LoopSettings(
+        encoder_deadline_s=loop_table.number("encoder_deadline_s", 0.5 * period, positive=True),
+        lockstep_deadline_s=loop_table.number("lockstep_deadline_s", 0.25, positive=True),
+        max_consecutive_misses=loop_table.integer("max_consecutive_misses", 5, minimum=1),
+        velocity_estimator=loop_table.string("velocity_estimator", "backward-difference", choices=VELOCITY_ESTIMATORS),
+        velocity_cutoff_hz=loop_table.number("velocity_cutoff_hz", 0.0, non_negative=True),
+        startup_timeout_s=loop_table.number("startup_timeout_s", 2.0, positive=True),
+    )
+    loop_table.finish()
+    if loop.encoder_deadline_s >= period:
+        raise ConfigError(path, "controller_loop.encoder_deadline_s", f"must be shorter than period_s ({period} s)")
+    if loop.velocity_cutoff_hz >= 0.5 / period:
+        raise ConfigError(
+            path, "controller_loop.velocity_cutoff_hz", f"must be below the Nyquist frequency {0.5 / period:g} Hz"
+        )
+
+    emulator_table = top.table("emulator", optional=True)
+    emulator = EmulatorSettings(
+        encoder_noise_counts=emulator_table.number("encoder_noise_counts", 0.0, non_negative=True),
+        encoder_latency_cycles=emulator_table.integer("encoder_latency_cycles", 0, minimum=0),
+        seed=emulator_table.integer("seed", 1, minimum=0),
+    )
+    emulator_table.finish()
+    top.finish()
+    if watchdog < period:
+        raise ConfigError(path, "watchdog_s", f"must be at least one period ({period} s), got {watchdog}")
+    return Rig(
+        name=name,
+        description=description,
+        robot=robot,
+        controller=controller,
+        period_s=period,
+        timing=timing,
+        watchdog_s=watchdog,
+        status_period_s=status_period,
+        bus=bus,
+        joints=joints,
+        loop=loop,
+        emulator=emulator,
+        path=path,
+    )
