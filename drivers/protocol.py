@@ -12,6 +12,7 @@ Decoders take the payload of a frame whose id is already known (:func:`split_id`
 
 from __future__ import annotations
 
+import math
 import struct
 from enum import IntEnum, IntFlag
 from pathlib import Path
@@ -114,7 +115,7 @@ FRAME_ERROR_KINDS = (
 class EncoderFrame(NamedTuple):
     """A decoded ENCODER payload."""
 
-    count: int  # raw count modulo 2**24
+    count: int  # type: ignore[assignment]  # raw count modulo 2**24; shadows tuple.count on purpose
     sync_counter: int  # the SYNC it answers, modulo 256
     status: int  # EncoderStatus bits
 
@@ -183,6 +184,9 @@ _CMD = struct.Struct("<hB")
 _ENCODER = struct.Struct("<HBBB")  # count low 16 bits, count high 8 bits, sync, status
 _STATUS = struct.Struct("<BBhHB")
 _FROM_MA = CURRENT_A_PER_BIT
+_STATES = tuple(DriveState)  # values 0.. in order: a tuple index is cheaper than DriveState(x)
+_FAULTS = tuple(FaultCode)
+assert all(member.value == i for members in (_STATES, _FAULTS) for i, member in enumerate(members))
 
 
 class NodeCodec:
@@ -231,9 +235,11 @@ class NodeCodec:
             When the current does not fit the field (±32.767 A) or is not finite: a command
             that cannot be encoded is never sent.
         """
-        raw = round(current_a * 1000.0)  # raises on NaN and inf
-        if not -CURRENT_RAW_MAX <= raw <= CURRENT_RAW_MAX:
+        scaled = current_a * 1000.0
+        # Open bounds: ±32767.5 would round to ±32768; false for NaN, so NaN and ±inf raise here.
+        if not -CURRENT_RAW_MAX - 0.5 < scaled < CURRENT_RAW_MAX + 0.5:
             raise ValueError(f"current {current_a} A of node {self.node} outside ±32.767 A")
+        raw = round(scaled)
         body = _CMD.pack(raw, alive & 0x0F)
         table = CRC8_TABLE
         register = table[table[table[self._current_cmd_crc ^ body[0]] ^ body[1]] ^ body[2]]
@@ -256,7 +262,15 @@ class NodeCodec:
     # ENCODER -------------------------------------------------------------------------------
 
     def encode_encoder(self, count: int, sync_counter: int, status: int) -> bytes:
-        """ENCODER payload: ``count`` modulo 2**24, the SYNC counter answered, status bits."""
+        """ENCODER payload: ``count`` modulo 2**24, the SYNC counter answered, status bits.
+
+        Raises
+        ------
+        ValueError
+            For status bits outside :class:`EncoderStatus` (bits 4..7 are reserved).
+        """
+        if status & ~0x0F:
+            raise ValueError(f"ENCODER of node {self.node}: status bits 0x{status:X} outside 0x0F")
         count %= ENCODER_MODULUS
         body = _ENCODER.pack(count & 0xFFFF, count >> 16, sync_counter % SYNC_MODULUS, status)
         return body + bytes((self._crc(self._encoder_crc, body, 5),))
@@ -280,9 +294,20 @@ class NodeCodec:
     def encode_status(
         self, state: DriveState, fault: FaultCode, current_a: float, config_crc: int, rejected_frames: int
     ) -> bytes:
-        """STATUS payload; ``rejected_frames`` saturates at 255, the current at ±32.767 A."""
+        """STATUS payload; ``rejected_frames`` saturates at 255, the current at ±32.767 A.
+
+        Raises
+        ------
+        ValueError
+            For a non-finite current, a CRC outside 16 bits or a negative frame count.
+        """
+        if not math.isfinite(current_a) or not 0 <= config_crc <= 0xFFFF or rejected_frames < 0:
+            raise ValueError(
+                f"STATUS of node {self.node}: current {current_a} A, config CRC {config_crc}, "
+                f"rejected frames {rejected_frames} cannot be encoded"
+            )
         raw = max(-CURRENT_RAW_MAX, min(CURRENT_RAW_MAX, round(current_a * 1000.0)))
-        body = _STATUS.pack(state, fault, raw, config_crc, min(rejected_frames, 255))
+        body = _STATUS.pack(DriveState(state), FaultCode(fault), raw, config_crc, min(rejected_frames, 255))
         return body + bytes((self._crc(self._status_crc, body, 7),))
 
     def decode_status(self, data: bytes | bytearray) -> StatusFrame:
@@ -295,18 +320,15 @@ class NodeCodec:
         """
         self._check("STATUS", data, 8, self._status_crc)
         state, fault, raw, config_crc, rejected = _STATUS.unpack_from(data)
-        try:
-            return StatusFrame(DriveState(state), FaultCode(fault), raw * _FROM_MA, config_crc, rejected)
-        except ValueError:
-            raise FrameError(
-                "value", f"STATUS of node {self.node} has unknown state {state} or fault code {fault}"
-            ) from None
+        if state >= len(_STATES) or fault >= len(_FAULTS):
+            raise FrameError("value", f"STATUS of node {self.node} has unknown state {state} or fault code {fault}")
+        return StatusFrame(_STATES[state], _FAULTS[fault], raw * _FROM_MA, config_crc, rejected)
 
     # DRIVE_CONTROL -------------------------------------------------------------------------
 
     def encode_drive_control(self, command: ControlCommand) -> bytes:
-        """DRIVE_CONTROL payload."""
-        body = bytes((command,))
+        """DRIVE_CONTROL payload (``command`` is checked to be a :class:`ControlCommand`)."""
+        body = bytes((ControlCommand(command),))
         return body + bytes((self._crc(self._drive_control_crc, body, 1),))
 
     def decode_drive_control(self, data: bytes | bytearray) -> ControlCommand:

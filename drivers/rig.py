@@ -26,7 +26,7 @@ VELOCITY_ESTIMATORS = ("backward-difference", "bdf2")
 TIMINGS = ("lockstep", "realtime")
 
 #: Counts per joint radian of the "ideal" encoders of :meth:`Rig.with_ideal_sensors`: 2**22,
-#: i.e. 0.24 µrad per count, and still ±2 rad of start pose within the signed 24-bit count.
+#: i.e. 0.24 µrad per count, and still a start pose in [−2, 2) rad within the signed 24-bit count.
 IDEAL_COUNTS_PER_RAD = float(1 << 22)
 
 

@@ -4,7 +4,8 @@ machine, in ``benchmarks/results/<suite>.md`` and ``.json``.
 - ``controllers``: median and p99 µs per evaluation of every law (kinematics included), its
   cost relative to ``pd-mbt`` measured in the same run, and its arithmetic operation count;
 - ``fuzzy``: µs per call of the compiled fuzzy evaluators (TS elements, whole maps, SFC);
-- ``simulate``: wall time of each paper pairing's full offline run.
+- ``simulate``: wall time of each paper pairing's full offline run;
+- ``codec``: ns per encode and per decode of each drive-protocol frame, against the 2 µs target.
 """
 
 from __future__ import annotations
@@ -45,10 +46,29 @@ def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     return results, format_simulation(results), f"{args.repeats} runs per pairing, median and max wall time."
 
 
+def _codec(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
+    from hil.bench.codec import benchmark_codec, format_codec
+
+    results = benchmark_codec(batches=args.batches)
+    note = (f"{args.batches} batches of {results['calls_per_batch']} calls per case; ns per call, median over "
+            f"the batch means, loop overhead included; target ≤ {results['target_ns']:g} ns median.")
+    return results, format_codec(results), note
+
+
+def _lockstep(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
+    from hil.bench.lockstep import benchmark_lockstep, format_lockstep
+
+    results = benchmark_lockstep(args.repeats)
+    note = (f"{args.repeats} runs for the speed (median); fidelity: every controller of each rig once in "
+            "`hil simulate`, once in lockstep with ideal sensors, once with the rig's encoders and velocity estimator.")
+    return results, format_lockstep(results), note
+
+
 SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]]] = {
     "controllers": _controllers,
     "fuzzy": _fuzzy,
     "simulate": _simulate,
+    "codec": _codec,
 }
 
 
@@ -57,7 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hil bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("suite", choices=sorted(SUITES), help="what to benchmark")
-    parser.add_argument("--batches", type=int, default=300, help="timed batches (controllers, fuzzy; default 300)")
+    parser.add_argument("--batches", type=int, default=300, help="timed batches (controllers, fuzzy, codec; default 300)")
     parser.add_argument("--cases", type=int, default=200, help="inputs per batch (controllers; default 200)")
     parser.add_argument("--repeats", type=int, default=3, help="runs per pairing (simulate; default 3)")
     parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="results directory (default benchmarks/results)")

@@ -1,0 +1,251 @@
+"""The controller's side of the drive protocol: SYNC out, ENCODER and STATUS in, commands out.
+
+:class:`DriveClient` owns nothing but a ``can.BusABC`` and the rig's node table, so the same
+object talks to the plant emulator on vcan0, to python-can's virtual bus, or to the real drives.
+Every frame it receives is checked (id, DLC, CRC, SYNC counter, repeats) and a bad one is
+counted per kind in :attr:`DriveClient.rejected` and never acted on.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable, Sequence
+
+import can
+
+from drivers.protocol import (
+    FRAME_ERROR_KINDS,
+    ControlCommand,
+    DriveState,
+    EncoderStatus,
+    FrameError,
+    FunctionCode,
+    NodeCodec,
+    StatusFrame,
+    encode_sync,
+    SYNC_MODULUS,
+    split_id,
+)
+from drivers.rig import Rig
+
+#: At most this many frames are read while waiting for one cycle's ENCODER frames, so a
+#: babbling node cannot hold the loop inside one cycle (the rest waits for the next cycle).
+MAX_READS_PER_CYCLE = 64
+
+
+class DriveError(RuntimeError):
+    """The drives cannot be used: absent, mismatched with the rig, or in fault."""
+
+
+class RigMismatchError(DriveError):
+    """A drive's configuration CRC differs from the one the rig file gives."""
+
+
+class DriveClient:
+    """Talk to the rig's drives over ``bus``.
+
+    Parameters
+    ----------
+    bus
+        Any python-can bus; receive filters for ENCODER and STATUS are the caller's choice.
+    rig
+        The rig: node ids, and the configuration CRC each drive must report.
+    clock
+        Monotonic clock [s] (injected so tests can drive it).
+    """
+
+    def __init__(self, bus: can.BusABC, rig: Rig, clock: Callable[[], float] = time.monotonic) -> None:
+        self.bus = bus
+        self.rig = rig
+        self.clock = clock
+        self.codecs = [NodeCodec(joint.node_id) for joint in rig.joints]
+        self.expected_crc = [rig.config_crc(joint) for joint in rig.joints]
+        self._encoder_index = {codec.encoder_id: i for i, codec in enumerate(self.codecs)}
+        self._status_index = {codec.status_id: i for i, codec in enumerate(self.codecs)}
+        joints = len(self.codecs)
+        #: Raw counts and status bits of the latest accepted ENCODER frame per joint.
+        self.counts = [0] * joints
+        self.encoder_status = [0] * joints
+        #: Latest STATUS per joint (None before the first).
+        self.statuses: list[StatusFrame | None] = [None] * joints
+        #: Rejected frames per kind (:data:`drivers.protocol.FRAME_ERROR_KINDS`).
+        self.rejected = {kind: 0 for kind in FRAME_ERROR_KINDS}
+        #: Nodes seen answering that the rig does not have.
+        self.foreign_nodes: set[int] = set()
+        self._sync_counter = -1
+        self._alive = [0] * joints
+        self._received = [False] * joints
+        self._sync = can.Message(arbitration_id=FunctionCode.SYNC, is_extended_id=False, dlc=1)
+        self._commands = [
+            can.Message(arbitration_id=codec.current_cmd_id, is_extended_id=False, dlc=4) for codec in self.codecs
+        ]
+
+    # -- start-up and shut-down --------------------------------------------------------
+
+    def wait_for_status(self, timeout_s: float, ready: Callable[[StatusFrame], bool] = lambda s: True) -> None:
+        """Read frames until every drive's latest STATUS satisfies ``ready``.
+
+        Raises
+        ------
+        DriveError
+            After ``timeout_s`` [s], naming the drives that did not answer (and nodes that did
+            but are not in the rig).
+        """
+        deadline = self.clock() + timeout_s
+        while not all(s is not None and ready(s) for s in self.statuses):
+            remaining = deadline - self.clock()
+            if remaining <= 0:
+                raise DriveError(self._silence_report(timeout_s))
+            self._handle(self.bus.recv(min(remaining, 0.05)), -1)
+
+    def _silence_report(self, timeout_s: float) -> str:
+        missing = [
+            f"node {codec.node} ({joint.name})"
+            for codec, joint, status in zip(self.codecs, self.rig.joints, self.statuses)
+            if status is None
+        ]
+        where = f"{self.rig.bus.interface}:{self.rig.bus.channel}"
+        if missing:
+            text = f"no STATUS from drive {', '.join(missing)} within {timeout_s:g} s on {where}: is the emulator (or the drive) running?"
+        else:
+            states = ", ".join(f"node {c.node} {s.state.name.lower()}" for c, s in zip(self.codecs, self.statuses) if s)
+            text = f"drives did not reach the requested state within {timeout_s:g} s ({states})"
+        if self.foreign_nodes:
+            text += f"; frames seen from nodes {sorted(self.foreign_nodes)}, which the rig does not have"
+        return text
+
+    def check_configuration(self) -> None:
+        """Refuse a rig whose drives report another configuration, or that are in fault.
+
+        Raises
+        ------
+        RigMismatchError
+            A drive's configuration CRC differs from the rig file's.
+        DriveError
+            A drive is in fault (it needs clear-fault first).
+        """
+        for codec, joint, status, expected in zip(self.codecs, self.rig.joints, self.statuses, self.expected_crc):
+            assert status is not None
+            if status.config_crc != expected:
+                raise RigMismatchError(
+                    f"drive node {codec.node} ({joint.name}) reports configuration CRC 0x{status.config_crc:04X} but "
+                    f"rig {self.rig.path} gives 0x{expected:04X}: node id, counts per revolution, gear ratio, torque "
+                    "constant, current limit, direction, home count, period or watchdog differ"
+                )
+            if status.state == DriveState.FAULT:
+                raise DriveError(
+                    f"drive node {codec.node} ({joint.name}) is in fault ({status.fault.name.lower()}); "
+                    "clear the fault before starting"
+                )
+
+    def command_all(self, command: ControlCommand) -> None:
+        """Send a DRIVE_CONTROL command to every drive."""
+        for codec in self.codecs:
+            data = codec.encode_drive_control(command)
+            self.bus.send(can.Message(arbitration_id=codec.drive_control_id, is_extended_id=False, data=data))
+
+    # -- the cycle ---------------------------------------------------------------------
+
+    def send_sync(self) -> int:
+        """Send SYNC with the next counter; returns the counter (modulo 256)."""
+        self._sync_counter = (self._sync_counter + 1) % SYNC_MODULUS
+        self._sync.data = bytearray(encode_sync(self._sync_counter))
+        self.bus.send(self._sync)
+        return self._sync_counter
+
+    def collect_encoders(self, deadline_s: float) -> int:
+        """Read frames until every joint's ENCODER for the last SYNC is in, or ``deadline_s``
+        (monotonic [s]) passes, or :data:`MAX_READS_PER_CYCLE` frames were read.
+
+        Returns
+        -------
+        How many joints answered; :attr:`received` says which. Joints that did not answer
+        keep their previous :attr:`counts`.
+        """
+        received = self._received
+        for i in range(len(received)):
+            received[i] = False
+        answered = 0
+        joints = len(received)
+        bus, clock, counter = self.bus, self.clock, self._sync_counter
+        for _ in range(MAX_READS_PER_CYCLE):
+            remaining = deadline_s - clock()
+            msg = bus.recv(remaining if remaining > 0 else 0.0)
+            if msg is None:
+                break
+            if self._handle(msg, counter):
+                answered += 1
+                if answered == joints:
+                    break
+        return answered
+
+    @property
+    def received(self) -> Sequence[bool]:
+        """Per joint: whether its ENCODER for the last SYNC arrived."""
+        return self._received
+
+    def send_currents(self, currents_a: Sequence[float]) -> None:
+        """Send one CURRENT_CMD per joint, each with the next alive counter.
+
+        Raises
+        ------
+        ValueError
+            When a current cannot be encoded (not finite, beyond ±32.767 A): nothing is sent
+            for that joint or the ones after it.
+        """
+        for i, (codec, msg) in enumerate(zip(self.codecs, self._commands)):
+            alive = (self._alive[i] + 1) & 0x0F
+            msg.data = bytearray(codec.encode_current_cmd(currents_a[i], alive))
+            self.bus.send(msg)
+            self._alive[i] = alive
+
+    def drive_faults(self) -> list[str]:
+        """One line per drive that reports a fault (in STATUS or the ENCODER status bits)."""
+        lines = []
+        for codec, joint, status, bits in zip(self.codecs, self.rig.joints, self.statuses, self.encoder_status):
+            if status is not None and status.state == DriveState.FAULT:
+                lines.append(f"drive node {codec.node} ({joint.name}) fault: {status.fault.name.lower()}")
+            elif bits & EncoderStatus.FAULT:
+                lines.append(f"drive node {codec.node} ({joint.name}) reports a fault in its ENCODER status")
+        return lines
+
+    # -- frames in -----------------------------------------------------------------------
+
+    def _handle(self, msg: can.Message | None, counter: int) -> bool:
+        """Check and take one received frame; True when it is the awaited ENCODER of a joint."""
+        if msg is None:
+            return False
+        if msg.is_error_frame:
+            self.rejected["error-frame"] += 1
+            return False
+        if msg.is_remote_frame:
+            self.rejected["remote"] += 1
+            return False
+        can_id = msg.arbitration_id
+        index = self._encoder_index.get(can_id)
+        try:
+            if index is not None:
+                frame = self.codecs[index].decode_encoder(msg.data)
+                if frame.sync_counter != counter:
+                    self.rejected["stale"] += 1
+                    return False
+                if self._received[index]:
+                    self.rejected["repeated"] += 1
+                    return False
+                self.counts[index] = frame.count
+                self.encoder_status[index] = frame.status
+                self._received[index] = True
+                return True
+            index = self._status_index.get(can_id)
+            if index is not None:
+                self.statuses[index] = self.codecs[index].decode_status(msg.data)
+                return False
+            if msg.is_extended_id:
+                raise FrameError("unknown-id", f"extended id 0x{can_id:08X}")
+            code, node = split_id(can_id)
+            if code in (FunctionCode.ENCODER, FunctionCode.STATUS):
+                self.foreign_nodes.add(node)
+            raise FrameError("unknown-id", f"id 0x{can_id:03X} is not a drive of this rig")
+        except FrameError as error:
+            self.rejected[error.kind] += 1
+            return False
