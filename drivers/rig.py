@@ -25,9 +25,11 @@ VELOCITY_ESTIMATORS = ("backward-difference", "bdf2")
 #: Emulator timing modes.
 TIMINGS = ("lockstep", "realtime")
 
-#: Counts per joint radian of the "ideal" encoders of :meth:`Rig.with_ideal_sensors`: 2**22,
-#: i.e. 0.24 µrad per count, and still a start pose in [−2, 2) rad within the signed 24-bit count.
-IDEAL_COUNTS_PER_RAD = float(1 << 22)
+#: Counts per joint radian of the "ideal" encoders of :meth:`Rig.with_ideal_sensors`: 2**28,
+#: i.e. 3.7 nrad per count, so the differentiated position at 1 kHz is quantised to 3.7 µrad/s.
+#: The 24-bit count then wraps every 0.0625 rad, which the controller's unwrapping follows
+#: (steps below 2**23 counts, 31 rad per period), and the ideal rig is homed at the start pose.
+IDEAL_COUNTS_PER_RAD = float(1 << 28)
 
 
 @dataclass(frozen=True)
@@ -51,7 +53,10 @@ class JointDrive:
     direction
         +1 or −1: sign between motor and joint (position and torque alike).
     home_count
-        The raw count that reads q = 0 (what homing left in the counter).
+        The raw count at the home angle (what homing left in the counter).
+    home_rad
+        The joint angle at which the counter reads ``home_count`` [rad]. The first count the
+        controller reads is taken within ±2**23 counts of home; unwrapping follows from there.
     """
 
     name: str
@@ -62,6 +67,7 @@ class JointDrive:
     current_limit_a: float
     direction: int
     home_count: int
+    home_rad: float = 0.0
 
     @property
     def counts_per_rad(self) -> float:
@@ -80,11 +86,11 @@ class JointDrive:
 
     def joint_rad(self, counts_from_home: float) -> float:
         """Joint angle [rad] of an unwrapped count relative to :attr:`home_count`."""
-        return self.direction * counts_from_home / self.counts_per_rad
+        return self.home_rad + self.direction * counts_from_home / self.counts_per_rad
 
     def counts_from_home(self, q_rad: float) -> float:
         """The (real-valued) encoder count relative to home at joint angle ``q_rad``."""
-        return self.direction * q_rad * self.counts_per_rad
+        return self.direction * (q_rad - self.home_rad) * self.counts_per_rad
 
     def current_a(self, torque_nm: float) -> float:
         """The motor current [A] that gives joint torque ``torque_nm``."""
@@ -144,11 +150,16 @@ class EmulatorSettings:
         The encoder reports the position of this many SYNCs ago.
     seed
         Seed of the noise generator (runs are reproducible).
+    lockstep_wall_watchdog_s
+        Lockstep only: the watchdog's limit on the wall clock [s] (plant time stands still
+        while the controller is silent, so a host stall is no danger; a dead controller is
+        still caught). Never below ``watchdog_s``.
     """
 
     encoder_noise_counts: float
     encoder_latency_cycles: int
     seed: int
+    lockstep_wall_watchdog_s: float
 
 
 @dataclass(frozen=True)
@@ -206,16 +217,23 @@ class Rig:
         text = (
             f"{joint.node_id},{joint.counts_per_motor_rev!r},{joint.gear_ratio!r},"
             f"{joint.torque_constant_nm_per_a!r},{joint.current_limit_a!r},{joint.direction},"
-            f"{joint.home_count},{self.period_s!r},{self.watchdog_s!r}"
+            f"{joint.home_count},{joint.home_rad!r},{self.period_s!r},{self.watchdog_s!r}"
         )
         return crc16_ccitt(text.encode())
 
-    def with_ideal_sensors(self) -> "Rig":
-        """This rig with "ideal" sensors: 2**22 counts per joint radian, no noise, no latency,
-        and the second-order velocity estimate without low-pass. Both ends must be given the
-        same (the configuration CRC changes)."""
+    def with_ideal_sensors(self, home_q_rad: tuple[float, float]) -> "Rig":
+        """This rig with "ideal" sensors: :data:`IDEAL_COUNTS_PER_RAD` counts per joint radian,
+        homed at ``home_q_rad`` (the start pose), no noise, no latency, and the second-order
+        velocity estimate without low-pass. Both ends must derive it from the same start pose
+        (the configuration CRC covers the home angle)."""
         joints = tuple(
-            replace(j, counts_per_motor_rev=IDEAL_COUNTS_PER_RAD * 2.0 * math.pi / j.gear_ratio) for j in self.joints
+            replace(
+                j,
+                counts_per_motor_rev=IDEAL_COUNTS_PER_RAD * 2.0 * math.pi / j.gear_ratio,
+                home_count=0,
+                home_rad=float(q),
+            )
+            for j, q in zip(self.joints, home_q_rad)
         )
         return replace(
             self,
@@ -255,6 +273,7 @@ def _read_joint(table: Table) -> JointDrive:
         current_limit_a=current_limit,
         direction=direction,
         home_count=home,
+        home_rad=table.number("home_rad", 0.0),
     )
     table.finish()
     return joint
@@ -318,6 +337,7 @@ def load_rig(name_or_path: str | Path) -> Rig:
         encoder_noise_counts=emulator_table.number("encoder_noise_counts", 0.0, non_negative=True),
         encoder_latency_cycles=emulator_table.integer("encoder_latency_cycles", 0, minimum=0),
         seed=emulator_table.integer("seed", 1, minimum=0),
+        lockstep_wall_watchdog_s=emulator_table.number("lockstep_wall_watchdog_s", 1.0, positive=True),
     )
     emulator_table.finish()
     top.finish()

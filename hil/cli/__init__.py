@@ -7,9 +7,13 @@ import sys
 
 #: subcommand → (module, one-line help)
 SUBCOMMANDS = {
+    "demo": ("hil.cli.demo", "plant emulator + controller over CAN (vcan0, else in-process), result table"),
+    "run": ("hil.cli.run", "the controller process: a control law driving a rig over CAN"),
+    "emulate": ("hil.cli.emulate", "the plant-emulator process: emulated drives and arm on a CAN bus"),
+    "bus-load": ("hil.cli.bus_load", "worst-case CAN bus load of a rig, from the DBC"),
     "simulate": ("hil.cli.simulate", "closed-loop simulation of a robot and controller, no bus"),
     "fit-maps": ("hil.cli.fit_maps", "fit or check fuzzy maps of J^T and B·J^-1 (ANFIS hybrid learning)"),
-    "bench": ("hil.cli.bench", "benchmarks that print and keep numbers: controllers, fuzzy, simulate"),
+    "bench": ("hil.cli.bench", "benchmarks that print and keep numbers: controllers, fuzzy, simulate, codec, lockstep"),
 }
 
 

@@ -207,8 +207,8 @@ def test_robot_file_is_found_relative_to_the_rig(tmp_path: Path) -> None:
 
 def test_config_crc_pinned(scara: Rig, cicese: Rig) -> None:
     # The drive computes the same CRC from its own configuration: its text must not drift.
-    assert [scara.config_crc(j) for j in scara.joints] == [7193, 40260]
-    assert [cicese.config_crc(j) for j in cicese.joints] == [63664, 50183]
+    assert [scara.config_crc(j) for j in scara.joints] == [44986, 6313]
+    assert [cicese.config_crc(j) for j in cicese.joints] == [41819, 48111]
 
 
 AGREED_JOINT_FIELDS = {
@@ -219,6 +219,7 @@ AGREED_JOINT_FIELDS = {
     "current_limit_a": 16.0,
     "direction": -1,
     "home_count": 1,
+    "home_rad": 0.5,
 }
 
 
@@ -262,12 +263,17 @@ def test_config_crc_differs_between_the_two_joints(scara: Rig) -> None:
 @pytest.mark.parametrize("name", ["scara", "cicese"])
 def test_with_ideal_sensors(name: str) -> None:
     rig = load_rig(name)
-    ideal = rig.with_ideal_sensors()
-    for before, after in zip(rig.joints, ideal.joints, strict=True):
+    home = (0.7, -1.3)
+    ideal = rig.with_ideal_sensors(home)
+    for before, after, q in zip(rig.joints, ideal.joints, home, strict=True):
         assert after.counts_per_rad == pytest.approx(IDEAL_COUNTS_PER_RAD, rel=1e-14)
-        assert IDEAL_COUNTS_PER_RAD == 2.0**22
-        # Only the encoder resolution changes; the torque path is untouched.
-        assert dataclasses.replace(after, counts_per_motor_rev=before.counts_per_motor_rev) == before
+        assert IDEAL_COUNTS_PER_RAD == 2.0**28
+        assert (after.home_count, after.home_rad) == (0, q)  # homed at the start pose
+        assert after.joint_rad(after.counts_from_home(q + 0.01)) == pytest.approx(q + 0.01, abs=1e-15)
+        # Only the encoder resolution and home change; the torque path is untouched.
+        assert dataclasses.replace(
+            after, counts_per_motor_rev=before.counts_per_motor_rev, home_count=before.home_count, home_rad=0.0
+        ) == before
         assert ideal.config_crc(after) != rig.config_crc(before)  # both ends must be given the same
     assert (ideal.emulator.encoder_noise_counts, ideal.emulator.encoder_latency_cycles) == (0.0, 0)
     assert (ideal.loop.velocity_estimator, ideal.loop.velocity_cutoff_hz) == ("bdf2", 0.0)

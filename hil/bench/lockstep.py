@@ -1,0 +1,136 @@
+"""``hil bench lockstep``: the closed loop over a CAN bus in lockstep, against ``hil simulate``.
+
+Two questions, answered in one run:
+
+- speed: wall time of the SCARA's 20-s task with emulator and controller in one process over
+  python-can's virtual bus (every frame encoded, sent, received and checked), as a multiple
+  of real time;
+- fidelity: for every controller of each robot, the paper figures of ``hil simulate`` next to
+  lockstep with ideal sensors (which must agree to < 1 %) and with the rig's real encoders and
+  velocity estimator (paper 000 Sec. 7's simulation-versus-experiment gap).
+"""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from typing import Any
+
+from hil.control import available_controllers
+from hil.loop.session import plan_run, resolve_rig, run_in_process
+from hil.sim.simulate import simulate, summarise
+from hil.sim.start import start_state
+
+#: Figures compared between simulation and lockstep, per space.
+FIGURES = {
+    "operational": ("max_error_m", "rms_error_m", "var_error_m2", "peak_torque_nm"),
+    "joint": ("rms_joint_error_deg", "rms_joint_error_ss_deg", "peak_torque_nm"),
+}
+
+
+def lockstep_speed(rig_name: str = "scara", controller: str | None = None, repeats: int = 3) -> dict[str, Any]:
+    """Median wall time of the rig's default task in lockstep, in one process."""
+    plan = plan_run(resolve_rig(rig_name, realtime=False), controller)
+    walls = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        result, _, _ = run_in_process(plan)
+        walls.append(time.perf_counter() - started)
+        if result["stop_reason"]:
+            raise RuntimeError(f"lockstep run stopped: {result['stop_reason']}")
+    median = statistics.median(walls)
+    return {
+        "rig": rig_name,
+        "controller": plan.controller.name,
+        "simulated_s": plan.duration_s,
+        "cycles": result["cycles"],
+        "wall_s_median": median,
+        "wall_s_max": max(walls),
+        "realtime_factor": plan.duration_s / median,
+        "cycle_us_median": 1e6 * median / result["cycles"],
+        "rss_mb_end": result["rss_mb_end"],
+    }
+
+
+def relative_differences(reference: dict[str, Any], other: dict[str, Any], figures: tuple[str, ...]) -> dict[str, list[float]]:
+    """Per figure (and per joint for list figures), (other − reference) / |reference|."""
+    differences = {}
+    for key in figures:
+        ref, value = reference[key], other[key]
+        refs = ref if isinstance(ref, list) else [ref]
+        values = value if isinstance(value, list) else [value]
+        differences[key] = [(v - r) / abs(r) if r else math.nan for r, v in zip(refs, values)]
+    return differences
+
+
+def fidelity(rig_name: str) -> list[dict[str, Any]]:
+    """For every controller of the rig's robot: simulate, lockstep ideal, lockstep rig sensors."""
+    rows = []
+    rig = resolve_rig(rig_name, realtime=False)
+    for name in available_controllers(load_robot_name(rig)):
+        plan = plan_run(rig, name)
+        q0, dq0 = start_state(plan.robot.arm, plan.trajectory, plan.start)
+        series = simulate(plan.robot, plan.controller, plan.trajectory, q0, dq0, plan.duration_s,
+                          rig.period_s, plan.robot.integrator_substeps)
+        simulated = summarise(plan.robot, plan.controller, series, rig.period_s)
+        ideal, _, _ = run_in_process(plan_run(rig, name, ideal_sensors=True))
+        real, _, _ = run_in_process(plan)
+        figures = FIGURES[plan.controller.space]
+        rows.append({
+            "rig": rig_name,
+            "controller": name,
+            "space": plan.controller.space,
+            "simulate": {key: simulated[key] for key in figures},
+            "ideal": {key: ideal[key] for key in figures},
+            "rig_sensors": {key: real[key] for key in figures},
+            "ideal_vs_simulate": relative_differences(simulated, ideal, figures),
+            "rig_vs_simulate": relative_differences(simulated, real, figures),
+            "stop_reasons": [ideal["stop_reason"], real["stop_reason"]],
+        })
+    return rows
+
+
+def load_robot_name(rig: Any) -> str:
+    """The robot name of a rig (its robot file's ``name``)."""
+    from plant_emulator.robots import load_robot
+
+    return load_robot(rig.robot).name
+
+
+def benchmark_lockstep(repeats: int = 3) -> dict[str, Any]:
+    """Speed of the SCARA task and fidelity on both rigs."""
+    return {
+        "speed": lockstep_speed("scara", repeats=repeats),
+        "fidelity": fidelity("scara") + fidelity("cicese"),
+    }
+
+
+def _fmt(value: Any) -> str:
+    if isinstance(value, list):
+        return "/".join(_fmt(v) for v in value)
+    return "—" if value is None else f"{value:.4g}"
+
+
+def _pct(values: list[float]) -> str:
+    return "/".join("—" if math.isnan(v) else f"{100 * v:+.2f} %" for v in values)
+
+
+def format_lockstep(results: dict[str, Any]) -> str:
+    """Markdown tables of :func:`benchmark_lockstep` results."""
+    s = results["speed"]
+    lines = [
+        f"Speed: {s['rig']} `{s['controller']}`, {s['simulated_s']:.0f}-s task, {s['cycles']} cycles in one process "
+        f"over python-can's virtual bus: median wall {s['wall_s_median']:.3f} s (max {s['wall_s_max']:.3f}), "
+        f"**{s['realtime_factor']:.1f}× real time**, {s['cycle_us_median']:.1f} µs per cycle, RSS {s['rss_mb_end']:.0f} MB.",
+        "",
+        "| rig | controller | figure | simulate | lockstep ideal | Δ ideal | lockstep rig sensors | Δ rig |",
+        "|---|---|---|---:|---:|---:|---:|---:|",
+    ]
+    for row in results["fidelity"]:
+        for key in row["simulate"]:
+            lines.append(
+                f"| {row['rig']} | {row['controller']} | {key} | {_fmt(row['simulate'][key])} | {_fmt(row['ideal'][key])} | "
+                f"{_pct(row['ideal_vs_simulate'][key])} | {_fmt(row['rig_sensors'][key])} | {_pct(row['rig_vs_simulate'][key])} |"
+            )
+    return "\n".join(lines)

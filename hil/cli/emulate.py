@@ -1,0 +1,146 @@
+"""``hil emulate``: the plant-emulator process. The rig's drives and the arm as nodes on a CAN
+bus, speaking the drive protocol, until SIGINT or SIGTERM; then a summary (a table on stderr,
+or one JSON object on stdout with ``--json``).
+
+Once the bus is open and the first STATUS frames are out it prints one line to stderr that
+starts with ``hil emulate: ready`` (``hil demo`` and the tests wait for it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+from types import FrameType
+from typing import Any
+
+from drivers.rig import load_rig
+from drivers.transport import BusOpenError, open_bus, parse_can_spec
+from hil.cli.common import UsageError, add_debug_flag, run
+from hil.sim.start import StartError, TrajectoryError, start_state
+from hil.trajectories import load_trajectory
+from plant_emulator.models.two_link import KinematicsError
+from plant_emulator.robots import load_robot
+
+PROG = "hil emulate"
+
+#: The first words of the line printed once the emulator serves the bus.
+READY = f"{PROG}: ready"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Arguments of ``hil emulate``."""
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__)
+    parser.add_argument("--rig", required=True, help="rig name (scara, cicese) or file")
+    parser.add_argument("--can", metavar="INTERFACE:CHANNEL", help="bus to serve (default: the rig's, e.g. socketcan:vcan0)")
+    timing = parser.add_mutually_exclusive_group()
+    timing.add_argument("--realtime", dest="timing", action="store_const", const="realtime",
+                        help="the plant follows the monotonic clock")
+    timing.add_argument("--lockstep", dest="timing", action="store_const", const="lockstep",
+                        help="the plant advances one period per SYNC (default: the rig's timing)")
+    parser.add_argument("--start", help="on-trajectory | hanging | Q1,Q2 [rad], at rest (default: the robot's)")
+    parser.add_argument("--trajectory", help="trajectory whose start --start on-trajectory means (default: the robot's)")
+    parser.add_argument("--ideal-sensors", action="store_true",
+                        help="2**22 counts per radian, no noise, no latency (the controller must say so too)")
+    parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    add_debug_flag(parser)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``hil emulate``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    return run(_emulate, args, PROG, (BusOpenError, StartError, TrajectoryError, KinematicsError))
+
+
+def _emulate(args: argparse.Namespace) -> int:
+    from plant_emulator.emulator import Emulator  # imports python-can: slow on an emulated VM
+
+    rig = load_rig(args.rig)
+    robot = load_robot(rig.robot)
+    trajectory = load_trajectory(args.trajectory or robot.trajectory)
+    start = args.start or robot.start
+    q0, dq0 = start_state(robot.arm, trajectory, start)
+    if args.ideal_sensors:
+        rig = rig.with_ideal_sensors(q0)  # homed at the start pose, as the controller does
+    try:
+        interface, channel = parse_can_spec(args.can or f"{rig.bus.interface}:{rig.bus.channel}")
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    timing = args.timing or rig.timing
+
+    stop = threading.Event()
+    bus = open_bus(interface, channel, rig.bus.bitrate_bit_s)
+    previous: dict[int, _Handler] = {}
+    try:
+        previous = _install_handlers(stop)
+        emulator = Emulator(rig, robot, bus, q0, dq0, timing=timing)
+        emulator.poll(0.0)  # the first STATUS frames
+        nodes = ", ".join(str(j.node_id) for j in rig.joints)
+        print(
+            f"{READY}: rig {rig.name}, drives {nodes} on {interface}:{channel}, {timing}, start {start} "
+            f"q = ({q0[0]:.4f}, {q0[1]:.4f}) rad; SIGINT or SIGTERM stops",
+            file=sys.stderr, flush=True,
+        )
+        emulator.serve(stop.is_set)
+        summary = emulator.summary()
+    finally:
+        _restore_handlers(previous)
+        bus.shutdown()
+    if args.json:
+        print(json.dumps(summary), flush=True)
+    else:
+        print(format_summary(summary), file=sys.stderr, flush=True)
+    return 0
+
+
+_Handler = Any  # what signal.signal returns: a callable, SIG_DFL, SIG_IGN or None
+
+
+def _install_handlers(stop: threading.Event) -> dict[int, _Handler]:
+    """SIGINT and SIGTERM set ``stop`` (the serve loop ends, the bus is shut down); only the
+    main thread may install handlers, elsewhere nothing is installed."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+
+def _restore_handlers(previous: dict[int, _Handler]) -> None:
+    for sig, handler in previous.items():
+        signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+
+
+def format_summary(summary: dict[str, Any]) -> str:
+    """The summary of :meth:`plant_emulator.emulator.Emulator.summary` as a plain-text table."""
+    q = ", ".join(f"{v:.4f}" for v in summary["q_rad"])
+    lines = [
+        f"{PROG}: rig {summary['rig']}, {summary['timing']}: {summary['syncs']} SYNCs, plant time "
+        f"{summary['plant_time_s']:.3f} s, q = ({q}) rad",
+        f"{'joint':<10}{'node':>5}  {'state':<10}{'fault':<12}{'rejected dlc/crc/value/stale/repeated':>38}{'refused':>9}",
+    ]
+    for drive in summary["drives"]:
+        r = drive["rejected_frames"]
+        rejected = "/".join(str(r[kind]) for kind in ("dlc", "crc", "value", "stale", "repeated"))
+        lines.append(
+            f"{drive['joint']:<10}{drive['node']:>5}  {drive['state']:<10}{drive['fault']:<12}{rejected:>38}"
+            f"{drive['refused_commands']:>9}"
+        )
+    bus = summary["bus_rejected_frames"]
+    lines.append(
+        f"bus: unknown ids {bus['unknown-id']}, error frames {bus['error-frame']}, remote frames {bus['remote']}, "
+        f"bad SYNC length {bus['dlc']}, send errors {summary['send_errors']}"
+    )
+    for fault in summary["faults"]:
+        lines.append(
+            f"fault: {fault['joint']} (node {fault['node']}) {fault['fault']} at plant time "
+            f"{fault['plant_time_s']:.4f} s (monotonic {fault['monotonic_s']:.4f} s)"
+        )
+    if not summary["faults"]:
+        lines.append("faults: none")
+    return "\n".join(lines)

@@ -1,0 +1,129 @@
+"""``hil run``: the controller process. Drives a rig over CAN (the emulator or real drives),
+one control cycle per period, and ends with the result table (or ``--json``: the keys of
+``hil simulate --json`` plus loop timing, misses and rejected frames).
+
+Exit status: 0 when the run completed, 1 after a safe stop (the reason is printed) or when
+the drives cannot be started, 2 for bad input (configs, arguments, a rig that disagrees).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+from drivers.client import DriveError, RigMismatchError
+from drivers.transport import BusOpenError
+from hil.cli.common import UsageError, add_debug_flag, run
+from hil.cli.simulate import format_table
+from hil.control import PairingError
+from hil.loop.realtime import lock_memory, set_rt_priority
+from hil.loop.session import RunPlan, open_controller_bus, plan_run, resolve_rig, run_plan
+from hil.sim.start import StartError, TrajectoryError
+
+#: Errors that mean the input was wrong (exit 2).
+RUN_INPUT_ERRORS: tuple[type[BaseException], ...] = (
+    PairingError, TrajectoryError, StartError, RigMismatchError, BusOpenError,
+)
+
+
+def add_run_arguments(parser: argparse.ArgumentParser, default_rig: str | None = "scara") -> None:
+    """Arguments shared by ``hil run`` and ``hil demo``."""
+    parser.add_argument("--rig", default=default_rig, help=f"rig name or file (default: {default_rig})")
+    parser.add_argument("--controller", help="controller name or file (default: the rig's)")
+    parser.add_argument("--trajectory", help="trajectory name or file (default: the robot's paper task)")
+    parser.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: the robot's)")
+    parser.add_argument("--can", metavar="INTERFACE:CHANNEL", help="bus, e.g. socketcan:vcan0 (default: the rig's)")
+    timing = parser.add_mutually_exclusive_group()
+    timing.add_argument("--realtime", action="store_true", default=None, help="pace by the wall clock")
+    timing.add_argument("--lockstep", dest="realtime", action="store_false", help="one period per SYNC, back to back")
+    parser.add_argument(
+        "--ideal-sensors",
+        action="store_true",
+        help="2**28 counts per radian homed at the start pose, no noise, second-order velocity estimate (both ends must agree)",
+    )
+    parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    add_debug_flag(parser)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Arguments of ``hil run``."""
+    parser = argparse.ArgumentParser(prog="hil run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_run_arguments(parser)
+    parser.add_argument("--rt-priority", type=int, metavar="N", help="run the loop at SCHED_FIFO priority N (1..99)")
+    parser.add_argument("--lock-memory", action="store_true", help="mlockall the process (no page faults in the loop)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``hil run``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    return run(_run, args, "hil run", RUN_INPUT_ERRORS)
+
+
+def plan_from_args(args: argparse.Namespace) -> RunPlan:
+    """The run the arguments ask for, checked."""
+    rig = resolve_rig(args.rig, args.can, args.realtime)
+    return plan_run(rig, args.controller, args.trajectory, args.duration, None, args.ideal_sensors)
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
+        raise UsageError("--rt-priority must be 1..99")
+    plan = plan_from_args(args)
+    notes = []
+    if args.rt_priority is not None:
+        notes.append(set_rt_priority(args.rt_priority))
+    if args.lock_memory:
+        notes.append(lock_memory())
+    bus = open_controller_bus(plan.rig)
+    try:
+        result, _ = run_plan(plan, bus)
+    except DriveError as error:
+        print(f"hil run: cannot start: {error}", file=sys.stderr)
+        return 1
+    finally:
+        bus.shutdown()
+    result["realtime_notes"] = notes + result["realtime_notes"]
+    return report(result, args.json, "hil run")
+
+
+def report(result: dict[str, Any], as_json: bool, prog: str) -> int:
+    """Print a run's result (table or JSON); exit status 1 after a safe stop, else 0."""
+    if as_json:
+        print(json.dumps(result))
+    else:
+        print(format_run(result))
+    if result["stop_reason"]:
+        print(f"{prog}: safe stop: {result['stop_reason']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def format_run(result: dict[str, Any]) -> str:
+    """The result table of a run, then its loop, bus and sensor lines."""
+    lines = []
+    if result.get("controller"):
+        lines.append(format_table([result], "operational" if result["max_error_m"] is not None else "joint"))
+    lines.append(
+        f"loop: {result['timing']}, {result['cycles']} cycles, wall {result['wall_s']:.2f} s; "
+        f"lateness p50/p99/max {_us(result, 'lateness')} µs; compute {_us(result, 'compute')} µs; "
+        f"SYNC→last command {_us(result, 'latency')} µs; deadline misses {result['deadline_misses']} "
+        f"({100 * result['deadline_miss_fraction']:.2f} %)"
+    )
+    rejected = {kind: n for kind, n in result["rejected_frames"].items() if n}
+    lines.append(
+        f"bus: {result['can']}; encoder misses {result['encoder_misses']}; rejected frames "
+        f"{rejected or 'none'}; sensors: {'ideal' if result['ideal_sensors'] else 'rig'} "
+        f"({', '.join(f'{c:.0f}' for c in result['counts_per_rad'])} counts/rad, {result['velocity_estimator']}"
+        f"{'' if not result['velocity_cutoff_hz'] else ', low-pass %g Hz' % result['velocity_cutoff_hz']}); "
+        f"RSS {result['rss_mb_start']:.0f} → {result['rss_mb_end']:.0f} MB"
+    )
+    lines.extend(f"note: {note}" for note in result["realtime_notes"])
+    return "\n".join(lines)
+
+
+def _us(result: dict[str, Any], name: str) -> str:
+    values = [result[f"{name}_us_{p}"] for p in ("p50", "p99", "max")]
+    return "/".join("—" if v is None else f"{v:.0f}" if v >= 10 else f"{v:.1f}" for v in values)

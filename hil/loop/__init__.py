@@ -1,0 +1,1 @@
+"""The controller process: its fixed-rate loop over the drive bus, velocity estimation, timing."""

@@ -1,0 +1,180 @@
+"""One controller run, wired: rig, robot, law and trajectory resolved and checked, a bus
+given, the loop run, the result summarised with the same keys as ``hil simulate --json``.
+
+``hil run``, ``hil demo`` and ``hil bench lockstep`` all go through :func:`plan_run` and
+:func:`run_plan`; only how the bus (and the emulator behind it) comes about differs.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from typing import Any
+
+import can
+
+from drivers.rig import Rig, load_rig
+from drivers.transport import CONTROLLER_FILTERS, open_bus, parse_can_spec
+from hil.control import load_controller
+from hil.control.base import Controller
+from hil.loop.controller_loop import ControllerLoop, LoopOutcome
+from hil.sim.simulate import summarise
+from hil.sim.start import check_reachable, check_start, start_state
+from hil.trajectories import load_trajectory
+from hil.trajectories.base import Trajectory
+from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus
+from plant_emulator.robots import Robot, load_robot
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """Everything a run needs except the bus.
+
+    Attributes
+    ----------
+    rig, robot, controller, trajectory
+        Resolved and checked.
+    duration_s
+        Run length [s].
+    realtime
+        Paced by the wall clock (True) or lockstep.
+    start
+        The start the emulator is asked for (``on-trajectory``, ``hanging`` or ``Q1,Q2``).
+    ideal_sensors
+        Whether the rig's sensors were replaced by ideal ones, homed at the start pose
+        (:meth:`Rig.with_ideal_sensors`).
+    """
+
+    rig: Rig
+    robot: Robot
+    controller: Controller
+    trajectory: Trajectory
+    duration_s: float
+    realtime: bool
+    start: str
+    ideal_sensors: bool
+
+
+def resolve_rig(name: str, can_spec: str | None = None, realtime: bool | None = None) -> Rig:
+    """A rig file with the command line's overrides: ``--can INTERFACE:CHANNEL``,
+    ``--realtime`` / ``--lockstep``."""
+    rig = load_rig(name)
+    if can_spec is not None:
+        interface, channel = parse_can_spec(can_spec)
+        rig = replace(rig, bus=replace(rig.bus, interface=interface, channel=channel))
+    if realtime is not None:
+        rig = replace(rig, timing="realtime" if realtime else "lockstep")
+    return rig
+
+
+def plan_run(
+    rig: Rig,
+    controller: str | None = None,
+    trajectory: str | None = None,
+    duration_s: float | None = None,
+    start: str | None = None,
+    ideal_sensors: bool = False,
+) -> RunPlan:
+    """Resolve and check a run before any frame is sent.
+
+    Raises
+    ------
+    ConfigError, PairingError, TrajectoryError, StartError
+        Bad input, with the file, key or point named.
+    """
+    robot = load_robot(rig.robot)
+    law = load_controller(controller or rig.controller, robot)
+    path = load_trajectory(trajectory or robot.trajectory, duration_s)
+    start = start or robot.start
+    check_reachable(robot.arm, path, robot.min_abs_sin_q2, path.duration_s, law.maps)
+    q0, _ = start_state(robot.arm, path, start)
+    check_start(robot.arm, path, q0, robot.min_abs_sin_q2)
+    if ideal_sensors:
+        rig = rig.with_ideal_sensors(q0)  # homed at the start pose, as the emulator does
+    return RunPlan(rig, robot, law, path, path.duration_s, rig.timing == "realtime", start, ideal_sensors)
+
+
+def open_controller_bus(rig: Rig) -> can.BusABC:
+    """The rig's bus with the controller's receive filters (ENCODER and STATUS only)."""
+    return open_bus(rig.bus.interface, rig.bus.channel, rig.bus.bitrate_bit_s, CONTROLLER_FILTERS)
+
+
+def rss_mb() -> float:
+    """Resident set size of this process [MB] (Linux ``/proc/self/status``; NaN elsewhere)."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+def run_plan(plan: RunPlan, bus: can.BusABC) -> tuple[dict[str, Any], LoopOutcome]:
+    """Run the controller over ``bus``; returns the result dict and the loop's outcome.
+
+    Raises
+    ------
+    DriveError, RigMismatchError
+        When the drives cannot be started.
+    """
+    rss_start = rss_mb()
+    begun = time.perf_counter()
+    loop = ControllerLoop(plan.rig, plan.robot, plan.controller, plan.trajectory, bus, plan.duration_s, plan.realtime)
+    outcome = loop.run()
+    wall = time.perf_counter() - begun
+    return result_of(plan, outcome, wall, rss_start, rss_mb()), outcome
+
+
+def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float, rss_start_mb: float, rss_end_mb: float) -> dict[str, Any]:
+    """The result dict of a loop run: ``hil simulate --json``'s keys first, then the loop's."""
+    rig = plan.rig
+    result = summarise(plan.robot, plan.controller, outcome.run, rig.period_s) if len(outcome.run.time_s) else {}
+    result.update(
+        trajectory=plan.trajectory.name,
+        start=plan.start,
+        integrator_substeps=plan.robot.integrator_substeps,
+        coulomb_friction_nm=list(plan.robot.arm.coefficients.coulomb_friction_nm),
+        wall_s=wall_s,
+    )
+    result.update(outcome.times.summary(rig.timing))
+    result.update(
+        rig=rig.name,
+        can=f"{rig.bus.interface}:{rig.bus.channel}",
+        ideal_sensors=plan.ideal_sensors,
+        counts_per_rad=[j.counts_per_rad for j in rig.joints],
+        velocity_estimator=rig.loop.velocity_estimator,
+        velocity_cutoff_hz=rig.loop.velocity_cutoff_hz,
+        stop_reason=outcome.stop_reason,
+        encoder_misses=outcome.encoder_misses,
+        rejected_frames=outcome.rejected,
+        realtime_notes=outcome.notes,
+        rss_mb_start=rss_start_mb,
+        rss_mb_end=rss_end_mb,
+    )
+    return result
+
+
+def run_in_process(plan: RunPlan) -> tuple[dict[str, Any], LoopOutcome, dict[str, Any]]:
+    """Emulator and controller in this process over python-can's virtual bus (no threads:
+    :class:`plant_emulator.cohosted.CoHostedBus`); returns the result, the outcome and the
+    emulator's summary."""
+    from plant_emulator.emulator import Emulator
+
+    channel = "hil-in-process"  # one name, so that two runs give the same result
+    rig = replace(plan.rig, bus=replace(plan.rig.bus, interface="virtual", channel=channel))
+    plan = replace(plan, rig=rig)
+    q0, dq0 = start_state(plan.robot.arm, plan.trajectory, plan.start)
+    emulator_bus = LeanVirtualBus(channel=channel)
+    emulator = Emulator(rig, plan.robot, emulator_bus, q0, dq0)
+    controller_bus = CoHostedBus(
+        LeanVirtualBus(channel=channel), lambda: emulator.poll(0.0), can_filters=list(CONTROLLER_FILTERS)
+    )
+    try:
+        emulator.poll(0.0)  # first STATUS frames out
+        result, outcome = run_plan(plan, controller_bus)
+        return result, outcome, emulator.summary()
+    finally:
+        controller_bus.shutdown()
+        emulator_bus.shutdown()

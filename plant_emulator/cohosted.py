@@ -1,0 +1,104 @@
+"""Both nodes in one process: the controller's bus lets a co-hosted emulator run in its waits.
+
+Where there is no vcan0, ``hil demo`` and the lockstep benchmark put the emulator and the
+controller on python-can's virtual bus in one process. A thread per node would make them take
+turns on the GIL at the interpreter's switch interval (5 ms), so instead the controller's bus
+hands the emulator its turn: before every receive and after every send, the emulator handles
+whatever frames are waiting for it. The frames still cross a python-can bus, encoded and
+checked at both ends, exactly as on vcan0.
+"""
+
+from __future__ import annotations
+
+import queue
+import time
+from typing import Any, Callable
+
+import can
+from can.interfaces.virtual import VirtualBus
+
+
+class CoHostedBus(can.BusABC):
+    """A python-can bus that runs ``service`` (the co-hosted node's turn) around its I/O.
+
+    Parameters
+    ----------
+    bus
+        The controller's own bus (e.g. ``can.Bus(interface="virtual", channel=NAME)``).
+    service
+        Called with no arguments; must not block (e.g. ``lambda: emulator.poll(0.0)``).
+    """
+
+    def __init__(self, bus: can.BusABC, service: Callable[[], Any], **kwargs: Any) -> None:
+        self._bus = bus
+        self._service = service
+        self.channel_info = f"co-hosted {bus.channel_info}"
+        super().__init__(channel=str(getattr(bus, "channel_id", "co-hosted")), **kwargs)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send. The co-hosted node handles it at the next receive, in order: nothing is
+        expected back before then."""
+        self._bus.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self._service()
+        msg = self._bus.recv(0.0)
+        if msg is None and timeout:
+            self._service()
+            msg = self._bus.recv(timeout)
+        return msg, False
+
+    def shutdown(self) -> None:
+        """Shut the wrapped bus down too."""
+        super().shutdown()
+        self._bus.shutdown()
+
+
+class LeanVirtualBus(VirtualBus):
+    """python-can's virtual bus, with a cheaper copy of each sent frame.
+
+    ``VirtualBus.send`` deep-copies every message for every receiver, which is two thirds of
+    the cost of a frame here; a new :class:`can.Message` with a copy of the data bytes is the
+    same isolation (the receiver gets its own object and buffer) for a tenth of it. Its
+    receive queue is a ``queue.SimpleQueue`` (C, unbounded) instead of a locked
+    ``queue.Queue``. Interworks with plain virtual buses on the same channel.
+    """
+
+    def __init__(self, channel: str, **kwargs: Any) -> None:
+        super().__init__(channel=channel, **kwargs)
+        lean: queue.SimpleQueue[can.Message] = queue.SimpleQueue()
+        with can.interfaces.virtual.channels_lock:
+            self.channel[self.channel.index(self.queue)] = lean  # type: ignore[call-overload]
+        self.queue = lean  # type: ignore[assignment]
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Queue an independent copy of ``msg`` for every other bus on the channel."""
+        self._check_if_open()
+        stamp = time.time()
+        for bus_queue in self.channel:
+            if bus_queue is self.queue and not self.receive_own_messages:
+                continue
+            copy = can.Message(
+                timestamp=stamp,
+                arbitration_id=msg.arbitration_id,
+                is_extended_id=msg.is_extended_id,
+                is_remote_frame=msg.is_remote_frame,
+                is_error_frame=msg.is_error_frame,
+                dlc=msg.dlc,
+                data=bytes(msg.data),
+                channel=self.channel_id,
+                is_rx=bus_queue is not self.queue,
+                check=False,
+            )
+            try:
+                bus_queue.put(copy, block=True, timeout=timeout)
+            except queue.Full:
+                raise can.CanOperationError("Could not send message to one or more recipients") from None
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        self._check_if_open()
+        try:
+            msg = self.queue.get_nowait() if not timeout else self.queue.get(block=True, timeout=timeout)
+        except queue.Empty:
+            return None, False
+        return msg, False

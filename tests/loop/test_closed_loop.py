@@ -1,0 +1,160 @@
+"""Controller and emulator in one process over python-can's virtual bus, every frame encoded,
+sent, received and checked: determinism, agreement with ``hil simulate``, safe stops."""
+
+from dataclasses import replace
+
+import can
+import pytest
+
+from drivers.client import DriveClient, DriveError, RigMismatchError
+from drivers.protocol import ControlCommand, DriveState, FunctionCode
+from drivers.transport import CONTROLLER_FILTERS
+from hil.control.base import Controller
+from hil.loop.controller_loop import ControllerLoop
+from hil.loop.session import plan_run, resolve_rig, run_in_process, run_plan
+from hil.loop.timing import TIMING_KEYS
+from hil.sim.metrics import RESULT_KEYS
+from hil.sim.simulate import simulate, summarise
+from hil.sim.start import start_state
+from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus
+from plant_emulator.emulator import Emulator
+
+#: Keys that measure the machine rather than the run.
+MACHINE_KEYS = {"wall_s", "compute_us_median", "rss_mb_start", "rss_mb_end", "emulator"} | {
+    key for key in TIMING_KEYS if "_us_" in key or key.startswith("deadline")
+}
+
+
+def figures(result):
+    return {key: value for key, value in result.items() if key not in MACHINE_KEYS}
+
+
+@pytest.fixture(scope="module")
+def scara_plan():
+    return plan_run(resolve_rig("scara"), "pd-fm-lowcost", None, 1.0)
+
+
+def test_lockstep_result_keys_and_completion(scara_plan):
+    result, outcome, emulator = run_in_process(scara_plan)
+    assert result["stop_reason"] is None
+    assert list(result)[: len(RESULT_KEYS)] == list(RESULT_KEYS)
+    assert set(TIMING_KEYS) <= set(result)
+    assert result["cycles"] == 1000 and emulator["syncs"] == 1000
+    assert result["encoder_misses"] == [0, 0]
+    assert sum(result["rejected_frames"].values()) == 0
+    # the drives were disabled at the end, with zero current
+    assert [d["state"] for d in emulator["drives"]] == ["disabled", "disabled"]
+    assert [d["current_a"] for d in emulator["drives"]] == [0.0, 0.0]
+
+
+def test_lockstep_is_deterministic(scara_plan):
+    first, _, _ = run_in_process(scara_plan)
+    second, _, _ = run_in_process(scara_plan)
+    assert figures(first) == figures(second)
+
+
+@pytest.mark.parametrize(
+    ("rig_name", "controller", "duration_s"),
+    [("scara", "pd", 1.0), ("scara", "pd-mbt", 1.0), ("scara", "pd-fm-lowcost", 1.0), ("cicese", "sfc-ff", 1.0)],
+)
+def test_ideal_sensors_reproduce_the_simulation(rig_name, controller, duration_s):
+    plan = plan_run(resolve_rig(rig_name), controller, None, duration_s, ideal_sensors=True)
+    rig = plan.rig
+    lockstep, _, _ = run_in_process(plan)
+    q0, dq0 = start_state(plan.robot.arm, plan.trajectory, plan.start)
+    series = simulate(plan.robot, plan.controller, plan.trajectory, q0, dq0, duration_s, rig.period_s,
+                      plan.robot.integrator_substeps)
+    simulated = summarise(plan.robot, plan.controller, series, rig.period_s)
+    keys = ["max_error_m", "rms_error_m", "peak_torque_nm"] if rig_name == "scara" else ["rms_joint_error_deg", "peak_torque_nm"]
+    for key in keys:
+        assert lockstep[key] == pytest.approx(simulated[key], rel=0.01), key
+
+
+def test_rig_encoders_change_the_figures_but_not_by_much(scara_plan):
+    ideal, _, _ = run_in_process(plan_run(scara_plan.rig, "pd-fm-lowcost", None, 1.0, ideal_sensors=True))
+    real, _, _ = run_in_process(scara_plan)
+    assert real["peak_torque_nm"] != ideal["peak_torque_nm"]  # quantised, differentiated positions
+    assert real["max_error_m"] == pytest.approx(ideal["max_error_m"], rel=0.05)
+
+
+class DroppingBus(can.BusABC):
+    """A test double between the controller and the bus: drops the ENCODER frames of one node
+    after a given number of them (a drive that stops answering)."""
+
+    def __init__(self, bus, node, after):
+        self._bus, self._id, self._left = bus, FunctionCode.ENCODER + node, after
+        super().__init__(channel=None)
+
+    def send(self, msg, timeout=None):
+        self._bus.send(msg, timeout)
+
+    def _recv_internal(self, timeout):
+        msg = self._bus.recv(timeout)
+        if msg is not None and msg.arbitration_id == self._id:
+            self._left -= 1
+            if self._left < 0:
+                return None, True
+        return msg, True
+
+
+def cohosted(plan, wrap=lambda bus: bus, emulator_rig=None):
+    channel = f"test-{id(plan)}-{id(wrap)}"
+    rig = replace(plan.rig, bus=replace(plan.rig.bus, interface="virtual", channel=channel))
+    plan = replace(plan, rig=rig)
+    q0, dq0 = start_state(plan.robot.arm, plan.trajectory, plan.start)
+    emulator = Emulator(emulator_rig or rig, plan.robot, LeanVirtualBus(channel=channel), q0, dq0)
+    bus = wrap(CoHostedBus(LeanVirtualBus(channel=channel), lambda: emulator.poll(0.0), can_filters=list(CONTROLLER_FILTERS)))
+    return plan, emulator, bus
+
+
+def test_missing_encoder_frames_stop_the_run_safely(scara_plan):
+    plan = replace(scara_plan, rig=replace(scara_plan.rig, loop=replace(scara_plan.rig.loop, lockstep_deadline_s=0.002)))
+    plan, emulator, bus = cohosted(plan, lambda bus: DroppingBus(bus, node=2, after=300))
+    result, outcome = run_plan(plan, bus)
+    assert "5 ENCODER frames in a row missing from drive node 2 (joint2)" in result["stop_reason"]
+    assert result["cycles"] == 300 + 4  # four held cycles, the fifth miss stops
+    assert outcome.encoder_misses == [0, 5]
+    assert [d.state for d in emulator.drives] == [DriveState.DISABLED, DriveState.DISABLED]
+    assert [d.current_a for d in emulator.drives] == [0.0, 0.0]
+
+
+def test_no_emulator_gives_up_after_the_startup_timeout(scara_plan):
+    rig = replace(scara_plan.rig, loop=replace(scara_plan.rig.loop, startup_timeout_s=0.2))
+    bus = LeanVirtualBus(channel="nobody-here")
+    try:
+        with pytest.raises(DriveError, match=r"no STATUS from drive node 1 \(joint1\), node 2 \(joint2\) within 0.2 s"):
+            ControllerLoop(rig, scara_plan.robot, scara_plan.controller, scara_plan.trajectory, bus, 1.0, False).run()
+    finally:
+        bus.shutdown()
+
+
+def test_a_rig_that_disagrees_is_refused_before_enabling(scara_plan):
+    other = replace(scara_plan.rig.joints[1], counts_per_motor_rev=2048)
+    emulator_rig = replace(scara_plan.rig, joints=(scara_plan.rig.joints[0], other))
+    plan, emulator, bus = cohosted(scara_plan, emulator_rig=emulator_rig)
+    with pytest.raises(RigMismatchError, match=r"drive node 2 \(joint2\) reports configuration CRC 0x[0-9A-F]{4} but rig"):
+        run_plan(plan, bus)
+    assert emulator.syncs == 0 and [d.state for d in emulator.drives] == [DriveState.DISABLED] * 2
+
+
+def test_a_drive_in_fault_is_not_started(scara_plan):
+    plan, emulator, bus = cohosted(scara_plan)
+    client = DriveClient(bus, plan.rig)
+    client.command_all(ControlCommand.QUICK_STOP)  # both drives into fault
+    emulator.poll(0.0)
+    with pytest.raises(DriveError, match=r"drive node 1 \(joint1\) is in fault \(quick_stop\)"):
+        run_plan(plan, bus)
+    assert emulator.syncs == 0
+
+
+def test_a_non_finite_torque_never_reaches_the_bus(scara_plan):
+    def broken(q, dq, ref, params, memory):
+        return (float("nan"), 0.0), memory
+
+    law = Controller("broken", broken, None, "operational", "scara", "returns NaN")
+    plan, emulator, bus = cohosted(replace(scara_plan, controller=law))
+    result, _ = run_plan(plan, bus)
+    assert result["stop_reason"].startswith("control law returned torque (nan, 0.0) at t = 0.0000 s")
+    assert result["cycles"] == 0
+    assert [d.current_a for d in emulator.drives] == [0.0, 0.0]
+    assert [d.state for d in emulator.drives] == [DriveState.DISABLED] * 2

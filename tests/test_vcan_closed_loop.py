@@ -1,0 +1,125 @@
+"""The controller and the plant emulator as two processes over a kernel vcan interface.
+
+Needs a real SocketCAN stack with ``$HIL_VCAN`` (default vcan0) up; skips itself otherwise.
+On a host without CAN in its kernel: ``bash tests/vcan_vm.sh`` runs these in a VM, where
+Python is ~50× slower, so the runs are short and the timeouts generous.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+
+import can
+import pytest
+
+from drivers.client import DriveClient
+from drivers.protocol import DriveState, FaultCode, FunctionCode, NodeCodec
+from drivers.transport import CONTROLLER_FILTERS, open_bus, socketcan_available
+from hil.cli.demo import EMULATOR_READY_S, wait_ready
+from hil.loop.session import plan_run, resolve_rig, run_in_process, run_plan
+
+CHANNEL = os.environ.get("HIL_VCAN", "vcan0")
+CAN_SPEC = f"socketcan:{CHANNEL}"
+
+pytestmark = [
+    pytest.mark.vcan,
+    pytest.mark.skipif(
+        not socketcan_available(CHANNEL),
+        reason=f"no SocketCAN interface {CHANNEL} ($HIL_VCAN) here; run `bash tests/vcan_vm.sh`",
+    ),
+]
+
+#: Keys that measure the machine rather than the run.
+MACHINE_KEYS = ("wall_s", "compute_us_median", "rss_mb_start", "rss_mb_end", "can")
+
+
+def start_emulator(*extra: str) -> subprocess.Popen[str]:
+    process = subprocess.Popen(
+        [sys.executable, "-m", "plant_emulator", "--rig", "scara", "--can", CAN_SPEC, "--json", *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    wait_ready(process, EMULATOR_READY_S)
+    return process
+
+
+def stop(process: subprocess.Popen[str]) -> str:
+    process.terminate()
+    out, _ = process.communicate(timeout=60)
+    return out
+
+
+def test_two_processes_over_vcan_match_the_in_process_run():
+    plan = plan_run(resolve_rig("scara", CAN_SPEC, realtime=False), "pd-fm-lowcost", None, 0.3)
+    emulator = start_emulator("--lockstep")
+    try:
+        bus = open_bus("socketcan", CHANNEL, filters=CONTROLLER_FILTERS)
+        try:
+            over_vcan, _ = run_plan(plan, bus)
+        finally:
+            bus.shutdown()
+    finally:
+        stop(emulator)
+    in_process, _, _ = run_in_process(plan)
+    assert over_vcan["stop_reason"] is None and over_vcan["cycles"] == 300
+    for key in ("max_error_m", "rms_error_m", "var_error_m2", "peak_torque_nm", "encoder_misses", "rejected_frames"):
+        assert over_vcan[key] == in_process[key], key
+
+
+def test_the_watchdog_trips_when_the_controller_is_killed():
+    emulator = start_emulator("--lockstep")
+    listener = can.Bus(interface="socketcan", channel=CHANNEL)
+    controller = subprocess.Popen(
+        [sys.executable, "-m", "hil", "run", "--rig", "scara", "--can", CAN_SPEC, "--lockstep", "--duration", "600"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )
+    codecs = {FunctionCode.STATUS + n: NodeCodec(n) for n in (1, 2)}
+    try:
+        encoders = 0
+        deadline = time.monotonic() + EMULATOR_READY_S
+        while encoders < 20 and time.monotonic() < deadline:  # the loop is running
+            msg = listener.recv(1.0)
+            encoders += msg is not None and msg.arbitration_id in (0x181, 0x182)
+        assert encoders == 20, "the controller never ran its loop"
+        controller.kill()
+        killed = time.monotonic()
+        faults: dict[int, object] = {}
+        while len(faults) < 2 and time.monotonic() < killed + 30:
+            msg = listener.recv(1.0)
+            if msg is not None and msg.arbitration_id in codecs:
+                status = codecs[msg.arbitration_id].decode_status(msg.data)
+                if status.state == DriveState.FAULT:
+                    faults[msg.arbitration_id] = status
+        tripped = time.monotonic() - killed
+        assert len(faults) == 2, "no watchdog fault after the controller was killed"
+        assert all(s.fault == FaultCode.WATCHDOG and s.current_a == 0.0 for s in faults.values())
+        print(f"watchdog tripped {tripped:.3f} s after SIGKILL (lockstep)")
+    finally:
+        controller.kill()
+        listener.shutdown()
+        summary = stop(emulator)
+    assert '"watchdog"' in summary
+
+
+def test_error_frames_and_foreign_frames_are_counted_not_acted_on():
+    rig = resolve_rig("scara", CAN_SPEC)
+    bus = open_bus("socketcan", CHANNEL, filters=CONTROLLER_FILTERS)
+    sender = can.Bus(interface="socketcan", channel=CHANNEL)
+    try:
+        client = DriveClient(bus, rig)
+        sender.send(can.Message(arbitration_id=0x040, is_error_frame=True, is_extended_id=False, dlc=8))  # bus-off
+        sender.send(can.Message(arbitration_id=0x183, data=NodeCodec(3).encode_encoder(5, 0, 0), is_extended_id=False))
+        sender.send(can.Message(arbitration_id=0x181, data=bytes(6), is_extended_id=False))  # bad CRC
+        sender.send(can.Message(arbitration_id=0x201, data=bytes(4), is_extended_id=False))  # filtered by the kernel
+        client.send_sync()
+        client.collect_encoders(time.monotonic() + 2.0)
+        assert client.rejected["error-frame"] == 1
+        assert client.rejected["unknown-id"] == 1 and client.foreign_nodes == {3}
+        assert client.rejected["crc"] == 1
+        assert sum(client.rejected.values()) == 3  # the CURRENT_CMD never reached the controller
+        assert list(client.received) == [False, False]
+    finally:
+        bus.shutdown()
+        sender.shutdown()
