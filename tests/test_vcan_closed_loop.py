@@ -72,8 +72,9 @@ def test_the_watchdog_trips_when_the_controller_is_killed():
     emulator = start_emulator("--lockstep")
     listener = can.Bus(interface="socketcan", channel=CHANNEL)
     controller = subprocess.Popen(
-        [sys.executable, "-m", "hil", "run", "--rig", "scara", "--can", CAN_SPEC, "--lockstep", "--duration", "600"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        [sys.executable, "-m", "hil", "run", "--rig", "scara", "--controller", "pd", "--can", CAN_SPEC, "--lockstep",
+         "--duration", "20"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
     )
     codecs = {FunctionCode.STATUS + n: NodeCodec(n) for n in (1, 2)}
     try:
@@ -82,7 +83,9 @@ def test_the_watchdog_trips_when_the_controller_is_killed():
         while encoders < 20 and time.monotonic() < deadline:  # the loop is running
             msg = listener.recv(1.0)
             encoders += msg is not None and msg.arbitration_id in (0x181, 0x182)
-        assert encoders == 20, "the controller never ran its loop"
+        if encoders < 20:
+            controller.kill()
+            pytest.fail(f"the controller never ran its loop: {controller.communicate()[1]}")
         controller.kill()
         killed = time.monotonic()
         faults: dict[int, object] = {}
@@ -95,6 +98,8 @@ def test_the_watchdog_trips_when_the_controller_is_killed():
         tripped = time.monotonic() - killed
         assert len(faults) == 2, "no watchdog fault after the controller was killed"
         assert all(s.fault == FaultCode.WATCHDOG and s.current_a == 0.0 for s in faults.values())
+        # lockstep: the wall-clock watchdog limit (1 s) plus the VM's slowness
+        assert tripped < 10.0
         print(f"watchdog tripped {tripped:.3f} s after SIGKILL (lockstep)")
     finally:
         controller.kill()
