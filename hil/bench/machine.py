@@ -25,3 +25,15 @@ def machine_info() -> dict[str, str]:
         "python": f"{platform.python_implementation()} {platform.python_version()}",
         "numpy": numpy.__version__,
     }
+
+
+def rss_mb() -> float:
+    """Resident set size of this process [MB] (Linux ``/proc/self/status``; NaN elsewhere)."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")

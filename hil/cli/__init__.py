@@ -13,7 +13,7 @@ SUBCOMMANDS = {
     "bus-load": ("hil.cli.bus_load", "worst-case CAN bus load of a rig, from the DBC"),
     "simulate": ("hil.cli.simulate", "closed-loop simulation of a robot and controller, no bus"),
     "fit-maps": ("hil.cli.fit_maps", "fit or check fuzzy maps of J^T and B·J^-1 (ANFIS hybrid learning)"),
-    "bench": ("hil.cli.bench", "benchmarks that print and keep numbers: controllers, fuzzy, simulate, codec, lockstep"),
+    "bench": ("hil.cli.bench", "benchmarks that print and keep numbers: controllers, fuzzy, simulate, codec, lockstep, realtime"),
 }
 
 

@@ -64,11 +64,22 @@ def _lockstep(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     return results, format_lockstep(results), note
 
 
+def _realtime(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
+    from hil.bench.realtime import benchmark_realtime, format_realtime
+
+    results = benchmark_realtime()
+    note = ("One realtime run of the SCARA's 20-s task at 1 kHz, emulator and controller in one process over "
+            "python-can's virtual bus (no vcan0 here), garbage collector frozen, normal priority.")
+    return results, format_realtime(results), note
+
+
 SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]]] = {
     "controllers": _controllers,
     "fuzzy": _fuzzy,
     "simulate": _simulate,
     "codec": _codec,
+    "lockstep": _lockstep,
+    "realtime": _realtime,
 }
 
 

@@ -19,6 +19,7 @@ from typing import Any
 from drivers.rig import load_rig
 from drivers.transport import BusOpenError, open_bus, parse_can_spec
 from hil.cli.common import UsageError, add_debug_flag, run
+from hil.bench.machine import rss_mb
 from hil.sim.start import StartError, TrajectoryError, start_state
 from hil.trajectories import load_trajectory
 from plant_emulator.models.two_link import KinematicsError
@@ -78,6 +79,7 @@ def _emulate(args: argparse.Namespace) -> int:
         previous = _install_handlers(stop)
         emulator = Emulator(rig, robot, bus, q0, dq0, timing=timing)
         emulator.poll(0.0)  # the first STATUS frames
+        rss_start = rss_mb()
         nodes = ", ".join(str(j.node_id) for j in rig.joints)
         print(
             f"{READY}: rig {rig.name}, drives {nodes} on {interface}:{channel}, {timing}, start {start} "
@@ -86,6 +88,7 @@ def _emulate(args: argparse.Namespace) -> int:
         )
         emulator.serve(stop.is_set)
         summary = emulator.summary()
+        summary.update(rss_mb_start=rss_start, rss_mb_end=rss_mb())
     finally:
         _restore_handlers(previous)
         bus.shutdown()

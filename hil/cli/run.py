@@ -120,6 +120,16 @@ def format_run(result: dict[str, Any]) -> str:
         f"{'' if not result['velocity_cutoff_hz'] else ', low-pass %g Hz' % result['velocity_cutoff_hz']}); "
         f"RSS {result['rss_mb_start']:.0f} → {result['rss_mb_end']:.0f} MB"
     )
+    emulator = result.get("emulator")
+    if emulator:
+        faults = ", ".join(f"node {f['node']} {f['fault']} at {f['plant_time_s']:.3f} s" for f in emulator["faults"])
+        rejected_total = sum(sum(d["rejected_frames"].values()) for d in emulator["drives"])
+        rss = f"; RSS {emulator['rss_mb_start']:.0f} → {emulator['rss_mb_end']:.0f} MB" if "rss_mb_end" in emulator else ""
+        lines.append(
+            f"emulator: {emulator['syncs']} SYNCs, plant time {emulator['plant_time_s']:.3f} s, drives "
+            f"{'/'.join(d['state'] for d in emulator['drives'])} at the end, faults {faults or 'none'}, "
+            f"rejected frames {rejected_total + sum(emulator['bus_rejected_frames'].values())}{rss}"
+        )
     lines.extend(f"note: {note}" for note in result["realtime_notes"])
     return "\n".join(lines)
 

@@ -30,6 +30,7 @@ import numpy as np
 from drivers.client import DriveClient
 from drivers.protocol import ControlCommand, DriveState, count_step
 from drivers.rig import Rig
+from hil.bench.machine import rss_mb
 from hil.control.base import Controller, NonFiniteInputError, SingularConfigurationError
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
 from hil.loop.estimator import VelocityEstimator
@@ -63,6 +64,9 @@ class LoopOutcome:
         Missed ENCODER frames per joint over the run.
     rejected
         Rejected frames per kind.
+    rss_mb_start, rss_mb_end
+        Resident set size of the process before the first cycle (every per-cycle array
+        allocated and written) and after the last [MB].
     notes
         One line each on realtime set-up (priority, memory locking).
     """
@@ -72,6 +76,8 @@ class LoopOutcome:
     stop_reason: str | None
     encoder_misses: list[int]
     rejected: dict[str, int]
+    rss_mb_start: float
+    rss_mb_end: float
     notes: list[str] = field(default_factory=list)
 
 
@@ -188,7 +194,9 @@ class ControllerLoop:
         max_misses = rig.loop.max_consecutive_misses
         deadline_s = (rig.loop.encoder_deadline_s if self.realtime else rig.loop.lockstep_deadline_s)
         times = CycleTimes(cycles, period_ns)
-        rows = np.empty((cycles, 13))  # as hil.sim.simulate: t, q, dq, ref, pos, tau, saturated, compute
+        # Every per-cycle record is allocated and written once here, before the first cycle,
+        # so the loop's memory is flat: as hil.sim.simulate, t, q, dq, ref, pos, tau, saturated, compute.
+        rows = np.full((cycles, 13), np.nan)
         misses = [0, 0]
         missed_total = [0, 0]
         from_home = [0, 0]  # unwrapped counts relative to each joint's home count
@@ -198,6 +206,7 @@ class ControllerLoop:
         stop_reason: str | None = None
         clock = time.monotonic_ns
         realtime = self.realtime
+        rss_start = rss_mb()
         start_ns = clock()
         q = (0.0, 0.0)
         k = 0
@@ -281,7 +290,7 @@ class ControllerLoop:
             saturated=rows[:, 11].astype(bool),
             compute_ns=rows[:, 12],
         )
-        return LoopOutcome(run, times, stop_reason, missed_total, dict(client.rejected))
+        return LoopOutcome(run, times, stop_reason, missed_total, dict(client.rejected), rss_start, rss_mb())
 
 
 def outcome_result(outcome: LoopOutcome) -> dict[str, Any]:

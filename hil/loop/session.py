@@ -99,18 +99,6 @@ def open_controller_bus(rig: Rig) -> can.BusABC:
     return open_bus(rig.bus.interface, rig.bus.channel, rig.bus.bitrate_bit_s, CONTROLLER_FILTERS)
 
 
-def rss_mb() -> float:
-    """Resident set size of this process [MB] (Linux ``/proc/self/status``; NaN elsewhere)."""
-    try:
-        with open("/proc/self/status") as status:
-            for line in status:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return float("nan")
-
-
 def run_plan(plan: RunPlan, bus: can.BusABC) -> tuple[dict[str, Any], LoopOutcome]:
     """Run the controller over ``bus``; returns the result dict and the loop's outcome.
 
@@ -119,15 +107,14 @@ def run_plan(plan: RunPlan, bus: can.BusABC) -> tuple[dict[str, Any], LoopOutcom
     DriveError, RigMismatchError
         When the drives cannot be started.
     """
-    rss_start = rss_mb()
     begun = time.perf_counter()
     loop = ControllerLoop(plan.rig, plan.robot, plan.controller, plan.trajectory, bus, plan.duration_s, plan.realtime)
     outcome = loop.run()
     wall = time.perf_counter() - begun
-    return result_of(plan, outcome, wall, rss_start, rss_mb()), outcome
+    return result_of(plan, outcome, wall), outcome
 
 
-def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float, rss_start_mb: float, rss_end_mb: float) -> dict[str, Any]:
+def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float) -> dict[str, Any]:
     """The result dict of a loop run: ``hil simulate --json``'s keys first, then the loop's."""
     rig = plan.rig
     result = summarise(plan.robot, plan.controller, outcome.run, rig.period_s) if len(outcome.run.time_s) else {}
@@ -150,8 +137,8 @@ def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float, rss_start_mb: 
         encoder_misses=outcome.encoder_misses,
         rejected_frames=outcome.rejected,
         realtime_notes=outcome.notes,
-        rss_mb_start=rss_start_mb,
-        rss_mb_end=rss_end_mb,
+        rss_mb_start=outcome.rss_mb_start,
+        rss_mb_end=outcome.rss_mb_end,
     )
     return result
 

@@ -48,9 +48,10 @@ class CycleTimes:
 
     def __init__(self, cycles: int, period_ns: int) -> None:
         self.period_ns = period_ns
-        self.lateness_ns = np.zeros(cycles, dtype=np.int64)
-        self.compute_ns = np.zeros(cycles, dtype=np.int64)
-        self.latency_ns = np.zeros(cycles, dtype=np.int64)
+        # np.full writes every page now, so the resident memory does not grow during the run
+        self.lateness_ns = np.full(cycles, 0, dtype=np.int64)
+        self.compute_ns = np.full(cycles, 0, dtype=np.int64)
+        self.latency_ns = np.full(cycles, 0, dtype=np.int64)
         self.count = 0
 
     def record(self, lateness_ns: int, compute_ns: int, latency_ns: int) -> None:
