@@ -221,6 +221,9 @@ class DriveClient:
         if msg.is_remote_frame:
             self.rejected["remote"] += 1
             return False
+        if msg.is_extended_id:  # 29-bit 0x00000181 is not node 1's ENCODER: check before the id tables
+            self.rejected["unknown-id"] += 1
+            return False
         can_id = msg.arbitration_id
         index = self._encoder_index.get(can_id)
         try:
@@ -240,8 +243,6 @@ class DriveClient:
             if index is not None:
                 self.statuses[index] = self.codecs[index].decode_status(msg.data)
                 return False
-            if msg.is_extended_id:
-                raise FrameError("unknown-id", f"extended id 0x{can_id:08X}")
             code, node = split_id(can_id)
             if code in (FunctionCode.ENCODER, FunctionCode.STATUS):
                 self.foreign_nodes.add(node)

@@ -18,9 +18,9 @@ import time
 from typing import Any
 
 from drivers.client import DriveError
-from drivers.transport import CREATE_VCAN0, parse_can_spec, socketcan_available
+from drivers.transport import CREATE_VCAN0, socketcan_available
 from hil.cli.common import run
-from hil.cli.run import RUN_INPUT_ERRORS, add_run_arguments, plan_from_args, report
+from hil.cli.run import RUN_INPUT_ERRORS, add_run_arguments, checked_can_spec, plan_from_args, report
 from hil.loop.session import RunPlan, open_controller_bus, run_in_process, run_plan
 
 #: How long to wait for the emulator process's ready line [s] (python-can imports slowly on a
@@ -43,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    channel = parse_can_spec(args.can)[1] if args.can else "vcan0"
+    channel = checked_can_spec(args.can)[1] if args.can else "vcan0"
     if args.can is None:
         args.can = f"socketcan:{channel}"
     two_processes = not args.in_process and args.can.startswith("socketcan:") and socketcan_available(channel)

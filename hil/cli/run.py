@@ -14,7 +14,7 @@ import sys
 from typing import Any
 
 from drivers.client import DriveError, RigMismatchError
-from drivers.transport import BusOpenError
+from drivers.transport import BusOpenError, parse_can_spec
 from hil.cli.common import UsageError, add_debug_flag, run
 from hil.cli.simulate import format_table
 from hil.control import PairingError
@@ -62,8 +62,18 @@ def main(argv: list[str] | None = None) -> int:
     return run(_run, args, "hil run", RUN_INPUT_ERRORS)
 
 
+def checked_can_spec(spec: str) -> tuple[str, str]:
+    """``--can INTERFACE:CHANNEL`` split, or a :class:`UsageError` (exit 2) naming the form."""
+    try:
+        return parse_can_spec(spec)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+
 def plan_from_args(args: argparse.Namespace) -> RunPlan:
     """The run the arguments ask for, checked."""
+    if args.can is not None:
+        checked_can_spec(args.can)
     rig = resolve_rig(args.rig, args.can, args.realtime)
     return plan_run(rig, args.controller, args.trajectory, args.duration, None, args.ideal_sensors)
 
