@@ -1,7 +1,8 @@
 """Worst-case load of the drive bus of a rig, from the frame table in ``hil_drive.dbc``.
 
 Per control period the controller sends one SYNC and one CURRENT_CMD per joint, and every drive
-answers each SYNC with one ENCODER; every drive also sends a STATUS every ``status_period_s``.
+answers each SYNC with one ENCODER (and one VELOCITY where the rig's ``velocity_source`` is
+``drive``); every drive also sends a STATUS every ``status_period_s``.
 DRIVE_CONTROL is sent only on a state change and is listed at 0 frames/s. Each frame is counted
 at its worst-case length with bit stuffing, so the load is an upper bound.
 
@@ -157,6 +158,7 @@ def bus_load(rig: Rig, dbc_path: Path = DBC_PATH) -> BusLoad:
         FunctionCode.ENCODER: cycle_hz,  # per drive, one answer per SYNC
         FunctionCode.STATUS: 1.0 / rig.status_period_s,  # per drive, periodic part only
         FunctionCode.DRIVE_CONTROL: 0.0,  # on state changes only
+        FunctionCode.VELOCITY: cycle_hz if rig.velocity_source == "drive" else 0.0,  # per drive, if it reports
     }
     frames = []
     for message in messages.values():

@@ -62,10 +62,15 @@ class DriveClient:
         self.expected_crc = [rig.config_crc(joint) for joint in rig.joints]
         self._encoder_index = {codec.encoder_id: i for i, codec in enumerate(self.codecs)}
         self._status_index = {codec.status_id: i for i, codec in enumerate(self.codecs)}
+        self._velocity_index = {codec.velocity_id: i for i, codec in enumerate(self.codecs)}
+        #: Whether each drive also sends VELOCITY per SYNC (rig ``velocity_source = "drive"``).
+        self.velocity_from_drive = rig.velocity_source == "drive"
         joints = len(self.codecs)
         #: Raw counts and status bits of the latest accepted ENCODER frame per joint.
         self.counts = [0] * joints
         self.encoder_status = [0] * joints
+        #: Motor velocities of the latest accepted VELOCITY frame per joint [rad/s].
+        self.velocities = [0.0] * joints
         #: Latest STATUS per joint (None before the first).
         self.statuses: list[StatusFrame | None] = [None] * joints
         #: Rejected frames per kind (:data:`drivers.protocol.FRAME_ERROR_KINDS`).
@@ -75,6 +80,8 @@ class DriveClient:
         self._sync_counter = -1
         self._alive = [0] * joints
         self._received = [False] * joints
+        self._encoder_in = [False] * joints
+        self._velocity_in = [not self.velocity_from_drive] * joints
         self._sync = can.Message(arbitration_id=FunctionCode.SYNC, is_extended_id=False, dlc=1)
         self._commands = [
             can.Message(arbitration_id=codec.current_cmd_id, is_extended_id=False, dlc=4) for codec in self.codecs
@@ -154,17 +161,20 @@ class DriveClient:
         return self._sync_counter
 
     def collect_encoders(self, deadline_s: float) -> int:
-        """Read frames until every joint's ENCODER for the last SYNC is in, or ``deadline_s``
-        (monotonic [s]) passes, or :data:`MAX_READS_PER_CYCLE` frames were read.
+        """Read frames until every joint's ENCODER (and VELOCITY, if the drives send it) for
+        the last SYNC is in, or ``deadline_s`` (monotonic [s]) passes, or
+        :data:`MAX_READS_PER_CYCLE` frames were read.
 
         Returns
         -------
-        How many joints answered; :attr:`received` says which. Joints that did not answer
-        keep their previous :attr:`counts`.
+        How many joints answered in full; :attr:`received` says which. Joints that did not
+        answer keep their previous :attr:`counts` and :attr:`velocities`.
         """
-        received = self._received
+        received, encoder_in, velocity_in = self._received, self._encoder_in, self._velocity_in
+        expect_velocity = self.velocity_from_drive
         for i in range(len(received)):
-            received[i] = False
+            received[i] = encoder_in[i] = False
+            velocity_in[i] = not expect_velocity
         answered = 0
         joints = len(received)
         bus, clock, counter = self.bus, self.clock, self._sync_counter
@@ -178,6 +188,12 @@ class DriveClient:
                 if answered == joints:
                     break
         return answered
+
+    def _complete(self, index: int) -> bool:
+        """Whether joint ``index``'s answer just became complete."""
+        done = self._encoder_in[index] and self._velocity_in[index]
+        self._received[index] = done
+        return done
 
     @property
     def received(self) -> Sequence[bool]:
@@ -212,7 +228,8 @@ class DriveClient:
     # -- frames in -----------------------------------------------------------------------
 
     def _handle(self, msg: can.Message | None, counter: int) -> bool:
-        """Check and take one received frame; True when it is the awaited ENCODER of a joint."""
+        """Check and take one received frame; True when it completes a joint's answer to the
+        SYNC (its ENCODER, and its VELOCITY if the drives send it)."""
         if msg is None:
             return False
         if msg.is_error_frame:
@@ -232,13 +249,25 @@ class DriveClient:
                 if frame.sync_counter != counter:
                     self.rejected["stale"] += 1
                     return False
-                if self._received[index]:
+                if self._encoder_in[index]:
                     self.rejected["repeated"] += 1
                     return False
                 self.counts[index] = frame.count
                 self.encoder_status[index] = frame.status
-                self._received[index] = True
-                return True
+                self._encoder_in[index] = True
+                return self._complete(index)
+            index = self._velocity_index.get(can_id)
+            if index is not None and self.velocity_from_drive:
+                velocity = self.codecs[index].decode_velocity(msg.data)
+                if velocity.sync_counter != counter:
+                    self.rejected["stale"] += 1
+                    return False
+                if self._velocity_in[index]:
+                    self.rejected["repeated"] += 1
+                    return False
+                self.velocities[index] = velocity.velocity_rad_s
+                self._velocity_in[index] = True
+                return self._complete(index)
             index = self._status_index.get(can_id)
             if index is not None:
                 self.statuses[index] = self.codecs[index].decode_status(msg.data)

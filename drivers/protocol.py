@@ -46,6 +46,7 @@ class FunctionCode(IntEnum):
     CURRENT_CMD = 0x200
     STATUS = 0x280
     DRIVE_CONTROL = 0x300
+    VELOCITY = 0x380
 
 
 class DriveState(IntEnum):
@@ -120,6 +121,13 @@ class EncoderFrame(NamedTuple):
     status: int  # EncoderStatus bits
 
 
+class VelocityFrame(NamedTuple):
+    """A decoded VELOCITY payload."""
+
+    velocity_rad_s: float  # motor shaft velocity, a multiple of 1 µrad/s
+    sync_counter: int  # the SYNC it answers, modulo 256
+
+
 class CurrentCommand(NamedTuple):
     """A decoded CURRENT_CMD payload."""
 
@@ -183,6 +191,10 @@ def decode_sync(data: bytes | bytearray) -> int:
 _CMD = struct.Struct("<hB")
 _ENCODER = struct.Struct("<HBBB")  # count low 16 bits, count high 8 bits, sync, status
 _STATUS = struct.Struct("<BBhHB")
+_VELOCITY = struct.Struct("<iB")
+#: VELOCITY fields are signed 32-bit in 1 µrad/s per bit.
+VELOCITY_RAD_S_PER_BIT = 1e-6
+VELOCITY_RAW_MAX = 2**31 - 1
 _FROM_MA = CURRENT_A_PER_BIT
 _STATES = tuple(DriveState)  # values 0.. in order: a tuple index is cheaper than DriveState(x)
 _FAULTS = tuple(FaultCode)
@@ -206,10 +218,12 @@ class NodeCodec:
         self.current_cmd_id = frame_id(FunctionCode.CURRENT_CMD, node)
         self.status_id = frame_id(FunctionCode.STATUS, node)
         self.drive_control_id = frame_id(FunctionCode.DRIVE_CONTROL, node)
+        self.velocity_id = frame_id(FunctionCode.VELOCITY, node)
         self._encoder_crc = id_register(self.encoder_id)
         self._current_cmd_crc = id_register(self.current_cmd_id)
         self._status_crc = id_register(self.status_id)
         self._drive_control_crc = id_register(self.drive_control_id)
+        self._velocity_crc = id_register(self.velocity_id)
 
     @staticmethod
     def _crc(register: int, data: bytes | bytearray, length: int) -> int:
@@ -288,6 +302,34 @@ class NodeCodec:
         if status & 0xF0:
             raise FrameError("value", f"ENCODER of node {self.node} has reserved status bits set: {bytes(data).hex()}")
         return EncoderFrame(low | high << 16, sync, status)
+
+    # VELOCITY ------------------------------------------------------------------------------
+
+    def encode_velocity(self, velocity_rad_s: float, sync_counter: int) -> bytes:
+        """VELOCITY payload: motor velocity rounded to 1 µrad/s, the SYNC counter answered.
+
+        Raises
+        ------
+        ValueError
+            When the velocity is not finite or beyond ±2147 rad/s.
+        """
+        scaled = velocity_rad_s * 1e6
+        if not -VELOCITY_RAW_MAX - 0.5 < scaled < VELOCITY_RAW_MAX + 0.5:  # false for NaN too
+            raise ValueError(f"velocity {velocity_rad_s} rad/s of node {self.node} outside ±2147 rad/s")
+        body = _VELOCITY.pack(round(scaled), sync_counter % SYNC_MODULUS)
+        return body + bytes((self._crc(self._velocity_crc, body, 5),))
+
+    def decode_velocity(self, data: bytes | bytearray) -> VelocityFrame:
+        """Velocity and SYNC counter of a VELOCITY payload.
+
+        Raises
+        ------
+        FrameError
+            ``dlc`` or ``crc``.
+        """
+        self._check("VELOCITY", data, 6, self._velocity_crc)
+        raw, sync = _VELOCITY.unpack_from(data)
+        return VelocityFrame(raw * VELOCITY_RAD_S_PER_BIT, sync)
 
     # STATUS --------------------------------------------------------------------------------
 

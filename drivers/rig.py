@@ -24,6 +24,9 @@ from hil.config import ConfigError, Table, load_toml
 VELOCITY_ESTIMATORS = ("backward-difference", "bdf2")
 #: Emulator timing modes.
 TIMINGS = ("lockstep", "realtime")
+#: Where the controller's joint velocity comes from: differentiated encoder positions, or the
+#: VELOCITY frame of drives that measure it (CiA 402's "velocity actual value").
+VELOCITY_SOURCES = ("encoder", "drive")
 
 #: Counts per joint radian of the "ideal" encoders of :meth:`Rig.with_ideal_sensors`: 2**28,
 #: i.e. 3.7 nrad per count, so the differentiated position at 1 kHz is quantised to 3.7 µrad/s.
@@ -91,6 +94,14 @@ class JointDrive:
     def counts_from_home(self, q_rad: float) -> float:
         """The (real-valued) encoder count relative to home at joint angle ``q_rad``."""
         return self.direction * (q_rad - self.home_rad) * self.counts_per_rad
+
+    def motor_velocity_rad_s(self, dq_rad_s: float) -> float:
+        """Motor shaft velocity [rad/s] at joint velocity ``dq_rad_s``."""
+        return self.direction * self.gear_ratio * dq_rad_s
+
+    def joint_velocity_rad_s(self, motor_rad_s: float) -> float:
+        """Joint velocity [rad/s] at motor shaft velocity ``motor_rad_s``."""
+        return self.direction * motor_rad_s / self.gear_ratio
 
     def current_a(self, torque_nm: float) -> float:
         """The motor current [A] that gives joint torque ``torque_nm``."""
@@ -184,6 +195,9 @@ class Rig:
         (the only mode for real drives).
     watchdog_s
         A drive without a valid CURRENT_CMD this long faults [s].
+    velocity_source
+        ``encoder``: the controller differentiates positions (``loop`` says how); ``drive``:
+        the drives also send a VELOCITY frame per SYNC and the controller uses it.
     status_period_s
         Drives send STATUS this often, and on every change [s].
     bus
@@ -205,6 +219,7 @@ class Rig:
     period_s: float
     timing: str
     watchdog_s: float
+    velocity_source: str
     status_period_s: float
     bus: BusSettings
     joints: tuple[JointDrive, ...]
@@ -217,15 +232,16 @@ class Rig:
         text = (
             f"{joint.node_id},{joint.counts_per_motor_rev!r},{joint.gear_ratio!r},"
             f"{joint.torque_constant_nm_per_a!r},{joint.current_limit_a!r},{joint.direction},"
-            f"{joint.home_count},{joint.home_rad!r},{self.period_s!r},{self.watchdog_s!r}"
+            f"{joint.home_count},{joint.home_rad!r},{self.period_s!r},{self.watchdog_s!r},{self.velocity_source}"
         )
         return crc16_ccitt(text.encode())
 
     def with_ideal_sensors(self, home_q_rad: tuple[float, float]) -> "Rig":
         """This rig with "ideal" sensors: :data:`IDEAL_COUNTS_PER_RAD` counts per joint radian,
-        homed at ``home_q_rad`` (the start pose), no noise, no latency, and the second-order
-        velocity estimate without low-pass. Both ends must derive it from the same start pose
-        (the configuration CRC covers the home angle)."""
+        homed at ``home_q_rad`` (the start pose), no noise, no latency, and the velocity the
+        drives measure (VELOCITY frames, 1 µrad/s) instead of a differentiated one. Both ends
+        must derive it from the same start pose (the configuration CRC covers the home angle
+        and the velocity source)."""
         joints = tuple(
             replace(
                 j,
@@ -238,6 +254,7 @@ class Rig:
         return replace(
             self,
             joints=joints,
+            velocity_source="drive",
             loop=replace(self.loop, velocity_estimator="bdf2", velocity_cutoff_hz=0.0),
             emulator=replace(self.emulator, encoder_noise_counts=0.0, encoder_latency_cycles=0),
         )
@@ -298,6 +315,7 @@ def load_rig(name_or_path: str | Path) -> Rig:
     period = top.number("period_s", positive=True)
     timing = top.string("timing", "lockstep", choices=TIMINGS)
     watchdog = top.number("watchdog_s", 0.020, positive=True)
+    velocity_source = top.string("velocity_source", "encoder", choices=VELOCITY_SOURCES)
     status_period = top.number("status_period_s", 0.1, positive=True)
 
     bus_table = top.table("bus")
@@ -351,6 +369,7 @@ def load_rig(name_or_path: str | Path) -> Rig:
         period_s=period,
         timing=timing,
         watchdog_s=watchdog,
+        velocity_source=velocity_source,
         status_period_s=status_period,
         bus=bus,
         joints=joints,

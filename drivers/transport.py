@@ -18,11 +18,11 @@ from drivers.protocol import FunctionCode
 #: What to run on a Linux host that has no vcan0 yet.
 CREATE_VCAN0 = "modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0"
 
-#: Kernel (or, on other interfaces, python-can) receive filters of the controller: ENCODER and
-#: STATUS frames of any node, so a wrong node is seen and counted, and nothing else.
-CONTROLLER_FILTERS: tuple[dict[str, int], ...] = (
-    {"can_id": FunctionCode.ENCODER, "can_mask": 0x780, "extended": False},
-    {"can_id": FunctionCode.STATUS, "can_mask": 0x780, "extended": False},
+#: Kernel (or, on other interfaces, python-can) receive filters of the controller: ENCODER,
+#: VELOCITY and STATUS frames of any node, so a wrong node is seen and counted, and nothing else.
+CONTROLLER_FILTERS: tuple[dict[str, int], ...] = tuple(
+    {"can_id": code, "can_mask": 0x780, "extended": False}
+    for code in (FunctionCode.ENCODER, FunctionCode.VELOCITY, FunctionCode.STATUS)
 )
 
 

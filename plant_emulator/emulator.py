@@ -150,10 +150,11 @@ class Emulator:
         settings = rig.emulator
         self._noise_std = settings.encoder_noise_counts
         self._rng = random.Random(settings.seed)
-        # The encoder reports the angle of `latency` SYNCs ago: a queue of latched angles,
-        # prefilled with q0 (the arm rested there before the start).
-        self._latched: deque[Vec2] = deque([self._q] * (settings.encoder_latency_cycles + 1),
-                                           maxlen=settings.encoder_latency_cycles + 1)
+        # The encoder reports the state of `latency` SYNCs ago: a queue of latched (q, q̇),
+        # prefilled with the start state (the arm rested there before the start).
+        self._latched: deque[tuple[Vec2, Vec2]] = deque([(self._q, self._dq)] * (settings.encoder_latency_cycles + 1),
+                                                        maxlen=settings.encoder_latency_cycles + 1)
+        self._reports_velocity = rig.velocity_source == "drive"
 
         self._syncs = 0
         self._cycles = 0  # lockstep: periods integrated; plant time = cycles · period
@@ -380,8 +381,8 @@ class Emulator:
                 if drives[index].check_watchdog(now_s, plant):
                     self._send_status(index, now_s)
         latched = self._latched
-        latched.append(self._q)
-        q = latched[0]
+        latched.append((self._q, self._dq))
+        q, dq = latched[0]
         std = self._noise_std
         send = self.bus.send
         for index in range(len(drives)):
@@ -390,6 +391,9 @@ class Emulator:
             payload = drive.on_sync(q[index], counter, noise)
             try:
                 send(can.Message(arbitration_id=drive.codec.encoder_id, is_extended_id=False, data=payload))
+                if self._reports_velocity:  # the drive's own velocity measurement, at the same instant
+                    velocity = drive.codec.encode_velocity(drive.joint.motor_velocity_rad_s(dq[index]), counter)
+                    send(can.Message(arbitration_id=drive.codec.velocity_id, is_extended_id=False, data=velocity))
             except can.CanError:
                 self._send_errors += 1
 

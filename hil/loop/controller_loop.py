@@ -7,7 +7,8 @@ Per cycle k (due at t_k = k·T):
    period; lockstep: a generous wall-clock wait, since lockstep has no period);
 3. unwrap the 24-bit counts and scale them to joint angles; a joint whose frame is missing
    holds its last angle, and N misses in a row stop the run;
-4. estimate q̇ (finite difference, optional low-pass: :mod:`hil.loop.estimator`);
+4. estimate q̇ (finite difference, optional low-pass: :mod:`hil.loop.estimator`), or take
+   the drives' VELOCITY frames where the rig says they send them;
 5. evaluate the control law on the measured state and the reference at t_k;
 6. saturate at the lower of the robot's torque limit and the drive's current limit, and send
    one CURRENT_CMD per joint.
@@ -203,6 +204,8 @@ class ControllerLoop:
         raw = [j.home_count for j in joints]
         first = True
         sampled_ns, sampled_k = 0, -1  # SYNC time and cycle of the last complete sample
+        velocity_from_drive = client.velocity_from_drive
+        held_dq = (0.0, 0.0)
         stop_reason: str | None = None
         clock = time.monotonic_ns
         realtime = self.realtime
@@ -249,13 +252,17 @@ class ControllerLoop:
                 break
             started_ns = clock()
             q = (joints[0].joint_rad(from_home[0]), joints[1].joint_rad(from_home[1]))
-            if received[0] and received[1]:
+            if not (received[0] and received[1]):
+                dq = held_dq  # a joint is missing: hold the last velocity too
+            elif velocity_from_drive:
+                velocities = client.velocities
+                dq = (joints[0].joint_velocity_rad_s(velocities[0]), joints[1].joint_velocity_rad_s(velocities[1]))
+            else:
                 # realtime: the SYNCs' actual spacing; lockstep: whole periods, deterministic
                 periods = (sync_ns - sampled_ns) / period_ns if realtime else float(k - sampled_k)
                 dq = estimator.update(q, periods)
                 sampled_ns, sampled_k = sync_ns, k
-            else:
-                dq = estimator.estimate
+            held_dq = dq
             t = k * period_s
             ref = sample(t)
             try:

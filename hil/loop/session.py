@@ -131,6 +131,7 @@ def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float) -> dict[str, A
         can=f"{rig.bus.interface}:{rig.bus.channel}",
         ideal_sensors=plan.ideal_sensors,
         counts_per_rad=[j.counts_per_rad for j in rig.joints],
+        velocity_source=rig.velocity_source,
         velocity_estimator=rig.loop.velocity_estimator,
         velocity_cutoff_hz=rig.loop.velocity_cutoff_hz,
         stop_reason=outcome.stop_reason,

@@ -53,7 +53,7 @@ def test_dbc_reading_equals_cantools() -> None:
         (m.name, m.frame_id, m.length, m.senders[0]) for m in theirs.messages
     ]
     assert {name: m.dlc for name, m in ours.items()} == {
-        "SYNC": 1, "ENCODER": 6, "CURRENT_CMD": 4, "STATUS": 8, "DRIVE_CONTROL": 2
+        "SYNC": 1, "ENCODER": 6, "CURRENT_CMD": 4, "STATUS": 8, "DRIVE_CONTROL": 2, "VELOCITY": 6
     }
 
 
@@ -77,6 +77,7 @@ def test_scara_load() -> None:
         "CURRENT_CMD": ((0x201, 0x202), 4, 95, 2000.0, 190_000.0),
         "STATUS": ((0x281, 0x282), 8, 135, 20.0, 2_700.0),
         "DRIVE_CONTROL": ((0x301, 0x302), 2, 75, 0.0, 0.0),
+        "VELOCITY": ((0x381, 0x382), 6, 115, 0.0, 0.0),  # the rig differentiates positions
     }
     assert load.bits_per_s == pytest.approx(487_700.0)
     assert load.load == pytest.approx(0.4877)  # ≈ 48.8 % of 1 Mbit/s: just inside half the bus
@@ -85,9 +86,15 @@ def test_scara_load() -> None:
 
 def test_cicese_load() -> None:
     load = bus_load(load_rig("cicese"))
-    assert [f.frames_per_s for f in load.frames] == [400.0, 800.0, 800.0, 20.0, 0.0]
+    assert [f.frames_per_s for f in load.frames] == [400.0, 800.0, 800.0, 20.0, 0.0, 0.0]
     assert load.bits_per_s == pytest.approx(196_700.0)  # 485 bit per 2.5 ms cycle + 2 700 bit/s STATUS
     assert load.load == pytest.approx(0.1967)
+
+
+def test_drives_that_report_velocity_add_a_frame_each_per_cycle() -> None:
+    scara = load_rig("scara")
+    reporting = dataclasses.replace(scara, velocity_source="drive")
+    assert bus_load(reporting).bits_per_s == pytest.approx(487_700.0 + 2 * 115 * 1000)  # 71.8 %: validation only
 
 
 def test_load_scales_with_bitrate_and_status_period() -> None:

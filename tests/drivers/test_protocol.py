@@ -249,6 +249,7 @@ def test_function_codes_are_pinned() -> None:
         "CURRENT_CMD": 0x200,
         "STATUS": 0x280,
         "DRIVE_CONTROL": 0x300,
+        "VELOCITY": 0x380,
     }
 
 
@@ -264,7 +265,7 @@ def test_split_id_of_sync() -> None:
 
 @pytest.mark.parametrize(
     "can_id",
-    [0x000, 0x001, 0x07F, 0x081, 0x0FF, 0x100, 0x17F, 0x180, 0x200, 0x280, 0x300, 0x380, 0x381, 0x400, 0x7FF, 0x800,
+    [0x000, 0x001, 0x07F, 0x081, 0x0FF, 0x100, 0x17F, 0x180, 0x200, 0x280, 0x300, 0x380, 0x400, 0x7FF, 0x800,
      0x1181],
     ids=hex,
 )
@@ -323,3 +324,12 @@ def test_count_step_across_the_24_bit_wrap(previous: int, count: int, step: int)
 )
 def test_alive_accepted_table(last: int | None, alive: int, verdict: str | None) -> None:
     assert alive_accepted(last, alive) == verdict
+
+
+def test_velocity_golden_bytes_and_range() -> None:
+    assert NODE1.encode_velocity(1.5, 3) == bytes.fromhex("60e316000309")
+    assert NODE1.decode_velocity(bytes.fromhex("60e316000309")) == (1.5, 3)
+    assert NODE1.encode_velocity(-1e-6, 0)[:4] == bytes.fromhex("ffffffff")
+    for bad in (float("nan"), float("inf"), 2147.4837, -2147.4837):
+        with pytest.raises(ValueError, match="outside ±2147 rad/s"):
+            NODE1.encode_velocity(bad, 0)

@@ -36,6 +36,7 @@ from drivers.protocol import (
     FunctionCode,
     NodeCodec,
     StatusFrame,
+    VelocityFrame,
     decode_sync,
     encode_sync,
     frame_id,
@@ -61,6 +62,7 @@ CODEC_LENGTHS = {
     "CURRENT_CMD": len(NodeCodec(1).encode_current_cmd(0.0, 0)),
     "STATUS": len(NodeCodec(1).encode_status(DriveState.DISABLED, FaultCode.NONE, 0.0, 0, 0)),
     "DRIVE_CONTROL": len(NodeCodec(1).encode_drive_control(ControlCommand.ENABLE)),
+    "VELOCITY": len(NodeCodec(1).encode_velocity(0.0, 0)),
 }
 
 
@@ -103,7 +105,7 @@ def test_dbc_declares_exactly_the_function_codes_for_node_1(db: Database) -> Non
 
 def test_dbc_lengths_equal_the_codec_lengths(db: Database) -> None:
     assert {m.name: m.length for m in db.messages} == CODEC_LENGTHS
-    assert CODEC_LENGTHS == {"SYNC": 1, "ENCODER": 6, "CURRENT_CMD": 4, "STATUS": 8, "DRIVE_CONTROL": 2}
+    assert CODEC_LENGTHS == {"SYNC": 1, "ENCODER": 6, "CURRENT_CMD": 4, "STATUS": 8, "DRIVE_CONTROL": 2, "VELOCITY": 6}
 
 
 def test_every_signal_is_little_endian_and_every_crc_is_the_last_byte(db: Database) -> None:
@@ -243,6 +245,21 @@ def test_drive_control_both_ways(db: Database, node: int, command: ControlComman
     assert codec.decode_drive_control(theirs) is command
 
 
+@pytest.mark.parametrize("node", NODES)
+@pytest.mark.parametrize("velocity", [0.0, 1.5, -314.159265, 2147.483647, -2147.483647, 1e-6])
+def test_velocity_both_ways(db: Database, node: int, velocity: float) -> None:
+    message = db.get_message_by_name("VELOCITY")
+    codec = NodeCodec(node)
+    ours = codec.encode_velocity(velocity, 201)
+    decoded = cantools_decode(message, ours)
+    assert decoded["velocity"] == pytest.approx(velocity, abs=1e-9) and decoded["sync_counter"] == 201
+    assert decoded["crc"] == crc_of(codec.velocity_id, ours)
+    theirs = cantools_encode(message, codec.velocity_id, {"velocity": velocity, "sync_counter": 201})
+    assert theirs == ours
+    frame = codec.decode_velocity(theirs)
+    assert frame.velocity_rad_s == pytest.approx(velocity, abs=5e-7) and frame.sync_counter == 201
+
+
 def test_named_choices_decode_to_the_enum_names(db: Database) -> None:
     frame = NodeCodec(1).encode_status(DriveState.FAULT, FaultCode.QUICK_STOP, -0.25, 7, 0)
     decoded = db.decode_message(0x281, frame)
@@ -259,7 +276,10 @@ Frame = tuple[Callable[[bytes], Any], bytes, Any]
 @st.composite
 def valid_frames(draw: st.DrawFn, node: int | None = None) -> Frame:
     codec = NodeCodec(draw(NODE_IDS) if node is None else node)
-    kind = draw(st.sampled_from(["current_cmd", "encoder", "status", "drive_control"]))
+    kind = draw(st.sampled_from(["current_cmd", "encoder", "status", "drive_control", "velocity"]))
+    if kind == "velocity":
+        raw, sync = draw(st.integers(-(2**31) + 1, 2**31 - 1)), draw(st.integers(0, 255))
+        return codec.decode_velocity, codec.encode_velocity(raw * 1e-6, sync), VelocityFrame(raw * 1e-6, sync)
     if kind == "current_cmd":
         raw, alive = draw(st.integers(-32767, 32767)), draw(st.integers(0, 15))
         return codec.decode_current_cmd, codec.encode_current_cmd(raw * 0.001, alive), CurrentCommand(raw * 0.001, alive)
@@ -314,7 +334,7 @@ def test_current_rounds_to_the_nearest_milliampere(profile: str) -> None:
     check()
 
 
-DECODERS = ("decode_current_cmd", "decode_encoder", "decode_status", "decode_drive_control")
+DECODERS = ("decode_current_cmd", "decode_encoder", "decode_status", "decode_drive_control", "decode_velocity")
 
 
 @PROFILES

@@ -207,8 +207,8 @@ def test_robot_file_is_found_relative_to_the_rig(tmp_path: Path) -> None:
 
 def test_config_crc_pinned(scara: Rig, cicese: Rig) -> None:
     # The drive computes the same CRC from its own configuration: its text must not drift.
-    assert [scara.config_crc(j) for j in scara.joints] == [44986, 6313]
-    assert [cicese.config_crc(j) for j in cicese.joints] == [41819, 48111]
+    assert [scara.config_crc(j) for j in scara.joints] == [46683, 9703]
+    assert [cicese.config_crc(j) for j in cicese.joints] == [1902, 6066]
 
 
 AGREED_JOINT_FIELDS = {

@@ -55,7 +55,8 @@ def test_lockstep_is_deterministic(scara_plan):
 
 @pytest.mark.parametrize(
     ("rig_name", "controller", "duration_s"),
-    [("scara", "pd", 1.0), ("scara", "pd-mbt", 1.0), ("scara", "pd-fm-lowcost", 1.0), ("cicese", "sfc-ff", 1.0)],
+    [("scara", "pd", 1.0), ("scara", "pd-mbt", 1.0), ("scara", "pd-fm-lowcost", 1.0), ("cicese", "sfc-ff", 6.0),
+     ("cicese", "pd-ff", 6.0)],
 )
 def test_ideal_sensors_reproduce_the_simulation(rig_name, controller, duration_s):
     plan = plan_run(resolve_rig(rig_name), controller, None, duration_s, ideal_sensors=True)
@@ -65,7 +66,9 @@ def test_ideal_sensors_reproduce_the_simulation(rig_name, controller, duration_s
     series = simulate(plan.robot, plan.controller, plan.trajectory, q0, dq0, duration_s, rig.period_s,
                       plan.robot.integrator_substeps)
     simulated = summarise(plan.robot, plan.controller, series, rig.period_s)
-    keys = ["max_error_m", "rms_error_m", "peak_torque_nm"] if rig_name == "scara" else ["rms_joint_error_deg", "peak_torque_nm"]
+    keys = (["max_error_m", "rms_error_m", "var_error_m2", "peak_torque_nm"] if rig_name == "scara"
+            else ["rms_joint_error_deg", "rms_joint_error_ss_deg", "peak_torque_nm"])
+    assert lockstep["velocity_source"] == "drive" and lockstep["stop_reason"] is None
     for key in keys:
         assert lockstep[key] == pytest.approx(simulated[key], rel=0.01), key
 
@@ -158,3 +161,14 @@ def test_a_non_finite_torque_never_reaches_the_bus(scara_plan):
     assert result["cycles"] == 0
     assert [d.current_a for d in emulator.drives] == [0.0, 0.0]
     assert [d.state for d in emulator.drives] == [DriveState.DISABLED] * 2
+
+
+def test_drives_that_report_velocity_send_a_velocity_frame_per_sync(scara_plan):
+    rig = replace(scara_plan.rig, velocity_source="drive")
+    plan, emulator, bus = cohosted(replace(scara_plan, rig=rig))
+    result, outcome = run_plan(plan, bus)
+    assert result["stop_reason"] is None and result["velocity_source"] == "drive"
+    # the controller's q̇ is the plant's velocity at the SYNC (lockstep: no integration after
+    # the last SYNC), to the frame's 1 µrad/s of motor velocity, i.e. 0.01 µrad/s at the joint
+    assert tuple(outcome.run.dq_rad_s[-1]) == pytest.approx(emulator.dq_rad_s, abs=1e-8)
+    assert outcome.run.dq_rad_s[-1][0] != 0.0
