@@ -28,6 +28,8 @@ from drivers.protocol import (
 )
 from drivers.rig import Rig
 
+_FAULT_BIT = int(EncoderStatus.FAULT)
+
 #: At most this many frames are read while waiting for one cycle's ENCODER frames, so a
 #: babbling node cannot hold the loop inside one cycle (the rest waits for the next cycle).
 MAX_READS_PER_CYCLE = 64
@@ -77,6 +79,9 @@ class DriveClient:
         self.rejected = {kind: 0 for kind in FRAME_ERROR_KINDS}
         #: Nodes seen answering that the rig does not have.
         self.foreign_nodes: set[int] = set()
+        #: Set as soon as any drive reports a fault (STATUS or ENCODER status bit): a cheap
+        #: per-cycle check; :meth:`drive_faults` says which.
+        self.fault_reported = False
         self._sync_counter = -1
         self._alive = [0] * joints
         self._received = [False] * joints
@@ -254,6 +259,8 @@ class DriveClient:
                     return False
                 self.counts[index] = frame.count
                 self.encoder_status[index] = frame.status
+                if frame.status & _FAULT_BIT:
+                    self.fault_reported = True
                 self._encoder_in[index] = True
                 return self._complete(index)
             index = self._velocity_index.get(can_id)
@@ -270,7 +277,10 @@ class DriveClient:
                 return self._complete(index)
             index = self._status_index.get(can_id)
             if index is not None:
-                self.statuses[index] = self.codecs[index].decode_status(msg.data)
+                status = self.codecs[index].decode_status(msg.data)
+                self.statuses[index] = status
+                if status.state is DriveState.FAULT:
+                    self.fault_reported = True
                 return False
             code, node = split_id(can_id)
             if code in (FunctionCode.ENCODER, FunctionCode.STATUS):

@@ -41,17 +41,34 @@ class CoHostedBus(can.BusABC):
         self._bus.send(msg, timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        # The wrapped bus's own _recv_internal: this bus's recv() applies the filters once.
         self._service()
-        msg = self._bus.recv(0.0)
+        msg, _ = self._bus._recv_internal(0.0)
         if msg is None and timeout:
             self._service()
-            msg = self._bus.recv(timeout)
+            msg, _ = self._bus._recv_internal(timeout)
         return msg, False
 
     def shutdown(self) -> None:
         """Shut the wrapped bus down too."""
         super().shutdown()
         self._bus.shutdown()
+
+
+def emulator_turn(emulator: Any, bus: "LeanVirtualBus", housekeeping_s: float,
+                  clock: Callable[[], float] = time.monotonic) -> Callable[[], None]:
+    """The co-hosted emulator's turn for :class:`CoHostedBus`: handle the frames waiting on
+    its ``bus``, and do its housekeeping (watchdogs, periodic STATUS, realtime advance) at
+    least every ``housekeeping_s`` [s]; a turn with nothing to do costs one queue check."""
+    waiting = bus.queue
+    due = [0.0]
+
+    def turn() -> None:
+        if not waiting.empty() or clock() >= due[0]:
+            emulator.poll(0.0)
+            due[0] = clock() + housekeeping_s
+
+    return turn
 
 
 class LeanVirtualBus(VirtualBus):

@@ -246,8 +246,7 @@ class ControllerLoop:
                     f"({joints[j].name}) at t = {k * period_s:.4f} s"
                 )
                 break
-            faults = client.drive_faults()
-            if faults:
+            if client.fault_reported and (faults := client.drive_faults()):
                 stop_reason = f"{'; '.join(faults)} at t = {k * period_s:.4f} s"
                 break
             started_ns = clock()

@@ -22,7 +22,7 @@ from hil.sim.simulate import summarise
 from hil.sim.start import check_reachable, check_start, start_state
 from hil.trajectories import load_trajectory
 from hil.trajectories.base import Trajectory
-from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus
+from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
 from plant_emulator.robots import Robot, load_robot
 
 
@@ -157,7 +157,8 @@ def run_in_process(plan: RunPlan) -> tuple[dict[str, Any], LoopOutcome, dict[str
     emulator_bus = LeanVirtualBus(channel=channel)
     emulator = Emulator(rig, plan.robot, emulator_bus, q0, dq0)
     controller_bus = CoHostedBus(
-        LeanVirtualBus(channel=channel), lambda: emulator.poll(0.0), can_filters=list(CONTROLLER_FILTERS)
+        LeanVirtualBus(channel=channel), emulator_turn(emulator, emulator_bus, rig.period_s),
+        can_filters=list(CONTROLLER_FILTERS),
     )
     try:
         emulator.poll(0.0)  # first STATUS frames out
