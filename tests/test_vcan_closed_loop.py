@@ -130,18 +130,19 @@ def test_error_frames_and_foreign_frames_are_counted_not_acted_on():
         sender.shutdown()
 
 
-def test_demo_runs_two_processes_where_vcan0_exists(capsys):
-    from hil.cli.demo import main
-
-    assert main(["--can", CAN_SPEC, "--duration", "0.2", "--json"]) == 0
-    captured = capsys.readouterr()
-    assert f"hil demo: emulator and controller as two processes over {CAN_SPEC}" in captured.err
+def test_demo_runs_two_processes_where_vcan0_exists():
     import json
 
-    result = json.loads(captured.out)
+    done = subprocess.run(
+        [sys.executable, "-m", "hil", "demo", "--can", CAN_SPEC, "--duration", "0.2", "--json"],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert f"hil demo: emulator and controller as two processes over {CAN_SPEC}" in done.stderr
+    result = json.loads(done.stdout)
     assert result["cycles"] == 200 and result["stop_reason"] is None
     emulator = result["emulator"]  # the emulator process's own summary, from its --json
     assert emulator["syncs"] == 200 and [d["state"] for d in emulator["drives"]] == ["disabled", "disabled"]
     assert emulator["rss_mb_end"] < 200 and result["rss_mb_end"] < 200
-    print(f"RSS controller {result['rss_mb_start']:.1f} → {result['rss_mb_end']:.1f} MB, "
-          f"emulator {emulator['rss_mb_start']:.1f} → {emulator['rss_mb_end']:.1f} MB")
+    print(f"RSS controller process {result['rss_mb_start']:.1f} → {result['rss_mb_end']:.1f} MB, "
+          f"emulator process {emulator['rss_mb_start']:.1f} → {emulator['rss_mb_end']:.1f} MB")
