@@ -17,8 +17,7 @@ from pathlib import Path
 
 from drivers.crc import crc16_ccitt
 from drivers.protocol import CURRENT_RAW_MAX, CURRENT_A_PER_BIT, ENCODER_MODULUS, NODE_ID_RANGE
-from hil import CONFIG_DIR
-from hil.config import ConfigError, Table, load_toml
+from hil.config import ConfigError, Table, config_file, load_toml
 
 #: Velocity estimators of the controller (see ``hil.loop.estimator``).
 VELOCITY_ESTIMATORS = ("backward-difference", "bdf2")
@@ -262,10 +261,7 @@ class Rig:
 
 def rig_path(name_or_path: str | Path) -> Path:
     """Resolve ``scara`` / ``cicese`` to ``configs/rigs/<name>.toml``; paths pass through."""
-    candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
-        return candidate
-    return CONFIG_DIR / "rigs" / f"{name_or_path}.toml"
+    return config_file("rigs", name_or_path)
 
 
 def _read_joint(table: Table) -> JointDrive:

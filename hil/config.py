@@ -38,6 +38,17 @@ class ConfigError(ValueError):
         super().__init__(f"{where}: {message}")
 
 
+def config_file(kind: str, name_or_path: str | Path) -> Path:
+    """Resolve a config name to ``configs/<kind>/<name>.toml`` (``$HIL_CONFIG_DIR`` or the
+    repository's); a path (ending in ``.toml``, or an existing file) passes through."""
+    from hil import CONFIG_DIR
+
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml" or candidate.exists():
+        return candidate
+    return CONFIG_DIR / kind / f"{name_or_path}.toml"
+
+
 def load_toml(path: str | Path) -> "Table":
     """Read a TOML file and return its top-level table.
 

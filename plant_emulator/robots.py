@@ -10,8 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from hil import CONFIG_DIR
-from hil.config import ConfigError, Table, load_toml
+from hil.config import ConfigError, Table, config_file, load_toml
 from plant_emulator.models import cicese, scara
 from plant_emulator.models.two_link import TwoLinkArm
 
@@ -105,10 +104,7 @@ class Robot:
 
 def robot_path(name_or_path: str | Path) -> Path:
     """Resolve ``scara`` / ``cicese`` to ``configs/robots/<name>.toml``; paths pass through."""
-    candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
-        return candidate
-    return CONFIG_DIR / "robots" / f"{name_or_path}.toml"
+    return config_file("robots", name_or_path)
 
 
 def load_robot(name_or_path: str | Path) -> Robot:

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from hil import CONFIG_DIR
-from hil.config import ConfigError, Table, load_toml
+from hil.config import ConfigError, Table, config_file, load_toml
 from hil.control import joint, operational
 from hil.control.base import Controller, LawFunction
 from hil.fuzzy.maps import FuzzyMatrixMap, load_map
@@ -152,10 +152,7 @@ LAWS: dict[str, tuple[LawFunction, str, Callable[[Table, Robot], ReadParams], st
 
 def controller_path(name_or_path: str | Path) -> Path:
     """Resolve a controller name to ``configs/controllers/<name>.toml``; paths pass through."""
-    candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
-        return candidate
-    return CONFIG_DIR / "controllers" / f"{name_or_path}.toml"
+    return config_file("controllers", name_or_path)
 
 
 def available_controllers(robot_name: str) -> list[str]:

@@ -197,7 +197,7 @@ class ControllerLoop:
         times = CycleTimes(cycles, period_ns)
         # Every per-cycle record is allocated and written once here, before the first cycle,
         # so the loop's memory is flat: as hil.sim.simulate, t, q, dq, ref, pos, tau, saturated, compute.
-        rows = np.full((cycles, 13), np.nan)
+        rows = np.full((cycles, Run.COLUMNS), np.nan)
         misses = [0, 0]
         missed_total = [0, 0]
         from_home = [0, 0]  # unwrapped counts relative to each joint's home count
@@ -285,18 +285,7 @@ class ControllerLoop:
             )
             times.record(woke_ns - due_ns, compute_ns, sent_ns - sync_ns)
         done = times.count
-        rows = rows[:done]
-        run = Run(
-            time_s=rows[:, 0],
-            q_rad=rows[:, 1:3],
-            dq_rad_s=rows[:, 3:5],
-            reference=rows[:, 5:7],
-            position=rows[:, 7:9],
-            torque_nm=rows[:, 9:11],
-            saturated=rows[:, 11].astype(bool),
-            compute_ns=rows[:, 12],
-        )
-        return LoopOutcome(run, times, stop_reason, missed_total, dict(client.rejected), rss_start, rss_mb())
+        return LoopOutcome(Run.from_rows(rows[:done]), times, stop_reason, missed_total, dict(client.rejected), rss_start, rss_mb())
 
 
 def outcome_result(outcome: LoopOutcome) -> dict[str, Any]:

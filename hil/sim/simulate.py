@@ -59,6 +59,24 @@ class Run:
     saturated: np.ndarray
     compute_ns: np.ndarray
 
+    #: Columns of the row layout of :meth:`from_rows`.
+    COLUMNS = 13
+
+    @classmethod
+    def from_rows(cls, rows: np.ndarray) -> "Run":
+        """A run from an (N, 13) array of rows (t, q1, q2, dq1, dq2, ref1, ref2, pos1, pos2,
+        tau1, tau2, saturated, compute_ns), as the simulator and the controller loop keep them."""
+        return cls(
+            time_s=rows[:, 0],
+            q_rad=rows[:, 1:3],
+            dq_rad_s=rows[:, 3:5],
+            reference=rows[:, 5:7],
+            position=rows[:, 7:9],
+            torque_nm=rows[:, 9:11],
+            saturated=rows[:, 11].astype(bool),
+            compute_ns=rows[:, 12],
+        )
+
 
 def simulate(
     robot: Robot,
@@ -115,7 +133,7 @@ def simulate(
     cycles = int(round(duration_s / period_s))
     if cycles < 1:
         raise TrajectoryError(f"duration {duration_s} s is shorter than one control period ({period_s} s)")
-    rows = np.empty((cycles, 13))  # t, q(2), dq(2), ref(2), pos(2), tau(2), saturated, compute_ns
+    rows = np.empty((cycles, Run.COLUMNS))  # t, q(2), dq(2), ref(2), pos(2), tau(2), saturated, compute_ns
     q, dq = q0, dq0
     memory = controller.initial_memory()
     law, params = controller.law, controller.params
@@ -139,16 +157,7 @@ def simulate(
             tau1, tau2, tau1 != demand[0] or tau2 != demand[1], compute,
         )
         q, dq = integrator.step(q, dq, (tau1, tau2), period_s)
-    return Run(
-        time_s=rows[:, 0],
-        q_rad=rows[:, 1:3],
-        dq_rad_s=rows[:, 3:5],
-        reference=rows[:, 5:7],
-        position=rows[:, 7:9],
-        torque_nm=rows[:, 9:11],
-        saturated=rows[:, 11].astype(bool),
-        compute_ns=rows[:, 12],
-    )
+    return Run.from_rows(rows)
 
 
 def summarise(robot: Robot, controller: Controller, run: Run, period_s: float) -> dict[str, Any]:

@@ -11,8 +11,7 @@ import dataclasses
 from pathlib import Path
 from typing import Callable
 
-from hil import CONFIG_DIR
-from hil.config import Table, load_toml
+from hil.config import Table, config_file, load_toml
 from hil.trajectories.base import JOINT, OPERATIONAL, Reference, Trajectory
 from hil.trajectories.bertol_wave import BertolWave
 from hil.trajectories.kelly_joint import KellyJoint
@@ -27,10 +26,7 @@ __all__ = ["BertolWave", "JOINT", "KellyJoint", "OPERATIONAL", "Reference", "Tra
 
 def trajectory_path(name_or_path: str | Path) -> Path:
     """Resolve a trajectory name to ``configs/trajectories/<name>.toml``; paths pass through."""
-    candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
-        return candidate
-    return CONFIG_DIR / "trajectories" / f"{name_or_path}.toml"
+    return config_file("trajectories", name_or_path)
 
 
 def load_trajectory(name_or_path: str | Path, duration_s: float | None = None) -> Trajectory:
