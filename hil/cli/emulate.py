@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--start", help="on-trajectory | hanging | Q1,Q2 [rad], at rest (default: the robot's)")
     parser.add_argument("--trajectory", help="trajectory whose start --start on-trajectory means (default: the robot's)")
     parser.add_argument("--ideal-sensors", action="store_true",
-                        help="2**22 counts per radian, no noise, no latency (the controller must say so too)")
+                        help="2**28 counts per radian homed at the start pose, no noise, no latency, VELOCITY frames (the controller must say so too)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     add_debug_flag(parser)
     return parser

@@ -23,7 +23,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Any
 
 import can
 import numpy as np
@@ -211,8 +210,6 @@ class ControllerLoop:
         realtime = self.realtime
         rss_start = rss_mb()
         start_ns = clock()
-        q = (0.0, 0.0)
-        k = 0
         for k in range(cycles):
             if realtime:
                 due_ns = start_ns + k * period_ns
@@ -287,11 +284,3 @@ class ControllerLoop:
         done = times.count
         return LoopOutcome(Run.from_rows(rows[:done]), times, stop_reason, missed_total, dict(client.rejected), rss_start, rss_mb())
 
-
-def outcome_result(outcome: LoopOutcome) -> dict[str, Any]:
-    """The loop's own keys of a result: timing summary, misses, rejected frames, stop reason."""
-    return {
-        "stop_reason": outcome.stop_reason,
-        "encoder_misses": outcome.encoder_misses,
-        "rejected_frames": outcome.rejected,
-    }
