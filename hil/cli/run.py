@@ -41,7 +41,7 @@ def add_run_arguments(parser: argparse.ArgumentParser, default_rig: str | None =
     parser.add_argument(
         "--ideal-sensors",
         action="store_true",
-        help="2**28 counts per radian homed at the start pose, no noise, second-order velocity estimate (both ends must agree)",
+        help="2**28 counts per radian homed at the start pose, no noise, the drives' VELOCITY frames (both ends must agree)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     add_debug_flag(parser)
