@@ -69,6 +69,8 @@ def codec_cases(node: int = 1) -> dict[tuple[str, str], tuple[Callable[..., Any]
         ("STATUS", "decode"): (codec.decode_status, (codec.encode_status(*status_args),)),
         ("DRIVE_CONTROL", "encode"): (codec.encode_drive_control, (ControlCommand.ENABLE,)),
         ("DRIVE_CONTROL", "decode"): (codec.decode_drive_control, (codec.encode_drive_control(ControlCommand.ENABLE),)),
+        ("VELOCITY", "encode"): (codec.encode_velocity, (-1.234567, 42)),
+        ("VELOCITY", "decode"): (codec.decode_velocity, (codec.encode_velocity(-1.234567, 42),)),
     }
 
 

@@ -12,7 +12,7 @@ import pytest
 from hil.bench.codec import TARGET_NS, benchmark_codec, codec_cases, format_codec, time_ns
 from hil.cli import main
 
-FRAMES = ("SYNC", "CURRENT_CMD", "ENCODER", "STATUS", "DRIVE_CONTROL")
+FRAMES = ("SYNC", "CURRENT_CMD", "ENCODER", "STATUS", "DRIVE_CONTROL", "VELOCITY")
 
 
 def test_time_ns_is_per_call_in_nanoseconds() -> None:
