@@ -20,7 +20,7 @@ from typing import Any
 from drivers.client import DriveError
 from drivers.transport import CREATE_VCAN0, socketcan_available
 from hil.cli.common import run
-from hil.cli.run import RUN_INPUT_ERRORS, add_run_arguments, checked_can_spec, plan_from_args, report
+from hil.cli.run import RUN_INPUT_ERRORS, add_run_arguments, checked_can_spec, plan_from_args, realtime_setup, report
 from hil.loop.session import RunPlan, open_controller_bus, run_in_process, run_plan
 
 #: How long to wait for the emulator process's ready line [s] (python-can imports slowly on a
@@ -48,6 +48,7 @@ def _demo(args: argparse.Namespace) -> int:
         args.can = f"socketcan:{channel}"
     two_processes = not args.in_process and args.can.startswith("socketcan:") and socketcan_available(channel)
     plan = plan_from_args(args)
+    notes = realtime_setup(args)  # the controller's process (in-process: both nodes')
     if two_processes:
         print(f"hil demo: emulator and controller as two processes over {args.can}", file=sys.stderr)
         result, emulator = _two_processes(plan, args)
@@ -60,6 +61,7 @@ def _demo(args: argparse.Namespace) -> int:
             print(f"hil demo: cannot start: {error}", file=sys.stderr)
             return 1
     result["emulator"] = emulator
+    result["realtime_notes"] = notes + result["realtime_notes"]
     return report(result, args.json, "hil demo")
 
 

@@ -43,6 +43,8 @@ def add_run_arguments(parser: argparse.ArgumentParser, default_rig: str | None =
         action="store_true",
         help="2**28 counts per radian homed at the start pose, no noise, the drives' VELOCITY frames (both ends must agree)",
     )
+    parser.add_argument("--rt-priority", type=int, metavar="N", help="run the loop at SCHED_FIFO priority N (1..99)")
+    parser.add_argument("--lock-memory", action="store_true", help="mlockall the process (no page faults in the loop)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     add_debug_flag(parser)
 
@@ -51,8 +53,6 @@ def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil run``."""
     parser = argparse.ArgumentParser(prog="hil run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_arguments(parser)
-    parser.add_argument("--rt-priority", type=int, metavar="N", help="run the loop at SCHED_FIFO priority N (1..99)")
-    parser.add_argument("--lock-memory", action="store_true", help="mlockall the process (no page faults in the loop)")
     return parser
 
 
@@ -78,15 +78,21 @@ def plan_from_args(args: argparse.Namespace) -> RunPlan:
     return plan_run(rig, args.controller, args.trajectory, args.duration, None, args.ideal_sensors)
 
 
-def _run(args: argparse.Namespace) -> int:
+def realtime_setup(args: argparse.Namespace) -> list[str]:
+    """Apply ``--rt-priority`` and ``--lock-memory``; one note each on what the OS allowed."""
     if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
         raise UsageError("--rt-priority must be 1..99")
-    plan = plan_from_args(args)
     notes = []
     if args.rt_priority is not None:
         notes.append(set_rt_priority(args.rt_priority))
     if args.lock_memory:
         notes.append(lock_memory())
+    return notes
+
+
+def _run(args: argparse.Namespace) -> int:
+    plan = plan_from_args(args)
+    notes = realtime_setup(args)
     bus = open_controller_bus(plan.rig)
     try:
         result, _ = run_plan(plan, bus)
