@@ -36,11 +36,15 @@ def parse_can_spec(spec: str) -> tuple[str, str]:
     Raises
     ------
     ValueError
-        When either part is missing.
+        When either part is missing, or python-can has no such interface.
     """
     interface, sep, channel = spec.partition(":")
     if not sep or not interface or not channel:
         raise ValueError(f"--can expects INTERFACE:CHANNEL such as socketcan:vcan0 or virtual:bench; got {spec!r}")
+    if interface not in can.VALID_INTERFACES:
+        raise ValueError(
+            f"unknown CAN interface {interface!r} in {spec!r}; python-can has {', '.join(sorted(can.VALID_INTERFACES))}"
+        )
     return interface, channel
 
 

@@ -75,6 +75,14 @@ def plan_from_args(args: argparse.Namespace) -> RunPlan:
     if args.can is not None:
         checked_can_spec(args.can)
     rig = resolve_rig(args.rig, args.can, args.realtime)
+    emulated_bus = rig.bus.interface == "virtual" or rig.bus.channel.startswith("vcan")
+    if rig.timing == "lockstep" and args.realtime is None and not emulated_bus:
+        # Lockstep sends the next SYNC as soon as a cycle is done: right for the emulator, wrong
+        # for real drives, which expect one SYNC per period.
+        raise UsageError(
+            f"rig {rig.name} is lockstep but {rig.bus.interface}:{rig.bus.channel} looks like a real bus: "
+            "give --realtime for real drives (or --lockstep if an emulator is on it)"
+        )
     return plan_run(rig, args.controller, args.trajectory, args.duration, None, args.ideal_sensors)
 
 

@@ -102,3 +102,12 @@ def test_a_missing_rig_file_exits_2_naming_it(tmp_path, capsys):
     path = tmp_path / "absent.toml"
     assert main(["--rig", str(path)]) == 2
     assert one_line(capsys) == f"hil run: error: {path}: no such file"
+
+
+def test_lockstep_on_what_looks_like_a_real_bus_needs_an_explicit_choice(capsys):
+    assert main(["--can", "socketcan:can0", "--duration", "0.1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "looks like a real bus: give --realtime for real drives" in err[0]
+    # saying --realtime (or --lockstep) gets past the guard, to the missing channel
+    assert main(["--can", "socketcan:can0", "--realtime", "--duration", "0.1"]) == 2
+    assert "socketcan:can0 does not exist" in capsys.readouterr().err

@@ -172,3 +172,22 @@ def test_drives_that_report_velocity_send_a_velocity_frame_per_sync(scara_plan):
     # the last SYNC), to the frame's 1 µrad/s of motor velocity, i.e. 0.01 µrad/s at the joint
     assert tuple(outcome.run.dq_rad_s[-1]) == pytest.approx(emulator.dq_rad_s, abs=1e-8)
     assert outcome.run.dq_rad_s[-1][0] != 0.0
+
+
+def test_drives_under_other_node_ids_are_named_at_start(scara_plan):
+    joints = tuple(replace(j, node_id=j.node_id + 2) for j in scara_plan.rig.joints)
+    emulator_rig = replace(scara_plan.rig, joints=joints)
+    rig = replace(scara_plan.rig, loop=replace(scara_plan.rig.loop, startup_timeout_s=0.3))
+    plan, emulator, bus = cohosted(replace(scara_plan, rig=rig), emulator_rig=replace(emulator_rig, loop=rig.loop))
+    with pytest.raises(DriveError, match=r"no STATUS from drive node 1 \(joint1\), node 2 \(joint2\).*"
+                                         r"frames seen from nodes \[3, 4\], which the rig does not have"):
+        run_plan(plan, bus)
+    assert emulator.syncs == 0
+
+
+def test_a_rig_with_another_period_is_refused(scara_plan):
+    emulator_rig = replace(scara_plan.rig, period_s=0.002)
+    plan, emulator, bus = cohosted(scara_plan, emulator_rig=emulator_rig)
+    with pytest.raises(RigMismatchError, match=r"drive node 1 \(joint1\) reports configuration CRC"):
+        run_plan(plan, bus)
+    assert [d.state for d in emulator.drives] == [DriveState.DISABLED] * 2
