@@ -191,3 +191,13 @@ def test_a_rig_with_another_period_is_refused(scara_plan):
     with pytest.raises(RigMismatchError, match=r"drive node 1 \(joint1\) reports configuration CRC"):
         run_plan(plan, bus)
     assert [d.state for d in emulator.drives] == [DriveState.DISABLED] * 2
+
+
+def test_realtime_in_process_paces_cycles_by_the_clock():
+    plan = plan_run(resolve_rig("scara", realtime=True), "pd", None, 0.3)
+    result, outcome, emulator = run_in_process(plan)
+    assert result["timing"] == "realtime" and result["stop_reason"] is None
+    assert result["cycles"] == 300 and emulator["timing"] == "realtime"
+    assert result["wall_s"] >= 0.299  # absolute deadlines: 300 periods of 1 ms cannot finish sooner
+    assert 0.299 <= emulator["plant_time_s"] < 1.0  # the plant followed the clock (plus start and stop)
+    assert min(outcome.times.lateness_ns[:300]) >= 0  # never woken before the deadline
