@@ -128,7 +128,7 @@ def report(result: dict[str, Any], as_json: bool, prog: str) -> int:
 def format_run(result: dict[str, Any]) -> str:
     """The result table of a run, then its loop, bus and sensor lines."""
     lines = []
-    if result.get("controller"):
+    if result["cycles"]:
         lines.append(format_table([result], "operational" if result["max_error_m"] is not None else "joint"))
     lines.append(
         f"loop: {result['timing']}, {result['cycles']} cycles, wall {result['wall_s']:.2f} s; "

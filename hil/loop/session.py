@@ -18,6 +18,7 @@ from drivers.transport import CONTROLLER_FILTERS, open_bus, parse_can_spec
 from hil.control import load_controller
 from hil.control.base import Controller
 from hil.loop.controller_loop import ControllerLoop, LoopOutcome
+from hil.sim import metrics
 from hil.sim.simulate import summarise
 from hil.sim.start import check_reachable, check_start, start_state
 from hil.trajectories import load_trajectory
@@ -117,7 +118,11 @@ def run_plan(plan: RunPlan, bus: can.BusABC) -> tuple[dict[str, Any], LoopOutcom
 def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float) -> dict[str, Any]:
     """The result dict of a loop run: ``hil simulate --json``'s keys first, then the loop's."""
     rig = plan.rig
-    result = summarise(plan.robot, plan.controller, outcome.run, rig.period_s) if len(outcome.run.time_s) else {}
+    if len(outcome.run.time_s):
+        result = summarise(plan.robot, plan.controller, outcome.run, rig.period_s)
+    else:  # stopped before its first command: the same keys, no figures
+        result = metrics.empty_result()
+        result.update(robot=plan.robot.name, controller=plan.controller.name, duration_s=0.0, period_s=rig.period_s)
     result.update(
         trajectory=plan.trajectory.name,
         start=plan.start,

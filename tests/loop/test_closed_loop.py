@@ -159,6 +159,7 @@ def test_a_non_finite_torque_never_reaches_the_bus(scara_plan):
     result, _ = run_plan(plan, bus)
     assert result["stop_reason"].startswith("control law returned torque (nan, 0.0) at t = 0.0000 s")
     assert result["cycles"] == 0
+    assert list(result)[: len(RESULT_KEYS)] == list(RESULT_KEYS) and result["max_error_m"] is None
     assert [d.current_a for d in emulator.drives] == [0.0, 0.0]
     assert [d.state for d in emulator.drives] == [DriveState.DISABLED] * 2
 
