@@ -49,17 +49,18 @@ def _demo(args: argparse.Namespace) -> int:
     two_processes = not args.in_process and args.can.startswith("socketcan:") and socketcan_available(channel)
     plan = plan_from_args(args)
     notes = realtime_setup(args)  # the controller's process (in-process: both nodes')
-    if two_processes:
-        print(f"hil demo: emulator and controller as two processes over {args.can}", file=sys.stderr)
-        result, emulator = _two_processes(plan, args)
-    else:
-        why = "--in-process" if args.in_process else f"no {channel} on this host ({CREATE_VCAN0} would create one)"
-        print(f"hil demo: {why}: emulator and controller run in this process over python-can's virtual bus", file=sys.stderr)
-        try:
+    try:
+        if two_processes:
+            print(f"hil demo: emulator and controller as two processes over {args.can}", file=sys.stderr)
+            result, emulator = _two_processes(plan, args)
+        else:
+            why = "--in-process" if args.in_process else f"no {channel} on this host ({CREATE_VCAN0} would create one)"
+            print(f"hil demo: {why}: emulator and controller run in this process over python-can's virtual bus",
+                  file=sys.stderr)
             result, _, emulator = run_in_process(plan)
-        except DriveError as error:
-            print(f"hil demo: cannot start: {error}", file=sys.stderr)
-            return 1
+    except DriveError as error:
+        print(f"hil demo: cannot start: {error}", file=sys.stderr)
+        return 1
     result["emulator"] = emulator
     result["realtime_notes"] = notes + result["realtime_notes"]
     return report(result, args.json, "hil demo")
@@ -87,7 +88,11 @@ def _two_processes(plan: RunPlan, args: argparse.Namespace) -> tuple[dict[str, A
             bus.shutdown()
     finally:
         emulator.send_signal(signal.SIGTERM)
-        out, _ = emulator.communicate(timeout=30)
+        try:
+            out, _ = emulator.communicate(timeout=30)
+        except subprocess.TimeoutExpired:  # it did not stop: kill it, report without its summary
+            emulator.kill()
+            out, _ = emulator.communicate()
     try:
         summary = json.loads(out.strip().splitlines()[-1]) if out.strip() else {}
     except json.JSONDecodeError:
