@@ -40,6 +40,14 @@ class CoHostedBus(can.BusABC):
         expected back before then."""
         self._bus.send(msg, timeout)
 
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The co-hosted node's turn, then the next frame that passes the filters (the lean
+        path of ``BusABC.recv``: one filter pass, no per-frame logging)."""
+        msg, _ = self._recv_internal(timeout)
+        if msg is None or self._matches_filters(msg):
+            return msg
+        return super().recv(timeout)  # a filtered-out frame: the general loop with its deadline
+
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         # The wrapped bus's own _recv_internal: this bus's recv() applies the filters once.
         self._service()
@@ -111,6 +119,12 @@ class LeanVirtualBus(VirtualBus):
                 bus_queue.put(copy, block=True, timeout=timeout)
             except queue.Full:
                 raise can.CanOperationError("Could not send message to one or more recipients") from None
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """Without filters, straight from the queue; with filters, ``BusABC.recv``."""
+        if self._filters is None:
+            return self._recv_internal(timeout)[0]
+        return super().recv(timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         self._check_if_open()

@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import can
 import pytest
@@ -52,7 +53,10 @@ def stop(process: subprocess.Popen[str]) -> str:
 
 
 def test_two_processes_over_vcan_match_the_in_process_run():
-    plan = plan_run(resolve_rig("scara", CAN_SPEC, realtime=False), "pd-fm-lowcost", None, 0.3)
+    rig = resolve_rig("scara", CAN_SPEC, realtime=False)
+    # a generous ENCODER wait: the VM is slow and a stall must not turn into a missed frame
+    rig = replace(rig, loop=replace(rig.loop, lockstep_deadline_s=2.0))
+    plan = plan_run(rig, "pd-fm-lowcost", None, 0.3)
     emulator = start_emulator("--lockstep")
     try:
         bus = open_bus("socketcan", CHANNEL, filters=CONTROLLER_FILTERS)
