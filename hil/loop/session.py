@@ -16,6 +16,7 @@ import can
 from drivers.rig import Rig, load_rig
 from drivers.transport import CONTROLLER_FILTERS, open_bus, parse_can_spec
 from hil.control import load_controller
+from hil.fitting.quality import assess_map
 from hil.control.base import Controller
 from hil.loop.controller_loop import ControllerLoop, LoopOutcome
 from hil.sim import metrics
@@ -128,6 +129,7 @@ def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float) -> dict[str, A
         start=plan.start,
         integrator_substeps=plan.robot.integrator_substeps,
         coulomb_friction_nm=list(plan.robot.arm.coefficients.coulomb_friction_nm),
+        map_psi_max={m.matrix: assess_map(m, plan.robot.arm).psi_max for m in plan.controller.maps} or None,
         wall_s=wall_s,
     )
     result.update(outcome.times.summary(rig.timing))

@@ -202,3 +202,16 @@ def test_realtime_in_process_paces_cycles_by_the_clock():
     assert result["wall_s"] >= 0.299  # absolute deadlines: 300 periods of 1 ms cannot finish sooner
     assert 0.299 <= emulator["plant_time_s"] < 1.0  # the plant followed the clock (plus start and stop)
     assert min(outcome.times.lateness_ns[:300]) >= 0  # never woken before the deadline
+
+
+def test_run_json_has_every_key_of_simulate_json_in_the_same_order(scara_plan):
+    import json
+    import subprocess
+    import sys
+
+    simulated = json.loads(subprocess.run(
+        [sys.executable, "-m", "hil", "simulate", "--controller", "pd-fm-lowcost", "--duration", "0.1", "--json"],
+        capture_output=True, text=True, check=True).stdout)
+    result, _, _ = run_in_process(plan_run(resolve_rig("scara"), "pd-fm-lowcost", None, 0.1))
+    assert list(result)[: len(simulated)] == list(simulated)
+    assert result["map_psi_max"] == pytest.approx(simulated["map_psi_max"])
