@@ -150,3 +150,24 @@ def test_demo_runs_two_processes_where_vcan0_exists():
     assert emulator["rss_mb_end"] < 200 and result["rss_mb_end"] < 200
     print(f"RSS controller process {result['rss_mb_start']:.1f} → {result['rss_mb_end']:.1f} MB, "
           f"emulator process {emulator['rss_mb_start']:.1f} → {emulator['rss_mb_end']:.1f} MB")
+
+
+@pytest.mark.slow
+def test_the_paper_task_over_vcan_keeps_memory_flat():
+    """The SCARA's full 20-s task as two processes over vcan0 (minutes under TCG): the
+    measurement behind ``benchmarks/results/vcan_vm.md``. Not in the default VM stage."""
+    import json
+
+    done = subprocess.run([sys.executable, "-m", "hil", "demo", "--can", CAN_SPEC, "--json"],
+                          capture_output=True, text=True, timeout=3000)
+    assert done.returncode == 0, done.stderr
+    result = json.loads(done.stdout)
+    emulator = result["emulator"]
+    assert result["cycles"] == 20000 and result["stop_reason"] is None and emulator["syncs"] == 20000
+    assert result["rss_mb_end"] - result["rss_mb_start"] < 5 and emulator["rss_mb_end"] - emulator["rss_mb_start"] < 5
+    print("MEASURED", json.dumps({
+        "max_error_m": result["max_error_m"], "rms_error_m": result["rms_error_m"], "wall_s": result["wall_s"],
+        "controller_rss_mb": [result["rss_mb_start"], result["rss_mb_end"]],
+        "emulator_rss_mb": [emulator["rss_mb_start"], emulator["rss_mb_end"]],
+        "encoder_misses": result["encoder_misses"], "rejected": sum(result["rejected_frames"].values()),
+    }))
