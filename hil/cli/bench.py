@@ -67,9 +67,10 @@ def _lockstep(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
 def _realtime(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     from hil.bench.realtime import benchmark_realtime, format_realtime
 
-    results = benchmark_realtime()
-    note = ("One realtime run of the SCARA's 20-s task at 1 kHz, emulator and controller in one process over "
-            "python-can's virtual bus (no vcan0 here), garbage collector frozen, normal priority.")
+    results = benchmark_realtime(args.repeats)
+    note = (f"{args.repeats} realtime runs of the SCARA's 20-s task at 1 kHz at normal priority, then {args.repeats} at "
+            "SCHED_FIFO 50 where permitted; emulator and controller in one process over python-can's virtual bus "
+            "(no vcan0 here), garbage collector frozen.")
     return results, format_realtime(results), note
 
 
