@@ -6,7 +6,7 @@
 #
 # --install   first install what the VM needs (as root): the Debian packages below with
 #             apt-get, and virtme-ng into the project's .venv. Without it nothing is installed.
-# pytest args are passed on after `-m vcan -p no:cacheprovider -q`. With none, the test files
+# pytest args are passed on after `-m "vcan and not slow" -p no:cacheprovider -q` (a later -m wins). With none, the test files
 #             tests/**/test_vcan*.py are run (collecting all of tests/ inside the emulated VM
 #             costs a minute or more, since Python runs ~50x slower there).
 #
@@ -66,7 +66,7 @@ LOG="$WORK/console.log"
     echo 'export HIL_VCAN=vcan0 PYTHONDONTWRITEBYTECODE=1 HOME=/tmp XDG_CACHE_HOME=/tmp/.cache'
     echo 'export MPLCONFIGDIR=/tmp/.mpl PYTHONUNBUFFERED=1'
     printf 'cd %q || exit 3\n' "$REPO"
-    printf '%q -m pytest -m vcan -p no:cacheprovider -q' "$PY"
+    printf '%q -m pytest -m %q -p no:cacheprovider -q' "$PY" 'vcan and not slow'
     printf ' %q' "$@"
     echo
     echo 'rc=$?'
