@@ -195,7 +195,9 @@ def test_a_rig_with_another_period_is_refused(scara_plan):
 
 
 def test_realtime_in_process_paces_cycles_by_the_clock():
-    plan = plan_run(resolve_rig("scara", realtime=True), "pd", None, 0.3)
+    rig = resolve_rig("scara", realtime=True)
+    # a shared host can stall a process for tens of ms; this test is about pacing, not the watchdog
+    plan = plan_run(replace(rig, watchdog_s=0.5), "pd", None, 0.3)
     result, outcome, emulator = run_in_process(plan)
     assert result["timing"] == "realtime" and result["stop_reason"] is None
     assert result["cycles"] == 300 and emulator["timing"] == "realtime"
