@@ -21,6 +21,7 @@ from hil.control import available_controllers
 from hil.loop.session import plan_run, resolve_rig, run_in_process
 from hil.sim.simulate import simulate, summarise
 from hil.sim.start import start_state
+from plant_emulator.robots import load_robot
 
 #: Figures compared between simulation and lockstep, per space.
 FIGURES = {
@@ -68,7 +69,7 @@ def fidelity(rig_name: str) -> list[dict[str, Any]]:
     """For every controller of the rig's robot: simulate, lockstep ideal, lockstep rig sensors."""
     rows = []
     rig = resolve_rig(rig_name, realtime=False)
-    for name in available_controllers(load_robot_name(rig)):
+    for name in available_controllers(load_robot(rig.robot).name):
         plan = plan_run(rig, name)
         q0, dq0 = start_state(plan.robot.arm, plan.trajectory, plan.start)
         series = simulate(plan.robot, plan.controller, plan.trajectory, q0, dq0, plan.duration_s,
@@ -89,13 +90,6 @@ def fidelity(rig_name: str) -> list[dict[str, Any]]:
             "stop_reasons": [ideal["stop_reason"], real["stop_reason"]],
         })
     return rows
-
-
-def load_robot_name(rig: Any) -> str:
-    """The robot name of a rig (its robot file's ``name``)."""
-    from plant_emulator.robots import load_robot
-
-    return load_robot(rig.robot).name
 
 
 def benchmark_lockstep(repeats: int = 3) -> dict[str, Any]:
