@@ -1,0 +1,1 @@
+"""Telemetry of the controller service: key expressions, payload layouts, the Zenoh session."""
