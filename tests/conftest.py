@@ -15,3 +15,47 @@ ROBOT_NAMES = ("scara", "cicese")
 def robot(request: pytest.FixtureRequest) -> Robot:
     """Each robot of ``configs/robots/`` as loaded (the test runs once per robot)."""
     return load_robot(request.param)
+
+
+# -- telemetry: real Zenoh sessions over loopback (multicast scouting off, free ports) --------
+
+import socket
+from collections.abc import Iterator
+
+
+def free_tcp_port() -> int:
+    """A TCP port on 127.0.0.1 that was free a moment ago."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@pytest.fixture
+def zenoh_endpoint() -> str:
+    """A fresh hub endpoint ``tcp/127.0.0.1:<free port>`` for one test."""
+    return f"tcp/127.0.0.1:{free_tcp_port()}"
+
+
+@pytest.fixture
+def hub_session(zenoh_endpoint: str) -> Iterator[object]:
+    """A Zenoh peer listening on :func:`zenoh_endpoint`, as the controller service's would;
+    closed after the test."""
+    from hil.telemetry.zenoh_session import LISTEN, default_config, open_session
+
+    session = open_session(default_config(zenoh_endpoint, LISTEN))
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+@pytest.fixture
+def client_session(zenoh_endpoint: str, hub_session: object) -> Iterator[object]:
+    """A Zenoh peer connected to :func:`hub_session`, as a monitor's would; closed after the test."""
+    from hil.telemetry.zenoh_session import CONNECT, default_config, open_session
+
+    session = open_session(default_config(zenoh_endpoint, CONNECT))
+    try:
+        yield session
+    finally:
+        session.close()
