@@ -82,6 +82,9 @@ class DriveClient:
         #: Set as soon as any drive reports a fault (STATUS or ENCODER status bit): a cheap
         #: per-cycle check; :meth:`drive_faults` says which.
         self.fault_reported = False
+        # what this client put on and took off the bus, for the measured bus load
+        self.frames_in = self.data_bytes_in = 0
+        self.frames_out = self.data_bytes_out = 0
         self._sync_counter = -1
         self._alive = [0] * joints
         self._received = [False] * joints
@@ -155,6 +158,15 @@ class DriveClient:
         for codec in self.codecs:
             data = codec.encode_drive_control(command)
             self.bus.send(can.Message(arbitration_id=codec.drive_control_id, is_extended_id=False, data=data))
+        self.frames_out += len(self.codecs)
+        self.data_bytes_out += 2 * len(self.codecs)
+
+    def drain(self, duration_s: float) -> None:
+        """Read and take every frame for ``duration_s`` [s] (between runs: keeps STATUS fresh
+        and the receive queue empty)."""
+        deadline = self.clock() + duration_s
+        while (remaining := deadline - self.clock()) > 0:
+            self._handle(self.bus.recv(remaining), -1)
 
     # -- the cycle ---------------------------------------------------------------------
 
@@ -163,6 +175,8 @@ class DriveClient:
         self._sync_counter = (self._sync_counter + 1) % SYNC_MODULUS
         self._sync.data = bytearray(encode_sync(self._sync_counter))
         self.bus.send(self._sync)
+        self.frames_out += 1
+        self.data_bytes_out += 1
         return self._sync_counter
 
     def collect_encoders(self, deadline_s: float) -> int:
@@ -219,6 +233,8 @@ class DriveClient:
             msg.data = bytearray(codec.encode_current_cmd(currents_a[i], alive))
             self.bus.send(msg)
             self._alive[i] = alive
+        self.frames_out += len(self.codecs)
+        self.data_bytes_out += 4 * len(self.codecs)
 
     def drive_faults(self) -> list[str]:
         """One line per drive that reports a fault (in STATUS or the ENCODER status bits)."""
@@ -237,6 +253,8 @@ class DriveClient:
         SYNC (its ENCODER, and its VELOCITY if the drives send it)."""
         if msg is None:
             return False
+        self.frames_in += 1
+        self.data_bytes_in += msg.dlc
         if msg.is_error_frame:
             self.rejected["error-frame"] += 1
             return False

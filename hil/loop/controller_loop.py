@@ -16,13 +16,27 @@ Per cycle k (due at t_k = k·T):
 The drives are enabled at the start and disabled at the end and on every error: whatever stops
 the loop, the last frames it sends are zero currents and DISABLE. Nothing here knows whether
 the other end is the emulator or a real drive.
+
+Run by the controller service (:mod:`hil.service`), the loop also takes :class:`ServiceHooks`:
+each cycle it appends one raw telemetry tuple to a deque (the publisher thread does the rest),
+and at each cycle boundary it takes the requests the service queued (stop, estop, a controller
+switch, the next start). After the trajectory's end, or on ``stop``, it either disables the
+drives or holds the last point under control (the rig's ``end_of_run``: the CICESE arm falls
+under gravity when its drives are disabled), until the next request.
+
+A controller switch is bumpless: for ``blend_cycles`` cycles both laws run on the measured
+state and the torque moves linearly from the old law's to the new one's, so no cycle's torque
+steps by more than 1/blend_cycles of the difference between the two laws.
 """
 
 from __future__ import annotations
 
 import math
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
+from typing import Any, Callable
 
 import can
 import numpy as np
@@ -37,7 +51,7 @@ from hil.loop.estimator import VelocityEstimator
 from hil.loop.realtime import frozen_gc, sleep_until
 from hil.loop.timing import CycleTimes
 from hil.sim.simulate import Run
-from hil.trajectories.base import OPERATIONAL, Trajectory
+from hil.trajectories.base import OPERATIONAL, Reference, Trajectory
 from plant_emulator.robots import Robot
 
 #: How long the shut-down waits for the drives to confirm DISABLE [s].
@@ -69,6 +83,13 @@ class LoopOutcome:
         allocated and written) and after the last [MB].
     notes
         One line each on realtime set-up (priority, memory locking).
+    ended
+        How the loop ended: ``completed`` (the trajectory's end, drives disabled), ``stopped``
+        (a stop request), ``estop``, ``safe-stop`` (see ``stop_reason``), ``handover`` (a
+        start request while holding: the drives stay enabled for the next run), ``held`` (the
+        trajectory ended and the loop went on holding: only seen by ``on_trajectory_end``).
+    handover
+        The start request to hand to the next run (``ended == "handover"``).
     """
 
     run: Run
@@ -79,6 +100,80 @@ class LoopOutcome:
     rss_mb_start: float
     rss_mb_end: float
     notes: list[str] = field(default_factory=list)
+    ended: str = "completed"
+    handover: "LoopRequest | None" = None
+
+
+@dataclass
+class LoopRequest:
+    """A request the service queues for the loop's next cycle boundary.
+
+    Attributes
+    ----------
+    verb
+        ``stop``, ``estop``, ``switch`` (to ``controller``) or ``start`` (the next run, while
+        holding).
+    controller
+        The law to switch to (``switch``).
+    payload
+        Anything the service needs back with a ``start`` handover.
+    ok, message
+        The loop's answer, set before :attr:`done`.
+    """
+
+    verb: str
+    controller: Controller | None = None
+    payload: Any = None
+    ok: bool = False
+    message: str = ""
+    done: threading.Event = field(default_factory=threading.Event)
+
+    def answer(self, ok: bool, message: str) -> None:
+        """Set the answer and wake whoever waits for it."""
+        self.ok, self.message = ok, message
+        self.done.set()
+
+
+@dataclass
+class ServiceHooks:
+    """What the controller service gives a loop run.
+
+    Attributes
+    ----------
+    run_number
+        Counted by the service; in every telemetry tuple.
+    samples
+        The publisher's deque: one tuple of :data:`hil.telemetry.publisher.RAW_FIELDS` per cycle.
+    wait_for_room
+        Called in lockstep when ``samples`` is longer than ``backlog``: blocks until the
+        publisher caught up (lockstep telemetry is lossless). None in realtime.
+    backlog
+        See ``wait_for_room`` [samples].
+    inbox
+        Requests for the next cycle boundary.
+    end_of_run
+        ``hold`` or ``disable``: what follows the trajectory's end or a stop.
+    blend_cycles
+        Cycles over which a controller switch moves the torque from the old law to the new.
+    on_trajectory_end
+        Called once, in the loop thread, when the trajectory phase ends while the loop goes on
+        holding; must return at once (hand the outcome to another thread).
+    enabled
+        The drives are already enabled (a handover from a holding run): skip start-up.
+    on_mode
+        Called in the loop thread with ``running``, ``holding`` when the phase changes.
+    """
+
+    run_number: int
+    samples: deque[tuple[Any, ...]]
+    inbox: deque[LoopRequest]
+    end_of_run: str
+    blend_cycles: int
+    on_trajectory_end: Callable[[LoopOutcome], None]
+    wait_for_room: Callable[[], None] | None = None
+    backlog: int = 2048
+    enabled: bool = False
+    on_mode: Callable[[str], None] = lambda mode: None
 
 
 def torque_limits(rig: Rig, robot: Robot) -> tuple[float, float]:
@@ -109,6 +204,11 @@ class ControllerLoop:
         Run length [s].
     realtime
         Pace cycles by the monotonic clock (True) or run them back to back (lockstep).
+    hooks
+        The service's telemetry, requests and end-of-run behaviour; None for a one-shot run.
+    client
+        The drive client to use (the service keeps one for all its runs, so the SYNC and
+        alive counters run on); default: a new one on ``bus``.
     """
 
     def __init__(
@@ -120,14 +220,17 @@ class ControllerLoop:
         bus: can.BusABC,
         duration_s: float,
         realtime: bool,
+        hooks: ServiceHooks | None = None,
+        client: DriveClient | None = None,
     ) -> None:
         self.rig = rig
         self.robot = robot
         self.controller = controller
         self.trajectory = trajectory
-        self.client = DriveClient(bus, rig)
+        self.client = client or DriveClient(bus, rig)
         self.cycles = int(round(duration_s / rig.period_s))
         self.realtime = realtime
+        self.hooks = hooks
         self.notes: list[str] = []
 
     # -- start and stop ------------------------------------------------------------------
@@ -170,16 +273,20 @@ class ControllerLoop:
         # The collector is frozen before enabling: a full collection takes longer than the
         # drives' watchdog allows between enable and the first command.
         with frozen_gc():
+            handover = False
             try:
-                self.start_drives()
+                if not (self.hooks and self.hooks.enabled):
+                    self.start_drives()
                 outcome = self._cycles()
+                handover = outcome.ended == "handover"
             finally:
-                self.stop_drives()
+                if not handover:  # the next run takes over the enabled drives within a cycle
+                    self.stop_drives()
         outcome.notes.extend(self.notes)
         return outcome
 
     def _cycles(self) -> LoopOutcome:
-        rig, robot, client = self.rig, self.robot, self.client
+        rig, robot, client, hooks = self.rig, self.robot, self.client, self.hooks
         period_s = rig.period_s
         period_ns = int(round(period_s * 1e9))
         cycles = self.cycles
@@ -206,12 +313,70 @@ class ControllerLoop:
         velocity_from_drive = client.velocity_from_drive
         held_dq = (0.0, 0.0)
         stop_reason: str | None = None
+        ended = "completed"
+        handover: LoopRequest | None = None
         clock = time.monotonic_ns
-        realtime = self.realtime
+        # service hooks (a one-shot run has none: an empty inbox, no telemetry)
+        inbox: deque[LoopRequest] | tuple[()] = hooks.inbox if hooks else ()
+        publish = hooks.samples.append if hooks else None
+        samples = hooks.samples if hooks else deque()
+        wait_for_room = hooks.wait_for_room if hooks else None
+        backlog = hooks.backlog if hooks else 0
+        run_number = hooks.run_number if hooks else 0
+        holding = False  # past the trajectory (or a stop): holding hold_ref under control
+        hold_ref = Reference((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
+        trajectory_cycles = cycles  # cycles of the trajectory phase, once it is over
+        position: tuple[float, float] = (0.0, 0.0)
+        ref = hold_ref
+        # a bumpless switch: the old law, its params and memory, and cycles left of the blend
+        old_law, old_params, old_memory, blend_left, blend_cycles = law, params, memory, 0, 1
+        realtime = pace = self.realtime
         rss_start = rss_mb()
         start_ns = clock()
-        for k in range(cycles):
-            if realtime:
+        k = 0
+        while True:
+            if not holding and k == cycles:  # the trajectory's end
+                if hooks is None or hooks.end_of_run == "disable":
+                    break
+                holding, trajectory_cycles = True, k
+                hold_ref = Reference(ref.pos, (0.0, 0.0), (0.0, 0.0))  # its last point, at rest
+                hooks.on_trajectory_end(self._outcome(rows, times, k, None, missed_total, rss_start, "held"))
+                hooks.on_mode("holding")
+                if not pace:  # lockstep holds at the wall-clock period: no reason to race
+                    pace, start_ns = True, clock() - k * period_ns
+            if inbox:
+                request = inbox.popleft()
+                verb = request.verb
+                if verb == "estop":
+                    stop_reason, ended = f"estop at t = {k * period_s:.4f} s: {request.payload or 'requested'}", "estop"
+                    request.answer(True, "drives zeroed and disabled")
+                    break
+                if verb == "stop":
+                    if holding or hooks is None or hooks.end_of_run == "disable":
+                        ended = "stopped"
+                        request.answer(True, "stopped, drives disabled")
+                        break
+                    holding, trajectory_cycles = True, k
+                    hold_ref = Reference(position, (0.0, 0.0), (0.0, 0.0))  # where the arm is, at rest
+                    request.answer(True, f"stopped at t = {k * period_s:.4f} s, holding the position under control")
+                    hooks.on_trajectory_end(self._outcome(
+                        rows, times, k, f"stopped by command at t = {k * period_s:.4f} s", missed_total, rss_start, "held"))
+                    hooks.on_mode("holding")
+                    if not pace:
+                        pace, start_ns = True, clock() - k * period_ns
+                elif verb == "switch" and request.controller is not None:
+                    old_law, old_params, old_memory = law, params, memory
+                    law, params = request.controller.law, request.controller.params
+                    memory = request.controller.initial_memory()
+                    blend_cycles = blend_left = max(1, hooks.blend_cycles if hooks else 1)
+                    request.answer(True, f"switched to {request.controller.name} at t = {k * period_s:.4f} s "
+                                         f"(blended over {blend_cycles} cycles)")
+                elif verb == "start" and holding:
+                    ended, handover = "handover", request  # answered by the next run
+                    break
+                else:
+                    request.answer(False, f"{verb} cannot be applied now")
+            if pace:
                 due_ns = start_ns + k * period_ns
                 woke_ns = sleep_until(due_ns)
             else:  # lockstep: a cycle is due when the previous one is done
@@ -260,9 +425,15 @@ class ControllerLoop:
                 sampled_ns, sampled_k = sync_ns, k
             held_dq = dq
             t = k * period_s
-            ref = sample(t)
+            ref = hold_ref if holding else sample(t)
             try:
                 demand, memory = law(q, dq, ref, params, memory)
+                if blend_left:
+                    # bumpless transfer: both laws on the measured state, weight moving to the new
+                    previous, old_memory = old_law(q, dq, ref, old_params, old_memory)
+                    blend_left -= 1
+                    w = 1.0 - blend_left / blend_cycles
+                    demand = (w * demand[0] + (1.0 - w) * previous[0], w * demand[1] + (1.0 - w) * previous[1])
             except (NonFiniteInputError, SingularConfigurationError, FuzzyDomainError) as error:
                 stop_reason = f"control law stopped at t = {t:.4f} s (cycle {k}): {error}"
                 break
@@ -276,11 +447,33 @@ class ControllerLoop:
             client.send_currents(currents)
             sent_ns = clock()
             position = arm.forward_kinematics(q) if operational else q
-            rows[k] = (
-                t, q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
-                tau1, tau2, tau1 != demand[0] or tau2 != demand[1], compute_ns,
-            )
-            times.record(woke_ns - due_ns, compute_ns, sent_ns - sync_ns)
-        done = times.count
-        return LoopOutcome(Run.from_rows(rows[:done]), times, stop_reason, missed_total, dict(client.rejected), rss_start, rss_mb())
+            saturated1, saturated2 = tau1 != demand[0], tau2 != demand[1]
+            if not holding:
+                rows[k] = (
+                    t, q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
+                    tau1, tau2, saturated1 or saturated2, compute_ns,
+                )
+                times.record(woke_ns - due_ns, compute_ns, sent_ns - sync_ns)
+            if publish is not None:
+                publish((
+                    run_number, k, int(holding), t, sync_ns, woke_ns - due_ns, compute_ns, sent_ns - sync_ns,
+                    q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
+                    tau1, tau2, currents[0], currents[1], saturated1, saturated2, operational,
+                ))
+                if wait_for_room is not None and len(samples) > backlog:
+                    wait_for_room()
+            k += 1
+        if stop_reason is not None and ended not in ("estop",):
+            ended = "safe-stop"
+        elif ended == "completed" and holding:
+            ended = "stopped"
+        done = trajectory_cycles if holding else times.count
+        outcome = self._outcome(rows, times, done, stop_reason, missed_total, rss_start, ended)
+        outcome.handover = handover
+        return outcome
 
+    def _outcome(self, rows: np.ndarray, times: CycleTimes, done: int, stop_reason: str | None,
+                 missed_total: list[int], rss_start: float, ended: str) -> LoopOutcome:
+        """The outcome of the first ``done`` cycles (a copy of the rows: the loop may go on)."""
+        return LoopOutcome(Run.from_rows(rows[:done].copy()), times, stop_reason, list(missed_total),
+                           dict(self.client.rejected), rss_start, rss_mb(), ended=ended)
