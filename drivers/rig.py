@@ -172,6 +172,30 @@ class EmulatorSettings:
     lockstep_wall_watchdog_s: float
 
 
+#: What the controller service does after a trajectory's end or a ``stop``.
+END_OF_RUN = ("hold", "disable")
+
+
+@dataclass(frozen=True)
+class ServiceSettings:
+    """How the controller service (``hil serve``) behaves between runs.
+
+    Attributes
+    ----------
+    end_of_run
+        ``hold``: keep controlling, the reference frozen at the trajectory's last point (or
+        where the arm was on ``stop``), until ``stop`` again; ``disable``: zero current and
+        disable the drives at once (an arm that is not statically balanced then falls: the
+        CICESE arm does under gravity).
+    switch_blend_s
+        A controller or gain change moves the torque from the old law's to the new one's
+        linearly over this time [s] (bumpless transfer).
+    """
+
+    end_of_run: str = "hold"
+    switch_blend_s: float = 0.05
+
+
 @dataclass(frozen=True)
 class Rig:
     """A rig as configured: robot, bus, drives, timing.
@@ -209,6 +233,8 @@ class Rig:
         Emulator settings.
     path
         The file this rig was read from.
+    service
+        The controller service's behaviour between runs.
     """
 
     name: str
@@ -225,6 +251,7 @@ class Rig:
     loop: LoopSettings
     emulator: EmulatorSettings
     path: Path
+    service: ServiceSettings = ServiceSettings()
 
     def config_crc(self, joint: JointDrive) -> int:
         """CRC-16 of what drive and controller must agree on for ``joint`` (sent in STATUS)."""
@@ -354,6 +381,12 @@ def load_rig(name_or_path: str | Path) -> Rig:
         lockstep_wall_watchdog_s=emulator_table.number("lockstep_wall_watchdog_s", 1.0, positive=True),
     )
     emulator_table.finish()
+    service_table = top.table("service", optional=True)
+    service = ServiceSettings(
+        end_of_run=service_table.string("end_of_run", "hold", choices=END_OF_RUN),
+        switch_blend_s=service_table.number("switch_blend_s", 0.05, non_negative=True),
+    )
+    service_table.finish()
     top.finish()
     if watchdog < period:
         raise ConfigError(path, "watchdog_s", f"must be at least one period ({period} s), got {watchdog}")
@@ -372,4 +405,5 @@ def load_rig(name_or_path: str | Path) -> Rig:
         loop=loop,
         emulator=emulator,
         path=path,
+        service=service,
     )

@@ -32,6 +32,7 @@ class CoHostedBus(can.BusABC):
     def __init__(self, bus: can.BusABC, service: Callable[[], Any], **kwargs: Any) -> None:
         self._bus = bus
         self._service = service
+        self.emulator: Any = None  # the emulator it turns, for its summary (set by its maker)
         self.channel_info = f"co-hosted {bus.channel_info}"
         super().__init__(channel=str(getattr(bus, "channel_id", "co-hosted")), **kwargs)
 

@@ -8,11 +8,14 @@ import sys
 #: subcommand → (module, one-line help)
 SUBCOMMANDS = {
     "demo": ("hil.cli.demo", "plant emulator + controller over CAN (vcan0, else in-process), result table"),
+    "serve": ("hil.cli.serve", "the controller as a service: idle until started over Zenoh, telemetry on hil/<rig>/**"),
     "run": ("hil.cli.run", "the controller process: a control law driving a rig over CAN"),
     "emulate": ("hil.cli.emulate", "the plant-emulator process: emulated drives and arm on a CAN bus"),
     "bus-load": ("hil.cli.bus_load", "worst-case CAN bus load of a rig, from the DBC"),
     "simulate": ("hil.cli.simulate", "closed-loop simulation of a robot and controller, no bus"),
     "fit-maps": ("hil.cli.fit_maps", "fit or check fuzzy maps of J^T and B·J^-1 (ANFIS hybrid learning)"),
+    "record": ("hil.cli.record", "record a rig's Zenoh telemetry (and CAN bus) into an MCAP file"),
+    "report": ("hil.cli.report", "the papers' tables, loop timing and figures from an MCAP recording"),
     "bench": ("hil.cli.bench", "benchmarks that print and keep numbers: controllers, fuzzy, simulate, codec, lockstep, realtime"),
 }
 

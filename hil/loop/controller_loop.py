@@ -332,6 +332,8 @@ class ControllerLoop:
         old_law, old_params, old_memory, blend_left, blend_cycles = law, params, memory, 0, 1
         realtime = pace = self.realtime
         rss_start = rss_mb()
+        if hooks:
+            hooks.on_mode("running")
         start_ns = clock()
         k = 0
         while True:
@@ -349,11 +351,13 @@ class ControllerLoop:
                 verb = request.verb
                 if verb == "estop":
                     stop_reason, ended = f"estop at t = {k * period_s:.4f} s: {request.payload or 'requested'}", "estop"
+                    hooks.on_mode("stopping") if hooks else None
                     request.answer(True, "drives zeroed and disabled")
                     break
                 if verb == "stop":
                     if holding or hooks is None or hooks.end_of_run == "disable":
                         ended = "stopped"
+                        hooks.on_mode("stopping") if hooks else None
                         request.answer(True, "stopped, drives disabled")
                         break
                     holding, trajectory_cycles = True, k

@@ -151,26 +151,38 @@ def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float) -> dict[str, A
     return result
 
 
-def run_in_process(plan: RunPlan) -> tuple[dict[str, Any], LoopOutcome, dict[str, Any]]:
-    """Emulator and controller in this process over python-can's virtual bus (no threads:
-    :class:`plant_emulator.cohosted.CoHostedBus`); returns the result, the outcome and the
-    emulator's summary."""
+def cohosted_bus(rig: Rig, robot: Robot, trajectory: Trajectory, start: str) -> tuple[Rig, CoHostedBus, can.BusABC]:
+    """The emulator of ``rig`` inside this process, on python-can's virtual bus, turned by the
+    controller's reads (no threads: :class:`plant_emulator.cohosted.CoHostedBus`).
+
+    Returns
+    -------
+    The rig on that bus, the controller's bus and the emulator's bus (shut both down after use;
+    the emulator is reachable as ``controller_bus.emulator``).
+    """
     from plant_emulator.emulator import Emulator
 
     channel = "hil-in-process"  # one name, so that two runs give the same result
-    rig = replace(plan.rig, bus=replace(plan.rig.bus, interface="virtual", channel=channel))
-    plan = replace(plan, rig=rig)
-    q0, dq0 = start_state(plan.robot.arm, plan.trajectory, plan.start)
+    rig = replace(rig, bus=replace(rig.bus, interface="virtual", channel=channel))
+    q0, dq0 = start_state(robot.arm, trajectory, start)
     emulator_bus = LeanVirtualBus(channel=channel)
-    emulator = Emulator(rig, plan.robot, emulator_bus, q0, dq0)
+    emulator = Emulator(rig, robot, emulator_bus, q0, dq0)
     controller_bus = CoHostedBus(
         LeanVirtualBus(channel=channel), emulator_turn(emulator, emulator_bus, rig.period_s),
         can_filters=list(CONTROLLER_FILTERS),
     )
+    controller_bus.emulator = emulator
+    emulator.poll(0.0)  # first STATUS frames out
+    return rig, controller_bus, emulator_bus
+
+
+def run_in_process(plan: RunPlan) -> tuple[dict[str, Any], LoopOutcome, dict[str, Any]]:
+    """Emulator and controller in this process over python-can's virtual bus
+    (:func:`cohosted_bus`); returns the result, the outcome and the emulator's summary."""
+    rig, controller_bus, emulator_bus = cohosted_bus(plan.rig, plan.robot, plan.trajectory, plan.start)
     try:
-        emulator.poll(0.0)  # first STATUS frames out
-        result, outcome = run_plan(plan, controller_bus)
-        return result, outcome, emulator.summary()
+        result, outcome = run_plan(replace(plan, rig=rig), controller_bus)
+        return result, outcome, controller_bus.emulator.summary()
     finally:
         controller_bus.shutdown()
         emulator_bus.shutdown()

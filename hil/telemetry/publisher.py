@@ -119,6 +119,11 @@ class TelemetryPublisher:
 
     # -- from any thread -----------------------------------------------------------------
 
+    @property
+    def last_cycle(self) -> int | None:
+        """Cycle index of the last sample published (None before the first)."""
+        return self._last[1] if self._last[0] >= 0 else None
+
     def start(self) -> None:
         """Start the thread."""
         self._stats_at_ns = time.monotonic_ns()

@@ -1,0 +1,113 @@
+"""``hil serve``: the controller as a long-lived service. It starts idle with the drives
+disabled, runs a trajectory on ``start`` (``hil cmd start``), returns to idle at its end or
+on ``stop`` (holding the last point or disabling, per the rig's ``[service] end_of_run``),
+and waits for the next command, until SIGINT or SIGTERM. Telemetry and commands are on Zenoh
+under ``hil/<rig>/`` (README "Zenoh interface").
+
+Once the bus and the Zenoh session are open it prints one line to stderr that starts with
+``hil serve: ready``. Exit status: 0 after a signal, 2 for bad input, 1 when it cannot run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from types import FrameType
+from typing import Any
+
+from hil.cli.common import UsageError, add_debug_flag, run
+from hil.cli.run import RUN_INPUT_ERRORS, checked_can_spec, realtime_setup
+from hil.loop.session import open_controller_bus, resolve_rig
+from hil.service.controller_service import ControllerService
+from hil.service.endpoint import ServiceEndpoint
+from hil.telemetry.zenoh_session import LISTEN, ZenohSetupError, add_zenoh_arguments, config_from_args, open_session
+
+PROG = "hil serve"
+READY = f"{PROG}: ready"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Arguments of ``hil serve``."""
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--rig", default="scara", help="rig name or file (default: scara)")
+    parser.add_argument("--controller", help="the first run's controller (default: the rig's)")
+    parser.add_argument("--trajectory", help="the first run's trajectory (default: the robot's paper task)")
+    parser.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: the trajectory's)")
+    parser.add_argument("--can", metavar="INTERFACE:CHANNEL", help="bus, e.g. socketcan:vcan0 (default: the rig's)")
+    timing = parser.add_mutually_exclusive_group()
+    timing.add_argument("--realtime", action="store_true", default=None, help="pace by the wall clock")
+    timing.add_argument("--lockstep", dest="realtime", action="store_false", help="one period per SYNC, back to back")
+    parser.add_argument("--ideal-sensors", action="store_true", help="as hil run (the emulator must say so too)")
+    parser.add_argument("--start", action="store_true", help="start the first run at once, as `hil cmd start` would")
+    parser.add_argument("--state-encoding", choices=("binary", "json"), default="binary",
+                        help="state samples in the documented binary layout (default) or as JSON")
+    parser.add_argument("--rt-priority", type=int, metavar="N", help="run the loop at SCHED_FIFO priority N (1..99)")
+    parser.add_argument("--lock-memory", action="store_true", help="mlockall the process")
+    add_zenoh_arguments(parser)
+    add_debug_flag(parser)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``hil serve``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    return run(_serve, args, PROG, RUN_INPUT_ERRORS + (ZenohSetupError,))
+
+
+def _serve(args: argparse.Namespace) -> int:
+    if args.can is not None:
+        checked_can_spec(args.can)
+    if args.duration is not None and args.duration <= 0:
+        raise UsageError("--duration must be positive")
+    rig = resolve_rig(args.rig, args.can, args.realtime)
+    if args.ideal_sensors:
+        from hil.sim.start import start_state
+        from hil.trajectories import load_trajectory
+        from plant_emulator.robots import load_robot
+
+        robot = load_robot(rig.robot)
+        q0, _ = start_state(robot.arm, load_trajectory(args.trajectory or robot.trajectory), robot.start)
+        rig = rig.with_ideal_sensors(q0)
+    notes = realtime_setup(args)
+    shutdown = threading.Event()
+    previous = _install_handlers(shutdown)
+    bus = open_controller_bus(rig)
+    try:
+        service = ControllerService(rig, bus, args.controller, args.trajectory, args.duration)
+        session = open_session(config_from_args(args, LISTEN), f"rig {rig.name}")
+        try:
+            endpoint = ServiceEndpoint(service, session, json_state=args.state_encoding == "json")
+            endpoint.start()
+            for note in notes:
+                endpoint.publisher.event("mode", note)
+            print(f"{READY} rig {rig.name} on {rig.bus.interface}:{rig.bus.channel}, "
+                  f"zenoh {args.zenoh_config or args.zenoh_endpoint}, mode idle", file=sys.stderr, flush=True)
+            if args.start:
+                threading.Thread(target=service.handle, args=("start", b""), daemon=True).start()
+            try:
+                service.serve(shutdown)
+            finally:
+                endpoint.close()
+        finally:
+            session.close()
+    finally:
+        bus.shutdown()
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    for result in service.results:
+        print(f"{PROG}: run {result['run']}: {result['controller']} on {result['trajectory']}, {result['cycles']} cycles"
+              + (f", stopped: {result['stop_reason']}" if result["stop_reason"] else ""), file=sys.stderr)
+    return 0
+
+
+_Handler = Any
+
+
+def _install_handlers(shutdown: threading.Event) -> dict[int, _Handler]:
+    def handler(signum: int, frame: FrameType | None) -> None:
+        shutdown.set()
+
+    return {signum: signal.signal(signum, handler) for signum in (signal.SIGINT, signal.SIGTERM)}
+

@@ -1,0 +1,111 @@
+"""Mode commands from outside, checked at the boundary before the service sees them.
+
+A command is a verb (the last chunk of ``hil/<rig>/cmd/<verb>``) and a payload: a UTF-8 JSON
+object, or nothing (taken as ``{}``). Each verb accepts only its own keys, with their types:
+
+============== ==============================================================================
+verb           payload keys
+============== ==============================================================================
+start          ``trajectory`` (str), ``controller`` (str), ``duration_s`` (number > 0): all optional
+stop           none
+estop          ``reason`` (str, optional)
+clear-fault    none
+set-controller ``controller`` (str)
+set-gains      gain name → number, or [number, number] for per-joint gains (checked against
+               the running law by :func:`hil.control.gains.with_gains`)
+set-trajectory ``trajectory`` (str), ``duration_s`` (number > 0, optional)
+============== ==============================================================================
+
+Pure: json only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from hil.telemetry.keys import VERBS
+
+#: Longest payload accepted [bytes].
+MAX_PAYLOAD = 4096
+
+#: verb → key → (type name, required)
+_SCHEMAS: dict[str, dict[str, tuple[str, bool]]] = {
+    "start": {"trajectory": ("str", False), "controller": ("str", False), "duration_s": ("duration", False)},
+    "stop": {},
+    "estop": {"reason": ("str", False)},
+    "clear-fault": {},
+    "set-controller": {"controller": ("str", True)},
+    "set-trajectory": {"trajectory": ("str", True), "duration_s": ("duration", False)},
+}
+
+
+class CommandError(ValueError):
+    """A command that is refused before it reaches the service; says why."""
+
+
+@dataclass(frozen=True)
+class Command:
+    """A checked command.
+
+    Attributes
+    ----------
+    verb
+        One of :data:`hil.telemetry.keys.VERBS`.
+    args
+        The payload's keys, checked for this verb.
+    """
+
+    verb: str
+    args: dict[str, Any]
+
+
+def parse_command(verb: str, payload: bytes) -> Command:
+    """Check a verb and its payload.
+
+    Raises
+    ------
+    CommandError
+        For an unknown verb, a payload that is not a JSON object, an unknown key, a missing
+        key, or a value of the wrong type (NaN and ±inf included).
+    """
+    if verb not in VERBS:
+        raise CommandError(f"unknown command {verb!r}; commands are {', '.join(VERBS)}")
+    if len(payload) > MAX_PAYLOAD:
+        raise CommandError(f"{verb}: payload of {len(payload)} bytes, at most {MAX_PAYLOAD}")
+    if payload.strip():
+        try:
+            args = json.loads(payload)
+        except (json.JSONDecodeError, UnicodeDecodeError) as error:
+            raise CommandError(f"{verb}: payload is not JSON: {error}") from None
+    else:
+        args = {}
+    if not isinstance(args, dict):
+        raise CommandError(f"{verb}: payload must be a JSON object, got {type(args).__name__}")
+    if verb == "set-gains":
+        if not args:
+            raise CommandError("set-gains: give at least one gain, e.g. {\"kp_per_s\": 10}")
+        return Command(verb, args)  # the law's own gains decide (hil.control.gains)
+    schema = _SCHEMAS[verb]
+    for key in args:
+        if key not in schema:
+            known = ", ".join(schema) or "none"
+            raise CommandError(f"{verb}: unknown key {key!r} (keys: {known})")
+    for key, (kind, required) in schema.items():
+        if key not in args:
+            if required:
+                raise CommandError(f"{verb}: missing key {key!r}")
+            continue
+        _check(verb, key, kind, args[key])
+    return Command(verb, args)
+
+
+def _check(verb: str, key: str, kind: str, value: Any) -> None:
+    if kind == "str":
+        if not isinstance(value, str) or not value.strip():
+            raise CommandError(f"{verb}: {key} must be a non-empty string, got {value!r}")
+        return
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+        raise CommandError(f"{verb}: {key} must be a positive number of seconds, got {value!r}")

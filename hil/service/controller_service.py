@@ -1,0 +1,466 @@
+"""The controller service: a long-lived controller for one rig, steered by mode commands.
+
+Modes (``status.mode``)::
+
+    idle ──start──▶ running ──trajectory's end / stop──▶ idle (holding, or drives disabled)
+      ▲                │                                    │
+      │                └──safe stop (a drive fault, lost frames, a law error)──▶ fault
+      │                                                     │
+      └────────────clear-fault────────── fault, estop ◀──estop (from anywhere)
+
+``stopping`` is the short time between a stop or estop and the drives confirming DISABLE.
+After a trajectory's end or a ``stop`` the rig's ``[service] end_of_run`` decides: ``hold``
+keeps the loop running on the last point (status: idle, holding) until ``stop`` disables the
+drives or ``start`` begins the next run with the drives still enabled; ``disable`` zeroes
+the current and disables the drives at once. There is no automatic resume from fault or
+estop: ``clear-fault``, then ``start``.
+
+Threads: the caller's thread owns the bus and runs :meth:`ControllerService.serve` (the
+control loop while running; between runs it drains the bus and waits for work). Commands
+arrive from the Zenoh endpoint's thread through :meth:`ControllerService.handle`, which checks
+them, and queues for the main thread or the loop what must happen on the bus; it answers
+once it happened. Telemetry goes through the :class:`hil.telemetry.publisher.TelemetryPublisher`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import queue
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import can
+
+from drivers.client import DriveClient, DriveError
+from drivers.protocol import ControlCommand, DriveState
+from drivers.rig import Rig
+from hil.config import ConfigError
+from hil.control import PairingError, load_controller
+from hil.control.base import Controller
+from hil.control.gains import GainError, gains_of, with_gains
+from hil.loop.controller_loop import ControllerLoop, LoopOutcome, LoopRequest, ServiceHooks
+from hil.loop.session import RunPlan, result_of
+from hil.service.commands import Command, CommandError, parse_command
+from hil.sim.start import StartError, TrajectoryError, check_reachable
+from hil.telemetry import messages
+from hil.telemetry.publisher import LOCKSTEP_BACKLOG, TelemetryPublisher
+from hil.trajectories import load_trajectory
+from hil.trajectories.base import Trajectory
+from plant_emulator.robots import Robot, load_robot
+
+#: How long a command waits for the main thread or the loop to carry it out [s].
+COMMAND_TIMEOUT_S = 10.0
+#: Between runs, the main thread drains the bus in slices this long [s].
+IDLE_SLICE_S = 0.02
+
+#: Errors of a controller or trajectory name that refuse a command (their text is the reason).
+_SETUP_ERRORS = (ConfigError, PairingError, TrajectoryError, StartError, GainError, ValueError)
+
+
+class ControllerService:
+    """One rig's controller, between and during runs.
+
+    Parameters
+    ----------
+    rig
+        The rig (bus, drives, period, end-of-run behaviour).
+    bus
+        The drive bus (owned by the caller, used only from the thread that runs :meth:`serve`).
+    publisher
+        Telemetry out; :meth:`attach` gives it this service's status.
+    controller, trajectory
+        The first run's law and trajectory names (default: the rig's and the robot's).
+    duration_s
+        Run length override [s] (default: the trajectory's).
+    """
+
+    def __init__(self, rig: Rig, bus: can.BusABC, controller: str | None = None,
+                 trajectory: str | None = None, duration_s: float | None = None) -> None:
+        self.rig = rig
+        self.robot: Robot = load_robot(rig.robot)
+        self.controller: Controller = load_controller(controller or rig.controller, self.robot)
+        self.trajectory_name = trajectory or self.robot.trajectory
+        self.duration_s = duration_s
+        self.trajectory: Trajectory = load_trajectory(self.trajectory_name, duration_s)
+        self._check_pair(self.controller, self.trajectory)
+        self.client = DriveClient(bus, rig)
+        self.realtime = rig.timing == "realtime"
+        self.mode = "idle"
+        self.holding = False
+        self.run_number = 0
+        self.stop_reason: str | None = None
+        self.last_result: dict[str, Any] | None = None
+        self.results: list[dict[str, Any]] = []
+        self.publisher: TelemetryPublisher | None = None
+        self._lock = threading.RLock()
+        self._inbox: deque[LoopRequest] = deque()  # for the running loop
+        self._main: queue.Queue[LoopRequest] = queue.Queue()  # for the main thread between runs
+        self._pending_start: LoopRequest | None = None
+        self._run_done = threading.Condition()
+
+    def attach(self, publisher: TelemetryPublisher) -> None:
+        """Publish through ``publisher`` (its status callback is :meth:`status`)."""
+        self.publisher = publisher
+
+    # -- what clients see ----------------------------------------------------------------
+
+    def status(self) -> dict[str, Any]:
+        """The ``hil/<rig>/status`` message now."""
+        client = self.client
+        drives = []
+        for joint, frame in zip(self.rig.joints, client.statuses):
+            drives.append({
+                "node": joint.node_id, "joint": joint.name, "seen": frame is not None,
+                "state": frame.state.name.lower() if frame else "unknown",
+                "fault": frame.fault.name.lower() if frame else "unknown",
+                "current_a": frame.current_a if frame else None,
+            })
+        cycle = self.publisher.last_cycle if self.publisher else None
+        return {
+            "rig": self.rig.name, "mode": self.mode, "holding": self.holding,
+            "controller": self.controller.name, "space": self.controller.space,
+            "trajectory": self.trajectory.name, "run": self.run_number,
+            "cycle": cycle, "t_s": None if cycle is None else cycle * self.rig.period_s,
+            "end_of_run": self.rig.service.end_of_run, "timing": self.rig.timing,
+            "stop_reason": self.stop_reason, "drives": drives, "bad_frames": dict(client.rejected),
+            "stamp_ns": time.monotonic_ns(),
+        }
+
+    def config(self) -> dict[str, Any]:
+        """The ``hil/<rig>/config`` reply: rig, robot, controller, gains, trajectory."""
+        rig = dataclasses.asdict(self.rig)
+        rig["path"] = str(self.rig.path)
+        return {
+            "rig": rig, "robot": self.robot.name, "controller": self.controller.name,
+            "controller_description": self.controller.description, "space": self.controller.space,
+            "gains": gains_of(self.controller), "trajectory": self.trajectory.name,
+            "duration_s": self.trajectory.duration_s, "period_s": self.rig.period_s, "timing": self.rig.timing,
+        }
+
+    # -- commands (any thread) -----------------------------------------------------------
+
+    def handle(self, verb: str, payload: bytes) -> dict[str, Any]:
+        """Carry out one mode command; returns the reply (``ok``, and ``message`` or ``reason``).
+
+        Never raises: a command that cannot be carried out is refused with the reason, the
+        mode is left as it was, and an event says so.
+        """
+        try:
+            command = parse_command(verb, payload)
+            with self._lock:
+                reply = self._dispatch(command)
+        except CommandError as error:
+            reply = messages.reply_refused(verb, str(error))
+        except Exception as error:  # noqa: BLE001 - a reply, never a dead endpoint
+            reply = messages.reply_refused(verb, f"internal error: {type(error).__name__}: {error}")
+        reply["mode"] = self.mode
+        self._event("command", f"{verb}: " + (reply.get("message") or f"refused: {reply.get('reason')}"),
+                    "info" if reply["ok"] else "warning", verb=verb, ok=reply["ok"],
+                    reason=reply.get("reason"), payload=payload.decode(errors="replace")[:200])
+        return reply
+
+    def _dispatch(self, command: Command) -> dict[str, Any]:
+        verb, args = command.verb, command.args
+        refuse = lambda reason: messages.reply_refused(verb, reason)  # noqa: E731
+        running = self.mode == "running" or self.holding
+        if verb == "estop":
+            return self._estop(args.get("reason", "requested"))
+        if verb == "clear-fault":
+            if self.mode not in ("fault", "estop"):
+                return messages.reply_ok(verb, f"no fault to clear (mode {self.mode})")
+            return self._on_main(LoopRequest("clear-fault"), verb)
+        if self.mode in ("fault", "estop") and verb == "start":
+            return refuse(f"in {self.mode} ({self.stop_reason}): clear-fault first")
+        if verb == "start":
+            if self.mode == "running":
+                return refuse(f"already running run {self.run_number}: stop first")
+            try:
+                controller, trajectory = self._setup(args)
+            except _SETUP_ERRORS as error:
+                return refuse(str(error))
+            request = LoopRequest("start", payload=(controller, trajectory, args))
+            if self.holding:
+                return self._on_loop(request, verb)
+            return self._on_main(request, verb)
+        if verb == "stop":
+            if not running:
+                return messages.reply_ok(verb, f"nothing to stop (mode {self.mode}, drives disabled)")
+            return self._on_loop(LoopRequest("stop"), verb)
+        if verb == "set-trajectory":
+            if running:
+                return refuse("cannot change the trajectory of a run: stop first, or start with {\"trajectory\": …}")
+            try:
+                trajectory = load_trajectory(args["trajectory"], args.get("duration_s"))
+                self._check_pair(self.controller, trajectory)
+            except _SETUP_ERRORS as error:
+                return refuse(str(error))
+            self.trajectory_name, self.duration_s, self.trajectory = args["trajectory"], args.get("duration_s"), trajectory
+            self._changed()
+            return messages.reply_ok(verb, f"trajectory {trajectory.name} ({trajectory.duration_s:g} s) for the next start")
+        if verb in ("set-controller", "set-gains"):
+            try:
+                if verb == "set-controller":
+                    controller = load_controller(args["controller"], self.robot)
+                else:
+                    controller = with_gains(self.controller, args)
+                self._check_pair(controller, self.trajectory)
+            except _SETUP_ERRORS as error:
+                return refuse(str(error))
+            if running:
+                reply = self._on_loop(LoopRequest("switch", controller=controller), verb)
+            else:
+                reply = messages.reply_ok(verb, f"{controller.name} for the next start")
+            if reply["ok"]:
+                self.controller = controller
+                reply["gains"] = gains_of(controller)
+                self._event("controller", f"controller {controller.name}, gains {gains_of(controller)}",
+                            controller=controller.name, gains=gains_of(controller))
+                self._changed()
+            return reply
+        return refuse(f"{verb} is not handled")  # parse_command knows every verb
+
+    def _setup(self, args: dict[str, Any]) -> tuple[Controller, Trajectory]:
+        """The controller and trajectory a ``start`` asks for, checked against each other."""
+        controller = load_controller(args["controller"], self.robot) if "controller" in args else self.controller
+        if "trajectory" in args or "duration_s" in args:
+            trajectory = load_trajectory(args.get("trajectory", self.trajectory_name), args.get("duration_s", self.duration_s))
+        else:
+            trajectory = self.trajectory
+        self._check_pair(controller, trajectory)
+        check_reachable(self.robot.arm, trajectory, self.robot.min_abs_sin_q2, trajectory.duration_s, controller.maps)
+        return controller, trajectory
+
+    def _check_pair(self, controller: Controller, trajectory: Trajectory) -> None:
+        if controller.space != trajectory.space:
+            raise TrajectoryError(
+                f"controller {controller.name} works in {controller.space} space but trajectory {trajectory.name} "
+                f"is in {trajectory.space} space"
+            )
+
+    def _estop(self, reason: str) -> dict[str, Any]:
+        if self.mode == "running" or self.holding:
+            request = LoopRequest("estop", payload=reason)
+            self._inbox.appendleft(request)  # before anything else queued
+            return self._wait(request, "estop")
+        return self._on_main(LoopRequest("estop", payload=reason), "estop")
+
+    def _on_loop(self, request: LoopRequest, verb: str) -> dict[str, Any]:
+        self._inbox.append(request)
+        return self._wait(request, verb)
+
+    def _on_main(self, request: LoopRequest, verb: str) -> dict[str, Any]:
+        self._main.put(request)
+        return self._wait(request, verb)
+
+    def _wait(self, request: LoopRequest, verb: str) -> dict[str, Any]:
+        # The lock is released while waiting: the main thread and the loop take it to change mode.
+        self._lock.release()
+        try:
+            answered = request.done.wait(COMMAND_TIMEOUT_S)
+        finally:
+            self._lock.acquire()
+        if not answered:
+            return messages.reply_refused(verb, f"not carried out within {COMMAND_TIMEOUT_S:g} s (mode {self.mode})")
+        if request.ok:
+            return messages.reply_ok(verb, request.message, run=self.run_number)
+        return messages.reply_refused(verb, request.message)
+
+    # -- the main thread -----------------------------------------------------------------
+
+    def serve(self, shutdown: threading.Event) -> None:
+        """Run until ``shutdown`` is set: runs when started, the bus drained in between.
+
+        On the way out the drives get zero current and DISABLE (whatever the mode).
+        """
+        try:
+            while not shutdown.is_set():
+                try:
+                    request = self._main.get(timeout=IDLE_SLICE_S)
+                except queue.Empty:
+                    self._drain()
+                    continue
+                self._carry_out(request)
+        finally:
+            self._disable_drives()
+
+    def run_once(self, request: LoopRequest) -> None:
+        """Carry out one main-thread request now (``hil demo`` starts its run this way)."""
+        self._carry_out(request)
+
+    def _carry_out(self, request: LoopRequest) -> None:
+        if request.verb == "start":
+            self._runs(request)
+        elif request.verb == "estop":
+            self._disable_drives()
+            self._set_mode("estop", f"estop: {request.payload}")
+            request.answer(True, "drives zeroed and disabled")
+        elif request.verb == "clear-fault":
+            self._clear_fault(request)
+        else:
+            request.answer(False, f"{request.verb} cannot be carried out between runs")
+
+    def _drain(self) -> None:
+        try:
+            self.client.drain(IDLE_SLICE_S)
+        except can.CanError as error:
+            self._fault(f"bus error between runs: {error}")
+
+    def _runs(self, request: LoopRequest) -> None:
+        """Run the requested trajectory, and each one started while holding, back to back."""
+        enabled = False
+        next_request: LoopRequest | None = request
+        while next_request is not None:
+            controller, trajectory, _ = next_request.payload
+            outcome = self._one_run(next_request, controller, trajectory, enabled)
+            next_request, enabled = (outcome.handover, True) if outcome and outcome.handover else (None, False)
+
+    def _one_run(self, request: LoopRequest, controller: Controller, trajectory: Trajectory,
+                 enabled: bool) -> LoopOutcome | None:
+        with self._lock:
+            self.run_number += 1
+            self.controller, self.trajectory = controller, trajectory
+            self.stop_reason = None
+            run = self.run_number
+        plan = RunPlan(self.rig, self.robot, controller, trajectory, trajectory.duration_s, self.realtime, "measured", False)
+        self._pending_start = request
+        published_end = threading.Event()
+        begun = time.perf_counter()
+        assert self.publisher is not None
+        publisher = self.publisher
+        hooks = ServiceHooks(
+            run_number=run, samples=publisher.samples, inbox=self._inbox, end_of_run=self.rig.service.end_of_run,
+            blend_cycles=max(1, int(round(self.rig.service.switch_blend_s / self.rig.period_s))),
+            on_trajectory_end=lambda held: self._publish_run_end(plan, held, time.perf_counter() - begun, published_end),
+            wait_for_room=None if self.realtime else publisher.wait_for_room, backlog=LOCKSTEP_BACKLOG,
+            enabled=enabled, on_mode=self._on_loop_mode,
+        )
+        loop = ControllerLoop(self.rig, self.robot, controller, trajectory, self.client.bus, trajectory.duration_s,
+                              self.realtime, hooks, self.client)
+        self._event("run-start", f"run {run}: {controller.name} on {trajectory.name} ({trajectory.duration_s:g} s)",
+                    **self._run_description(run, controller, trajectory))
+        try:
+            outcome = loop.run()
+        except DriveError as error:
+            reason = f"cannot start: {error}"
+            in_fault = any(s is not None and s.state == DriveState.FAULT for s in self.client.statuses)
+            self._set_mode("fault" if in_fault else "idle", reason)
+            request.answer(False, reason)
+            self._event("run-end", f"run {run} did not start: {error}", "error", run=run, result=None, reason=reason)
+            return None
+        except Exception as error:  # noqa: BLE001 - a bug must still leave the service in fault, drives off
+            reason = f"controller error: {type(error).__name__}: {error}"
+            self._set_mode("fault", reason)
+            request.answer(False, reason)
+            self._pending_start = None
+            return None
+        if not request.done.is_set():  # it stopped before its first cycle
+            request.answer(outcome.stop_reason is None, outcome.stop_reason or f"run {run} ended at once")
+        self._pending_start = None
+        if not published_end.is_set():
+            self._publish_run_end(plan, outcome, time.perf_counter() - begun, published_end)
+        self._after_run(outcome)
+        return outcome
+
+    def _after_run(self, outcome: LoopOutcome) -> None:
+        for request in list(self._inbox):  # nobody will take these now
+            if request.verb != "estop":
+                request.answer(False, f"run ended ({outcome.ended}) before it was applied")
+        self._inbox.clear()
+        with self._lock:
+            if outcome.ended == "handover":
+                return
+            if outcome.ended == "estop":
+                self._set_mode("estop", outcome.stop_reason)
+            elif outcome.ended == "safe-stop":
+                self._set_mode("fault", outcome.stop_reason)
+                self._event("fault", f"safe stop: {outcome.stop_reason}", "error", reason=outcome.stop_reason)
+            else:
+                self._set_mode("idle", None)
+
+    def _on_loop_mode(self, mode: str) -> None:
+        """From the loop thread: ``running`` once the drives are enabled, ``holding`` after the
+        trajectory."""
+        if mode == "running":
+            self._set_mode("running", None, holding=False)
+            self._answer_start(True)
+        elif mode == "holding":
+            self._set_mode("idle", self.stop_reason, holding=True)
+        else:
+            self._set_mode(mode, None, holding=self.holding)
+
+    def _answer_start(self, ok: bool) -> None:
+        request, self._pending_start = self._pending_start, None
+        if request is not None and not request.done.is_set():
+            request.answer(ok, f"run {self.run_number} started: {self.controller.name} on {self.trajectory.name}")
+
+    def _publish_run_end(self, plan: RunPlan, outcome: LoopOutcome, wall_s: float, published: threading.Event) -> None:
+        """Summarise the trajectory phase and publish ``run-end`` (in a thread of its own when
+        called from the loop)."""
+        if published.is_set():
+            return
+        published.set()
+        run = self.run_number
+
+        def summarise() -> None:
+            result = result_of(plan, outcome, wall_s)
+            result["run"] = run
+            self.last_result = result
+            self.results.append(result)
+            ended = outcome.stop_reason or "completed"
+            self._event("run-end", f"run {run} {ended}: {result['cycles']} cycles", "info", run=run, result=result)
+
+        if threading.current_thread() is threading.main_thread():
+            summarise()
+        else:
+            threading.Thread(target=summarise, name="hil-run-end", daemon=True).start()
+
+    def _run_description(self, run: int, controller: Controller, trajectory: Trajectory) -> dict[str, Any]:
+        return {
+            "run": run, "rig": self.rig.name, "robot": self.robot.name, "controller": controller.name,
+            "space": controller.space, "trajectory": trajectory.name, "duration_s": trajectory.duration_s,
+            "period_s": self.rig.period_s, "timing": self.rig.timing, "gains": gains_of(controller),
+            "end_of_run": self.rig.service.end_of_run,
+        }
+
+    def _clear_fault(self, request: LoopRequest) -> None:
+        try:
+            self.client.command_all(ControlCommand.CLEAR_FAULT)
+            self.client.wait_for_status(self.rig.loop.startup_timeout_s, lambda s: s.state != DriveState.FAULT)
+        except (DriveError, can.CanError) as error:
+            request.answer(False, f"the drives did not clear their fault: {error}")
+            return
+        self._set_mode("idle", None)
+        request.answer(True, "fault cleared, drives disabled; start when ready")
+
+    def _disable_drives(self) -> None:
+        try:
+            self.client.send_currents((0.0, 0.0))
+            self.client.command_all(ControlCommand.DISABLE)
+        except (can.CanError, ValueError) as error:
+            self._event("fault", f"could not send zero current and DISABLE: {error}", "error")
+
+    def _fault(self, reason: str) -> None:
+        self._set_mode("fault", reason)
+        self._event("fault", reason, "error", reason=reason)
+
+    def _set_mode(self, mode: str, reason: str | None, holding: bool = False) -> None:
+        with self._lock:
+            before = (self.mode, self.holding)
+            self.mode, self.holding = mode, holding
+            if reason is not None or mode in ("idle", "running"):
+                self.stop_reason = reason if mode != "running" else None
+        if before != (mode, holding):
+            text = f"mode {before[0]}{' (holding)' if before[1] else ''} → {mode}{' (holding)' if holding else ''}"
+            self._event("mode", text + (f": {reason}" if reason else ""), "error" if mode in ("fault", "estop") else "info",
+                        mode=mode, holding=holding, previous=before[0], reason=reason)
+            self._changed()
+
+    def _changed(self) -> None:
+        if self.publisher is not None:
+            self.publisher.status_changed()
+
+    def _event(self, kind: str, message: str, level: str = "info", **data: Any) -> None:
+        if self.publisher is not None:
+            self.publisher.event(kind, message, level, **data)

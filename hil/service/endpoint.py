@@ -1,0 +1,100 @@
+"""The controller service on Zenoh: command and config queryables, liveliness, telemetry.
+
+One queryable on ``hil/<rig>/cmd/*`` takes every verb (one per verb next to a catch-all
+would answer twice); it and the ``hil/<rig>/config`` queryable use FIFO channels drained by
+daemon threads of their own, never Python callbacks (those run on a thread Zenoh keeps alive,
+and slow a 1 kHz loop in the same process). Every query is answered inside ``with query:``,
+which finalises it: otherwise the client waits for its timeout after the reply.
+"""
+
+from __future__ import annotations
+
+import threading
+from typing import Any, Callable
+
+import zenoh
+
+from hil.service.controller_service import ControllerService
+from hil.telemetry import messages
+from hil.telemetry.keys import RigKeys, verb_of
+from hil.telemetry.publisher import TelemetryPublisher
+
+
+class ServiceEndpoint:
+    """Puts a :class:`ControllerService` on a Zenoh session.
+
+    Parameters
+    ----------
+    service
+        The service; gets a :class:`TelemetryPublisher` attached.
+    session
+        An open session (the caller closes it, after :meth:`close`).
+    json_state
+        Publish state samples in their JSON form.
+    """
+
+    def __init__(self, service: ControllerService, session: zenoh.Session, json_state: bool = False) -> None:
+        self.service = service
+        self.session = session
+        self.keys = RigKeys(service.rig.name)
+        client = service.client
+        self.publisher = TelemetryPublisher(
+            session, self.keys, service.robot.arm.forward_kinematics, service.rig.period_s,
+            lossless=not service.realtime, status=service.status,
+            bus_counters=lambda: (client.frames_in + client.frames_out, client.data_bytes_in + client.data_bytes_out),
+            bitrate_bit_s=service.rig.bus.bitrate_bit_s, json_state=json_state,
+        )
+        service.attach(self.publisher)
+        self._commands = session.declare_queryable(self.keys.commands, zenoh.handlers.FifoChannel(64))
+        self._config = session.declare_queryable(self.keys.config, zenoh.handlers.FifoChannel(16))
+        self._threads = [
+            threading.Thread(target=self._answer, args=(self._commands, self._command_reply), name="hil-commands", daemon=True),
+            threading.Thread(target=self._answer, args=(self._config, self._config_reply), name="hil-config", daemon=True),
+        ]
+        self._token: Any = None
+
+    def start(self) -> None:
+        """Start publishing and answering; declare ``hil/<rig>/alive/controller``."""
+        self.publisher.start()
+        for thread in self._threads:
+            thread.start()
+        self._token = self.session.liveliness().declare_token(self.keys.alive_token("controller"))
+        self.publisher.event("mode", f"controller service of rig {self.service.rig.name} up, mode {self.service.mode}",
+                             mode=self.service.mode)
+        self.publisher.status_changed()
+
+    def close(self) -> None:
+        """Publish what is queued and withdraw the token (the session is closed by the caller,
+        which also ends the answering threads)."""
+        self.publisher.event("mode", f"controller service of rig {self.service.rig.name} going down", mode=self.service.mode)
+        self.publisher.stop()
+        if self._token is not None:
+            self._token.undeclare()
+
+    def _answer(self, queryable: Any, reply: Callable[[zenoh.Query], tuple[bool, bytes]]) -> None:
+        while True:
+            try:
+                query = queryable.recv()
+            except zenoh.ZError:  # the session closed: done
+                return
+            with query:
+                try:
+                    ok, payload = reply(query)
+                except Exception as error:  # noqa: BLE001 - answer, whatever happened
+                    ok, payload = False, messages.dumps(messages.reply_refused("?", f"internal error: {error}"))
+                try:
+                    if ok:
+                        query.reply(query.key_expr, payload, encoding=zenoh.Encoding(messages.JSON_ENCODING))
+                    else:
+                        query.reply_err(payload, encoding=zenoh.Encoding(messages.JSON_ENCODING))
+                except zenoh.ZError:
+                    return
+
+    def _command_reply(self, query: zenoh.Query) -> tuple[bool, bytes]:
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        verb = verb_of(str(query.key_expr))
+        reply = self.service.handle(verb, payload)
+        return bool(reply["ok"]), messages.dumps(reply)
+
+    def _config_reply(self, query: zenoh.Query) -> tuple[bool, bytes]:
+        return True, messages.dumps(self.service.config())
