@@ -14,6 +14,8 @@ SUBCOMMANDS = {
     "bus-load": ("hil.cli.bus_load", "worst-case CAN bus load of a rig, from the DBC"),
     "simulate": ("hil.cli.simulate", "closed-loop simulation of a robot and controller, no bus"),
     "fit-maps": ("hil.cli.fit_maps", "fit or check fuzzy maps of J^T and B·J^-1 (ANFIS hybrid learning)"),
+    "monitor": ("hil.cli.monitor", "live terminal view of a rig over Zenoh (or its telemetry as JSON lines)"),
+    "cmd": ("hil.cli.cmd", "send a command (start, stop, estop, set-gains, ...) to a rig's controller service"),
     "record": ("hil.cli.record", "record a rig's Zenoh telemetry (and CAN bus) into an MCAP file"),
     "report": ("hil.cli.report", "the papers' tables, loop timing and figures from an MCAP recording"),
     "bench": ("hil.cli.bench", "benchmarks that print and keep numbers: controllers, fuzzy, simulate, codec, lockstep, realtime"),

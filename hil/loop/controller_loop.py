@@ -452,20 +452,20 @@ class ControllerLoop:
             sent_ns = clock()
             position = arm.forward_kinematics(q) if operational else q
             saturated1, saturated2 = tau1 != demand[0], tau2 != demand[1]
-            if not holding:
-                rows[k] = (
-                    t, q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
-                    tau1, tau2, saturated1 or saturated2, compute_ns,
-                )
-                times.record(woke_ns - due_ns, compute_ns, sent_ns - sync_ns)
             if publish is not None:
                 publish((
                     run_number, k, int(holding), t, sync_ns, woke_ns - due_ns, compute_ns, sent_ns - sync_ns,
                     q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
                     tau1, tau2, currents[0], currents[1], saturated1, saturated2, operational,
                 ))
-                if wait_for_room is not None and len(samples) > backlog:
-                    wait_for_room()
+            if not holding:
+                rows[k] = (
+                    t, q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
+                    tau1, tau2, saturated1 or saturated2, compute_ns,
+                )
+                times.record(woke_ns - due_ns, compute_ns, sent_ns - sync_ns, clock() - woke_ns)
+            if wait_for_room is not None and len(samples) > backlog:
+                wait_for_room()  # lockstep only: the publisher is behind, and nothing may be lost
             k += 1
         if stop_reason is not None and ended not in ("estop",):
             ended = "safe-stop"
