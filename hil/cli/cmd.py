@@ -205,7 +205,7 @@ def _cmd(args: argparse.Namespace) -> int:
             return EXIT_NO_ANSWER
         outcomes = send(session, keys.command(verb), verb, payload, args.timeout)
     finally:
-        session.close()
+        session.close()  # type: ignore[no-untyped-call]  # zenoh 1.10's stub leaves close() unannotated
     for outcome in outcomes:
         if outcome.reply is None:
             print(f"{PROG}: {outcome.line}", file=sys.stderr)

@@ -17,9 +17,12 @@ from types import FrameType
 from typing import Any
 
 from drivers.rig import load_rig
+from hil.config import ConfigError
 from drivers.transport import BusOpenError, open_bus, parse_can_spec
 from hil.cli.common import UsageError, add_debug_flag, run
 from hil.bench.machine import rss_mb
+from hil.telemetry.keys import RigKeys
+from hil.telemetry.zenoh_session import CONNECT, ZenohSetupError, add_zenoh_arguments, config_from_args, open_session
 from hil.sim.start import StartError, TrajectoryError, start_state
 from hil.trajectories import load_trajectory
 from plant_emulator.models.two_link import KinematicsError
@@ -46,6 +49,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--ideal-sensors", action="store_true",
                         help="2**28 counts per radian homed at the start pose, no noise, no latency, VELOCITY frames (the controller must say so too)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
+    parser.add_argument("--no-zenoh", action="store_true",
+                        help="no Zenoh session (by default it declares the liveliness token hil/<rig>/alive/emulator)")
+    add_zenoh_arguments(parser)
     add_debug_flag(parser)
     return parser
 
@@ -80,13 +86,18 @@ def _emulate(args: argparse.Namespace) -> int:
         emulator = Emulator(rig, robot, bus, q0, dq0, timing=timing)
         emulator.poll(0.0)  # the first STATUS frames
         rss_start = rss_mb()
+        session = None if args.no_zenoh else _liveliness(args, rig.name)
         nodes = ", ".join(str(j.node_id) for j in rig.joints)
         print(
             f"{READY}: rig {rig.name}, drives {nodes} on {interface}:{channel}, {timing}, start {start} "
             f"q = ({q0[0]:.4f}, {q0[1]:.4f}) rad; SIGINT or SIGTERM stops",
             file=sys.stderr, flush=True,
         )
-        emulator.serve(stop.is_set)
+        try:
+            emulator.serve(stop.is_set)
+        finally:
+            if session is not None:
+                session.close()  # the token goes with the session
         summary = emulator.summary()
         summary.update(rss_mb_start=rss_start, rss_mb_end=rss_mb())
     finally:
@@ -97,6 +108,19 @@ def _emulate(args: argparse.Namespace) -> int:
     else:
         print(format_summary(summary), file=sys.stderr, flush=True)
     return 0
+
+
+def _liveliness(args: argparse.Namespace, rig: str) -> Any:
+    """A Zenoh session holding ``hil/<rig>/alive/emulator``, so that monitors see this process
+    die at once; None (and a warning) when Zenoh cannot be set up: the drives work without it."""
+    try:
+        config = config_from_args(args, CONNECT)
+        session = open_session(config, "emulator liveliness")
+    except (ZenohSetupError, ConfigError) as error:
+        print(f"{PROG}: warning: no liveliness token: {error}", file=sys.stderr, flush=True)
+        return None
+    session.liveliness().declare_token(RigKeys(rig).alive_token("emulator"))
+    return session
 
 
 _Handler = Any  # what signal.signal returns: a callable, SIG_DFL, SIG_IGN or None

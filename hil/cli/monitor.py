@@ -113,7 +113,7 @@ def _monitor(args: argparse.Namespace) -> int:
         else:
             summary = live_view(feed, rig, stop, deadline, 1.0 / args.rate)
     finally:
-        session.close()
+        session.close()  # type: ignore[no-untyped-call]  # zenoh 1.10's stub leaves close() unannotated
         _restore_handlers(previous)
     print(f"{PROG}: rig {rig}, {summary.line()}", file=sys.stderr, flush=True)
     return 0

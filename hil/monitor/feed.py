@@ -133,6 +133,6 @@ class RigFeed:
         """Undeclare the subscribers (closing the session does it too)."""
         for subscriber in (self._state, *self._messages, self._alive):
             try:
-                subscriber.undeclare()
+                subscriber.undeclare()  # type: ignore[no-untyped-call]  # unannotated in zenoh 1.10's stub
             except zenoh.ZError:  # the session is already closed
                 pass

@@ -72,10 +72,10 @@ class _View:
 
     def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
         model = self.model
-        left = [joints_table(model), error_table(model)]
-        right = [timing_table(model, self.now_s)]
-        bottom_left = [drives_view(model)]
-        bottom_right = [alive_line(model), events_table(model)]
+        left: list[RenderableType] = [joints_table(model), error_table(model)]
+        right: list[RenderableType] = [timing_table(model, self.now_s)]
+        bottom_left: list[RenderableType] = [drives_view(model)]
+        bottom_right: list[RenderableType] = [alive_line(model), events_table(model)]
         parts: list[RenderableType] = [header(model, self.now_s)]
         if options.max_width >= WIDE:
             for a, b in ((left, right), (bottom_left, bottom_right)):
