@@ -75,7 +75,8 @@ def _serve(args: argparse.Namespace) -> int:
     previous = _install_handlers(shutdown)
     bus = open_controller_bus(rig)
     try:
-        service = ControllerService(rig, bus, args.controller, args.trajectory, args.duration)
+        service = ControllerService(rig, bus, args.controller, args.trajectory, args.duration,
+                                    ideal_sensors=args.ideal_sensors)
         session = open_session(config_from_args(args, LISTEN), f"rig {rig.name}")
         try:
             endpoint = ServiceEndpoint(service, session, json_state=args.state_encoding == "json")

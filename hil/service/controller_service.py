@@ -71,19 +71,33 @@ class ControllerService:
     publisher
         Telemetry out; :meth:`attach` gives it this service's status.
     controller, trajectory
-        The first run's law and trajectory names (default: the rig's and the robot's).
+        The first run's law and trajectory: names or files, or loaded ones (default: the
+        rig's and the robot's).
     duration_s
-        Run length override [s] (default: the trajectory's).
+        Run length override [s] for a trajectory given by name (default: the trajectory's).
+    ideal_sensors
+        Whether ``rig`` has ideal sensors (:meth:`drivers.rig.Rig.with_ideal_sensors`), for results.
+    start
+        Where the arm starts, for results (``measured``: wherever the previous run left it).
     """
 
-    def __init__(self, rig: Rig, bus: can.BusABC, controller: str | None = None,
-                 trajectory: str | None = None, duration_s: float | None = None) -> None:
+    def __init__(self, rig: Rig, bus: can.BusABC, controller: str | Controller | None = None,
+                 trajectory: str | Trajectory | None = None, duration_s: float | None = None,
+                 ideal_sensors: bool = False, start: str = "measured") -> None:
         self.rig = rig
+        self.ideal_sensors = ideal_sensors
+        self.start = start
         self.robot: Robot = load_robot(rig.robot)
-        self.controller: Controller = load_controller(controller or rig.controller, self.robot)
-        self.trajectory_name = trajectory or self.robot.trajectory
+        self.controller: Controller = (
+            controller if isinstance(controller, Controller) else load_controller(controller or rig.controller, self.robot)
+        )
         self.duration_s = duration_s
-        self.trajectory: Trajectory = load_trajectory(self.trajectory_name, duration_s)
+        if trajectory is None or isinstance(trajectory, str):
+            self.trajectory_name = trajectory or self.robot.trajectory
+            self.trajectory: Trajectory = load_trajectory(self.trajectory_name, duration_s)
+        else:
+            self.trajectory_name, self.trajectory = trajectory.name, trajectory
+            self.duration_s = trajectory.duration_s
         self._check_pair(self.controller, self.trajectory)
         self.client = DriveClient(bus, rig)
         self.realtime = rig.timing == "realtime"
@@ -323,7 +337,8 @@ class ControllerService:
             self.controller, self.trajectory = controller, trajectory
             self.stop_reason = None
             run = self.run_number
-        plan = RunPlan(self.rig, self.robot, controller, trajectory, trajectory.duration_s, self.realtime, "measured", False)
+        plan = RunPlan(self.rig, self.robot, controller, trajectory, trajectory.duration_s, self.realtime,
+                       self.start if run == 1 else "measured", self.ideal_sensors)
         self._pending_start = request
         published_end = threading.Event()
         begun = time.perf_counter()

@@ -27,8 +27,8 @@ OPERATIONAL_KEYS = ("max_error_m", "rms_error_m", "var_error_m2")
 
 
 def demo_json(capsys, *argv: str) -> dict:
-    """Run ``hil demo ARGV --json``; checks exit 0, the one stderr line and one JSON line."""
-    assert main([*argv, "--json"]) == 0
+    """Run ``hil demo ARGV --json --no-record``; checks exit 0, the one stderr line and one JSON line."""
+    assert main([*argv, "--json", "--no-record"]) == 0
     captured = capsys.readouterr()
     assert captured.err.splitlines() == [IN_PROCESS]
     lines = captured.out.splitlines()
@@ -64,7 +64,7 @@ def test_json_run_keys_counts_and_emulator_summary(capsys):
 
 
 def test_table_form_prints_the_controller_row_and_the_loop_and_bus_lines(capsys):
-    assert main(["--duration", "0.5"]) == 0
+    assert main(["--duration", "0.5", "--no-record"]) == 0
     captured = capsys.readouterr()
     assert captured.err.splitlines() == [IN_PROCESS]
     lines = captured.out.splitlines()
