@@ -9,6 +9,7 @@ import sys
 SUBCOMMANDS = {
     "demo": ("hil.cli.demo", "plant emulator + controller over CAN (vcan0, else in-process), result table"),
     "serve": ("hil.cli.serve", "the controller as a service: idle until started over Zenoh, telemetry on hil/<rig>/**"),
+    "router": ("hil.cli.router", "a Zenoh router for a bench across machines (access control in its config)"),
     "run": ("hil.cli.run", "the controller process: a control law driving a rig over CAN"),
     "emulate": ("hil.cli.emulate", "the plant-emulator process: emulated drives and arm on a CAN bus"),
     "bus-load": ("hil.cli.bus_load", "worst-case CAN bus load of a rig, from the DBC"),

@@ -90,11 +90,11 @@ def load_config(path: str | Path) -> zenoh.Config:
     """
     path = Path(path)
     if not path.is_file():
-        raise ConfigError(f"{path}: no such Zenoh config file")
+        raise ConfigError(path, "", "no such Zenoh config file")
     try:
         return zenoh.Config.from_file(str(path))
     except zenoh.ZError as error:
-        raise ConfigError(f"{path}: not a valid Zenoh config: {_short(error)}") from None
+        raise ConfigError(path, "", f"not a valid Zenoh config: {_short(error)}") from None
 
 
 def config_from_args(args: argparse.Namespace, role: str) -> zenoh.Config:
