@@ -40,6 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     timing.add_argument("--realtime", action="store_true", default=None, help="pace by the wall clock")
     timing.add_argument("--lockstep", dest="realtime", action="store_false", help="one period per SYNC, back to back")
     parser.add_argument("--ideal-sensors", action="store_true", help="as hil run (the emulator must say so too)")
+    parser.add_argument("--in-process", action="store_true",
+                        help="host the plant emulator in this process over python-can's virtual bus (no CAN needed)")
     parser.add_argument("--start", action="store_true", help="start the first run at once, as `hil cmd start` would")
     parser.add_argument("--state-encoding", choices=("binary", "json"), default="binary",
                         help="state samples in the documented binary layout (default) or as JSON")
@@ -73,7 +75,17 @@ def _serve(args: argparse.Namespace) -> int:
     notes = realtime_setup(args)
     shutdown = threading.Event()
     previous = _install_handlers(shutdown)
-    bus = open_controller_bus(rig)
+    emulator_bus = None
+    if args.in_process:
+        from hil.loop.session import cohosted_bus
+        from hil.trajectories import load_trajectory
+        from plant_emulator.robots import load_robot
+
+        robot = load_robot(rig.robot)
+        trajectory = load_trajectory(args.trajectory or robot.trajectory, args.duration)
+        rig, bus, emulator_bus = cohosted_bus(rig, robot, trajectory, robot.start)
+    else:
+        bus = open_controller_bus(rig)
     try:
         service = ControllerService(rig, bus, args.controller, args.trajectory, args.duration,
                                     ideal_sensors=args.ideal_sensors)
@@ -95,6 +107,8 @@ def _serve(args: argparse.Namespace) -> int:
             session.close()
     finally:
         bus.shutdown()
+        if emulator_bus is not None:
+            emulator_bus.shutdown()
         for signum, handler in previous.items():
             signal.signal(signum, handler)
     for result in service.results:

@@ -108,7 +108,11 @@ class ControllerService:
         self.last_result: dict[str, Any] | None = None
         self.results: list[dict[str, Any]] = []
         self.publisher: TelemetryPublisher | None = None
+        # Commands are carried out one at a time (_lock, held while one is checked, e.g. a
+        # controller file loaded); the loop and the main thread only ever take _state_lock,
+        # for a few assignments, so a slow command never stalls a cycle.
         self._lock = threading.RLock()
+        self._state_lock = threading.Lock()
         self._inbox: deque[LoopRequest] = deque()  # for the running loop
         self._main: queue.Queue[LoopRequest] = queue.Queue()  # for the main thread between runs
         self._pending_start: LoopRequest | None = None
@@ -286,8 +290,10 @@ class ControllerService:
     def serve(self, shutdown: threading.Event) -> None:
         """Run until ``shutdown`` is set: runs when started, the bus drained in between.
 
-        On the way out the drives get zero current and DISABLE (whatever the mode).
+        On the way out the drives get zero current and DISABLE (whatever the mode): a run or
+        a hold in progress when ``shutdown`` is set is stopped at its next cycle boundary.
         """
+        threading.Thread(target=self._stop_on, args=(shutdown,), name="hil-shutdown", daemon=True).start()
         try:
             while not shutdown.is_set():
                 try:
@@ -298,6 +304,13 @@ class ControllerService:
                 self._carry_out(request)
         finally:
             self._disable_drives()
+
+    def _stop_on(self, shutdown: threading.Event) -> None:
+        # The main thread sees ``shutdown`` only between runs; a run (or a hold, which lasts
+        # until a command) must be told. Queued even when idle: a start taken just now still
+        # meets it at its first cycle boundary.
+        shutdown.wait()
+        self._inbox.appendleft(LoopRequest("stop", payload="disable"))
 
     def run_once(self, request: LoopRequest) -> None:
         """Carry out one main-thread request now (``hil demo`` starts its run this way)."""
@@ -332,7 +345,7 @@ class ControllerService:
 
     def _one_run(self, request: LoopRequest, controller: Controller, trajectory: Trajectory,
                  enabled: bool) -> LoopOutcome | None:
-        with self._lock:
+        with self._state_lock:
             self.run_number += 1
             self.controller, self.trajectory = controller, trajectory
             self.stop_reason = None
@@ -383,16 +396,15 @@ class ControllerService:
             if request.verb != "estop":
                 request.answer(False, f"run ended ({outcome.ended}) before it was applied")
         self._inbox.clear()
-        with self._lock:
-            if outcome.ended == "handover":
-                return
-            if outcome.ended == "estop":
-                self._set_mode("estop", outcome.stop_reason)
-            elif outcome.ended == "safe-stop":
-                self._set_mode("fault", outcome.stop_reason)
-                self._event("fault", f"safe stop: {outcome.stop_reason}", "error", reason=outcome.stop_reason)
-            else:
-                self._set_mode("idle", None)
+        if outcome.ended == "handover":
+            return
+        if outcome.ended == "estop":
+            self._set_mode("estop", outcome.stop_reason)
+        elif outcome.ended == "safe-stop":
+            self._set_mode("fault", outcome.stop_reason)
+            self._event("fault", f"safe stop: {outcome.stop_reason}", "error", reason=outcome.stop_reason)
+        else:
+            self._set_mode("idle", None)
 
     def _on_loop_mode(self, mode: str) -> None:
         """From the loop thread: ``running`` once the drives are enabled, ``holding`` after the
@@ -402,8 +414,8 @@ class ControllerService:
             self._answer_start(True)
         elif mode == "holding":
             self._set_mode("idle", self.stop_reason, holding=True)
-        else:
-            self._set_mode(mode, None, holding=self.holding)
+        else:  # stopping: the drives are being disabled
+            self._set_mode(mode, None)
 
     def _answer_start(self, ok: bool) -> None:
         request, self._pending_start = self._pending_start, None
@@ -461,7 +473,7 @@ class ControllerService:
         self._event("fault", reason, "error", reason=reason)
 
     def _set_mode(self, mode: str, reason: str | None, holding: bool = False) -> None:
-        with self._lock:
+        with self._state_lock:
             before = (self.mode, self.holding)
             self.mode, self.holding = mode, holding
             if reason is not None or mode in ("idle", "running"):
