@@ -14,11 +14,13 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 import zenoh
 
 from drivers.transport import socketcan_available
+from hil import CONFIG_DIR
 from hil.cli.demo import READY_TIMEOUT_S, wait_ready
 from hil.loop.session import plan_run, resolve_rig, run_in_process
 from hil.telemetry import state
@@ -47,15 +49,26 @@ def wait_for(condition, timeout_s: float, what: str):
     raise AssertionError(f"{what} not within {timeout_s} s")
 
 
-def test_serve_over_vcan_runs_on_start_and_reports_what_the_in_process_run_gives(zenoh_endpoint):
+def slow_host_rig(tmp_path: Path) -> Path:
+    """The SCARA rig with a generous lockstep ENCODER wait: the VM is slow, and a stall must
+    not turn into a missed frame (both processes read this file)."""
+    text = (CONFIG_DIR / "rigs" / "scara.toml").read_text()
+    assert "lockstep_deadline_s = 0.25" in text
+    path = tmp_path / "scara.toml"
+    path.write_text(text.replace("lockstep_deadline_s = 0.25", "lockstep_deadline_s = 2.0"))
+    return path
+
+
+def test_serve_over_vcan_runs_on_start_and_reports_what_the_in_process_run_gives(zenoh_endpoint, tmp_path):
     keys = RigKeys("scara")
+    rig_file = str(slow_host_rig(tmp_path))
     emulator = subprocess.Popen(
-        [sys.executable, "-m", "plant_emulator", "--rig", "scara", "--can", CAN_SPEC, "--lockstep",
+        [sys.executable, "-m", "plant_emulator", "--rig", rig_file, "--can", CAN_SPEC, "--lockstep",
          "--zenoh-endpoint", zenoh_endpoint],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     service = subprocess.Popen(
-        [sys.executable, "-m", "hil", "serve", "--rig", "scara", "--can", CAN_SPEC, "--lockstep", "--duration", "0.3",
+        [sys.executable, "-m", "hil", "serve", "--rig", rig_file, "--can", CAN_SPEC, "--lockstep", "--duration", "0.3",
          "--controller", "pd-fm-lowcost", "--zenoh-endpoint", zenoh_endpoint],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
@@ -66,8 +79,20 @@ def test_serve_over_vcan_runs_on_start_and_reports_what_the_in_process_run_gives
         session = open_session(default_config(zenoh_endpoint, CONNECT))
         events = session.declare_subscriber(keys.events, zenoh.handlers.FifoChannel(1024))
         samples = session.declare_subscriber(keys.state, zenoh.handlers.FifoChannel(8192))
-        alive = lambda: {str(r.ok.key_expr) for r in session.liveliness().get(keys.alive, timeout=2.0) if r.ok}  # noqa: E731
-        wait_for(lambda: alive() >= {keys.alive_token("controller"), keys.alive_token("emulator")}, 60.0, "both tokens")
+        seen: set[str] = set()
+
+        def both_alive() -> bool:
+            seen.update(str(r.ok.key_expr) for r in session.liveliness().get(keys.alive, timeout=5.0) if r.ok)
+            return seen >= {keys.alive_token("controller"), keys.alive_token("emulator")}
+
+        try:
+            wait_for(both_alive, 120.0, "both liveliness tokens")
+        except AssertionError:
+            for process in (service, emulator):
+                process.send_signal(signal.SIGTERM)
+            raise AssertionError(f"tokens seen: {seen}; peers {len(session.info.peers_zid())}; service stderr: "
+                                 f"{service.communicate(timeout=60)[1][-1500:]}; emulator stderr: "
+                                 f"{emulator.communicate(timeout=60)[1][-1500:]}") from None
         time.sleep(0.5)  # the subscribers' declarations reach the service
         replies = list(session.get(keys.command("start"), payload=b"{}", timeout=120.0))
         assert len(replies) == 1 and replies[0].ok is not None, [r.err.payload.to_string() for r in replies if r.err]
@@ -100,7 +125,7 @@ def test_serve_over_vcan_runs_on_start_and_reports_what_the_in_process_run_gives
     assert result["stop_reason"] is None and result["cycles"] == 300 and result["can"] == CAN_SPEC
     trajectory = [s for s in received if s["phase"] == state.PHASE_TRAJECTORY]
     assert [s["cycle"] for s in trajectory] == list(range(300))
-    rig = resolve_rig("scara", CAN_SPEC, realtime=False)
+    rig = resolve_rig(rig_file, CAN_SPEC, realtime=False)
     in_process, _, _ = run_in_process(plan_run(rig, "pd-fm-lowcost", None, 0.3))
     for key in ("max_error_m", "rms_error_m", "var_error_m2", "peak_torque_nm", "encoder_misses"):
         assert result[key] == in_process[key], key

@@ -86,7 +86,7 @@ def _emulate(args: argparse.Namespace) -> int:
         emulator = Emulator(rig, robot, bus, q0, dq0, timing=timing)
         emulator.poll(0.0)  # the first STATUS frames
         rss_start = rss_mb()
-        session = None if args.no_zenoh else _liveliness(args, rig.name)
+        liveliness = None if args.no_zenoh else _liveliness(args, rig.name)
         nodes = ", ".join(str(j.node_id) for j in rig.joints)
         print(
             f"{READY}: rig {rig.name}, drives {nodes} on {interface}:{channel}, {timing}, start {start} "
@@ -96,8 +96,8 @@ def _emulate(args: argparse.Namespace) -> int:
         try:
             emulator.serve(stop.is_set)
         finally:
-            if session is not None:
-                session.close()  # the token goes with the session
+            if liveliness is not None:
+                liveliness[0].close()  # the token goes with the session
         summary = emulator.summary()
         summary.update(rss_mb_start=rss_start, rss_mb_end=rss_mb())
     finally:
@@ -110,17 +110,17 @@ def _emulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _liveliness(args: argparse.Namespace, rig: str) -> Any:
-    """A Zenoh session holding ``hil/<rig>/alive/emulator``, so that monitors see this process
-    die at once; None (and a warning) when Zenoh cannot be set up: the drives work without it."""
+def _liveliness(args: argparse.Namespace, rig: str) -> tuple[Any, Any] | None:
+    """A Zenoh session and the token ``hil/<rig>/alive/emulator`` it holds (keep both: a
+    dropped token is withdrawn), so that monitors see this process die at once; None (and a
+    warning) when Zenoh cannot be set up: the drives work without it."""
     try:
         config = config_from_args(args, CONNECT)
         session = open_session(config, "emulator liveliness")
     except (ZenohSetupError, ConfigError) as error:
         print(f"{PROG}: warning: no liveliness token: {error}", file=sys.stderr, flush=True)
         return None
-    session.liveliness().declare_token(RigKeys(rig).alive_token("emulator"))
-    return session
+    return session, session.liveliness().declare_token(RigKeys(rig).alive_token("emulator"))
 
 
 _Handler = Any  # what signal.signal returns: a callable, SIG_DFL, SIG_IGN or None

@@ -161,3 +161,32 @@ def test_process_prints_ready_and_exits_0_on_sigterm():
     summary = json.loads(out)
     assert summary["rig"] == "scara" and summary["syncs"] == 0 and summary["faults"] == []
     assert [d["state"] for d in summary["drives"]] == ["disabled", "disabled"]
+
+
+def test_the_emulator_holds_a_liveliness_token_that_goes_when_it_is_killed(hub_session, zenoh_endpoint):
+    import subprocess
+    import sys
+    import time
+
+    token = "hil/scara/alive/emulator"
+
+    def alive() -> set[str]:
+        return {str(r.ok.key_expr) for r in hub_session.liveliness().get("hil/scara/alive/*", timeout=2.0) if r.ok}
+
+    process = subprocess.Popen(
+        [sys.executable, "-m", "hil", "emulate", "--rig", "scara", "--can", "virtual:token-test",
+         "--zenoh-endpoint", zenoh_endpoint], stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        assert process.stderr is not None and process.stderr.readline().startswith("hil emulate: ready")
+        deadline = time.monotonic() + 10.0
+        while token not in alive() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert token in alive()
+    finally:
+        process.kill()
+        process.wait()
+    deadline = time.monotonic() + 5.0
+    while token in alive() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert token not in alive()
