@@ -11,15 +11,17 @@ from ``key=value`` arguments (a value is taken as JSON when it parses as JSON: n
 on top of ``--json-payload``. One bare argument is the verb's main key: ``controller`` for
 set-controller, ``trajectory`` for start and set-trajectory, ``reason`` for estop.
 
-Before querying it waits (up to ``--timeout``) for the controller's liveliness token
+Before querying it waits (up to ``--wait``) for the controller's liveliness token
 ``hil/<rig>/alive/controller``: a client in peer mode reaches the hub a moment after it opens.
+The reply is awaited up to ``--timeout`` (default 12 s: the service itself gives up on a
+command that the control loop has not taken within 10 s, and says so).
 Without ``--rig`` the rig is the one whose controller is alive (``scara`` when none is).
 
 Prints ``ok: <message>`` or ``refused: <reason>`` (``--json``: the reply object, one line).
 
 Exit status: 0 accepted; 1 refused; 2 bad input (an unknown verb without ``--raw``, a malformed
 argument or payload, several rigs alive and no ``--rig``); 3 no controller alive or answering,
-or no reply within ``--timeout``.
+or no reply within ``--timeout`` (the command may still be carried out).
 """
 
 from __future__ import annotations
@@ -65,8 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("args", nargs="*", metavar="ARG", help="key=value pairs of the payload, or the verb's main value")
     parser.add_argument("--rig", help="rig name (default: the rig whose controller is alive, else scara)")
     parser.add_argument("--json-payload", metavar="JSON", help="a JSON object the key=value pairs are added to")
-    parser.add_argument("--timeout", type=float, default=2.0, metavar="S",
-                        help="longest wait for the controller and for its reply [s] (default 2)")
+    parser.add_argument("--timeout", type=float, default=12.0, metavar="S",
+                        help="longest wait for the reply [s] (default 12)")
+    parser.add_argument("--wait", type=float, default=3.0, metavar="S",
+                        help="longest wait for the controller's liveliness token [s] (default 3)")
     parser.add_argument("--raw", action="store_true", help="send a verb that is not in the list (the service decides)")
     parser.add_argument("--json", action="store_true", help="print the reply as one JSON object")
     add_zenoh_arguments(parser)
@@ -184,8 +188,10 @@ class Outcome:
 def _cmd(args: argparse.Namespace) -> int:
     verb = check_verb(args.verb, args.raw)
     payload = build_payload(verb, args.args, args.json_payload)
-    if not (args.timeout > 0 and math.isfinite(args.timeout)):
-        raise UsageError(f"--timeout must be a positive number of seconds, got {args.timeout}")
+    for name in ("timeout", "wait"):
+        value = getattr(args, name)
+        if not (value > 0 and math.isfinite(value)):
+            raise UsageError(f"--{name} must be a positive number of seconds, got {value:g}")
     if args.rig is not None:
         try:
             check_rig_name(args.rig)
@@ -195,9 +201,9 @@ def _cmd(args: argparse.Namespace) -> int:
     try:
         start = time.monotonic()
         if args.rig is None:
-            rig, alive = discover_rig(session, args.timeout)
+            rig, alive = discover_rig(session, args.wait)
         else:
-            rig, alive = args.rig, controller_alive(session, args.rig, args.timeout)
+            rig, alive = args.rig, controller_alive(session, args.rig, args.wait)
         keys = RigKeys(rig)
         if not alive:
             print(f"{PROG}: no controller alive on {keys.alive_token('controller')} "

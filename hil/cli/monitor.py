@@ -136,7 +136,12 @@ class Summary:
     frame_at_s
         When each frame of the view began [s] (empty with ``--json``).
     refresh_ms
-        Drain plus render time of each frame [ms].
+        Drain plus render time of each frame, wall clock [ms].
+    drain_ms
+        The drain alone [ms].
+    cpu_ms
+        Drain plus render time of each frame, CPU time of the monitor's thread [ms] (less than
+        ``refresh_ms`` on a busy machine).
     """
 
     counter: CycleCounter
@@ -145,6 +150,8 @@ class Summary:
     messages: int = 0
     frame_at_s: list[float] = field(default_factory=list)
     refresh_ms: list[float] = field(default_factory=list)
+    drain_ms: list[float] = field(default_factory=list)
+    cpu_ms: list[float] = field(default_factory=list)
 
     def line(self) -> str:
         """One line: frames and refresh interval (view), samples, gaps, undecodable, timing."""
@@ -158,7 +165,9 @@ class Summary:
         interval = (f"interval median {statistics.median(intervals) * 1e3:.1f} ms, max {max(intervals) * 1e3:.1f} ms"
                     if intervals else "no interval")
         return (f"{len(self.frame_at_s)} frames in {self.elapsed_s:.2f} s ({rate:.2f} Hz; {interval}); {samples}; "
-                f"drain+render median {statistics.median(self.refresh_ms):.2f} ms, max {max(self.refresh_ms):.2f} ms")
+                f"drain+render median {statistics.median(self.refresh_ms):.2f} ms, max {max(self.refresh_ms):.2f} ms "
+                f"(drain median {statistics.median(self.drain_ms):.2f} ms, max {max(self.drain_ms):.2f} ms; "
+                f"CPU median {statistics.median(self.cpu_ms):.2f} ms, max {max(self.cpu_ms):.2f} ms)")
 
 
 def stream_json(feed: RigFeed, stop: threading.Event, deadline_s: float, out: TextIO) -> Summary:
@@ -252,14 +261,17 @@ def live_view(feed: RigFeed, rig: str, stop: threading.Event, deadline_s: float,
               redirect_stderr=False) as live:
         next_s = start
         while True:
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), time.thread_time()
             now = time.monotonic()
             feed.drain_into(model, now)
+            t1 = time.perf_counter()
             live.update(render(model, now), refresh=True)
             spent_ms = (time.perf_counter() - t0) * 1e3
             model.add_refresh(spent_ms)
             summary.frame_at_s.append(now)
             summary.refresh_ms.append(spent_ms)
+            summary.drain_ms.append((t1 - t0) * 1e3)
+            summary.cpu_ms.append((time.thread_time() - cpu0) * 1e3)
             if stop.is_set() or now >= deadline_s:
                 break
             next_s += period_s

@@ -12,7 +12,8 @@ What it shows, top to bottom:
   from the sample: a law leaves the other space's reference NaN);
 - loop timing from ``stats`` (lateness, compute, deadline misses, bus load, telemetry drops)
   and the latest sample's own timing;
-- the drives (state, fault, current), bad-frame counters and encoder misses from ``status``;
+- the drives (state, fault, current), bad-frame counters (the kinds that are not 0) and
+  encoder misses from ``status``;
 - which processes hold a liveliness token (alive / DEAD / not seen);
 - the last few events;
 - what the monitor received: samples, rate, gaps by cycle index, undecodable payloads, and
@@ -260,13 +261,13 @@ def drives_view(model: MonitorState) -> RenderableType:
             Text(fault, style="bold red" if bad else ""), _number(drive.get("current_a"), ".3f"),
             "yes" if drive.get("seen") else Text("no", style="yellow"),
         ))
-    bad_frames = status.get("bad_frames") or {}
-    if isinstance(bad_frames, dict) and bad_frames:
-        counts = ", ".join(f"{kind} {n}" for kind, n in sorted(bad_frames.items()))
-        total = sum(n for n in bad_frames.values() if isinstance(n, int))
-        frames = Text(f"bad frames: {counts}", style="yellow" if total else "")
+    bad_frames = status.get("bad_frames")
+    if isinstance(bad_frames, dict):
+        counted = {kind: n for kind, n in sorted(bad_frames.items()) if isinstance(n, int) and n}
+        counts = ", ".join(f"{kind} {n}" for kind, n in counted.items())
+        frames = Text(f"bad frames: {counts}", style="yellow") if counted else Text("bad frames: 0")
     else:
-        frames = Text(f"bad frames: {'none' if model.status else NONE}")
+        frames = Text(f"bad frames: {NONE}")
     misses = status.get("encoder_misses")
     encoder = Text("encoder misses: " + (" / ".join(str(m) for m in misses) if isinstance(misses, list) else NONE))
     return Group(table, frames, encoder)
