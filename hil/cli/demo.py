@@ -40,7 +40,7 @@ from hil.loop.session import RunPlan, cohosted_bus, open_controller_bus
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
 from hil.telemetry.keys import RigKeys
-from hil.telemetry.zenoh_session import LISTEN, ZenohSetupError, default_config, load_config, open_session
+from hil.telemetry.zenoh_session import close_session, LISTEN, ZenohSetupError, default_config, load_config, open_session
 
 #: How long to wait for a child process's ready line [s] (imports are slow on a slow host or VM).
 READY_TIMEOUT_S = 120.0
@@ -124,7 +124,7 @@ def _demo(args: argparse.Namespace) -> int:
                     child.wait(timeout=30)
                 except subprocess.TimeoutExpired:
                     child.kill()
-        session.close()
+        close_session(session)
     status = report(result, args.json, "hil demo")
     if recording is not None and not args.json:
         from hil.cli.report import main as report_main

@@ -17,7 +17,7 @@ from types import FrameType
 import zenoh
 
 from hil.cli.common import add_debug_flag, run
-from hil.telemetry.zenoh_session import ZenohSetupError, load_config, open_session
+from hil.telemetry.zenoh_session import close_session, ZenohSetupError, load_config, open_session
 
 PROG = "hil router"
 
@@ -63,7 +63,7 @@ def _router(args: argparse.Namespace) -> int:
         while not stop.wait(0.5):
             pass
     finally:
-        session.close()
+        close_session(session)
         for sig, old in previous.items():
             signal.signal(sig, old)
     return 0

@@ -17,12 +17,14 @@ import threading
 from types import FrameType
 from typing import Any
 
+import can
+
 from hil.cli.common import UsageError, add_debug_flag, run
 from hil.cli.run import RUN_INPUT_ERRORS, checked_can_spec, realtime_setup
 from hil.loop.session import open_controller_bus, resolve_rig
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
-from hil.telemetry.zenoh_session import LISTEN, ZenohSetupError, add_zenoh_arguments, config_from_args, open_session
+from hil.telemetry.zenoh_session import close_session, LISTEN, ZenohSetupError, add_zenoh_arguments, config_from_args, open_session
 
 PROG = "hil serve"
 READY = f"{PROG}: ready"
@@ -75,7 +77,8 @@ def _serve(args: argparse.Namespace) -> int:
     notes = realtime_setup(args)
     shutdown = threading.Event()
     previous = _install_handlers(shutdown)
-    emulator_bus = None
+    emulator_bus: can.BusABC | None = None
+    bus: can.BusABC
     if args.in_process:
         from hil.loop.session import cohosted_bus
         from hil.trajectories import load_trajectory
@@ -104,7 +107,7 @@ def _serve(args: argparse.Namespace) -> int:
             finally:
                 endpoint.close()
         finally:
-            session.close()
+            close_session(session)
     finally:
         bus.shutdown()
         if emulator_bus is not None:

@@ -181,7 +181,10 @@ class ControllerService:
 
     def _dispatch(self, command: Command) -> dict[str, Any]:
         verb, args = command.verb, command.args
-        refuse = lambda reason: messages.reply_refused(verb, reason)  # noqa: E731
+
+        def refuse(reason: str) -> dict[str, Any]:
+            return messages.reply_refused(verb, reason)
+
         running = self.mode == "running" or self.holding
         if verb == "estop":
             return self._estop(args.get("reason", "requested"))
@@ -392,12 +395,18 @@ class ControllerService:
         return outcome
 
     def _after_run(self, outcome: LoopOutcome) -> None:
-        for request in list(self._inbox):  # nobody will take these now
-            if request.verb != "estop":
-                request.answer(False, f"run ended ({outcome.ended}) before it was applied")
+        left, estops = list(self._inbox), []
         self._inbox.clear()
+        for request in left:  # nobody will take these now, but an estop is never dropped
+            if request.verb == "estop":
+                estops.append(request)
+            else:
+                request.answer(False, f"run ended ({outcome.ended}) before it was applied")
         if outcome.ended == "handover":
+            self._inbox.extend(estops)  # the next run takes them at its first cycle boundary
             return
+        for request in estops:
+            self._main.put(request)  # the main thread zeroes, disables, and goes to estop
         if outcome.ended == "estop":
             self._set_mode("estop", outcome.stop_reason)
         elif outcome.ended == "safe-stop":
@@ -405,6 +414,8 @@ class ControllerService:
             self._event("fault", f"safe stop: {outcome.stop_reason}", "error", reason=outcome.stop_reason)
         else:
             self._set_mode("idle", None)
+        if outcome.closing is not None:  # the stop or estop that ended it: answered in its final mode
+            outcome.closing.answer(True, outcome.closing.message)
 
     def _on_loop_mode(self, mode: str) -> None:
         """From the loop thread: ``running`` once the drives are enabled, ``holding`` after the

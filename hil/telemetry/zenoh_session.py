@@ -122,6 +122,12 @@ def open_session(config: zenoh.Config, what: str = "") -> zenoh.Session:
         raise ZenohSetupError(f"cannot open the Zenoh session{where}: {_short(error)}") from None
 
 
+def close_session(session: zenoh.Session) -> None:
+    """Close a session (a second close is harmless); typed, since zenoh's stub leaves
+    ``close`` untyped."""
+    session.close()  # type: ignore[no-untyped-call]
+
+
 def _short(error: BaseException) -> str:
     """Zenoh's message without the source location it appends (`` at /root/.cargo/...``)."""
     return re.sub(r"\s+at /\S+\.rs:\d+\.?", "", str(error)).strip()
