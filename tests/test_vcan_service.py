@@ -50,12 +50,14 @@ def wait_for(condition, timeout_s: float, what: str):
 
 
 def slow_host_rig(tmp_path: Path) -> Path:
-    """The SCARA rig with a generous lockstep ENCODER wait: the VM is slow, and a stall must
-    not turn into a missed frame (both processes read this file)."""
+    """The SCARA rig with a generous lockstep ENCODER wait and wall-clock watchdog: the VM is
+    slow and shares a loaded host, and a stall of a second must not turn into a missed frame or
+    a watchdog fault (both processes read this file; this test is about the plumbing)."""
     text = (CONFIG_DIR / "rigs" / "scara.toml").read_text()
-    assert "lockstep_deadline_s = 0.25" in text
+    assert "lockstep_deadline_s = 0.25" in text and "lockstep_wall_watchdog_s = 1.0" in text
     path = tmp_path / "scara.toml"
-    path.write_text(text.replace("lockstep_deadline_s = 0.25", "lockstep_deadline_s = 2.0"))
+    path.write_text(text.replace("lockstep_deadline_s = 0.25", "lockstep_deadline_s = 2.0")
+                    .replace("lockstep_wall_watchdog_s = 1.0", "lockstep_wall_watchdog_s = 10.0"))
     return path
 
 
