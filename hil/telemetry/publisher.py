@@ -10,7 +10,10 @@ State samples are dropped, never waited for, in realtime: the deque keeps the ne
 :data:`REALTIME_BACKLOG` samples and the publisher uses congestion control DROP. In lockstep
 there is no period to keep, so nothing is dropped: the publisher uses BLOCK and the loop waits
 (:meth:`TelemetryPublisher.wait_for_room`) while more than :data:`LOCKSTEP_BACKLOG` samples
-are queued. Status, stats and events go out with BLOCK from this thread too.
+are queued — but never longer than :data:`LOCKSTEP_MAX_WAIT_S` at a time, since the drives'
+lockstep watchdog runs on the wall clock: a subscriber that stops reading (a recorder under
+SIGSTOP) then costs samples (the oldest beyond :data:`LOCKSTEP_MAX_BACKLOG`, counted as
+dropped), not a watchdog fault. Status, stats and events go out with BLOCK from this thread too.
 
 Stats are computed here from the samples (their lateness, compute and latency fields) and from
 the drive client's frame counters, once per second.
@@ -41,6 +44,11 @@ RAW_FIELDS = (
 REALTIME_BACKLOG = 4096
 #: Samples queued before a lockstep loop waits for the publisher [samples].
 LOCKSTEP_BACKLOG = 2048
+#: The longest a lockstep loop waits for the publisher at once [s] (below the rigs' 1-s
+#: lockstep wall-clock watchdog).
+LOCKSTEP_MAX_WAIT_S = 0.25
+#: Samples kept in lockstep when the publisher is stuck (older ones are dropped) [samples].
+LOCKSTEP_MAX_BACKLOG = 65536
 #: How often the publisher thread wakes [s].
 WAKE_S = 0.001
 #: Period of stats and of the status heartbeat [s].
@@ -94,7 +102,7 @@ class TelemetryPublisher:
         self.bitrate_bit_s = bitrate_bit_s
         self.json_state = json_state
         #: The loop appends one tuple of :data:`RAW_FIELDS` per cycle.
-        self.samples: deque[tuple[Any, ...]] = deque(maxlen=None if lossless else REALTIME_BACKLOG)
+        self.samples: deque[tuple[Any, ...]] = deque(maxlen=LOCKSTEP_MAX_BACKLOG if lossless else REALTIME_BACKLOG)
         self._messages: deque[tuple[str, bytes]] = deque()
         block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
         self._state_pub = session.declare_publisher(
@@ -148,9 +156,11 @@ class TelemetryPublisher:
         self._status_due.set()
 
     def wait_for_room(self) -> None:
-        """Lockstep: block while more than :data:`LOCKSTEP_BACKLOG` samples are queued."""
+        """Lockstep: block while more than :data:`LOCKSTEP_BACKLOG` samples are queued, for at
+        most :data:`LOCKSTEP_MAX_WAIT_S`."""
         samples = self.samples
-        while len(samples) > LOCKSTEP_BACKLOG and self._running.is_set():
+        give_up = time.monotonic() + LOCKSTEP_MAX_WAIT_S
+        while len(samples) > LOCKSTEP_BACKLOG and self._running.is_set() and time.monotonic() < give_up:
             time.sleep(WAKE_S)
 
     # -- the thread ----------------------------------------------------------------------
