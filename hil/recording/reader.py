@@ -439,13 +439,13 @@ def _assemble(path: Path, c: _Collector, closed: bool, problem: str | None) -> R
     starts: dict[int, dict[str, Any]] = {}
     ends: dict[int, dict[str, Any]] = {}
     for timed in c.events:
-        kind, run = timed.message.get("kind"), _event_run(timed.message)
-        if run is None:
+        kind, named = timed.message.get("kind"), _event_run(timed.message)
+        if named is None:
             continue
         if kind == "run-start":
-            starts[run] = dict(timed.message["data"])
+            starts[named] = dict(timed.message["data"])
         elif kind == "run-end":
-            ends[run] = dict(timed.message["data"])
+            ends[named] = dict(timed.message["data"])
     for name, values in c.metadata.items():  # run-<N> records survive a lost chunk
         if name.startswith("run-") and name[4:].isdigit():
             starts.setdefault(int(name[4:]), dict(values))
@@ -513,12 +513,14 @@ def _recording_missing(recording: Recording) -> list[str]:
             + (f"; {recording.problem}" if recording.problem else "")
         )
     meta = recording.metadata
+    if recording.config is None and "recording" not in meta:
+        missing.append("no config metadata (rig, controller, gains)")
     if "recording" not in meta:
         missing.append("no 'recording' metadata: not written by hil record")
     else:
         note = meta["recording"].get("config")
-        if isinstance(note, str) and note.startswith("absent"):
-            missing.append(f"the controller's config was {note}")
+        if recording.config is None and isinstance(note, str) and note.startswith("absent"):
+            missing.append(f"the controller's config answer is {note}")
         if "recording-end" not in meta:
             missing.append("no 'recording-end' metadata: the recorder did not finish")
     if not len(recording.state):

@@ -88,7 +88,8 @@ def query_config(session: zenoh.Session, key: str, timeout_s: float) -> tuple[di
     try:
         for reply in session.get(key, timeout=timeout_s):
             if reply.ok is None:
-                note = f"{key} answered with an error: {reply.err.payload.to_string()}"
+                reason = reply.err.payload.to_string() if reply.err is not None else "?"
+                note = f"{key} answered with an error: {reason}"
                 continue
             try:
                 answer = json.loads(reply.ok.payload.to_bytes())
@@ -140,6 +141,8 @@ class Recorder:
         self.can = parse_can_spec(options.can_spec) if options.can_spec else None
         self.zenoh_config = zenoh_config
         self.stop_reason: str | None = None
+        self.config_present = False
+        self.config_note = ""
 
     def request_stop(self, reason: str = "signal") -> None:
         """Ask the recorder to finish (safe from a signal handler or another thread)."""
@@ -171,10 +174,12 @@ class Recorder:
             session = open_session(self.zenoh_config, "recorder")
             try:
                 subscriber = session.declare_subscriber(keys.all, zenoh.handlers.FifoChannel(FIFO_SAMPLES))
-                token = session.liveliness().declare_token(keys.alive_token("recorder"))
+                # held until the session closes: others see the recorder while it records
+                token = session.liveliness().declare_token(keys.alive_token("recorder"))  # noqa: F841
                 answer, config_note = query_config(session, keys.config, options.config_timeout_s)
                 writer = RecordingWriter(options.path)
                 self._write_start_metadata(writer, answer, config_note)
+                self.config_present = answer is not None
                 if bus is not None:
                     tap = CanTap(bus)
                     tap.start()
@@ -183,13 +188,13 @@ class Recorder:
                 rss_start = rss_mb()  # session, subscriber and file open: what stays flat from here
                 if on_ready is not None:
                     on_ready()
-                self._loop(subscriber, writer, tap, started_ns)
+                self._loop(session, subscriber, writer, tap, started_ns)
             finally:
                 try:
                     if writer is not None and not writer.closed:
                         self._drain(subscriber, writer, tap, limit=FIFO_SAMPLES + BATCH)
                 finally:
-                    session.close()
+                    session.close()  # type: ignore[no-untyped-call]  # zenoh 1.10's stub leaves close() unannotated
         finally:
             if tap is not None:
                 tap.stop()
@@ -202,11 +207,12 @@ class Recorder:
                     writer.close()
             if bus is not None:
                 bus.shutdown()
-        return self.summary(writer, tap, started_ns, rss_start, config_note)
+        return self.summary(writer, tap, started_ns, rss_start, self.config_note or config_note)
 
     # -- the loop --------------------------------------------------------------------------
 
-    def _loop(self, subscriber: Any, writer: RecordingWriter, tap: CanTap | None, started_ns: int) -> None:
+    def _loop(self, session: zenoh.Session, subscriber: Any, writer: RecordingWriter, tap: CanTap | None,
+              started_ns: int) -> None:
         options = self.options
         clock = time.monotonic_ns
         end_ns = None if options.duration_s is None else started_ns + int(options.duration_s * 1e9)
@@ -223,6 +229,8 @@ class Recorder:
                 self.request_stop("run-end")
             if tap is not None and tap.error is not None:
                 self.request_stop(tap.error)
+            if not self.config_present and writer.run_starts:
+                self._ask_config_again(session, writer)
             if not busy:
                 time.sleep(IDLE_S)
 
@@ -251,6 +259,20 @@ class Recorder:
             writer.write_can(topic, frame_json(message), receive_ns)
             done += 1
         return done
+
+    def _ask_config_again(self, session: zenoh.Session, writer: RecordingWriter) -> None:
+        """The config was absent at the start but a run has started, so the service is up:
+        ask once more (samples wait in the FIFO meanwhile) and keep the answer if one comes."""
+        self.config_present = True  # asked at most twice
+        answer, note = query_config(session, self.keys.config, self.options.config_timeout_s)
+        if answer is None:
+            return
+        for name, values in config_records(answer).items():
+            writer.add_metadata(name, values)
+        writer.add_metadata("recording-config", {
+            "config": f"present: asked again at the start of run {writer.run_starts[0]}, {note}",
+        })
+        self.config_note = note
 
     # -- metadata and summary --------------------------------------------------------------
 

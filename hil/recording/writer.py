@@ -43,8 +43,10 @@ import math
 import time
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, Mapping
+from typing import IO, Any, Iterator, Mapping
 
+from mcap.data_stream import RecordBuilder
+from mcap.records import ChunkIndex
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
@@ -94,6 +96,50 @@ RAW_SCHEMA: dict[str, Any] = {
 GENERIC_SCHEMA: dict[str, Any] = {"title": "hil.Json", "type": "object"}
 
 RAW = "hil.Raw"
+
+
+class PackedChunkIndexes:
+    """The MCAP writer's list of chunk indexes, kept as their encoded records.
+
+    ``mcap.writer.Writer`` keeps one ``ChunkIndex`` object per chunk until ``finish()`` writes
+    them into the summary: about 0.9 kB of Python objects per chunk, i.e. ~20 MB an hour at
+    1 kHz, the only thing in a recorder that grows with the recording. The writer only
+    appends to that list and, at the end, iterates it calling ``write(builder)`` on each
+    item; this class encodes each index on ``append`` (~80 B) and replays the bytes at the
+    end, so the summary is byte for byte the same.
+    """
+
+    def __init__(self) -> None:
+        self._records = bytearray()
+        self._count = 0
+
+    def append(self, index: ChunkIndex) -> None:
+        """Encode one chunk index now."""
+        builder = RecordBuilder()
+        index.write(builder)
+        self._records += builder.end()  # type: ignore[no-untyped-call]  # mcap 1.6 leaves it unannotated
+        self._count += 1
+
+    def __len__(self) -> int:
+        return self._count
+
+    def __iter__(self) -> Iterator["PackedChunkIndexes"]:
+        yield self  # one item whose write() puts every record
+
+    def write(self, builder: RecordBuilder) -> None:
+        """Append every encoded chunk index record to ``builder``."""
+        builder.write(bytes(self._records))
+
+
+def _pack_chunk_indexes(writer: Writer) -> bool:
+    """Replace ``writer``'s list of chunk indexes by a :class:`PackedChunkIndexes`; False
+    (and nothing changed) if this mcap version keeps them some other way."""
+    name = "_Writer__chunk_indices"  # mcap 1.x: Writer.__chunk_indices
+    current = getattr(writer, name, None)
+    if not isinstance(current, list) or current:
+        return False
+    setattr(writer, name, PackedChunkIndexes())
+    return True
 
 
 class RecordingWriteError(RuntimeError):
@@ -189,6 +235,7 @@ class RecordingWriter:
         except OSError as error:
             raise RecordingWriteError(f"cannot create {self.path}: {error.strerror or error}") from None
         self._mcap = Writer(self._file, chunk_size=chunk_size, compression=compression)
+        self.packed_chunk_indexes = _pack_chunk_indexes(self._mcap)
         self._mcap.start(profile="", library=library)
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], int] = {}
@@ -328,7 +375,7 @@ class RecordingWriter:
 
     def flush(self) -> None:
         """Close the open chunk (if it has messages) and flush the file."""
-        self._mcap.flush()
+        self._mcap.flush()  # type: ignore[no-untyped-call]  # mcap 1.6 leaves it unannotated
         self._file.flush()
         self._pending = False
         self._last_flush_ns = time.monotonic_ns()
@@ -352,7 +399,7 @@ class RecordingWriter:
             return
         self._closed = True
         try:
-            self._mcap.finish()
+            self._mcap.finish()  # type: ignore[no-untyped-call]  # mcap 1.6 leaves it unannotated
         finally:
             self._file.close()
 

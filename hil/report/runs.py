@@ -22,11 +22,18 @@ import numpy as np
 
 from hil.loop.timing import TIMING_KEYS, CycleTimes
 from hil.recording.reader import Recording, RunRecording, StateSeries
-from hil.sim import metrics
 from hil.sim.simulate import Run, summarise
 from hil.trajectories.base import OPERATIONAL
 
 JOINT = "joint"
+
+#: The per-cycle times a state sample carries (busy time, for one, it does not).
+SAMPLED_TIMES = ("lateness", "compute", "latency")
+
+#: The loop-timing keys that can be computed from state samples.
+TIMING_KEYS_FROM_SAMPLES = tuple(
+    key for key in TIMING_KEYS if not key.endswith(("_p50", "_p99", "_max")) or key.split("_us_")[0] in SAMPLED_TIMES
+)
 
 #: Figures of ours that the controller's result also has and that must be equal.
 COMPARED_KEYS = (
@@ -40,7 +47,7 @@ COMPARED_KEYS = (
     "peak_torque_nm",
     "saturated_fraction",
     "compute_us_median",
-) + TIMING_KEYS
+) + TIMING_KEYS_FROM_SAMPLES
 
 #: Relative tolerance of "equal" (the numbers travel as JSON text, which is exact: a
 #: difference larger than rounding means the recording is not what the controller saw).
@@ -77,7 +84,7 @@ class RunReport:
     run
         Run number.
     label
-        ``<file stem> run <N>`` (how tables and plot legends name it).
+        ``<file name> run <N>`` (how tables and plot legends name it).
     robot, controller, space, trajectory, timing
         What ran (None where the recording does not say).
     period_s
@@ -193,9 +200,9 @@ def same(recorded: Any, controller: Any) -> bool:
     """Whether two result values are equal (numbers to :data:`REL_TOL`, lists item by item)."""
     if isinstance(recorded, (list, tuple)) and isinstance(controller, (list, tuple)):
         return len(recorded) == len(controller) and all(same(a, b) for a, b in zip(recorded, controller))
-    numeric = (int, float)
-    if isinstance(recorded, numeric) and isinstance(controller, numeric) \
-            and not isinstance(recorded, bool) and not isinstance(controller, bool):
+    if isinstance(recorded, bool) or isinstance(controller, bool):
+        return type(recorded) is type(controller) and recorded == controller
+    if isinstance(recorded, (int, float)) and isinstance(controller, (int, float)):
         if math.isnan(recorded) and math.isnan(controller):
             return True
         return recorded == controller or math.isclose(recorded, controller, rel_tol=REL_TOL, abs_tol=0.0)
@@ -249,7 +256,8 @@ def report_run(recording: Recording, run: RunRecording) -> RunReport:
         notes.append("controller taken from the config answer at the start of the recording")
     trajectory = _text(start.get("trajectory")) or _text(config.get("trajectory"))
     timing = _text(start.get("timing")) or _text((controller_result or {}).get("timing"))
-    rig_config = config.get("rig") if isinstance(config.get("rig"), dict) else {}
+    rig_value = config.get("rig")
+    rig_config: dict[str, Any] = rig_value if isinstance(rig_value, dict) else {}
     period_s = (_number(start.get("period_s")) or _number((controller_result or {}).get("period_s"))
                 or _number(rig_config.get("period_s")))
     traj = run.state.trajectory
@@ -264,24 +272,19 @@ def report_run(recording: Recording, run: RunRecording) -> RunReport:
     if series is not None and period_s is not None and space is not None:
         result = _summarise(robot, controller, space, series, period_s, notes)
         result.update(trajectory=trajectory, run=run.run)
-        result.update(cycle_times(traj, period_s).summary(timing or "unknown"))
+        timing_summary = cycle_times(traj, period_s).summary(timing or "unknown")
+        result.update({key: timing_summary[key] for key in TIMING_KEYS_FROM_SAMPLES if key in timing_summary})
     elif len(traj):
         notes.append("neither the space nor the period of the run is known: no figures")
     equal: list[str] = []
     differences: list[Difference] = []
     if result is not None and controller_result is not None:
         equal, differences = compare(result, controller_result)
-    stem = recording.path.stem
     return RunReport(
-        source=recording.path, run=run.run, label=f"{stem} run {run.run}",
+        source=recording.path, run=run.run, label=f"{recording.path.name} run {run.run}",
         robot=robot, controller=controller, space=space, trajectory=trajectory, timing=timing,
         period_s=period_s, series=series, lateness_ns=traj["lateness_ns"], latency_ns=traj["latency_ns"],
         result=result, controller_result=controller_result, equal=equal, differences=differences,
         continuity=run.continuity.as_dict() if run.continuity is not None else None,
         missing=list(run.missing), notes=notes,
     )
-
-
-def empty_result_keys() -> tuple[str, ...]:
-    """The result keys our figures always have (for tables of runs without figures)."""
-    return tuple(metrics.RESULT_KEYS) + TIMING_KEYS
