@@ -148,3 +148,38 @@ def test_a_bad_can_spec_is_one_line_exit_2(capsys):
     assert captured.err.splitlines() == [
         "hil demo: error: --can expects INTERFACE:CHANNEL such as socketcan:vcan0 or virtual:bench; got 'novalue'"
     ]
+
+
+@pytest.mark.parametrize("rig, duration", [("scara", "1.0"), ("cicese", "1.0")])
+def test_the_demo_records_every_cycle_and_the_report_equals_the_controllers_own_figures(capsys, tmp_path, rig, duration):
+    from hil.recording.reader import read_recording
+    from hil.report.build import build_report
+
+    assert main(["--rig", rig, "--duration", duration, "--out", str(tmp_path), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.splitlines() == [IN_PROCESS]
+    result = json.loads(captured.out.splitlines()[-1])
+    assert result["recording"] == str(tmp_path / "run.mcap") and result["stop_reason"] is None
+    recording = read_recording(result["recording"])
+    assert recording.closed and not recording.truncated
+    (run,) = recording.runs
+    trajectory = run.state.trajectory
+    assert len(trajectory) == result["cycles"] == round(float(duration) / result["period_s"])
+    assert list(trajectory["cycle"]) == list(range(result["cycles"]))  # every cycle, in order
+    assert run.result is not None and run.result["max_error_m"] == result["max_error_m"]
+    (report,) = build_report([result["recording"]]).runs
+    assert report.complete and not report.differences
+    keys = ("max_error_m", "rms_error_m", "var_error_m2", "peak_torque_nm", "rms_joint_error_deg",
+            "saturated_fraction", "compute_us_median", "lateness_us_p99", "latency_us_max", "deadline_misses")
+    assert report.result is not None
+    for key in keys:
+        assert report.result[key] == result[key], key  # recomputed from the samples: the same numbers
+    assert {"max_error_m", "rms_joint_error_deg", "deadline_misses"} <= set(report.equal)
+
+
+def test_the_table_form_ends_with_the_report_and_the_paths(capsys, tmp_path):
+    assert main(["--duration", "0.5", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert f"recording: {tmp_path / 'run.mcap'}" in out and f"plots: {tmp_path}" in out
+    pngs = sorted(p.name for p in tmp_path.glob("*.png"))
+    assert pngs and all(name in out for name in pngs)
