@@ -74,6 +74,19 @@ def _realtime(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     return results, format_realtime(results), note
 
 
+def _telemetry(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
+    from hil.bench.telemetry import DURATION_S, TARGET_US, benchmark_telemetry, format_telemetry
+
+    results = benchmark_telemetry(args.repeats)
+    note = (f"{args.repeats} realtime runs of the SCARA's task ({DURATION_S:g} s at 1 kHz, normal priority) without "
+            f"telemetry (a plain loop) and {args.repeats} with (the controller service publishing state every cycle on "
+            "Zenoh over loopback, a subscriber in another process), alternating; emulator and controller in one "
+            "process over python-can's virtual bus, garbage collector frozen. Busy time: wake-up to the end of the "
+            f"cycle's work, the telemetry hand-off included; the cost is the difference of the medians (target ≤ "
+            f"{TARGET_US:g} µs).")
+    return results, format_telemetry(results), note
+
+
 SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]]] = {
     "controllers": _controllers,
     "fuzzy": _fuzzy,
@@ -81,6 +94,7 @@ SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]
     "codec": _codec,
     "lockstep": _lockstep,
     "realtime": _realtime,
+    "telemetry": _telemetry,
 }
 
 

@@ -90,6 +90,10 @@ class LoopOutcome:
         trajectory ended and the loop went on holding: only seen by ``on_trajectory_end``).
     handover
         The start request to hand to the next run (``ended == "handover"``).
+    closing
+        The stop or estop request that ended the run, not yet answered: its message is set,
+        and whoever runs the loop answers it once the drives are disabled and the outcome
+        is dealt with (the controller service: once its mode says so).
     """
 
     run: Run
@@ -102,6 +106,7 @@ class LoopOutcome:
     notes: list[str] = field(default_factory=list)
     ended: str = "completed"
     handover: "LoopRequest | None" = None
+    closing: "LoopRequest | None" = None
 
 
 @dataclass
@@ -116,7 +121,8 @@ class LoopRequest:
     controller
         The law to switch to (``switch``).
     payload
-        Anything the service needs back with a ``start`` handover.
+        Anything the service needs back with a ``start`` handover; ``"disable"`` with a
+        ``stop``: disable the drives even where the rig would hold (the service shutting down).
     ok, message
         The loop's answer, set before :attr:`done`.
     """
@@ -315,6 +321,7 @@ class ControllerLoop:
         stop_reason: str | None = None
         ended = "completed"
         handover: LoopRequest | None = None
+        closing: LoopRequest | None = None  # answered after the drives are disabled
         clock = time.monotonic_ns
         # service hooks (a one-shot run has none: an empty inbox, no telemetry)
         inbox: deque[LoopRequest] | tuple[()] = hooks.inbox if hooks else ()
@@ -352,20 +359,22 @@ class ControllerLoop:
                 if verb == "estop":
                     stop_reason, ended = f"estop at t = {k * period_s:.4f} s: {request.payload or 'requested'}", "estop"
                     hooks.on_mode("stopping") if hooks else None
-                    request.answer(True, "drives zeroed and disabled")
+                    closing, request.message = request, "drives zeroed and disabled"
                     break
                 if verb == "stop":
-                    if holding or hooks is None or hooks.end_of_run == "disable":
+                    if holding or hooks is None or hooks.end_of_run == "disable" or request.payload == "disable":
                         ended = "stopped"
+                        if not holding:  # mid-trajectory: the result says why it is short
+                            stop_reason = f"stopped by command at t = {k * period_s:.4f} s"
                         hooks.on_mode("stopping") if hooks else None
-                        request.answer(True, "stopped, drives disabled")
+                        closing, request.message = request, "stopped, drives disabled"
                         break
                     holding, trajectory_cycles = True, k
                     hold_ref = Reference(position, (0.0, 0.0), (0.0, 0.0))  # where the arm is, at rest
-                    request.answer(True, f"stopped at t = {k * period_s:.4f} s, holding the position under control")
                     hooks.on_trajectory_end(self._outcome(
                         rows, times, k, f"stopped by command at t = {k * period_s:.4f} s", missed_total, rss_start, "held"))
-                    hooks.on_mode("holding")
+                    hooks.on_mode("holding")  # before the answer, so that it says the mode it left
+                    request.answer(True, f"stopped at t = {k * period_s:.4f} s, holding the position under control")
                     if not pace:
                         pace, start_ns = True, clock() - k * period_ns
                 elif verb == "switch" and request.controller is not None:
@@ -467,13 +476,13 @@ class ControllerLoop:
             if wait_for_room is not None and len(samples) > backlog:
                 wait_for_room()  # lockstep only: the publisher is behind, and nothing may be lost
             k += 1
-        if stop_reason is not None and ended not in ("estop",):
+        if stop_reason is not None and ended not in ("estop", "stopped"):
             ended = "safe-stop"
         elif ended == "completed" and holding:
             ended = "stopped"
         done = trajectory_cycles if holding else times.count
         outcome = self._outcome(rows, times, done, stop_reason, missed_total, rss_start, ended)
-        outcome.handover = handover
+        outcome.handover, outcome.closing = handover, closing
         return outcome
 
     def _outcome(self, rows: np.ndarray, times: CycleTimes, done: int, stop_reason: str | None,

@@ -363,7 +363,8 @@ class ControllerService:
         hooks = ServiceHooks(
             run_number=run, samples=publisher.samples, inbox=self._inbox, end_of_run=self.rig.service.end_of_run,
             blend_cycles=max(1, int(round(self.rig.service.switch_blend_s / self.rig.period_s))),
-            on_trajectory_end=lambda held: self._publish_run_end(plan, held, time.perf_counter() - begun, published_end),
+            on_trajectory_end=lambda held: self._publish_run_end(plan, held, time.perf_counter() - begun, published_end,
+                                                                 in_loop=True),
             wait_for_room=None if self.realtime else publisher.wait_for_room, backlog=LOCKSTEP_BACKLOG,
             enabled=enabled, on_mode=self._on_loop_mode,
         )
@@ -433,9 +434,11 @@ class ControllerService:
         if request is not None and not request.done.is_set():
             request.answer(ok, f"run {self.run_number} started: {self.controller.name} on {self.trajectory.name}")
 
-    def _publish_run_end(self, plan: RunPlan, outcome: LoopOutcome, wall_s: float, published: threading.Event) -> None:
-        """Summarise the trajectory phase and publish ``run-end`` (in a thread of its own when
-        called from the loop)."""
+    def _publish_run_end(self, plan: RunPlan, outcome: LoopOutcome, wall_s: float, published: threading.Event,
+                         in_loop: bool = False) -> None:
+        """Summarise the trajectory phase and publish ``run-end``: in a thread of its own when
+        called from the loop (``in_loop``: the summary takes tens of milliseconds, longer than
+        the drives' watchdog), else at once (after the run, before the mode changes)."""
         if published.is_set():
             return
         published.set()
@@ -449,10 +452,10 @@ class ControllerService:
             ended = outcome.stop_reason or "completed"
             self._event("run-end", f"run {run} {ended}: {result['cycles']} cycles", "info", run=run, result=result)
 
-        if threading.current_thread() is threading.main_thread():
-            summarise()
-        else:
+        if in_loop:
             threading.Thread(target=summarise, name="hil-run-end", daemon=True).start()
+        else:
+            summarise()
 
     def _run_description(self, run: int, controller: Controller, trajectory: Trajectory) -> dict[str, Any]:
         return {

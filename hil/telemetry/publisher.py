@@ -182,7 +182,9 @@ class TelemetryPublisher:
 
     def _publish_pending(self) -> None:
         samples, put = self.samples, self._state_pub.put
-        while samples:
+        # Only what is queued now: a lockstep loop appends as fast as this drains, and
+        # ``while samples`` would hold events and status back until the run's end.
+        for _ in range(len(samples)):
             payload = self._encode(samples.popleft())
             put(payload)
             self.published += 1

@@ -1,0 +1,167 @@
+"""Mode commands checked at the boundary (hil.service.commands.parse_command): every verb with
+its keys accepted, every malformed payload refused with a CommandError that says why, and
+arbitrary bytes never raising anything else."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hil.service.commands import MAX_PAYLOAD, Command, CommandError, parse_command
+from hil.telemetry.keys import VERBS
+
+# -- accepted ------------------------------------------------------------------------------
+
+ACCEPTED = [
+    ("start", b"", {}),
+    ("start", b"{}", {}),
+    ("start", b"  \n ", {}),  # whitespace only: no payload
+    ("start", b'{"trajectory": "bertol-wave"}', {"trajectory": "bertol-wave"}),
+    ("start", b'{"controller": "pd-mbt", "duration_s": 2}', {"controller": "pd-mbt", "duration_s": 2}),
+    ("start", b'{"trajectory": "kelly-joint", "controller": "pd-ff", "duration_s": 0.5}',
+     {"trajectory": "kelly-joint", "controller": "pd-ff", "duration_s": 0.5}),
+    ("stop", b"", {}),
+    ("stop", b"{}", {}),
+    ("estop", b"", {}),
+    ("estop", b'{"reason": "operator"}', {"reason": "operator"}),
+    ("clear-fault", b"{}", {}),
+    ("set-controller", b'{"controller": "pd"}', {"controller": "pd"}),
+    # set-gains: any non-empty object; the running law's gains decide (hil.control.gains)
+    ("set-gains", b'{"kp_per_s": 10}', {"kp_per_s": 10}),
+    ("set-gains", b'{"kp_nm_per_rad": [100, 50.5]}', {"kp_nm_per_rad": [100, 50.5]}),
+    ("set-trajectory", b'{"trajectory": "bertol-wave"}', {"trajectory": "bertol-wave"}),
+    ("set-trajectory", b'{"trajectory": "bertol-wave", "duration_s": 1e-3}', {"trajectory": "bertol-wave", "duration_s": 1e-3}),
+]
+
+
+def test_the_table_covers_every_verb():
+    assert {verb for verb, _, _ in ACCEPTED} == set(VERBS)
+
+
+@pytest.mark.parametrize(("verb", "payload", "args"), ACCEPTED)
+def test_every_verb_with_its_keys_is_accepted(verb, payload, args):
+    command = parse_command(verb, payload)
+    assert command == Command(verb, args)
+
+
+# -- refused -------------------------------------------------------------------------------
+
+REFUSED = [
+    # unknown verbs (verbs are exact: no case folding, no whitespace)
+    ("bogus", b"", "unknown command 'bogus'"),
+    ("", b"", "unknown command ''"),
+    ("START", b"", "unknown command 'START'"),
+    ("start ", b"", "unknown command"),
+    # not JSON
+    ("start", b"{", "start: payload is not JSON"),
+    ("start", b"{'trajectory': 'x'}", "payload is not JSON"),
+    ("stop", b"\xff\xfe", "stop: payload is not JSON"),
+    ("start", b"trajectory=circle", "payload is not JSON"),
+    # JSON, not an object
+    ("start", b"[]", "payload must be a JSON object, got list"),
+    ("stop", b"3", "payload must be a JSON object, got int"),
+    ("estop", b'"now"', "payload must be a JSON object, got str"),
+    ("clear-fault", b"null", "payload must be a JSON object, got NoneType"),
+    ("set-gains", b"[10]", "payload must be a JSON object, got list"),
+    # unknown keys
+    ("start", b'{"speed": 1}', "start: unknown key 'speed' (keys: trajectory, controller, duration_s)"),
+    ("stop", b'{"now": true}', "stop: unknown key 'now' (keys: none)"),
+    ("clear-fault", b'{"force": 1}', "unknown key 'force'"),
+    ("set-controller", b'{"controller": "pd", "gains": {}}', "unknown key 'gains'"),
+    ("set-trajectory", b'{"trajectory": "bertol-wave", "controller": "pd"}', "unknown key 'controller'"),
+    # missing keys
+    ("set-controller", b"{}", "set-controller: missing key 'controller'"),
+    ("set-controller", b"", "missing key 'controller'"),
+    ("set-trajectory", b'{"duration_s": 1}', "set-trajectory: missing key 'trajectory'"),
+    ("set-gains", b"{}", "set-gains: give at least one gain"),
+    ("set-gains", b"", "give at least one gain"),
+    # wrong types
+    ("set-controller", b'{"controller": 3}', "controller must be a non-empty string, got 3"),
+    ("set-controller", b'{"controller": ""}', "controller must be a non-empty string"),
+    ("set-controller", b'{"controller": "   "}', "controller must be a non-empty string"),
+    ("set-controller", b'{"controller": ["pd"]}', "controller must be a non-empty string"),
+    ("start", b'{"trajectory": null}', "trajectory must be a non-empty string, got None"),
+    ("estop", b'{"reason": 1}', "reason must be a non-empty string"),
+    ("start", b'{"duration_s": "2"}', "duration_s must be a positive number of seconds, got '2'"),
+    ("start", b'{"duration_s": true}', "duration_s must be a positive number of seconds, got True"),
+    ("start", b'{"duration_s": [1]}', "duration_s must be a positive number"),
+    ("start", b'{"duration_s": null}', "duration_s must be a positive number"),
+    # durations that are not positive and finite
+    ("start", b'{"duration_s": 0}', "duration_s must be a positive number of seconds, got 0"),
+    ("start", b'{"duration_s": -1}', "got -1"),
+    ("start", b'{"duration_s": -0.0}', "got -0.0"),
+    ("start", b'{"duration_s": NaN}', "got nan"),
+    ("start", b'{"duration_s": Infinity}', "got inf"),
+    ("start", b'{"duration_s": -Infinity}', "got -inf"),
+    ("start", b'{"duration_s": 1e400}', "got inf"),  # overflows to inf in json.loads
+    ("set-trajectory", b'{"trajectory": "bertol-wave", "duration_s": NaN}', "duration_s must be a positive number"),
+    ("set-trajectory", b'{"trajectory": "bertol-wave", "duration_s": -2}', "duration_s must be a positive number"),
+]
+
+
+@pytest.mark.parametrize(("verb", "payload", "reason"), REFUSED)
+def test_malformed_commands_are_refused_with_the_reason(verb, payload, reason):
+    with pytest.raises(CommandError) as caught:
+        parse_command(verb, payload)
+    assert reason in str(caught.value)
+    assert "\n" not in str(caught.value)  # one line, fit for a reply and an event
+
+
+def test_an_unknown_verb_lists_the_commands():
+    with pytest.raises(CommandError, match="commands are " + ", ".join(VERBS)):
+        parse_command("bogus", b"")
+
+
+def test_the_payload_size_is_bounded():
+    padded = b'{"reason": "' + b"x" * (MAX_PAYLOAD - 14) + b'"}'
+    assert len(padded) == MAX_PAYLOAD
+    assert parse_command("estop", padded).verb == "estop"
+    with pytest.raises(CommandError, match=f"payload of {MAX_PAYLOAD + 1} bytes, at most {MAX_PAYLOAD}"):
+        parse_command("estop", padded[:-2] + b'x"}')
+
+
+def test_a_command_error_is_a_value_error():
+    assert issubclass(CommandError, ValueError)
+
+
+# -- anything at all -----------------------------------------------------------------------
+
+_VERBS = st.one_of(st.sampled_from(VERBS), st.text(max_size=20))
+
+_JSON = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=10),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=10), inner, max_size=3),
+    max_leaves=8,
+)
+_KEYS = st.sampled_from(["trajectory", "controller", "duration_s", "reason", "kp_per_s", "x"])
+
+
+@settings(max_examples=400, deadline=None)
+@given(verb=_VERBS, payload=st.binary(max_size=200))
+def test_arbitrary_bytes_raise_nothing_but_a_command_error(verb, payload):
+    try:
+        command = parse_command(verb, payload)
+    except CommandError:
+        return
+    assert command.verb == verb and isinstance(command.args, dict)
+
+
+@settings(max_examples=400, deadline=None)
+@given(verb=st.sampled_from(VERBS), args=st.dictionaries(_KEYS, _JSON, max_size=4))
+def test_arbitrary_objects_raise_nothing_but_a_command_error(verb, args):
+    payload = json.dumps(args).encode()  # NaN and ±inf as JSON5-style literals, as json.loads reads them
+    try:
+        command = parse_command(verb, payload)
+    except CommandError:
+        return
+    assert command.verb == verb
+    if verb != "set-gains":
+        # what got through is what the schema allows
+        for key, value in command.args.items():
+            if key == "duration_s":
+                assert isinstance(value, (int, float)) and not isinstance(value, bool) and 0 < value < float("inf")
+            else:
+                assert isinstance(value, str) and value.strip()
