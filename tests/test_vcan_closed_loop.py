@@ -134,12 +134,12 @@ def test_error_frames_and_foreign_frames_are_counted_not_acted_on():
         sender.shutdown()
 
 
-def test_demo_runs_two_processes_where_vcan0_exists():
+def test_demo_runs_two_processes_where_vcan0_exists(tmp_path):
     import json
 
     done = subprocess.run(
-        [sys.executable, "-m", "hil", "demo", "--can", CAN_SPEC, "--duration", "0.2", "--json"],
-        capture_output=True, text=True, timeout=300,
+        [sys.executable, "-m", "hil", "demo", "--can", CAN_SPEC, "--duration", "0.2", "--json", "--out", str(tmp_path)],
+        capture_output=True, text=True, timeout=600,
     )
     assert done.returncode == 0, done.stderr
     assert f"hil demo: emulator and controller as two processes over {CAN_SPEC}" in done.stderr
@@ -148,6 +148,10 @@ def test_demo_runs_two_processes_where_vcan0_exists():
     emulator = result["emulator"]  # the emulator process's own summary, from its --json
     assert emulator["syncs"] == 200 and [d["state"] for d in emulator["drives"]] == ["disabled", "disabled"]
     assert emulator["rss_mb_end"] < 200 and result["rss_mb_end"] < 200
+    from hil.recording.reader import read_recording
+
+    (run,) = read_recording(result["recording"]).runs  # the recorder, a third process, got every cycle
+    assert list(run.state.trajectory["cycle"]) == list(range(200)) and run.result["max_error_m"] == result["max_error_m"]
     print(f"RSS controller process {result['rss_mb_start']:.1f} → {result['rss_mb_end']:.1f} MB, "
           f"emulator process {emulator['rss_mb_start']:.1f} → {emulator['rss_mb_end']:.1f} MB")
 
@@ -158,7 +162,7 @@ def test_the_paper_task_over_vcan_keeps_memory_flat():
     measurement behind ``benchmarks/results/vcan_vm.md``. Not in the default VM stage."""
     import json
 
-    done = subprocess.run([sys.executable, "-m", "hil", "demo", "--can", CAN_SPEC, "--json"],
+    done = subprocess.run([sys.executable, "-m", "hil", "demo", "--can", CAN_SPEC, "--json", "--no-record"],
                           capture_output=True, text=True, timeout=3000)
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)

@@ -33,7 +33,7 @@ import can
 
 from drivers.client import DriveError
 from drivers.transport import CREATE_VCAN0, socketcan_available
-from hil.cli.common import run
+from hil.cli.common import UsageError, run
 from hil.cli.run import RUN_INPUT_ERRORS, add_run_arguments, checked_can_spec, plan_from_args, realtime_setup, report
 from hil.loop.controller_loop import LoopRequest
 from hil.loop.session import RunPlan, cohosted_bus, open_controller_bus
@@ -91,7 +91,10 @@ def _demo(args: argparse.Namespace) -> int:
     try:
         recording = None
         if not args.no_record:
-            out_dir.mkdir(parents=True, exist_ok=True)
+            try:
+                out_dir.mkdir(parents=True, exist_ok=True)
+            except OSError as error:
+                raise UsageError(f"cannot write the recording to {out_dir}: {error.strerror} (give --out DIR)") from None
             recording = out_dir / "run.mcap"
             recorder = _start(_recorder_command(plan, recording, endpoint, args.zenoh_config), "hil record: ready", children)
             _wait_alive(session, RigKeys(plan.rig.name).alive_token("recorder"), READY_TIMEOUT_S)
