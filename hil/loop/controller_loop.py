@@ -168,6 +168,10 @@ class ServiceHooks:
         The drives are already enabled (a handover from a holding run): skip start-up.
     on_mode
         Called in the loop thread with ``running``, ``holding`` when the phase changes.
+    on_pace
+        Called with (t0 [ns], period [ns]) whenever cycles start being paced by the monotonic
+        clock (cycle k due at t0 + k·period), so that the publisher can do its work between
+        cycles rather than during one.
     """
 
     run_number: int
@@ -180,6 +184,7 @@ class ServiceHooks:
     backlog: int = 2048
     enabled: bool = False
     on_mode: Callable[[str], None] = lambda mode: None
+    on_pace: Callable[[int, int], None] = lambda origin_ns, period_ns: None
 
 
 def torque_limits(rig: Rig, robot: Robot) -> tuple[float, float]:
@@ -342,6 +347,8 @@ class ControllerLoop:
         if hooks:
             hooks.on_mode("running")
         start_ns = clock()
+        if hooks and pace:
+            hooks.on_pace(start_ns, period_ns)
         k = 0
         while True:
             if not holding and k == cycles:  # the trajectory's end
@@ -353,6 +360,7 @@ class ControllerLoop:
                 hooks.on_mode("holding")
                 if not pace:  # lockstep holds at the wall-clock period: no reason to race
                     pace, start_ns = True, clock() - k * period_ns
+                    hooks.on_pace(start_ns, period_ns)
             if inbox:
                 request = inbox.popleft()
                 verb = request.verb
@@ -377,6 +385,7 @@ class ControllerLoop:
                     request.answer(True, f"stopped at t = {k * period_s:.4f} s, holding the position under control")
                     if not pace:
                         pace, start_ns = True, clock() - k * period_ns
+                        hooks.on_pace(start_ns, period_ns)
                 elif verb == "switch" and request.controller is not None:
                     old_law, old_params, old_memory = law, params, memory
                     law, params = request.controller.law, request.controller.params

@@ -366,7 +366,7 @@ class ControllerService:
             on_trajectory_end=lambda held: self._publish_run_end(plan, held, time.perf_counter() - begun, published_end,
                                                                  in_loop=True),
             wait_for_room=None if self.realtime else publisher.wait_for_room, backlog=LOCKSTEP_BACKLOG,
-            enabled=enabled, on_mode=self._on_loop_mode,
+            enabled=enabled, on_mode=self._on_loop_mode, on_pace=publisher.align,
         )
         loop = ControllerLoop(self.rig, self.robot, controller, trajectory, self.client.bus, trajectory.duration_s,
                               self.realtime, hooks, self.client)
@@ -396,6 +396,8 @@ class ControllerService:
         return outcome
 
     def _after_run(self, outcome: LoopOutcome) -> None:
+        if self.publisher is not None:
+            self.publisher.unalign()
         left, estops = list(self._inbox), []
         self._inbox.clear()
         for request in left:  # nobody will take these now, but an estop is never dropped

@@ -15,6 +15,11 @@ lockstep watchdog runs on the wall clock: a subscriber that stops reading (a rec
 SIGSTOP) then costs samples (the oldest beyond :data:`LOCKSTEP_MAX_BACKLOG`, counted as
 dropped), not a watchdog fault. Status, stats and events go out with BLOCK from this thread too.
 
+When the loop is paced by the clock it tells the publisher its cycle origin
+(:meth:`TelemetryPublisher.align`), and the thread then wakes in the middle of each period,
+between two cycles' work, instead of every millisecond at a random phase: the GIL it takes to
+encode and put is then not taken from a cycle in progress.
+
 Stats are computed here from the samples (their lateness, compute and latency fields) and from
 the drive client's frame counters, once per second.
 """
@@ -113,6 +118,7 @@ class TelemetryPublisher:
             key: session.declare_publisher(key, congestion_control=block, encoding=zenoh.Encoding(messages.JSON_ENCODING))
             for key in (keys.status, keys.stats, keys.events)
         }
+        self._pace: tuple[int, int] | None = None  # the loop's (origin, period) [ns] when paced
         self._status_due = threading.Event()
         self._running = threading.Event()
         self._thread = threading.Thread(target=self._serve, name="hil-telemetry", daemon=True)
@@ -155,6 +161,15 @@ class TelemetryPublisher:
         """Publish the status soon (within a wake-up)."""
         self._status_due.set()
 
+    def align(self, origin_ns: int, period_ns: int) -> None:
+        """The loop's cycles are due at ``origin_ns + k·period_ns`` (monotonic [ns]): wake
+        half a period after each."""
+        self._pace = (origin_ns + period_ns // 2, period_ns)
+
+    def unalign(self) -> None:
+        """The loop is no longer paced (its run ended): wake every :data:`WAKE_S` again."""
+        self._pace = None
+
     def wait_for_room(self) -> None:
         """Lockstep: block while more than :data:`LOCKSTEP_BACKLOG` samples are queued, for at
         most :data:`LOCKSTEP_MAX_WAIT_S`."""
@@ -167,7 +182,13 @@ class TelemetryPublisher:
 
     def _serve(self) -> None:
         while self._running.is_set():
-            time.sleep(WAKE_S)
+            pace = self._pace
+            if pace is None:
+                time.sleep(WAKE_S)
+            else:
+                mid, period = pace
+                now = time.monotonic_ns()
+                time.sleep((mid + ((now - mid) // period + 1) * period - now) / 1e9)
             try:
                 self._publish_pending()
                 now = time.monotonic_ns()
