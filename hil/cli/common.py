@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
-from typing import Callable
+import threading
+from contextlib import contextmanager
+from types import FrameType
+from typing import Callable, Iterator
 
 from hil.config import ConfigError
 
@@ -51,3 +55,24 @@ def run(command: Callable[[argparse.Namespace], int], args: argparse.Namespace, 
             raise
         print(f"{prog}: error: {type(error).__name__}: {error} (run with --debug for the traceback)", file=sys.stderr)
         return 1
+
+
+@contextmanager
+def on_stop_signals(stop: Callable[[str], None]) -> Iterator[None]:
+    """While inside, SIGINT and SIGTERM call ``stop(signal name)`` instead of ending the
+    process (so the process can shut its bus, session and files down itself); the previous
+    handlers come back on the way out. Only the main thread may install handlers: elsewhere
+    (tests calling ``main``) nothing is installed."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        stop(signal.Signals(signum).name)
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old if old is not None else signal.SIG_DFL)

@@ -40,7 +40,9 @@ from hil.loop.session import RunPlan, cohosted_bus, open_controller_bus
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
 from hil.telemetry.keys import RigKeys
-from hil.telemetry.zenoh_session import close_session, LISTEN, ZenohSetupError, default_config, load_config, open_session
+from hil.telemetry.zenoh_session import (
+    LISTEN, ZenohSetupError, close_session, default_config, load_config, open_session,
+)
 
 #: How long to wait for a child process's ready line [s] (imports are slow on a slow host or VM).
 READY_TIMEOUT_S = 120.0

@@ -10,19 +10,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
-from types import FrameType
 from typing import Any
 
 from drivers.rig import load_rig
-from hil.config import ConfigError
 from drivers.transport import BusOpenError, open_bus, parse_can_spec
-from hil.cli.common import UsageError, add_debug_flag, run
 from hil.bench.machine import rss_mb
+from hil.cli.common import UsageError, add_debug_flag, on_stop_signals, run
+from hil.config import ConfigError
 from hil.telemetry.keys import RigKeys
-from hil.telemetry.zenoh_session import CONNECT, ZenohSetupError, add_zenoh_arguments, config_from_args, open_session
+from hil.telemetry.zenoh_session import (
+    CONNECT, ZenohSetupError, add_zenoh_arguments, close_session, config_from_args, open_session,
+)
 from hil.sim.start import StartError, TrajectoryError, start_state
 from hil.trajectories import load_trajectory
 from plant_emulator.models.two_link import KinematicsError
@@ -80,28 +80,26 @@ def _emulate(args: argparse.Namespace) -> int:
 
     stop = threading.Event()
     bus = open_bus(interface, channel, rig.bus.bitrate_bit_s)
-    previous: dict[int, _Handler] = {}
     try:
-        previous = _install_handlers(stop)
-        emulator = Emulator(rig, robot, bus, q0, dq0, timing=timing)
-        emulator.poll(0.0)  # the first STATUS frames
-        rss_start = rss_mb()
-        liveliness = None if args.no_zenoh else _liveliness(args, rig.name)
-        nodes = ", ".join(str(j.node_id) for j in rig.joints)
-        print(
-            f"{READY}: rig {rig.name}, drives {nodes} on {interface}:{channel}, {timing}, start {start} "
-            f"q = ({q0[0]:.4f}, {q0[1]:.4f}) rad; SIGINT or SIGTERM stops",
-            file=sys.stderr, flush=True,
-        )
-        try:
-            emulator.serve(stop.is_set)
-        finally:
-            if liveliness is not None:
-                liveliness[0].close()  # the token goes with the session
-        summary = emulator.summary()
-        summary.update(rss_mb_start=rss_start, rss_mb_end=rss_mb())
+        with on_stop_signals(lambda name: stop.set()):
+            emulator = Emulator(rig, robot, bus, q0, dq0, timing=timing)
+            emulator.poll(0.0)  # the first STATUS frames
+            rss_start = rss_mb()
+            liveliness = None if args.no_zenoh else _liveliness(args, rig.name)
+            nodes = ", ".join(str(j.node_id) for j in rig.joints)
+            print(
+                f"{READY}: rig {rig.name}, drives {nodes} on {interface}:{channel}, {timing}, start {start} "
+                f"q = ({q0[0]:.4f}, {q0[1]:.4f}) rad; SIGINT or SIGTERM stops",
+                file=sys.stderr, flush=True,
+            )
+            try:
+                emulator.serve(stop.is_set)
+            finally:
+                if liveliness is not None:
+                    close_session(liveliness[0])  # the token goes with the session
+            summary = emulator.summary()
+            summary.update(rss_mb_start=rss_start, rss_mb_end=rss_mb())
     finally:
-        _restore_handlers(previous)
         bus.shutdown()
     if args.json:
         print(json.dumps(summary), flush=True)
@@ -121,26 +119,6 @@ def _liveliness(args: argparse.Namespace, rig: str) -> tuple[Any, Any] | None:
         print(f"{PROG}: warning: no liveliness token: {error}", file=sys.stderr, flush=True)
         return None
     return session, session.liveliness().declare_token(RigKeys(rig).alive_token("emulator"))
-
-
-_Handler = Any  # what signal.signal returns: a callable, SIG_DFL, SIG_IGN or None
-
-
-def _install_handlers(stop: threading.Event) -> dict[int, _Handler]:
-    """SIGINT and SIGTERM set ``stop`` (the serve loop ends, the bus is shut down); only the
-    main thread may install handlers, elsewhere nothing is installed."""
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-
-def _restore_handlers(previous: dict[int, _Handler]) -> None:
-    for sig, handler in previous.items():
-        signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
 
 
 def format_summary(summary: dict[str, Any]) -> str:

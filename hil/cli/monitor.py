@@ -31,23 +31,21 @@ import argparse
 import json
 import math
 import os
-import signal
 import statistics
 import sys
 import threading
 import time
 from dataclasses import dataclass, field
-from types import FrameType
 from typing import Any, TextIO
 
-from hil.cli.common import UsageError, add_debug_flag, run
+from hil.cli.common import UsageError, add_debug_flag, on_stop_signals, run
 from hil.monitor.discovery import RigDiscoveryError, discover_rig
 from hil.monitor.feed import RigFeed
 from hil.monitor.model import CycleCounter, MonitorState
 from hil.telemetry.keys import check_rig_name
 from hil.telemetry.state import to_json_dict
 from hil.telemetry.zenoh_session import (
-    CONNECT, ZenohSetupError, add_zenoh_arguments, config_from_args, open_session,
+    CONNECT, ZenohSetupError, add_zenoh_arguments, close_session, config_from_args, open_session,
 )
 
 PROG = "hil monitor"
@@ -102,19 +100,18 @@ def _check(args: argparse.Namespace) -> None:
 def _monitor(args: argparse.Namespace) -> int:
     _check(args)
     stop = threading.Event()
-    previous = _install_handlers(stop)
-    session = open_session(config_from_args(args, CONNECT), PROG)
-    try:
-        rig = args.rig if args.rig is not None else discover_rig(session, DISCOVERY_S)[0]
-        feed = RigFeed(session, rig, state_capacity=JSON_FIFO if args.json else args.ring, lossless=args.json)
-        deadline = time.monotonic() + args.duration if args.duration is not None else math.inf
-        if args.json:
-            summary = stream_json(feed, stop, deadline, sys.stdout)
-        else:
-            summary = live_view(feed, rig, stop, deadline, 1.0 / args.rate)
-    finally:
-        session.close()  # type: ignore[no-untyped-call]  # zenoh 1.10's stub leaves close() unannotated
-        _restore_handlers(previous)
+    with on_stop_signals(lambda name: stop.set()):
+        session = open_session(config_from_args(args, CONNECT), PROG)
+        try:
+            rig = args.rig if args.rig is not None else discover_rig(session, DISCOVERY_S)[0]
+            feed = RigFeed(session, rig, state_capacity=JSON_FIFO if args.json else args.ring, lossless=args.json)
+            deadline = time.monotonic() + args.duration if args.duration is not None else math.inf
+            if args.json:
+                summary = stream_json(feed, stop, deadline, sys.stdout)
+            else:
+                summary = live_view(feed, rig, stop, deadline, 1.0 / args.rate)
+        finally:
+            close_session(session)
     print(f"{PROG}: rig {rig}, {summary.line()}", file=sys.stderr, flush=True)
     return 0
 
@@ -288,23 +285,3 @@ def _silence_stdout() -> None:
     devnull = os.open(os.devnull, os.O_WRONLY)
     os.dup2(devnull, sys.stdout.fileno())
     os.close(devnull)
-
-
-_Handler = Any  # what signal.signal returns: a callable, SIG_DFL, SIG_IGN or None
-
-
-def _install_handlers(stop: threading.Event) -> dict[int, _Handler]:
-    """SIGINT and SIGTERM set ``stop`` (the monitor ends cleanly, exit status 0); only the
-    main thread may install handlers, elsewhere nothing is installed."""
-    if threading.current_thread() is not threading.main_thread():
-        return {}
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    return {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-
-
-def _restore_handlers(previous: dict[int, _Handler]) -> None:
-    for sig, handler in previous.items():
-        signal.signal(sig, handler if handler is not None else signal.SIG_DFL)

@@ -16,14 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
 from drivers.transport import BusOpenError
-from hil.cli.common import UsageError, add_debug_flag, run
+from hil.cli.common import UsageError, add_debug_flag, on_stop_signals, run
 from hil.recording.recorder import GRACE_S, Recorder, RecorderOptions
 from hil.recording.writer import RecordingWriteError
 from hil.telemetry.zenoh_session import CONNECT, ZenohSetupError, add_zenoh_arguments, config_from_args
@@ -75,15 +73,8 @@ def _record(args: argparse.Namespace) -> int:
     except ValueError as error:
         raise UsageError(str(error)) from None
 
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        recorder.request_stop(signal.Signals(signum).name)
-
-    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with on_stop_signals(recorder.request_stop):
         summary = recorder.run(on_ready=lambda: print(f"{PROG}: ready", file=sys.stderr, flush=True))
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     print(summary_line(summary), file=sys.stderr)
     if args.json:
         print(json.dumps(summary))

@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
 import threading
-from types import FrameType
 
 import zenoh
 
-from hil.cli.common import add_debug_flag, run
-from hil.telemetry.zenoh_session import close_session, ZenohSetupError, load_config, open_session
+from hil.cli.common import add_debug_flag, on_stop_signals, run
+from hil.telemetry.zenoh_session import ZenohSetupError, close_session, load_config, open_session
 
 PROG = "hil router"
 
@@ -52,18 +50,12 @@ def router_config(listen: str) -> zenoh.Config:
 def _router(args: argparse.Namespace) -> int:
     config = load_config(args.zenoh_config) if args.zenoh_config else router_config(args.listen)
     stop = threading.Event()
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
-    session = open_session(config, "router")
-    try:
-        print(f"{PROG}: ready, listening on {args.zenoh_config or args.listen}", file=sys.stderr, flush=True)
-        while not stop.wait(0.5):
-            pass
-    finally:
-        close_session(session)
-        for sig, old in previous.items():
-            signal.signal(sig, old)
+    with on_stop_signals(lambda name: stop.set()):
+        session = open_session(config, "router")
+        try:
+            print(f"{PROG}: ready, listening on {args.zenoh_config or args.listen}", file=sys.stderr, flush=True)
+            while not stop.wait(0.5):
+                pass
+        finally:
+            close_session(session)
     return 0

@@ -11,20 +11,20 @@ Once the bus and the Zenoh session are open it prints one line to stderr that st
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
-from types import FrameType
-from typing import Any
 
 import can
 
-from hil.cli.common import UsageError, add_debug_flag, run
+from drivers.rig import Rig
+from hil.cli.common import UsageError, add_debug_flag, on_stop_signals, run
 from hil.cli.run import RUN_INPUT_ERRORS, checked_can_spec, realtime_setup
 from hil.loop.session import open_controller_bus, resolve_rig
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
-from hil.telemetry.zenoh_session import close_session, LISTEN, ZenohSetupError, add_zenoh_arguments, config_from_args, open_session
+from hil.telemetry.zenoh_session import (
+    LISTEN, ZenohSetupError, add_zenoh_arguments, close_session, config_from_args, open_session,
+)
 
 PROG = "hil serve"
 READY = f"{PROG}: ready"
@@ -76,7 +76,16 @@ def _serve(args: argparse.Namespace) -> int:
         rig = rig.with_ideal_sensors(q0)
     notes = realtime_setup(args)
     shutdown = threading.Event()
-    previous = _install_handlers(shutdown)
+    with on_stop_signals(lambda name: shutdown.set()):
+        service = _serve_until(args, rig, notes, shutdown)
+    for result in service.results:
+        print(f"{PROG}: run {result['run']}: {result['controller']} on {result['trajectory']}, {result['cycles']} cycles"
+              + (f", stopped: {result['stop_reason']}" if result["stop_reason"] else ""), file=sys.stderr)
+    return 0
+
+
+def _serve_until(args: argparse.Namespace, rig: Rig, notes: list[str], shutdown: threading.Event) -> ControllerService:
+    """Open the bus and the session and serve until ``shutdown``; returns the service."""
     emulator_bus: can.BusABC | None = None
     bus: can.BusABC
     if args.in_process:
@@ -112,20 +121,4 @@ def _serve(args: argparse.Namespace) -> int:
         bus.shutdown()
         if emulator_bus is not None:
             emulator_bus.shutdown()
-        for signum, handler in previous.items():
-            signal.signal(signum, handler)
-    for result in service.results:
-        print(f"{PROG}: run {result['run']}: {result['controller']} on {result['trajectory']}, {result['cycles']} cycles"
-              + (f", stopped: {result['stop_reason']}" if result["stop_reason"] else ""), file=sys.stderr)
-    return 0
-
-
-_Handler = Any
-
-
-def _install_handlers(shutdown: threading.Event) -> dict[int, _Handler]:
-    def handler(signum: int, frame: FrameType | None) -> None:
-        shutdown.set()
-
-    return {signum: signal.signal(signum, handler) for signum in (signal.SIGINT, signal.SIGTERM)}
-
+    return service
