@@ -135,8 +135,13 @@ class TelemetryPublisher:
 
     @property
     def last_cycle(self) -> int | None:
-        """Cycle index of the last sample published (None before the first)."""
-        return self._last[1] if self._last[0] >= 0 else None
+        """Cycle index of the loop's newest sample: the last one queued, else the last one
+        published (None before the first). In lockstep the queue can be thousands of cycles
+        ahead of what was published."""
+        try:
+            return int(self.samples[-1][1])
+        except IndexError:  # nothing queued (or emptied by the publisher just now)
+            return self._last[1] if self._last[0] >= 0 else None
 
     def start(self) -> None:
         """Start the thread."""
