@@ -455,7 +455,8 @@ class ControllerService:
             self._event("run-end", f"run {run} {ended}: {result['cycles']} cycles", "info", run=run, result=result)
 
         if in_loop:
-            threading.Thread(target=summarise, name="hil-run-end", daemon=True).start()
+            # not a daemon: the interpreter waits for it at exit instead of killing it mid-publish
+            threading.Thread(target=summarise, name="hil-run-end").start()
         else:
             summarise()
 

@@ -2,9 +2,14 @@
 
 One queryable on ``hil/<rig>/cmd/*`` takes every verb (one per verb next to a catch-all
 would answer twice); it and the ``hil/<rig>/config`` queryable use FIFO channels drained by
-daemon threads of their own, never Python callbacks (those run on a thread Zenoh keeps alive,
-and slow a 1 kHz loop in the same process). Every query is answered inside ``with query:``,
-which finalises it: otherwise the client waits for its timeout after the reply.
+threads of their own, never Python callbacks (those run on a thread Zenoh keeps alive, and
+slow a 1 kHz loop in the same process). Every query is answered inside ``with query:``, which
+finalises it: otherwise the client waits for its timeout after the reply.
+
+The threads poll their channel every :data:`POLL_S` rather than block in ``recv()``, so that
+:meth:`ServiceEndpoint.close` can end and join them: a thread still inside a Zenoh call when
+the interpreter exits is killed there, and the process aborts ("FATAL: exception not
+rethrown", seen in the VM).
 """
 
 from __future__ import annotations
@@ -18,6 +23,11 @@ from hil.service.controller_service import ControllerService
 from hil.telemetry import messages
 from hil.telemetry.keys import RigKeys, verb_of
 from hil.telemetry.publisher import TelemetryPublisher
+
+#: How often the answering threads look for a query [s] (a command waits at most this long).
+POLL_S = 0.01
+#: How long closing waits for a command being carried out [s].
+COMMAND_JOIN_S = 15.0
 
 
 class ServiceEndpoint:
@@ -52,6 +62,7 @@ class ServiceEndpoint:
             threading.Thread(target=self._answer, args=(self._config, self._config_reply), name="hil-config", daemon=True),
         ]
         self._token: Any = None
+        self._closing = threading.Event()
 
     def start(self) -> None:
         """Start publishing and answering; declare ``hil/<rig>/alive/controller``."""
@@ -64,19 +75,26 @@ class ServiceEndpoint:
         self.publisher.status_changed()
 
     def close(self) -> None:
-        """Publish what is queued and withdraw the token (the session is closed by the caller,
-        which also ends the answering threads)."""
+        """Publish what is queued, end the answering threads (a command being carried out is
+        answered first) and withdraw the token; the caller closes the session."""
         self.publisher.event("mode", f"controller service of rig {self.service.rig.name} going down", mode=self.service.mode)
         self.publisher.stop()
+        self._closing.set()
+        for thread in self._threads:
+            if thread.is_alive():
+                thread.join(timeout=COMMAND_JOIN_S)
         if self._token is not None:
             self._token.undeclare()
 
     def _answer(self, queryable: Any, reply: Callable[[zenoh.Query], tuple[bool, bytes]]) -> None:
-        while True:
+        while not self._closing.is_set():
             try:
-                query = queryable.recv()
+                query = queryable.try_recv()
             except zenoh.ZError:  # the session closed: done
                 return
+            if query is None:
+                self._closing.wait(POLL_S)
+                continue
             with query:
                 try:
                     ok, payload = reply(query)
