@@ -27,6 +27,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from hil.bench.machine import rss_mb
+
 RIG = "soak"
 PERIOD_S = 0.001
 
@@ -35,17 +37,6 @@ def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", 0))
         return int(sock.getsockname()[1])
-
-
-def rss_mb_of(pid: int) -> float:
-    try:
-        with open(f"/proc/{pid}/status") as status:
-            for line in status:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return float("nan")
 
 
 def publish(endpoint: str, duration_s: float, wait_s: float) -> None:
@@ -104,13 +95,13 @@ def soak(duration_s: float, out: Path, checkpoints: list[float]) -> dict[str, An
             raise RuntimeError(f"recorder did not start: {line}{recorder.stderr.read()}")
         matching = json.loads(publisher.stdout.readline())
         began = time.monotonic()
-        rss: list[tuple[float, float]] = [(0.0, rss_mb_of(recorder.pid))]
+        rss: list[tuple[float, float]] = [(0.0, rss_mb(recorder.pid))]
         while publisher.poll() is None:
             time.sleep(1.0)
-            rss.append((time.monotonic() - began, rss_mb_of(recorder.pid)))
+            rss.append((time.monotonic() - began, rss_mb(recorder.pid)))
         published = json.loads(publisher.stdout.readline())
         time.sleep(0.5)
-        rss_end = rss_mb_of(recorder.pid)
+        rss_end = rss_mb(recorder.pid)
         recorder.send_signal(signal.SIGTERM)
         stdout, stderr = recorder.communicate(timeout=60)
     finally:

@@ -27,10 +27,11 @@ def machine_info() -> dict[str, str]:
     }
 
 
-def rss_mb() -> float:
-    """Resident set size of this process [MB] (Linux ``/proc/self/status``; NaN elsewhere)."""
+def rss_mb(pid: int | str = "self") -> float:
+    """Resident set size of process ``pid`` (default: this one) [MB] (Linux
+    ``/proc/<pid>/status``; NaN elsewhere or when it is gone)."""
     try:
-        with open("/proc/self/status") as status:
+        with open(f"/proc/{pid}/status") as status:
             for line in status:
                 if line.startswith("VmRSS:"):
                     return int(line.split()[1]) / 1024.0

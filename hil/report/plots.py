@@ -14,7 +14,7 @@ from typing import Sequence
 import numpy as np
 
 from hil.report.runs import RunReport
-from hil.sim.plot import plot_runs
+from hil.sim.plot import plot_runs, save_figure
 
 
 def _slug(text: str) -> str:
@@ -43,13 +43,7 @@ def plot_timing(reports: Sequence[RunReport], path: str | Path, title: str) -> P
         axis.grid(True, alpha=0.3)
         if axis.get_legend_handles_labels()[0]:
             axis.legend(fontsize=7)
-    fig.suptitle(title)
-    fig.tight_layout()
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path, title)
 
 
 def plot_reports(reports: Sequence[RunReport], out_dir: str | Path, overlay: bool) -> list[Path]:

@@ -6,7 +6,7 @@ backend: no display needed.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -50,6 +50,13 @@ def plot_runs(runs: Sequence[tuple[str, Run]], space: str, path: str | Path, tit
     for axis in (ax_path, ax_err, ax_tau):
         axis.grid(True, alpha=0.3)
         axis.legend(fontsize=7)
+    return save_figure(fig, path, title)
+
+
+def save_figure(fig: Any, path: str | Path, title: str) -> Path:
+    """Title ``fig``, write it as a PNG at ``path`` (directories made) and close it."""
+    import matplotlib.pyplot as plt
+
     fig.suptitle(title)
     fig.tight_layout()
     path = Path(path)
