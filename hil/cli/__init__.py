@@ -19,6 +19,8 @@ SUBCOMMANDS = {
     "cmd": ("hil.cli.cmd", "send a command (start, stop, estop, set-gains, ...) to a rig's controller service"),
     "record": ("hil.cli.record", "record a rig's Zenoh telemetry (and CAN bus) into an MCAP file"),
     "report": ("hil.cli.report", "the papers' tables, loop timing and figures from an MCAP recording"),
+    "faults": ("hil.cli.faults", "the fault-scenario suite: every fault drives the rig to a safe state, with time-to-safe"),
+    "fault-proxy": ("hil.cli.fault_proxy", "a bus-level fault proxy between two CAN channels (drop, delay, corrupt, babble, ...)"),
     "bench": ("hil.cli.bench", "benchmarks that print and keep numbers: controllers, fuzzy, simulate, codec, lockstep, realtime"),
 }
 
