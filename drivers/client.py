@@ -30,6 +30,12 @@ from drivers.rig import Rig
 
 _FAULT_BIT = int(EncoderStatus.FAULT)
 
+#: Rejected kinds that mean a frame was damaged on the wire (not late, repeated or foreign).
+CORRUPTION_KINDS = frozenset(("crc", "dlc", "value"))
+
+#: Error-frame class bit of a bus-off (SocketCAN ``CAN_ERR_BUSOFF``, in the error frame's id).
+CAN_ERR_BUSOFF = 0x40
+
 #: At most this many frames are read while waiting for one cycle's ENCODER frames, so a
 #: babbling node cannot hold the loop inside one cycle (the rest waits for the next cycle).
 MAX_READS_PER_CYCLE = 64
@@ -82,6 +88,11 @@ class DriveClient:
         #: Set as soon as any drive reports a fault (STATUS or ENCODER status bit): a cheap
         #: per-cycle check; :meth:`drive_faults` says which.
         self.fault_reported = False
+        #: Running totals for the supervisor: damaged frames (:data:`CORRUPTION_KINDS`), CAN
+        #: error frames, and whether one of them said bus-off.
+        self.corrupted_frames = 0
+        self.error_frames = 0
+        self.bus_off = False
         # what this client put on and took off the bus, for the measured bus load
         self.frames_in = self.data_bytes_in = 0
         self.frames_out = self.data_bytes_out = 0
@@ -257,6 +268,9 @@ class DriveClient:
         self.data_bytes_in += msg.dlc
         if msg.is_error_frame:
             self.rejected["error-frame"] += 1
+            self.error_frames += 1
+            if msg.arbitration_id & CAN_ERR_BUSOFF:
+                self.bus_off = True
             return False
         if msg.is_remote_frame:
             self.rejected["remote"] += 1
@@ -306,4 +320,6 @@ class DriveClient:
             raise FrameError("unknown-id", f"id 0x{can_id:03X} is not a drive of this rig")
         except FrameError as error:
             self.rejected[error.kind] += 1
+            if error.kind in CORRUPTION_KINDS:
+                self.corrupted_frames += 1
             return False

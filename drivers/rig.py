@@ -14,6 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Sequence
 
 from drivers.crc import crc16_ccitt
 from drivers.protocol import CURRENT_RAW_MAX, CURRENT_A_PER_BIT, ENCODER_MODULUS, NODE_ID_RANGE
@@ -172,6 +173,69 @@ class EmulatorSettings:
     lockstep_wall_watchdog_s: float
 
 
+#: What the supervisor does with a law's torque demand beyond ``torque_limit_nm``.
+TORQUE_OVER_LIMIT = ("saturate", "stop")
+
+
+@dataclass(frozen=True)
+class SafetySettings:
+    """The supervisor's limits, checked every cycle (``hil.loop.limits``); a violation stops the
+    run safely within the cycle: zero current, DISABLE, the drives confirm in STATUS.
+
+    Attributes
+    ----------
+    position_min_rad, position_max_rad
+        The joint workspace: a measured angle outside it stops the run [rad], per joint.
+    workspace_radius_m
+        Operational-space rigs: the end-effector distance from the base must stay within
+        (min, max) [m]; None: not checked.
+    velocity_limit_rad_s
+        A velocity estimate beyond this stops the run [rad/s], per joint.
+    torque_limit_nm
+        No torque beyond this reaches the bus [N·m], per joint (the lower of this, the robot's
+        and the drive's limit).
+    torque_over_limit
+        ``saturate``: a demand beyond the limit is clipped (the papers' plants saturate);
+        ``stop``: it stops the run.
+    torque_rate_limit_nm_per_s
+        The sent torque may change by at most this times the period between two commands
+        of a run [N·m/s], per joint; a larger step is not sent and stops the run. The first
+        command of a run (from the drives' zero at enable) is bounded by ``torque_limit_nm``
+        only.
+    encoder_jump_rad
+        A change of the measured angle larger than this per period elapsed is no motion the
+        arm can make: the encoder jumped [rad], per joint.
+    frozen_torque_nm, frozen_window_s
+        Plausibility: a joint whose count does not change at all for ``frozen_window_s`` [s]
+        while the net torque (commanded minus the model's gravity) exceeds
+        ``frozen_torque_nm`` [N·m] on every cycle has a frozen encoder.
+    bad_frame_limit, error_frame_limit, frame_window_s
+        More than this many corrupted frames (CRC, length, reserved bits) or CAN error frames
+        within ``frame_window_s`` [s] stop the run; a bus-off error frame stops it at once.
+    rate_anomaly_factor
+        Frames received per ``frame_window_s`` beyond this times the expected count raise a
+        ``rate-anomaly`` event (the reads per cycle stay bounded; not a stop by itself).
+    """
+
+    position_min_rad: tuple[float, float]
+    position_max_rad: tuple[float, float]
+    velocity_limit_rad_s: tuple[float, float]
+    torque_limit_nm: tuple[float, float]
+    torque_rate_limit_nm_per_s: tuple[float, float]
+    encoder_jump_rad: tuple[float, float]
+    frozen_torque_nm: tuple[float, float]
+    workspace_radius_m: tuple[float, float] | None = None
+    torque_over_limit: str = "saturate"
+    frozen_window_s: float = 0.05
+    bad_frame_limit: int = 20
+    error_frame_limit: int = 20
+    frame_window_s: float = 1.0
+    rate_anomaly_factor: float = 3.0
+
+
+#: What the controller service does when its Zenoh session loses every router.
+ZENOH_LOSS = ("continue", "stop")
+
 #: What the controller service does after a trajectory's end or a ``stop``.
 END_OF_RUN = ("hold", "disable")
 
@@ -190,10 +254,17 @@ class ServiceSettings:
     switch_blend_s
         A controller or gain change moves the torque from the old law's to the new one's
         linearly over this time [s] (bumpless transfer).
+    zenoh_loss
+        When the service's Zenoh session loses every router it had (a deployment through
+        ``hil router``): ``continue`` the run (control needs no Zenoh; commands, estop
+        included, cannot arrive until the link is back) or ``stop`` it as a ``stop`` command
+        would (the rig's ``end_of_run``). Peers coming and going (monitors on a bench) are
+        no loss.
     """
 
     end_of_run: str = "hold"
     switch_blend_s: float = 0.05
+    zenoh_loss: str = "continue"
 
 
 @dataclass(frozen=True)
@@ -235,6 +306,9 @@ class Rig:
         The file this rig was read from.
     service
         The controller service's behaviour between runs.
+    safety
+        The supervisor's limits (``[safety]``; None: only the torque limits and the frame
+        checks of the loop).
     """
 
     name: str
@@ -252,6 +326,7 @@ class Rig:
     emulator: EmulatorSettings
     path: Path
     service: ServiceSettings = ServiceSettings()
+    safety: SafetySettings | None = None
 
     def config_crc(self, joint: JointDrive) -> int:
         """CRC-16 of what drive and controller must agree on for ``joint`` (sent in STATUS)."""
@@ -385,8 +460,10 @@ def load_rig(name_or_path: str | Path) -> Rig:
     service = ServiceSettings(
         end_of_run=service_table.string("end_of_run", "hold", choices=END_OF_RUN),
         switch_blend_s=service_table.number("switch_blend_s", 0.05, non_negative=True),
+        zenoh_loss=service_table.string("zenoh_loss", "continue", choices=ZENOH_LOSS),
     )
     service_table.finish()
+    safety = _read_safety(top.table("safety"), period) if top.has("safety") else None
     top.finish()
     if watchdog < period:
         raise ConfigError(path, "watchdog_s", f"must be at least one period ({period} s), got {watchdog}")
@@ -406,4 +483,42 @@ def load_rig(name_or_path: str | Path) -> Rig:
         emulator=emulator,
         path=path,
         service=service,
+        safety=safety,
     )
+
+
+def _pair(table: Table, key: str, positive: bool = True, default: Sequence[float] | None = None) -> tuple[float, float]:
+    first, second = table.numbers(key, 2, default, positive=positive)
+    return first, second
+
+
+def _read_safety(table: Table, period_s: float) -> SafetySettings:
+    """The ``[safety]`` table, checked for consistency (min below max, a window of whole cycles)."""
+    low, high = _pair(table, "position_min_rad", positive=False), _pair(table, "position_max_rad", positive=False)
+    for j in (0, 1):
+        if not low[j] < high[j]:
+            raise table.error("position_max_rad", f"joint {j + 1}: must exceed position_min_rad ({low[j]} ≥ {high[j]})")
+    radius = _pair(table, "workspace_radius_m") if table.has("workspace_radius_m") else None
+    if radius is not None and not radius[0] < radius[1]:
+        raise table.error("workspace_radius_m", f"expected [min, max] with min < max, got {list(radius)}")
+    safety = SafetySettings(
+        position_min_rad=low,
+        position_max_rad=high,
+        workspace_radius_m=radius,
+        velocity_limit_rad_s=_pair(table, "velocity_limit_rad_s"),
+        torque_limit_nm=_pair(table, "torque_limit_nm"),
+        torque_over_limit=table.string("torque_over_limit", "saturate", choices=TORQUE_OVER_LIMIT),
+        torque_rate_limit_nm_per_s=_pair(table, "torque_rate_limit_nm_per_s"),
+        encoder_jump_rad=_pair(table, "encoder_jump_rad"),
+        frozen_torque_nm=_pair(table, "frozen_torque_nm"),
+        frozen_window_s=table.number("frozen_window_s", 0.05, positive=True),
+        bad_frame_limit=table.integer("bad_frame_limit", 20, minimum=1),
+        error_frame_limit=table.integer("error_frame_limit", 20, minimum=1),
+        frame_window_s=table.number("frame_window_s", 1.0, positive=True),
+        rate_anomaly_factor=table.number("rate_anomaly_factor", 3.0, positive=True),
+    )
+    table.finish()
+    for key in ("frozen_window_s", "frame_window_s"):
+        if getattr(safety, key) < 2 * period_s:
+            raise table.error(key, f"must span at least two periods ({2 * period_s:g} s)")
+    return safety

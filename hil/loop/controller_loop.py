@@ -26,7 +26,14 @@ under gravity when its drives are disabled), until the next request.
 
 A controller switch is bumpless: for ``blend_cycles`` cycles both laws run on the measured
 state and the torque moves linearly from the old law's to the new one's, so no cycle's torque
-steps by more than 1/blend_cycles of the difference between the two laws.
+steps by more than 1/blend_cycles of the difference between the two laws. Entering the hold is
+blended the same way, from the law on the last (moving) reference to the law on the point at
+rest: without it the feedforward of a trajectory cut short steps at once (−66 N·m on the
+SCARA's joint 2 after 1 s of its task), which the supervisor's torque-rate limit stops.
+
+The supervisor's limits (rig ``[safety]``, :mod:`hil.loop.limits`) are checked every cycle:
+the bus counters after the ENCODER frames are in, the measurement before the law, the torque
+before it is sent. A violation ends the run before anything computed from it reaches the bus.
 """
 
 from __future__ import annotations
@@ -48,6 +55,7 @@ from hil.bench.machine import rss_mb
 from hil.control.base import Controller, NonFiniteInputError, SingularConfigurationError
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
 from hil.loop.estimator import VelocityEstimator
+from hil.loop.limits import CycleGuard, Violation
 from hil.loop.realtime import frozen_gc, sleep_until
 from hil.loop.timing import CycleTimes
 from hil.sim.simulate import Run
@@ -94,6 +102,15 @@ class LoopOutcome:
         The stop or estop request that ended the run, not yet answered: its message is set,
         and whoever runs the loop answers it once the drives are disabled and the outcome
         is dealt with (the controller service: once its mode says so).
+    stop_kind
+        What stopped a safe-stopped run: a :class:`hil.loop.limits.Violation` kind, or
+        ``encoder-missing``, ``drive-fault``, ``law-error``, ``non-finite-torque``,
+        ``bus-error``, ``no-first-sample``; ``estop`` or ``stopped`` for a request.
+    time_to_safe
+        For every stop: monotonic [ns] of the detection (``detected_ns``), of the zero
+        currents going out (``zeroed_ns``) and of the last drive confirming in STATUS
+        (``confirmed_ns``, None if one did not), and the delays ``zeroed_after_us`` and
+        ``confirmed_after_ms``.
     """
 
     run: Run
@@ -107,6 +124,8 @@ class LoopOutcome:
     ended: str = "completed"
     handover: "LoopRequest | None" = None
     closing: "LoopRequest | None" = None
+    stop_kind: str | None = None
+    time_to_safe: dict[str, Any] | None = None
 
 
 @dataclass
@@ -172,6 +191,9 @@ class ServiceHooks:
         Called with (t0 [ns], period [ns]) whenever cycles start being paced by the monotonic
         clock (cycle k due at t0 + k·period), so that the publisher can do its work between
         cycles rather than during one.
+    on_event
+        ``(kind, message, level, **data)``: an event from the loop thread (a rate anomaly);
+        must not block.
     """
 
     run_number: int
@@ -185,6 +207,7 @@ class ServiceHooks:
     enabled: bool = False
     on_mode: Callable[[str], None] = lambda mode: None
     on_pace: Callable[[int, int], None] = lambda origin_ns, period_ns: None
+    on_event: Callable[..., None] = lambda kind, message, level="info", **data: None
 
 
 def torque_limits(rig: Rig, robot: Robot) -> tuple[float, float]:
@@ -243,6 +266,9 @@ class ControllerLoop:
         self.realtime = realtime
         self.hooks = hooks
         self.notes: list[str] = []
+        #: Monotonic [ns] of the zero currents of the stop and of the drives' confirmation.
+        self._zeroed_ns: int | None = None
+        self._confirmed_ns: int | None = None
 
     # -- start and stop ------------------------------------------------------------------
 
@@ -266,8 +292,12 @@ class ControllerLoop:
         client = self.client
         try:
             client.send_currents((0.0, 0.0))
+            self._zeroed_ns = time.monotonic_ns()
             client.command_all(ControlCommand.DISABLE)
+            # A drive that confirms may still report its old state in a STATUS already queued:
+            # only a state other than ENABLED counts.
             client.wait_for_status(DISABLE_CONFIRM_S, lambda status: status.state != DriveState.ENABLED)
+            self._confirmed_ns = time.monotonic_ns()
         except Exception as error:  # noqa: BLE001 - shutting down, report and go on
             self.notes.append(f"drives did not confirm the stop: {error}")
 
@@ -294,7 +324,16 @@ class ControllerLoop:
                 if not handover:  # the next run takes over the enabled drives within a cycle
                     self.stop_drives()
         outcome.notes.extend(self.notes)
+        if not handover and outcome.time_to_safe is not None:
+            self._time_to_safe(outcome.time_to_safe)
         return outcome
+
+    def _time_to_safe(self, record: dict[str, Any]) -> None:
+        """Complete the stop's timing with when the zeros went out and the drives confirmed."""
+        detected = record["detected_ns"]
+        record["zeroed_ns"], record["confirmed_ns"] = self._zeroed_ns, self._confirmed_ns
+        record["zeroed_after_us"] = None if self._zeroed_ns is None else (self._zeroed_ns - detected) / 1e3
+        record["confirmed_after_ms"] = None if self._confirmed_ns is None else (self._confirmed_ns - detected) / 1e6
 
     def _cycles(self) -> LoopOutcome:
         rig, robot, client, hooks = self.rig, self.robot, self.client, self.hooks
@@ -304,6 +343,18 @@ class ControllerLoop:
         joints = rig.joints
         lim1, lim2 = torque_limits(rig, robot)
         arm = robot.arm
+        # The supervisor's checks (rig [safety]); the SCARA's plane is horizontal, the CICESE
+        # arm's vertical: only there does a held joint need torque against gravity.
+        guard = CycleGuard(rig, arm, any(arm.gravity((0.3, 0.7)))) if rig.safety else None
+        if guard is not None:
+            lim1, lim2 = min(lim1, guard.torque_limit_nm[0]), min(lim2, guard.torque_limit_nm[1])
+        violation: Violation | None = None
+        stop_kind: str | None = None
+        detected_ns = 0
+        sent_tau: tuple[float, float] | None = None  # the last torque of this run on the bus
+        q_last = [0.0, 0.0]  # per joint: the angle of its last received frame, and its cycle
+        k_last = [0, 0]
+        on_event = hooks.on_event if hooks else None
         operational = self.trajectory.space == OPERATIONAL
         sample = self.trajectory.sample
         law, params = self.controller.law, self.controller.params
@@ -342,6 +393,8 @@ class ControllerLoop:
         ref = hold_ref
         # a bumpless switch: the old law, its params and memory, and cycles left of the blend
         old_law, old_params, old_memory, blend_left, blend_cycles = law, params, memory, 0, 1
+        old_ref: Reference | None = None  # the old law's reference during a blend (None: the same)
+        blend_steps = max(1, hooks.blend_cycles) if hooks else 1
         realtime = pace = self.realtime
         rss_start = rss_mb()
         if hooks:
@@ -356,6 +409,10 @@ class ControllerLoop:
                     break
                 holding, trajectory_cycles = True, k
                 hold_ref = Reference(ref.pos, (0.0, 0.0), (0.0, 0.0))  # its last point, at rest
+                # bumpless into the hold: the law on the last reference (still moving) hands over
+                # to the law on the point at rest, as a controller switch does
+                old_law, old_params, old_memory, old_ref = law, params, memory, ref
+                blend_cycles = blend_left = blend_steps
                 hooks.on_trajectory_end(self._outcome(rows, times, k, None, missed_total, rss_start, "held"))
                 hooks.on_mode("holding")
                 if not pace:  # lockstep holds at the wall-clock period: no reason to race
@@ -379,6 +436,8 @@ class ControllerLoop:
                         break
                     holding, trajectory_cycles = True, k
                     hold_ref = Reference(position, (0.0, 0.0), (0.0, 0.0))  # where the arm is, at rest
+                    old_law, old_params, old_memory, old_ref = law, params, memory, ref
+                    blend_cycles = blend_left = blend_steps
                     hooks.on_trajectory_end(self._outcome(
                         rows, times, k, f"stopped by command at t = {k * period_s:.4f} s", missed_total, rss_start, "held"))
                     hooks.on_mode("holding")  # before the answer, so that it says the mode it left
@@ -387,10 +446,10 @@ class ControllerLoop:
                         pace, start_ns = True, clock() - k * period_ns
                         hooks.on_pace(start_ns, period_ns)
                 elif verb == "switch" and request.controller is not None:
-                    old_law, old_params, old_memory = law, params, memory
+                    old_law, old_params, old_memory, old_ref = law, params, memory, None
                     law, params = request.controller.law, request.controller.params
                     memory = request.controller.initial_memory()
-                    blend_cycles = blend_left = max(1, hooks.blend_cycles if hooks else 1)
+                    blend_cycles = blend_left = blend_steps
                     request.answer(True, f"switched to {request.controller.name} at t = {k * period_s:.4f} s "
                                          f"(blended over {blend_cycles} cycles)")
                 elif verb == "start" and holding:
@@ -420,19 +479,26 @@ class ControllerLoop:
                     misses[j] += 1
                     missed_total[j] += 1
             if first and not (received[0] and received[1]):
-                stop_reason = "no ENCODER frame from every drive in the first cycle"
+                stop_reason, stop_kind = "no ENCODER frame from every drive in the first cycle", "no-first-sample"
                 break
-            first = False
             if misses[0] >= max_misses or misses[1] >= max_misses:
                 j = 0 if misses[0] >= max_misses else 1
                 stop_reason = (
                     f"{misses[j]} ENCODER frames in a row missing from drive node {joints[j].node_id} "
                     f"({joints[j].name}) at t = {k * period_s:.4f} s"
                 )
+                stop_kind = "encoder-missing"
                 break
             if client.fault_reported and (faults := client.drive_faults()):
-                stop_reason = f"{'; '.join(faults)} at t = {k * period_s:.4f} s"
+                stop_reason, stop_kind = f"{'; '.join(faults)} at t = {k * period_s:.4f} s", "drive-fault"
                 break
+            if guard is not None:
+                violation = guard.frames(k, client.corrupted_frames, client.error_frames, client.bus_off)
+                if violation is not None:
+                    break
+                if on_event is not None and (anomaly := guard.rate_anomaly(k, client.frames_in)):
+                    on_event("rate-anomaly", f"{anomaly} at t = {k * period_s:.4f} s", "warning",
+                             t_s=k * period_s, frames_in=client.frames_in)
             started_ns = clock()
             q = (joints[0].joint_rad(from_home[0]), joints[1].joint_rad(from_home[1]))
             if not (received[0] and received[1]):
@@ -446,27 +512,46 @@ class ControllerLoop:
                 dq = estimator.update(q, periods)
                 sampled_ns, sampled_k = sync_ns, k
             held_dq = dq
+            if guard is not None:
+                if first:
+                    q_last[0], q_last[1] = q
+                violation = guard.measured(q, dq, client.counts, received, q_last, (k - k_last[0], k - k_last[1]),
+                                           sent_tau or (0.0, 0.0))
+                if violation is not None:
+                    break
+                for j in (0, 1):
+                    if received[j]:
+                        q_last[j], k_last[j] = q[j], k
+            first = False
             t = k * period_s
             ref = hold_ref if holding else sample(t)
             try:
                 demand, memory = law(q, dq, ref, params, memory)
                 if blend_left:
                     # bumpless transfer: both laws on the measured state, weight moving to the new
-                    previous, old_memory = old_law(q, dq, ref, old_params, old_memory)
+                    previous, old_memory = old_law(q, dq, old_ref or ref, old_params, old_memory)
                     blend_left -= 1
                     w = 1.0 - blend_left / blend_cycles
                     demand = (w * demand[0] + (1.0 - w) * previous[0], w * demand[1] + (1.0 - w) * previous[1])
             except (NonFiniteInputError, SingularConfigurationError, FuzzyDomainError) as error:
-                stop_reason = f"control law stopped at t = {t:.4f} s (cycle {k}): {error}"
+                stop_reason, stop_kind = f"control law stopped at t = {t:.4f} s (cycle {k}): {error}", "law-error"
                 break
             if not math.isfinite(demand[0] + demand[1]):
                 stop_reason = f"control law returned torque {demand} at t = {t:.4f} s (cycle {k})"
+                stop_kind = "non-finite-torque"
                 break
             tau1 = min(max(demand[0], -lim1), lim1)
             tau2 = min(max(demand[1], -lim2), lim2)
+            if guard is not None and (violation := guard.command(demand, (tau1, tau2), sent_tau)) is not None:
+                break  # the offending torque is never sent
             currents = (joints[0].current_a(tau1), joints[1].current_a(tau2))
             compute_ns = clock() - started_ns
-            client.send_currents(currents)
+            try:
+                client.send_currents(currents)
+            except can.CanError as error:
+                stop_reason, stop_kind = f"bus error sending the current commands at t = {t:.4f} s: {error}", "bus-error"
+                break
+            sent_tau = (tau1, tau2)
             sent_ns = clock()
             position = arm.forward_kinematics(q) if operational else q
             saturated1, saturated2 = tau1 != demand[0], tau2 != demand[1]
@@ -485,6 +570,10 @@ class ControllerLoop:
             if wait_for_room is not None and len(samples) > backlog:
                 wait_for_room()  # lockstep only: the publisher is behind, and nothing may be lost
             k += 1
+        if violation is not None:
+            stop_reason, stop_kind = f"{violation.kind}: {violation.message} at t = {k * period_s:.4f} s", violation.kind
+        if stop_reason is not None or closing is not None:
+            detected_ns = clock()
         if stop_reason is not None and ended not in ("estop", "stopped"):
             ended = "safe-stop"
         elif ended == "completed" and holding:
@@ -492,6 +581,10 @@ class ControllerLoop:
         done = trajectory_cycles if holding else times.count
         outcome = self._outcome(rows, times, done, stop_reason, missed_total, rss_start, ended)
         outcome.handover, outcome.closing = handover, closing
+        if detected_ns:
+            outcome.stop_kind = stop_kind or ended
+            outcome.time_to_safe = {"detected_ns": detected_ns,
+                                    "joint": None if violation is None else violation.joint}
         return outcome
 
     def _outcome(self, rows: np.ndarray, times: CycleTimes, done: int, stop_reason: str | None,
