@@ -317,6 +317,8 @@ class ControllerLoop:
             handover = False
             try:
                 if not (self.hooks and self.hooks.enabled):
+                    if self.hooks:
+                        self.hooks.on_mode("enabling")
                     self.start_drives()
                 outcome = self._cycles()
                 handover = outcome.ended == "handover"

@@ -1,14 +1,12 @@
 """The controller service: a long-lived controller for one rig, steered by mode commands.
 
-Modes (``status.mode``)::
-
-    idle ──start──▶ running ──trajectory's end / stop──▶ idle (holding, or drives disabled)
-      ▲                │                                    │
-      │                └──safe stop (a drive fault, lost frames, a law error)──▶ fault
-      │                                                     │
-      └────────────clear-fault────────── fault, estop ◀──estop (from anywhere)
-
-``stopping`` is the short time between a stop or estop and the drives confirming DISABLE.
+Modes (``status.mode``) are those of the supervisor's one state machine
+(:mod:`hil.service.supervisor`): idle → enabling → running → stopping → idle, with fault and
+estop reachable from every mode and left only by ``clear-fault``. ``enabling`` is the time
+between a start and the drives confirming ENABLE; ``stopping`` the time between a stop or
+estop and the drives confirming DISABLE. Any limit of the rig's ``[safety]`` the loop sees
+broken ends the run within the cycle (:mod:`hil.loop.limits`) and puts the service in fault,
+with a ``fault`` event that names the limit and the time to safe.
 After a trajectory's end or a ``stop`` the rig's ``[service] end_of_run`` decides: ``hold``
 keeps the loop running on the last point (status: idle, holding) until ``stop`` disables the
 drives or ``start`` begins the next run with the drives still enabled; ``disable`` zeroes
@@ -43,6 +41,7 @@ from hil.control.gains import GainError, gains_of, with_gains
 from hil.loop.controller_loop import ControllerLoop, LoopOutcome, LoopRequest, ServiceHooks
 from hil.loop.session import RunPlan, result_of
 from hil.service.commands import Command, CommandError, parse_command
+from hil.service.supervisor import Supervisor, TransitionRefused
 from hil.sim.start import StartError, TrajectoryError, check_reachable
 from hil.telemetry import messages
 from hil.telemetry.publisher import LOCKSTEP_BACKLOG, TelemetryPublisher
@@ -101,10 +100,8 @@ class ControllerService:
         self._check_pair(self.controller, self.trajectory)
         self.client = DriveClient(bus, rig)
         self.realtime = rig.timing == "realtime"
-        self.mode = "idle"
-        self.holding = False
+        self.supervisor = Supervisor()
         self.run_number = 0
-        self.stop_reason: str | None = None
         self.last_result: dict[str, Any] | None = None
         self.results: list[dict[str, Any]] = []
         self.publisher: TelemetryPublisher | None = None
@@ -117,6 +114,21 @@ class ControllerService:
         self._main: queue.Queue[LoopRequest] = queue.Queue()  # for the main thread between runs
         self._pending_start: LoopRequest | None = None
         self._run_done = threading.Condition()
+
+    @property
+    def mode(self) -> str:
+        """The supervisor's mode (:data:`hil.service.supervisor.MODES`)."""
+        return self.supervisor.mode
+
+    @property
+    def holding(self) -> bool:
+        """Idle, with the loop holding the last point under control."""
+        return self.supervisor.holding
+
+    @property
+    def stop_reason(self) -> str | None:
+        """Why the last run stopped, or why the mode is fault or estop."""
+        return self.supervisor.stop_reason
 
     def attach(self, publisher: TelemetryPublisher) -> None:
         """Publish through ``publisher`` (its status callback is :meth:`status`)."""
@@ -351,7 +363,7 @@ class ControllerService:
         with self._state_lock:
             self.run_number += 1
             self.controller, self.trajectory = controller, trajectory
-            self.stop_reason = None
+            self.supervisor.stop_reason = None
             run = self.run_number
         plan = RunPlan(self.rig, self.robot, controller, trajectory, trajectory.duration_s, self.realtime,
                        self.start if run == 1 else "measured", self.ideal_sensors)
@@ -421,14 +433,14 @@ class ControllerService:
             outcome.closing.answer(True, outcome.closing.message)
 
     def _on_loop_mode(self, mode: str) -> None:
-        """From the loop thread: ``running`` once the drives are enabled, ``holding`` after the
-        trajectory."""
+        """From the loop thread: ``enabling`` before the drives are enabled, ``running`` once
+        they are, ``holding`` after the trajectory, ``stopping`` while they are disabled."""
         if mode == "running":
-            self._set_mode("running", None, holding=False)
-            self._answer_start(True)
+            if self._set_mode("running", None, holding=False):
+                self._answer_start(True)
         elif mode == "holding":
             self._set_mode("idle", self.stop_reason, holding=True)
-        else:  # stopping: the drives are being disabled
+        else:  # enabling or stopping: the drives are being enabled or disabled
             self._set_mode(mode, None)
 
     def _answer_start(self, ok: bool) -> None:
@@ -475,7 +487,8 @@ class ControllerService:
         except (DriveError, can.CanError) as error:
             request.answer(False, f"the drives did not clear their fault: {error}")
             return
-        self._set_mode("idle", None)
+        self.client.bus_off = False  # the operator saw it; a bus still off faults again at once
+        self._set_mode("idle", None, clearing=True)
         request.answer(True, "fault cleared, drives disabled; start when ready")
 
     def _disable_drives(self) -> None:
@@ -489,17 +502,26 @@ class ControllerService:
         self._set_mode("fault", reason)
         self._event("fault", reason, "error", reason=reason)
 
-    def _set_mode(self, mode: str, reason: str | None, holding: bool = False) -> None:
+    def _set_mode(self, mode: str, reason: str | None, holding: bool = False, clearing: bool = False) -> bool:
+        """Change the mode through the supervisor's table; False (and a warning event) when
+        the table refuses, the mode then stays as it was."""
         with self._state_lock:
-            before = (self.mode, self.holding)
-            self.mode, self.holding = mode, holding
-            if reason is not None or mode in ("idle", "running"):
-                self.stop_reason = reason if mode != "running" else None
+            try:
+                before = self.supervisor.change(mode, reason, holding, clearing)
+            except TransitionRefused as error:
+                refused = str(error)
+            else:
+                refused = ""
+        if refused:
+            self._event("mode", f"mode {self.mode} kept: {refused}", "warning", mode=self.mode, holding=self.holding,
+                        refused=mode, reason=reason)
+            return False
         if before != (mode, holding):
             text = f"mode {before[0]}{' (holding)' if before[1] else ''} → {mode}{' (holding)' if holding else ''}"
             self._event("mode", text + (f": {reason}" if reason else ""), "error" if mode in ("fault", "estop") else "info",
                         mode=mode, holding=holding, previous=before[0], reason=reason)
             self._changed()
+        return True
 
     def _changed(self) -> None:
         if self.publisher is not None:

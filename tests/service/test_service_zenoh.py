@@ -429,7 +429,8 @@ def test_a_run_publishes_state_status_stats_and_events(make_service):
     kinds = [(e["kind"], e["message"]) for e in svc.events]
     expected = [
         ("run-start", "run 1: pd-fm-lowcost on bertol-wave (1 s)"),
-        ("mode", "mode idle → running"),
+        ("mode", "mode idle → enabling"),
+        ("mode", "mode enabling → running"),
         ("command", "start: run 1 started: pd-fm-lowcost on bertol-wave"),
         ("mode", "mode running → idle (holding)"),
     ]
@@ -448,9 +449,9 @@ def test_a_run_publishes_state_status_stats_and_events(make_service):
     # the mode events are the record of every change), and while holding at 1 Hz
     modes = [mode_of(s) for s in svc.status]
     assert modes[0] == ("idle", False) and ("idle", True) in modes
-    assert set(modes) <= {("idle", False), ("running", False), ("idle", True)}
+    assert set(modes) <= {("idle", False), ("enabling", False), ("running", False), ("idle", True)}
     assert [(e["data"]["mode"], e["data"].get("holding")) for e in svc.events_of("mode")][1:] == [
-        ("running", False), ("idle", True)]
+        ("enabling", False), ("running", False), ("idle", True)]
     holding_status = svc.last_status()
     assert holding_status["run"] == 1 and holding_status["cycle"] is not None  # the last sample published
     assert holding_status["t_s"] == pytest.approx(holding_status["cycle"] * 0.001)
