@@ -64,6 +64,7 @@ class FaultCode(IntEnum):
     WATCHDOG = 1  # no valid CURRENT_CMD for watchdog_s
     QUICK_STOP = 2  # a DRIVE_CONTROL quick-stop
     BAD_COMMAND = 3  # a command the state machine refuses (e.g. enable while in fault)
+    INTERNAL = 4  # the drive's own protection tripped: over-current, over-temperature, power stage
 
 
 class ControlCommand(IntEnum):

@@ -10,6 +10,7 @@ State machine (CANopen-like, reduced to three states)::
     DISABLED --enable--> ENABLED --disable--> DISABLED
     ENABLED  --watchdog / quick-stop--> FAULT --clear-fault--> DISABLED
     DISABLED --quick-stop--> FAULT
+    any      --own protection (:meth:`EmulatedDrive.trip`)--> FAULT
 
 * Entering ENABLED zeroes the current, forgets the last alive counter (the controller may
   restart its counter) and starts the watchdog at the enable instant.
@@ -17,12 +18,18 @@ State machine (CANopen-like, reduced to three states)::
   a STATUS must follow so that the controller sees why nothing happened.
 * Disable while in FAULT leaves the drive in FAULT (its power stage is already off): leaving a
   fault takes clear-fault, so a watchdog trip is only recovered by clear-fault then enable.
-* A quick-stop while already in FAULT keeps the first fault code (the root cause).
+* A quick-stop or a protection trip while already in FAULT keeps the first fault code (the
+  root cause).
 
 A CURRENT_CMD is *valid* when its length, CRC, reserved bits and alive counter are good. Only
 valid frames count as accepted commands: they update the alive counter in any state, set the
 current and feed the watchdog only while ENABLED. Bad frames are counted per kind of
 :data:`drivers.protocol.FRAME_ERROR_KINDS` and never acted on.
+
+Sensor faults (injected by :mod:`plant_emulator.faults`): a stuck encoder keeps reporting the
+count of its first reading after :meth:`EmulatedDrive.freeze_encoder`; a slipped one reports its
+count shifted by :meth:`EmulatedDrive.shift_encoder`. Either way the ENCODER frame itself stays
+valid (fresh SYNC counter, status bits, CRC): the sensor lies, the link does not.
 """
 
 from __future__ import annotations
@@ -111,6 +118,11 @@ class EmulatedDrive:
         self._fed_s = 0.0  # when the watchdog was last fed, on the caller's (wall) clock [s]
         self._fed_plant_s = 0.0  # the same instant in plant time [s]
         self._fresh = False  # a valid command was accepted since the previous SYNC
+        # Sensor faults: one flag keeps the fault-free SYNC path to a single test.
+        self._sensor_faulted = False
+        self._freezes = 0  # active freezes (they may overlap)
+        self._stuck_count: int | None = None  # the count a frozen encoder repeats; None: not read yet
+        self._count_offset = 0  # counts added by active jumps
 
     # -- derived values ----------------------------------------------------------------------
 
@@ -261,6 +273,56 @@ class EmulatedDrive:
             return True
         return False
 
+    def trip(self, fault: FaultCode) -> bool:
+        """The drive's own protection trips (over-current, over-temperature, power stage).
+
+        Parameters
+        ----------
+        fault
+            The code it reports, e.g. ``FaultCode.INTERNAL``.
+
+        Returns
+        -------
+        bool
+            Whether the drive entered FAULT now (zero current); a STATUS must follow. A drive
+            already in FAULT keeps its first code (the root cause) and returns False.
+        """
+        if self.state is _FAULT:
+            return False
+        self._enter(_FAULT, fault)
+        return True
+
+    # -- sensor faults -----------------------------------------------------------------------
+
+    def freeze_encoder(self) -> None:
+        """A stuck sensor: from the next SYNC on, the count of that reading is repeated."""
+        self._freezes += 1
+        self._sensor_faulted = True
+
+    def release_encoder(self) -> None:
+        """End one :meth:`freeze_encoder`; after the last, the count follows the joint again."""
+        if self._freezes == 0:
+            raise RuntimeError(f"drive node {self.joint.node_id}: encoder released without a freeze")
+        self._freezes -= 1
+        if self._freezes == 0:
+            self._stuck_count = None
+        self._sensor_faulted = self._freezes > 0 or self._count_offset != 0
+
+    def shift_encoder(self, counts: int) -> None:
+        """Add ``counts`` [counts] to every reported count (a slipped encoder); the negative
+        amount undoes it. A frozen encoder keeps its stuck count."""
+        self._count_offset += counts
+        self._sensor_faulted = self._freezes > 0 or self._count_offset != 0
+
+    def _faulted_count(self, count: int) -> int:
+        """The count a faulty sensor reports instead of ``count``."""
+        count = (count + self._count_offset) % ENCODER_MODULUS
+        if self._freezes:
+            if self._stuck_count is None:
+                self._stuck_count = count  # the reading it sticks at
+            return self._stuck_count
+        return count
+
     # -- answers -----------------------------------------------------------------------------
 
     def encoder_status(self) -> int:
@@ -304,7 +366,10 @@ class EmulatedDrive:
         noise_counts
             Sensor noise [counts].
         """
-        payload = self.codec.encode_encoder(self.encoder_count(q_rad, noise_counts), sync_counter, self.encoder_status())
+        count = self.encoder_count(q_rad, noise_counts)
+        if self._sensor_faulted:
+            count = self._faulted_count(count)
+        payload = self.codec.encode_encoder(count, sync_counter, self.encoder_status())
         self._fresh = False
         return payload
 

@@ -44,6 +44,15 @@ Torque
     The arm gets each enabled drive's torque, saturated at the robot's torque limits like in
     the offline simulator (saturation is part of the plant).
 
+Injected faults
+    An optional schedule (:class:`plant_emulator.faults.EmulatorFaults`) of encoder-freeze,
+    encoder-jump, drive-fault and drive-silent, each starting at a plant time ``at_s``. Each
+    event fires at the first point where plant time has reached it: lockstep, the SYNC whose
+    plant time it is (after the integration, before the watchdog checks and the encoder
+    latch) or, for ``at_s = 0``, the first poll; realtime, at its own instant like a watchdog
+    deadline. Without faults the SYNC path pays one float comparison against the next event's
+    time and one flag test per drive.
+
 Bad traffic is counted, never acted on: per drive by kind (bad length, CRC, reserved bits,
 repeated or stale alive counter), and for the bus (unknown ids, including frames of nodes not
 in the rig and ENCODER/STATUS frames of another node with a rig node's id; error frames;
@@ -52,23 +61,27 @@ remote frames; SYNCs of bad length).
 
 from __future__ import annotations
 
+import math
 import random
 import time
 from collections import deque
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import can
 
 from drivers.protocol import (
     FRAME_ERROR_KINDS,
     DriveState,
+    FaultCode,
     FrameError,
     FunctionCode,
     decode_sync,
     frame_id,
 )
 from drivers.rig import TIMINGS, Rig
+from hil.faults.spec import FaultSpec
 from plant_emulator.drive import EmulatedDrive
+from plant_emulator.faults import EVENT_SLACK_S, EmulatorFaults, FaultEvent
 from plant_emulator.models.integrator import Rk4Integrator
 from plant_emulator.models.two_link import Vec2
 from plant_emulator.robots import Robot
@@ -100,11 +113,16 @@ class Emulator:
         ``lockstep`` or ``realtime``; ``None`` takes ``rig.timing``.
     clock
         Monotonic clock [s]; tests inject a fake one.
+    faults
+        Faults to inject on a schedule of plant time, validated (a list of
+        :class:`~hil.faults.spec.FaultSpec` is validated here); ``None`` or empty: none.
 
     Raises
     ------
     ValueError
         For an unknown timing or a rig whose joint count is not the arm's.
+    FaultSpecError
+        For a fault spec that cannot be injected on this rig (names the fault and the key).
     """
 
     def __init__(
@@ -116,6 +134,7 @@ class Emulator:
         dq0: Vec2,
         timing: str | None = None,
         clock: Callable[[], float] = time.monotonic,
+        faults: EmulatorFaults | Sequence[FaultSpec] | None = None,
     ) -> None:
         timing = rig.timing if timing is None else timing
         if timing not in TIMINGS:
@@ -164,9 +183,49 @@ class Emulator:
         self._send_errors = 0
         self._faults: list[dict[str, Any]] = []
 
+        self._setup_faults(faults)
+
         now = clock()
         self._t0_s = now  # realtime: plant time is clock() − t0
         self._next_status_s = now  # the first STATUS frames are due at once
+
+    def _setup_faults(self, faults: EmulatorFaults | Sequence[FaultSpec] | None) -> None:
+        joints = len(self.rig.joints)
+        if faults is None:
+            faults = EmulatorFaults((), joints)
+        elif not isinstance(faults, EmulatorFaults):
+            faults = EmulatorFaults(faults, joints)
+        elif faults.joints != joints:
+            raise ValueError(f"the fault schedule is for {faults.joints} joints but rig {self.rig.name} has {joints}")
+        self._fault_schedule = faults
+        self._fault_events: tuple[FaultEvent, ...] = faults.events
+        self._next_event = 0
+        # Plant time [s] at which the next event is due (less the slack); inf: none left. The
+        # hot paths compare plant time against it and do nothing else.
+        self._next_fault_s = self._fault_events[0].time_s - EVENT_SLACK_S if self._fault_events else math.inf
+        # drive-silent: per drive, whether its transceiver is dead; None while none is.
+        self._silent: list[bool] | None = None
+        self._silences = [0] * joints  # active silences per drive (they may overlap)
+        self._lost_frames = [0] * joints  # frames addressed to a silent drive, never received
+        self._lost_at_start: dict[int, int] = {}  # silent fault → _lost_frames at its start
+        self._injected: list[dict[str, Any]] = []
+        for fault in faults:
+            joint = self.rig.joints[fault.index]
+            record: dict[str, Any] = {
+                "kind": fault.kind,
+                "joint": fault.joint,
+                "joint_name": joint.name,
+                "node": joint.node_id,
+                "at_s": fault.at_s,
+                "duration_s": fault.duration_s,
+            }
+            if fault.kind == "encoder-jump":
+                record["counts"] = fault.counts
+            record.update(source=fault.source, fired_plant_time_s=None, fired_monotonic_s=None,
+                          ended_plant_time_s=None, ended_monotonic_s=None)
+            if fault.kind == "drive-silent":
+                record["lost_frames"] = 0
+            self._injected.append(record)
 
     # -- state -------------------------------------------------------------------------------
 
@@ -191,6 +250,11 @@ class Emulator:
         """Valid SYNC frames handled."""
         return self._syncs
 
+    @property
+    def fault_schedule(self) -> EmulatorFaults:
+        """The faults it injects (empty when none); what became of them is in :meth:`summary`."""
+        return self._fault_schedule
+
     def summary(self) -> dict[str, Any]:
         """What happened, as plain data (JSON-ready).
 
@@ -202,8 +266,17 @@ class Emulator:
             ``refused_commands``; ``bus_rejected_frames`` per kind (unknown ids, error frames,
             remote frames, SYNCs of bad length); ``refused_commands`` in total; ``faults``:
             each fault entered with its joint, node, fault name, ``plant_time_s`` and
-            ``monotonic_s`` (the injected clock); ``send_errors``.
+            ``monotonic_s`` (the injected clock); ``send_errors``; ``injected_faults``: each
+            scheduled fault with its ``kind``, ``joint`` (numbered from 1), ``joint_name``,
+            ``node``, ``at_s``, ``duration_s`` (None: to the end), ``counts`` (encoder-jump),
+            ``source``, when it fired and ended (``fired_plant_time_s``,
+            ``fired_monotonic_s``, ``ended_plant_time_s``, ``ended_monotonic_s``; None when it
+            did not happen: not reached, or to the end, or a drive-fault, which only clear-fault
+            ends) and, for drive-silent, ``lost_frames`` addressed to the drive meanwhile.
         """
+        injected = [dict(record) for record in self._injected]
+        for fault, before in self._lost_at_start.items():  # silences still going on
+            injected[fault]["lost_frames"] = self._lost_frames[self._fault_schedule.faults[fault].index] - before
         return {
             "rig": self.rig.name,
             "timing": self.timing,
@@ -227,6 +300,7 @@ class Emulator:
             "refused_commands": sum(drive.refused_commands for drive in self.drives),
             "faults": [dict(fault) for fault in self._faults],
             "send_errors": self._send_errors,
+            "injected_faults": injected,
         }
 
     # -- serving -----------------------------------------------------------------------------
@@ -311,6 +385,10 @@ class Emulator:
             self._catch_up(now_s)
         elif drive.check_watchdog(now_s):  # a command arriving after the deadline is too late
             self._send_status(index, now_s)
+        silent = self._silent
+        if silent is not None and silent[index]:  # a dead transceiver: the drive never sees it
+            self._lost_frames[index] += 1
+            return
         if code == _CURRENT_CMD:
             # Lockstep: plant time is the previous SYNC's, so the command holds from there.
             drive.on_current_cmd(msg.data, now_s, self._plant_time_s)
@@ -323,16 +401,23 @@ class Emulator:
         """Honour the wall-clock watchdogs up to ``now_s`` and, in realtime, advance the arm."""
         drives = self.drives
         if self._lockstep:
+            if self._plant_time_s >= self._next_fault_s:  # only at_s = 0 before the first SYNC
+                self._fire_faults(now_s)
             for index in range(len(drives)):
                 if drives[index].check_watchdog(now_s):
                     self._send_status(index, now_s)
             return
-        while True:  # expired watchdog deadlines, earliest first, each at its own instant
+        while True:  # expired watchdog deadlines and fault events, earliest first, each at its own instant
             first, when = -1, now_s
             for index in range(len(drives)):
                 deadline = drives[index].watchdog_deadline_s
                 if deadline is not None and deadline <= when:
                     first, when = index, deadline
+            fault_at = self._t0_s + self._next_fault_s
+            if fault_at <= when:
+                self._advance_to(self._next_fault_s)
+                self._fire_faults(fault_at)
+                continue
             if first < 0:
                 break
             self._advance_to(when - self._t0_s)
@@ -377,6 +462,8 @@ class Emulator:
             else:
                 self._started = True  # plant time starts here, at 0
             plant = self._plant_time_s
+            if plant >= self._next_fault_s:
+                self._fire_faults(now_s)
             for index in range(len(drives)):
                 if drives[index].check_watchdog(now_s, plant):
                     self._send_status(index, now_s)
@@ -385,9 +472,12 @@ class Emulator:
         q, dq = latched[0]
         std = self._noise_std
         send = self.bus.send
+        silent = self._silent
         for index in range(len(drives)):
             drive = drives[index]
-            noise = self._rng.gauss(0.0, std) if std > 0.0 else 0.0
+            noise = self._rng.gauss(0.0, std) if std > 0.0 else 0.0  # drawn for every joint, silent or not
+            if silent is not None and silent[index]:
+                continue  # a dead transceiver: the SYNC never reaches the drive, nothing answers
             payload = drive.on_sync(q[index], counter, noise)
             try:
                 send(can.Message(arbitration_id=drive.codec.encoder_id, is_extended_id=False, data=payload))
@@ -409,8 +499,59 @@ class Emulator:
                 "monotonic_s": now_s,
             })
         self._states[index] = drive.state
+        silent = self._silent
+        if silent is not None and silent[index]:
+            return  # the fault is noted above; the frame never leaves the dead transceiver
         msg = can.Message(arbitration_id=drive.codec.status_id, is_extended_id=False, data=drive.status_payload())
         try:
             self.bus.send(msg)
         except can.CanError:
             self._send_errors += 1
+
+    # -- injected faults ---------------------------------------------------------------------
+
+    def _fire_faults(self, now_s: float) -> None:
+        """Apply every scheduled event due at the current plant time, in order."""
+        events, plant = self._fault_events, self._plant_time_s
+        while self._next_event < len(events) and events[self._next_event].time_s - EVENT_SLACK_S <= plant:
+            event = events[self._next_event]
+            self._next_event += 1
+            self._apply_fault_event(event, now_s)
+        self._next_fault_s = (events[self._next_event].time_s - EVENT_SLACK_S
+                              if self._next_event < len(events) else math.inf)
+
+    def _apply_fault_event(self, event: FaultEvent, now_s: float) -> None:
+        """Start or end one fault at the current plant time and ``now_s`` [s] (monotonic)."""
+        fault = self._fault_schedule.faults[event.fault]
+        record = self._injected[event.fault]
+        index = fault.index
+        drive = self.drives[index]
+        when = "fired" if event.starts else "ended"
+        record[f"{when}_plant_time_s"] = self._plant_time_s
+        record[f"{when}_monotonic_s"] = now_s
+        kind = fault.kind
+        if kind == "encoder-freeze":
+            if event.starts:
+                drive.freeze_encoder()
+            else:
+                drive.release_encoder()
+        elif kind == "encoder-jump":
+            drive.shift_encoder(fault.counts if event.starts else -fault.counts)
+        elif kind == "drive-fault":
+            if drive.trip(FaultCode.INTERNAL):  # its own protection: zero current, STATUS at once
+                self._send_status(index, now_s)
+        elif event.starts:  # drive-silent
+            self._silences[index] += 1
+            if self._silent is None:
+                self._silent = [False] * len(self.drives)
+            self._silent[index] = True
+            self._lost_at_start[event.fault] = self._lost_frames[index]
+        else:
+            record["lost_frames"] = self._lost_frames[index] - self._lost_at_start.pop(event.fault)
+            self._silences[index] -= 1
+            if self._silences[index] == 0 and self._silent is not None:
+                self._silent[index] = False
+                if not any(self._silent):
+                    self._silent = None  # back to the fault-free paths
+                # Back on the bus: say at once what happened meanwhile (e.g. a watchdog fault).
+                self._send_status(index, now_s)

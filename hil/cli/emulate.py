@@ -4,6 +4,10 @@ or one JSON object on stdout with ``--json``).
 
 Once the bus is open and the first STATUS frames are out it prints one line to stderr that
 starts with ``hil emulate: ready`` (``hil demo`` and the tests wait for it).
+
+``--fault KIND:key=value,…`` (repeatable) and ``--faults FILE`` (a scenario file of
+``[[fault]]`` tables) schedule faults on plant time (:mod:`plant_emulator.faults`): they are
+validated before the bus is opened, and the summary says when each fired and ended.
 """
 
 from __future__ import annotations
@@ -19,12 +23,14 @@ from drivers.transport import BusOpenError, open_bus, parse_can_spec
 from hil.bench.machine import rss_mb
 from hil.cli.common import UsageError, add_debug_flag, on_stop_signals, run
 from hil.config import ConfigError
+from hil.faults.spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
 from hil.telemetry.keys import RigKeys
 from hil.telemetry.zenoh_session import (
     CONNECT, ZenohSetupError, add_zenoh_arguments, close_session, config_from_args, open_session,
 )
 from hil.sim.start import StartError, TrajectoryError, start_state
 from hil.trajectories import load_trajectory
+from plant_emulator.faults import KINDS, EmulatorFaults
 from plant_emulator.models.two_link import KinematicsError
 from plant_emulator.robots import load_robot
 
@@ -48,6 +54,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--trajectory", help="trajectory whose start --start on-trajectory means (default: the robot's)")
     parser.add_argument("--ideal-sensors", action="store_true",
                         help="2**28 counts per radian homed at the start pose, no noise, no latency, VELOCITY frames (the controller must say so too)")
+    parser.add_argument("--fault", action="append", default=[], metavar="KIND[:KEY=VALUE,…]",
+                        help=f"inject a fault ({', '.join(KINDS)}), e.g. encoder-freeze:joint=1,at_s=2.0,duration_s=0.5; "
+                             "repeatable")
+    parser.add_argument("--faults", action="append", default=[], metavar="FILE",
+                        help="a scenario file of [[fault]] tables (e.g. configs/faults/encoder-freeze.toml); repeatable, "
+                             "its faults come before those of --fault")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     parser.add_argument("--no-zenoh", action="store_true",
                         help="no Zenoh session (by default it declares the liveliness token hil/<rig>/alive/emulator)")
@@ -59,13 +71,29 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Run ``hil emulate``; returns the exit status."""
     args = build_parser().parse_args(argv)
-    return run(_emulate, args, PROG, (BusOpenError, StartError, TrajectoryError, KinematicsError))
+    return run(_emulate, args, PROG, (BusOpenError, StartError, TrajectoryError, KinematicsError, FaultSpecError))
+
+
+def fault_schedule(args: argparse.Namespace, joints: int) -> EmulatorFaults:
+    """The faults of ``--faults`` files, then of ``--fault``, validated for ``joints`` joints.
+
+    Raises
+    ------
+    FaultSpecError, ConfigError
+        For a spec or a file that cannot be used (names the fault or the file, and the key).
+    """
+    specs: list[FaultSpec] = []
+    for path in args.faults:
+        specs.extend(load_fault_file(path))
+    specs.extend(parse_fault(text) for text in args.fault)
+    return EmulatorFaults(specs, joints)
 
 
 def _emulate(args: argparse.Namespace) -> int:
     from plant_emulator.emulator import Emulator  # imports python-can: slow on an emulated VM
 
     rig = load_rig(args.rig)
+    faults = fault_schedule(args, len(rig.joints))
     robot = load_robot(rig.robot)
     trajectory = load_trajectory(args.trajectory or robot.trajectory)
     start = args.start or robot.start
@@ -82,14 +110,14 @@ def _emulate(args: argparse.Namespace) -> int:
     bus = open_bus(interface, channel, rig.bus.bitrate_bit_s)
     try:
         with on_stop_signals(lambda name: stop.set()):
-            emulator = Emulator(rig, robot, bus, q0, dq0, timing=timing)
+            emulator = Emulator(rig, robot, bus, q0, dq0, timing=timing, faults=faults)
             emulator.poll(0.0)  # the first STATUS frames
             rss_start = rss_mb()
             liveliness = None if args.no_zenoh else _liveliness(args, rig.name)
             nodes = ", ".join(str(j.node_id) for j in rig.joints)
             print(
                 f"{READY}: rig {rig.name}, drives {nodes} on {interface}:{channel}, {timing}, start {start} "
-                f"q = ({q0[0]:.4f}, {q0[1]:.4f}) rad; SIGINT or SIGTERM stops",
+                f"q = ({q0[0]:.4f}, {q0[1]:.4f}) rad{_faults_note(faults)}; SIGINT or SIGTERM stops",
                 file=sys.stderr, flush=True,
             )
             try:
@@ -106,6 +134,11 @@ def _emulate(args: argparse.Namespace) -> int:
     else:
         print(format_summary(summary), file=sys.stderr, flush=True)
     return 0
+
+
+def _faults_note(faults: EmulatorFaults) -> str:
+    """``, 2 injected faults`` for the ready line; empty without faults."""
+    return f", {len(faults)} injected fault{'s' if len(faults) != 1 else ''}" if len(faults) else ""
 
 
 def _liveliness(args: argparse.Namespace, rig: str) -> tuple[Any, Any] | None:
@@ -148,4 +181,20 @@ def format_summary(summary: dict[str, Any]) -> str:
         )
     if not summary["faults"]:
         lines.append("faults: none")
+    for injected in summary.get("injected_faults", []):
+        lines.append(f"injected: {_injected_line(injected)}")
     return "\n".join(lines)
+
+
+def _injected_line(injected: dict[str, Any]) -> str:
+    """One injected fault of the summary: what, where, when it fired and ended."""
+    what = injected["kind"] + (f" {injected['counts']:+d} counts" if "counts" in injected else "")
+    text = f"{what} on {injected['joint_name']} (node {injected['node']}) at_s {injected['at_s']:g}"
+    if injected["fired_plant_time_s"] is None:
+        return text + ": not reached"
+    text += f": fired at plant time {injected['fired_plant_time_s']:.4f} s"
+    if injected["ended_plant_time_s"] is not None:
+        text += f", ended at {injected['ended_plant_time_s']:.4f} s"
+    if "lost_frames" in injected:
+        text += f", {injected['lost_frames']} frames lost"
+    return text

@@ -181,11 +181,10 @@ class CycleGuard:
                    tau_applied: Sequence[float]) -> Violation | None:
         """A count that stands still for the whole window while a net torque above
         ``frozen_torque_nm`` acts on the joint: the encoder is frozen, the arm is not."""
+        net: Sequence[float] = tau_applied
         if self._gravity:
             g = self._arm.gravity((q[0], q[1]))
             net = (tau_applied[0] - g[0], tau_applied[1] - g[1])
-        else:
-            net = tau_applied
         still, last, have, threshold = self._still, self._last_count, self._have_count, self._frozen_nm
         for j in (0, 1):
             if not received[j]:

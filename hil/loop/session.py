@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any, Sequence
 
 import can
 
@@ -26,6 +26,10 @@ from hil.trajectories import load_trajectory
 from hil.trajectories.base import Trajectory
 from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
 from plant_emulator.robots import Robot, load_robot
+
+if TYPE_CHECKING:
+    from hil.faults.spec import FaultSpec
+    from plant_emulator.faults import EmulatorFaults
 
 
 @dataclass(frozen=True)
@@ -151,9 +155,25 @@ def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float) -> dict[str, A
     return result
 
 
-def cohosted_bus(rig: Rig, robot: Robot, trajectory: Trajectory, start: str) -> tuple[Rig, CoHostedBus, can.BusABC]:
+def cohosted_bus(
+    rig: Rig, robot: Robot, trajectory: Trajectory, start: str,
+    faults: EmulatorFaults | Sequence[FaultSpec] | None = None,
+) -> tuple[Rig, CoHostedBus, can.BusABC]:
     """The emulator of ``rig`` inside this process, on python-can's virtual bus, turned by the
     controller's reads (no threads: :class:`plant_emulator.cohosted.CoHostedBus`).
+
+    Parameters
+    ----------
+    rig, robot, trajectory, start
+        What to emulate, and the start pose (as ``--start``) on ``trajectory``.
+    faults
+        Faults the emulator injects (:class:`plant_emulator.faults.EmulatorFaults`, or specs
+        validated here); ``None``: none.
+
+    Raises
+    ------
+    FaultSpecError
+        For a fault spec that cannot be injected on this rig.
 
     Returns
     -------
@@ -166,7 +186,11 @@ def cohosted_bus(rig: Rig, robot: Robot, trajectory: Trajectory, start: str) -> 
     rig = replace(rig, bus=replace(rig.bus, interface="virtual", channel=channel))
     q0, dq0 = start_state(robot.arm, trajectory, start)
     emulator_bus = LeanVirtualBus(channel=channel)
-    emulator = Emulator(rig, robot, emulator_bus, q0, dq0)
+    try:
+        emulator = Emulator(rig, robot, emulator_bus, q0, dq0, faults=faults)
+    except Exception:  # e.g. a fault spec that does not fit the rig: leave no bus open
+        emulator_bus.shutdown()
+        raise
     controller_bus = CoHostedBus(
         LeanVirtualBus(channel=channel), emulator_turn(emulator, emulator_bus, rig.period_s),
         can_filters=list(CONTROLLER_FILTERS),
@@ -176,10 +200,13 @@ def cohosted_bus(rig: Rig, robot: Robot, trajectory: Trajectory, start: str) -> 
     return rig, controller_bus, emulator_bus
 
 
-def run_in_process(plan: RunPlan) -> tuple[dict[str, Any], LoopOutcome, dict[str, Any]]:
+def run_in_process(
+    plan: RunPlan, faults: EmulatorFaults | Sequence[FaultSpec] | None = None,
+) -> tuple[dict[str, Any], LoopOutcome, dict[str, Any]]:
     """Emulator and controller in this process over python-can's virtual bus
-    (:func:`cohosted_bus`); returns the result, the outcome and the emulator's summary."""
-    rig, controller_bus, emulator_bus = cohosted_bus(plan.rig, plan.robot, plan.trajectory, plan.start)
+    (:func:`cohosted_bus`, injecting ``faults``); returns the result, the outcome and the
+    emulator's summary."""
+    rig, controller_bus, emulator_bus = cohosted_bus(plan.rig, plan.robot, plan.trajectory, plan.start, faults)
     try:
         result, outcome = run_plan(replace(plan, rig=rig), controller_bus)
         return result, outcome, controller_bus.emulator.summary()

@@ -164,7 +164,7 @@ MALFORMED = {
     "status-unknown-state": (
         lambda c, n: frame(c[0].status_id, signed(c[0].status_id, struct.pack("<BBhHB", 3, 0, 0, 0, 0))), "value"),
     "status-unknown-fault": (
-        lambda c, n: frame(c[0].status_id, signed(c[0].status_id, struct.pack("<BBhHB", 2, 4, 0, 0, 0))), "value"),
+        lambda c, n: frame(c[0].status_id, signed(c[0].status_id, struct.pack("<BBhHB", 2, 5, 0, 0, 0))), "value"),
 }
 
 

@@ -211,7 +211,7 @@ def test_frame_of_node_1_read_as_node_2_is_kind_crc(frame: str) -> None:
         ("encoder", 0x181, bytes.fromhex("5634120715")),  # reserved status bit 4 set
         ("encoder", 0x181, bytes.fromhex("56341207f0")),
         ("status", 0x281, bytes.fromhex("0300dc05efbe03")),  # state 3 is no DriveState
-        ("status", 0x281, bytes.fromhex("0204dc05efbe03")),  # fault code 4 is no FaultCode
+        ("status", 0x281, bytes.fromhex("0205dc05efbe03")),  # fault code 5 is no FaultCode
         ("drive_control", 0x301, bytes.fromhex("00")),  # command 0 is no ControlCommand
         ("drive_control", 0x301, bytes.fromhex("05")),
     ],
