@@ -21,7 +21,9 @@ Prints ``ok: <message>`` or ``refused: <reason>`` (``--json``: the reply object,
 
 Exit status: 0 accepted; 1 refused; 2 bad input (an unknown verb without ``--raw``, a malformed
 argument or payload, several rigs alive and no ``--rig``); 3 no controller alive or answering,
-or no reply within ``--timeout`` (the command may still be carried out).
+or no reply within ``--timeout`` (the command may still be carried out). A query that a router's
+access control refuses gets no reply at all, as if no controller were there: exit 3, and the
+router logs the denial (``hil router``).
 """
 
 from __future__ import annotations
@@ -242,8 +244,9 @@ def send(session: zenoh.Session, key_expr: str, verb: str, payload: dict[str, An
     -------
     list of Outcome
         One per reply; a single :data:`EXIT_NO_ANSWER` outcome when nobody answered (no
-        queryable: zenoh returns at once with no reply) or nobody answered in time (zenoh's
-        ``Timeout`` error reply). A ``Timeout`` after real replies is dropped.
+        queryable, or a router's access control dropped the query: zenoh returns at once with no
+        reply) or nobody answered in time (zenoh's ``Timeout`` error reply). A ``Timeout`` after
+        real replies is dropped.
     """
     replies = list(session.get(key_expr, payload=json.dumps(payload), encoding=JSON_ENCODING, timeout=timeout_s))
     outcomes: list[Outcome] = []
@@ -261,7 +264,9 @@ def send(session: zenoh.Session, key_expr: str, verb: str, payload: dict[str, An
         return outcomes
     if timed_out:
         return [Outcome(EXIT_NO_ANSWER, f"no reply from {key_expr} within {timeout_s:g} s", None)]
-    return [Outcome(EXIT_NO_ANSWER, f"no controller answering on {key_expr}", None)]
+    return [Outcome(EXIT_NO_ANSWER, f"no controller answering on {key_expr}: the query got no reply at all "
+                                    "(no queryable there, or a router's access control refused it: see the router's log)",
+                    None)]
 
 
 def _decode(text: str) -> dict[str, Any] | None:

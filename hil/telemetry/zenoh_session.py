@@ -8,7 +8,9 @@ Zenoh's gossip links them to each other directly (peers do not route for each ot
 
 ``--zenoh-config FILE`` takes Zenoh's own JSON5 configuration instead, passed through
 unchanged (a client of a router on another machine, TLS, authentication): it is not
-re-modelled here.
+re-modelled here. An authenticated bench's client configs (TLS to a router that checks user
+names, passwords and an access-control policy) come from ``configs/zenoh/deploy/``, filled in
+by ``hil router --make-deployment`` (:mod:`hil.telemetry.deployment`).
 
 The controller's state publisher never waits on a congested link: the default configuration
 sets ``transport/link/tx/queue/congestion_control/drop/wait_before_drop`` to 0 (zenoh's
