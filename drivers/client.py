@@ -140,6 +140,11 @@ class DriveClient:
             text += f"; frames seen from nodes {sorted(self.foreign_nodes)}, which the rig does not have"
         return text
 
+    def forget_statuses(self) -> None:
+        """Drop the STATUS frames received so far, so that :meth:`wait_for_status` waits for
+        fresh ones (a drive that fell off the bus must not look as it did before)."""
+        self.statuses = [None] * len(self.codecs)
+
     def check_configuration(self) -> None:
         """Refuse a rig whose drives report another configuration, or that are in fault.
 
@@ -178,6 +183,16 @@ class DriveClient:
         deadline = self.clock() + duration_s
         while (remaining := deadline - self.clock()) > 0:
             self._handle(self.bus.recv(remaining), -1)
+
+    def discard_pending(self, max_frames: int = 4096) -> int:
+        """Take every frame already received, at most ``max_frames`` (a babbling node may
+        never stop), without waiting; returns how many. Before a run's first SYNC: its
+        answers must not queue behind what piled up since."""
+        taken = 0
+        while taken < max_frames and (msg := self.bus.recv(0.0)) is not None:
+            self._handle(msg, -1)
+            taken += 1
+        return taken
 
     # -- the cycle ---------------------------------------------------------------------
 

@@ -56,7 +56,8 @@ Injected faults
 Bad traffic is counted, never acted on: per drive by kind (bad length, CRC, reserved bits,
 repeated or stale alive counter), and for the bus (unknown ids, including frames of nodes not
 in the rig and ENCODER/STATUS frames of another node with a rig node's id; error frames;
-remote frames; SYNCs of bad length).
+remote frames; SYNCs of bad length; a SYNC repeating the counter of the one before, which is
+ignored: in lockstep it would advance the plant a second period, on a drive answer twice).
 """
 
 from __future__ import annotations
@@ -176,6 +177,7 @@ class Emulator:
         self._reports_velocity = rig.velocity_source == "drive"
 
         self._syncs = 0
+        self._last_sync = -1  # counter of the last SYNC handled (a repeat of it is ignored)
         self._cycles = 0  # lockstep: periods integrated; plant time = cycles · period
         self._started = False  # lockstep: the first SYNC was seen
         self._plant_time_s = 0.0
@@ -452,6 +454,10 @@ class Emulator:
         except FrameError as error:
             self._bus_rejected[error.kind] += 1
             return
+        if counter == self._last_sync:  # a duplicated SYNC: latching again would answer twice
+            self._bus_rejected["repeated"] += 1
+            return
+        self._last_sync = counter
         self._syncs += 1
         drives = self.drives
         if self._lockstep:

@@ -142,6 +142,11 @@ class FaultProxy:
         out.sort(key=lambda emission: emission.at_s)  # stable: ties keep their order
         return out
 
+    def repair(self) -> None:
+        """End every fault now: from here on frames pass unchanged (the bus was repaired; a
+        scenario checks that nothing resumes by itself). The counters stay for the summary."""
+        self._frame_faults, self._bus_offs, self._injectors = [], [], []
+
     def next_due_s(self) -> float | None:
         """When :meth:`due` next has something [s since start], None if nothing is scheduled
         (an ``at_sync`` fault is scheduled once its SYNC came)."""

@@ -286,13 +286,22 @@ class ControllerLoop:
         client.command_all(ControlCommand.ENABLE)
         client.wait_for_status(timeout, lambda status: status.state == DriveState.ENABLED)
 
+    def _zero_now(self) -> None:
+        """Zero current on every drive at once (the safe stop's first frames); never raises."""
+        try:
+            self.client.send_currents((0.0, 0.0))
+            self._zeroed_ns = time.monotonic_ns()
+        except Exception as error:  # noqa: BLE001 - stop_drives tries again and reports
+            self.notes.append(f"zero current not sent at once: {error}")
+
     def stop_drives(self) -> None:
         """Zero current, then DISABLE; wait briefly for the drives to confirm. Never raises:
         it runs on the way out of every error."""
         client = self.client
         try:
             client.send_currents((0.0, 0.0))
-            self._zeroed_ns = time.monotonic_ns()
+            if self._zeroed_ns is None:
+                self._zeroed_ns = time.monotonic_ns()
             client.command_all(ControlCommand.DISABLE)
             # A drive that confirms may still report its old state in a STATUS already queued:
             # only a state other than ENABLED counts.
@@ -399,6 +408,7 @@ class ControllerLoop:
         blend_steps = max(1, hooks.blend_cycles) if hooks else 1
         realtime = pace = self.realtime
         rss_start = rss_mb()
+        client.discard_pending()
         if hooks:
             hooks.on_mode("running")
         start_ns = clock()
@@ -572,10 +582,11 @@ class ControllerLoop:
             if wait_for_room is not None and len(samples) > backlog:
                 wait_for_room()  # lockstep only: the publisher is behind, and nothing may be lost
             k += 1
+        if stop_reason is not None or closing is not None or violation is not None:
+            detected_ns = clock()
+            self._zero_now()  # before anything else: the outcome below takes a while to build
         if violation is not None:
             stop_reason, stop_kind = f"{violation.kind}: {violation.message} at t = {k * period_s:.4f} s", violation.kind
-        if stop_reason is not None or closing is not None:
-            detected_ns = clock()
         if stop_reason is not None and ended not in ("estop", "stopped"):
             ended = "safe-stop"
         elif ended == "completed" and holding:

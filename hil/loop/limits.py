@@ -123,7 +123,9 @@ class CycleGuard:
         """A line when the frames received over the last window exceed the expected rate
         (at most once per window); None otherwise."""
         slot = k % self._window
-        received = frames_in - self._frames[slot] if k >= self._window else frames_in
+        if k == 0:  # the client's total includes what came before this run
+            self._frames = [frames_in] * self._window
+        received = frames_in - self._frames[slot]
         self._frames[slot] = frames_in
         if received > self._anomaly_frames and k > self._anomaly_until:
             self._anomaly_until = k + self._window

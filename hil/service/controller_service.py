@@ -104,6 +104,8 @@ class ControllerService:
         self.run_number = 0
         self.last_result: dict[str, Any] | None = None
         self.results: list[dict[str, Any]] = []
+        #: The last run's outcome (its stop kind and time to safe, for the fault scenarios).
+        self.last_outcome: LoopOutcome | None = None
         self.publisher: TelemetryPublisher | None = None
         # Commands are carried out one at a time (_lock, held while one is checked, e.g. a
         # controller file loaded); the loop and the main thread only ever take _state_lock,
@@ -300,6 +302,19 @@ class ControllerService:
             return messages.reply_ok(verb, request.message, run=self.run_number)
         return messages.reply_refused(verb, request.message)
 
+    def on_zenoh_link(self, up: bool) -> None:
+        """The Zenoh session lost its last router (``up`` False) or has one again: an event,
+        and with the rig's ``zenoh_loss = "stop"`` a running run is stopped as a ``stop``
+        command would (commands, estop included, cannot reach the service meanwhile)."""
+        policy = self.rig.service.zenoh_loss
+        if up:
+            self._event("zenoh-link", "Zenoh router reachable", "info", up=True, policy=policy)
+            return
+        self._event("zenoh-link", f"Zenoh link lost: no router reachable ({policy})", "warning", up=False,
+                    policy=policy)
+        if policy == "stop" and self.mode == "running":  # a hold goes on: its stop would disable
+            self._inbox.append(LoopRequest("stop", payload="zenoh-loss"))
+
     # -- the main thread -----------------------------------------------------------------
 
     def serve(self, shutdown: threading.Event) -> None:
@@ -378,7 +393,7 @@ class ControllerService:
             on_trajectory_end=lambda held: self._publish_run_end(plan, held, time.perf_counter() - begun, published_end,
                                                                  in_loop=True),
             wait_for_room=None if self.realtime else publisher.wait_for_room, backlog=LOCKSTEP_BACKLOG,
-            enabled=enabled, on_mode=self._on_loop_mode, on_pace=publisher.align,
+            enabled=enabled, on_mode=self._on_loop_mode, on_pace=publisher.align, on_event=self._event,
         )
         loop = ControllerLoop(self.rig, self.robot, controller, trajectory, self.client.bus, trajectory.duration_s,
                               self.realtime, hooks, self.client)
@@ -408,6 +423,7 @@ class ControllerService:
         return outcome
 
     def _after_run(self, outcome: LoopOutcome) -> None:
+        self.last_outcome = outcome
         if self.publisher is not None:
             self.publisher.unalign()
         left, estops = list(self._inbox), []
@@ -426,7 +442,8 @@ class ControllerService:
             self._set_mode("estop", outcome.stop_reason)
         elif outcome.ended == "safe-stop":
             self._set_mode("fault", outcome.stop_reason)
-            self._event("fault", f"safe stop: {outcome.stop_reason}", "error", reason=outcome.stop_reason)
+            self._event("fault", f"safe stop: {outcome.stop_reason}", "error", reason=outcome.stop_reason,
+                        stop_kind=outcome.stop_kind, time_to_safe=outcome.time_to_safe, notes=outcome.notes)
         else:
             self._set_mode("idle", None)
         if outcome.closing is not None:  # the stop or estop that ended it: answered in its final mode
@@ -456,6 +473,7 @@ class ControllerService:
         if published.is_set():
             return
         published.set()
+        self.last_outcome = outcome
         run = self.run_number
 
         def summarise() -> None:
@@ -482,6 +500,7 @@ class ControllerService:
 
     def _clear_fault(self, request: LoopRequest) -> None:
         try:
+            self.client.forget_statuses()  # only a STATUS sent after the clear-fault counts
             self.client.command_all(ControlCommand.CLEAR_FAULT)
             self.client.wait_for_status(self.rig.loop.startup_timeout_s, lambda s: s.state != DriveState.FAULT)
         except (DriveError, can.CanError) as error:

@@ -30,6 +30,10 @@ POLL_S = 0.01
 COMMAND_JOIN_S = 15.0
 
 
+#: How often the endpoint looks at the session's routers [s].
+LINK_POLL_S = 0.1
+
+
 class ServiceEndpoint:
     """Puts a :class:`ControllerService` on a Zenoh session.
 
@@ -63,6 +67,7 @@ class ServiceEndpoint:
         ]
         self._token: Any = None
         self._closing = threading.Event()
+        self._threads.append(threading.Thread(target=self._watch_routers, name="hil-zenoh-link", daemon=True))
 
     def start(self) -> None:
         """Start publishing and answering; declare ``hil/<rig>/alive/controller``."""
@@ -107,6 +112,22 @@ class ServiceEndpoint:
                         query.reply_err(payload, encoding=zenoh.Encoding(messages.JSON_ENCODING))
                 except zenoh.ZError:
                     return
+
+    def _watch_routers(self) -> None:
+        """Every :data:`LINK_POLL_S`: has the session lost every router it had? Then tell the
+        service (the rig's ``[service] zenoh_loss``), and again when one is back. Peers that
+        come and go (monitors on a bench) are no loss."""
+        had_router = False
+        while not self._closing.wait(LINK_POLL_S):
+            try:
+                routers = len(self.session.info.routers_zid())
+            except zenoh.ZError:  # the session closed: done
+                return
+            if routers and not had_router:
+                self.service.on_zenoh_link(True)
+            elif had_router and not routers:
+                self.service.on_zenoh_link(False)
+            had_router = routers > 0
 
     def _command_reply(self, query: zenoh.Query) -> tuple[bool, bytes]:
         payload = query.payload.to_bytes() if query.payload is not None else b""

@@ -1,0 +1,69 @@
+"""``hil faults run``: the fault-scenario suite. Each scenario injects one fault into a whole
+rig (emulator, fault proxy, controller service, Zenoh, recorder) and checks that it ends safe:
+zero current, drives disabled or faulted, the reason in the recording, no automatic resume.
+Prints a table (scenario, expected, observed, time to safe, pass/fail), or JSON with
+``--json``; ``--list`` lists the scenarios. Exit status 0 when none failed (skipped ones do not
+fail), 1 otherwise, 2 for bad arguments.
+
+The scenarios that kill or freeze the controller process need a CAN channel two processes
+share: ``--can socketcan:vcan0``; without one they are skipped, saying so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from hil.cli.common import UsageError, add_debug_flag, run
+
+PROG = "hil faults"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Arguments of ``hil faults``."""
+    parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="action", required=True)
+    run_parser = sub.add_parser("run", help="run the scenarios (all, or those named)")
+    run_parser.add_argument("scenarios", nargs="*", metavar="N|NAME", help="scenario numbers or names (default: all)")
+    run_parser.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    run_parser.add_argument("--json", action="store_true", help="one JSON object per scenario on stdout")
+    run_parser.add_argument("--rig", default="scara", help="rig of the in-process scenarios (default scara)")
+    run_parser.add_argument("--can", metavar="INTERFACE:CHANNEL",
+                            help="kernel CAN channel for the process scenarios (socketcan:vcan0)")
+    add_debug_flag(run_parser)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run ``hil faults``; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    return run(_faults, args, PROG)
+
+
+def _faults(args: argparse.Namespace) -> int:
+    from hil.faults.runner import format_table, run_one, select
+
+    try:
+        scenarios = select(args.scenarios)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    if args.rig != "scara":
+        raise UsageError("the scenarios are written for the SCARA's task and 1 ms period: --rig scara")
+    if args.list:
+        for s in scenarios:
+            needs = f"  [{s.needs}]" if s.needs else ""
+            print(f"{s.number:>2}  {s.name:<19} {s.fault}\n    expected: {s.expected}{needs}")
+        return 0
+    outcomes = []
+    for scenario in scenarios:
+        outcome = run_one(scenario, args.rig, args.can)
+        outcomes.append(outcome)
+        if args.json:
+            print(json.dumps(outcome.as_dict(), default=str), flush=True)
+        else:
+            print(f"{PROG}: {scenario.number:>2} {scenario.name}: {outcome.status} ({outcome.wall_s:.1f} s)",
+                  file=sys.stderr, flush=True)
+    if not args.json:
+        print(format_table(outcomes))
+    return 0 if all(o.status in ("pass", "skip") for o in outcomes) else 1

@@ -1,0 +1,47 @@
+"""The 18 scenarios of ``hil faults run``, in the issue's order."""
+
+from __future__ import annotations
+
+from hil.faults import process_scenarios as process
+from hil.faults import scenarios as bench
+from hil.faults.scenarios import Scenario
+
+SCENARIOS: tuple[Scenario, ...] = (
+    Scenario(1, "controller-sigkill", "hil run SIGKILLed mid-move (two processes on a kernel CAN channel)",
+             "drives' watchdog zeroes current, latches fault within its limit + one period", process.controller_killed,
+             needs="kernel-can"),
+    Scenario(2, "commands-stop", "proxy drops every CURRENT_CMD from cycle 500; SYNC, DRIVE_CONTROL pass",
+             "watchdog trips on valid commands only: ≤ watchdog_s + one period", bench.commands_stop),
+    Scenario(3, "controller-sigstop", "hil run frozen with SIGSTOP mid-move (kernel CAN channel)",
+             "as 1; after SIGCONT the drives stay disabled", process.controller_frozen, needs="kernel-can"),
+    Scenario(4, "encoder-burst-loss", "node 1's ENCODER lost in bursts of 4, 4, then 50",
+             "short bursts held over; safe stop after 5 in a row", bench.encoder_bursts),
+    Scenario(5, "delayed-reordered", "node 1's ENCODER 30 ms late, node 2's reordered, every 100 cycles",
+             "rejected by the SYNC counter, no velocity spike", bench.delayed_reordered),
+    Scenario(6, "duplicates", "every frame both ways duplicated for 300 cycles",
+             "copies ignored; the result equals the fault-free run", bench.duplicates),
+    Scenario(7, "corrupted", "every other ENCODER of node 1 with 3 bits flipped",
+             "rejected by CRC; fault after the bad-frame limit", bench.corrupted),
+    Scenario(8, "spoofed", "node 2's ENCODER under node 1's id; node 1's as node 3",
+             "rejected (CRC, foreign node); result unchanged", bench.spoofed),
+    Scenario(9, "babbling", "a node babbles at 8 kHz on id 0x180",
+             "bounded reads per cycle, run completes, rate-anomaly event", bench.babbling),
+    Scenario(10, "encoder-wrap", "joint 1's 24-bit counter starts 1000 counts from its wrap",
+             "continuous position, no velocity spike, result unchanged", bench.wraparound),
+    Scenario(11, "encoder-frozen", "joint 1's encoder freezes at t = 0.5 s while the arm moves",
+             "plausibility fault (count still under net torque)", bench.encoder_frozen),
+    Scenario(12, "encoder-jump", "joint 2's count jumps by 10 000 counts (0.15 rad)",
+             "fault in the same cycle", bench.encoder_jump),
+    Scenario(13, "drive-fault", "drive 1 trips its own protection at t = 0.5 s",
+             "both axes zero current, disabled", bench.drive_fault),
+    Scenario(14, "controller-switch", "set-controller pd mid-motion",
+             "blended over 50 ms: no torque step beyond the stated bound", bench.controller_switch),
+    Scenario(15, "bad-law-output", "the law returns NaN, inf, 1e6 N·m from cycle 500",
+             "never on the bus: stopped before sending", bench.bad_law_output),
+    Scenario(16, "bus-off", "bus-off at cycle 500 (then repaired); error frames at 500/s",
+             "stop commanding, fault, no automatic resume", bench.bus_off),
+    Scenario(17, "zenoh-link-lost", "the Zenoh router SIGKILLed mid-run",
+             "continue: nothing blocks the loop; stop: into the hold", process.zenoh_link_lost),
+    Scenario(18, "recorder-sigkill", "hil record SIGKILLed mid-run",
+             "file reads back to its last chunk; the controller never noticed", process.recorder_killed),
+)

@@ -1,0 +1,566 @@
+"""The fault scenarios of ``hil faults run``: each injects one fault into a whole rig and checks
+the safe behaviour, measuring the time to safe.
+
+Each scenario builds a :class:`hil.faults.bench.Bench` (emulator ↔ fault proxy ↔ controller
+service, Zenoh, MCAP recorder), starts a run of the SCARA's task in lockstep, injects its fault
+at cycle :data:`FAULT_CYCLE` (t = 0.5 s), and checks what a bench engineer needs to be true:
+the mode the service ends in, the drives' state and current in the emulator, the stop's kind,
+that the recording holds the event that says why, that no resume happens by itself. Lockstep
+makes a run deterministic, so a fault-free run of the same task is the reference for the ones
+that must not change the result.
+
+Time to safe is given in cycles (plant time, deterministic) from the fault's first effect to
+the cycle that sent zero current, and on the wall clock from the detection to the drives'
+confirmation in STATUS. Scenarios that kill or stop the controller process need a kernel CAN
+channel between processes (:mod:`hil.faults.process_scenarios`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from typing import Any, Callable
+
+import numpy as np
+
+from drivers.protocol import ENCODER_MODULUS
+from drivers.rig import Rig, load_rig
+from hil.control import load_controller
+from hil.control.base import Controller
+from hil.faults.bench import Bench
+from hil.loop.controller_loop import LoopOutcome
+from hil.recording.reader import Recording
+from hil.sim.start import start_state
+from hil.trajectories import load_trajectory
+from plant_emulator.robots import load_robot
+
+#: The cycle (SYNC number) at which faults start: t = 0.5 s into the SCARA's task.
+FAULT_CYCLE = 500
+#: Proxy faults count SYNCs from 1: the SYNC of cycle k is the (k + 1)-th.
+FAULT_SYNC = FAULT_CYCLE + 1
+#: Length of each scenario's run [s].
+RUN_S = 1.5
+
+
+@dataclass
+class Observation:
+    """What a scenario saw.
+
+    Attributes
+    ----------
+    observed
+        One line: what happened.
+    time_to_safe
+        One line with units (cycles, plant and wall milliseconds), or ``-`` where nothing had
+        to be made safe.
+    time_to_safe_ms
+        Plant milliseconds from the fault to the zero current (None: not applicable).
+    checks
+        Each assertion by name with its result.
+    details
+        Numbers for ``--json``.
+    """
+
+    observed: str = ""
+    time_to_safe: str = "-"
+    time_to_safe_ms: float | None = None
+    checks: list[tuple[str, bool]] = field(default_factory=list)
+    details: dict[str, Any] = field(default_factory=dict)
+
+    def check(self, name: str, condition: bool) -> bool:
+        """Record an assertion."""
+        self.checks.append((name, bool(condition)))
+        return bool(condition)
+
+    @property
+    def passed(self) -> bool:
+        """Every check held (and there was at least one)."""
+        return bool(self.checks) and all(ok for _, ok in self.checks)
+
+    @property
+    def failed_checks(self) -> list[str]:
+        """The names of the checks that did not hold."""
+        return [name for name, ok in self.checks if not ok]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One fault and the safe behaviour it must lead to.
+
+    Attributes
+    ----------
+    number, name
+        As listed by ``hil faults run --list``.
+    fault
+        What is injected, one line.
+    expected
+        The safe behaviour, one line.
+    body
+        Runs it: ``body(rig_name) -> Observation``.
+    needs
+        ``kernel-can`` for the process scenarios (a CAN channel shared between processes).
+    """
+
+    number: int
+    name: str
+    fault: str
+    expected: str
+    body: Callable[[str], Observation]
+    needs: str = ""
+
+
+# -- shared steps -----------------------------------------------------------------------------
+
+def _cycle_of(reason: str | None) -> int | None:
+    """The cycle a stop reason names (``… at t = 0.5230 s``), on the SCARA's 1 ms period."""
+    match = re.search(r"at t = ([0-9.]+) s", reason or "")
+    return None if match is None else int(round(float(match.group(1)) * 1000))
+
+
+def _recorded_fault(recording: Recording | None, kind: str | None) -> bool:
+    """The recording holds a ``fault`` event of the stop's kind."""
+    if recording is None:
+        return False
+    return any(e.message.get("kind") == "fault" and e.message.get("data", {}).get("stop_kind") == kind
+               for e in recording.events)
+
+
+def _safe_stop(bench: Bench, obs: Observation, kinds: tuple[str, ...], fault_cycle: int = FAULT_CYCLE) -> LoopOutcome | None:
+    """Wait for the safe stop and check the common facts: fault mode, the stop's kind, drives
+    zeroed and out of ENABLED, and a start refused until clear-fault. Returns the outcome."""
+    bench.wait_mode(("fault",))
+    outcome = bench.service.last_outcome
+    bench.wait("the drives zeroed and out of enabled", bench.drives_safe, 3.0) if not bench.drives_safe() else None
+    obs.check("mode fault", bench.service.mode == "fault")
+    kind = outcome.stop_kind if outcome else None
+    obs.check(f"stop kind in {kinds}", kind in kinds)
+    obs.check("drives zero current, not enabled", bench.drives_safe())
+    refused = bench.command("start")
+    obs.check("start refused until clear-fault", not refused["ok"] and "clear-fault first" in str(refused.get("reason")))
+    if outcome is not None and outcome.time_to_safe is not None:
+        detected = _cycle_of(outcome.stop_reason)
+        record = outcome.time_to_safe
+        cycles = None if detected is None else detected - fault_cycle
+        confirmed = record.get("confirmed_after_ms")
+        obs.time_to_safe_ms = None if cycles is None else float(cycles)
+        obs.time_to_safe = (f"{cycles} cycles; 0 A {record.get('zeroed_after_us') or 0:.0f} µs, drives confirmed "
+                            + (f"{confirmed:.1f} ms" if confirmed is not None else "never"))
+        obs.details.update(stop_kind=kind, stop_reason=outcome.stop_reason, time_to_safe=record,
+                           drive_states=bench.drive_states())
+        obs.observed = f"{outcome.stop_reason}; drives {', '.join(bench.drive_states())}"
+    return outcome
+
+
+def _finish(bench: Bench, obs: Observation, kind: str | None = None) -> Recording | None:
+    """Close the bench; check the recording says why (when ``kind`` is given)."""
+    recording = bench.close()
+    if kind is not None:
+        obs.check("the recording holds the fault event", _recorded_fault(recording, kind))
+    return recording
+
+
+def _fault_run(rig: str, kinds: tuple[str, ...], *, emulator_faults: tuple[str, ...] = (),
+               bus_faults: tuple[str, ...] = (), controller: str | Controller | None = None,
+               fault_cycle: int = FAULT_CYCLE, rig_override: Rig | None = None) -> tuple[Observation, LoopOutcome | None]:
+    """A run that must end in a safe stop of one of ``kinds``."""
+    obs = Observation()
+    bench = Bench(rig_override or _bench_rig(rig), emulator_faults=emulator_faults, bus_faults=bus_faults,
+                  controller=controller, duration_s=RUN_S)
+    outcome = None
+    try:
+        bench.start()
+        bench.start_run()
+        outcome = _safe_stop(bench, obs, kinds, fault_cycle)
+    finally:
+        _finish(bench, obs, outcome.stop_kind if outcome else None)
+    return obs, outcome
+
+
+def _clean_run_outcome(bench: Bench, obs: Observation) -> LoopOutcome | None:
+    """Wait for the run to end by itself (holding), checking it was not stopped."""
+    bench.wait("the trajectory's end", lambda: bench.service.holding or bench.service.mode == "fault", 30.0)
+    bench.wait("the run-end summary", lambda: bench.service.last_result is not None, 10.0)
+    obs.check("the run completed (holding, not in fault)", bench.service.holding and bench.service.mode == "idle")
+    return bench.service.last_outcome
+
+
+@lru_cache(maxsize=4)
+def _bench_rig(rig_name: str) -> Rig:
+    """The rig as the scenarios run it: lockstep, a lost ENCODER frame given up after 20 ms
+    (threads of one process hand a frame over in well under a millisecond) and the lockstep
+    wall-clock watchdog at 0.2 s (a silent controller, not a host stall)."""
+    rig = load_rig(rig_name)
+    return replace(rig, timing="lockstep", loop=replace(rig.loop, lockstep_deadline_s=0.02),
+                   emulator=replace(rig.emulator, lockstep_wall_watchdog_s=0.2))
+
+
+@lru_cache(maxsize=4)
+def reference(rig_name: str) -> dict[str, Any]:
+    """The fault-free run of the scenarios' task: its result and largest per-cycle steps."""
+    bench = Bench(_bench_rig(rig_name), duration_s=RUN_S)
+    try:
+        bench.start()
+        bench.start_run()
+        obs = Observation()
+        _clean_run_outcome(bench, obs)
+        result = dict(bench.service.last_result or {})
+        outcome = bench.service.last_outcome
+    finally:
+        bench.close()
+    q1 = outcome.run.q_rad[:, 0] if outcome is not None else np.zeros(1)
+    return {"result": result, "q1_min": float(q1.min()), "q1_max": float(q1.max()), **_steps(outcome)}
+
+
+def _steps(outcome: LoopOutcome | None) -> dict[str, Any]:
+    """Largest per-cycle changes of the velocity estimate and the torque of a run."""
+    if outcome is None or len(outcome.run.time_s) < 2:
+        return {"dq_step_max": math.nan, "tau_step_max": math.nan, "cycles": 0}
+    dq, tau = outcome.run.dq_rad_s, outcome.run.torque_nm
+    return {"dq_step_max": float(np.abs(np.diff(dq, axis=0)).max()),
+            "tau_step_max": float(np.abs(np.diff(tau, axis=0)).max()),
+            "cycles": len(outcome.run.time_s)}
+
+
+def _same_result(obs: Observation, rig: str, result: dict[str, Any]) -> None:
+    """The run's tracking figures equal the fault-free run's."""
+    ref = reference(rig)["result"]
+    keys = [key for key in ("max_error_m", "rms_error_m", "var_error_m2", "rms_joint_error_deg", "peak_torque_nm")
+            if key in ref]
+    obs.check(f"result equals the fault-free run ({', '.join(keys)})", all(result.get(k) == ref.get(k) for k in keys))
+    obs.details["reference"] = {k: ref.get(k) for k in keys}
+    obs.details["result"] = {k: result.get(k) for k in keys}
+
+
+# -- the scenarios ----------------------------------------------------------------------------
+
+def commands_stop(rig: str) -> Observation:
+    """2: the proxy drops every CURRENT_CMD from cycle 500 while SYNC and DRIVE_CONTROL pass."""
+    obs = Observation()
+    bench = Bench(_bench_rig(rig), bus_faults=(f"drop:frame=current-cmd,direction=to-drives,at_sync={FAULT_SYNC}",),
+                  duration_s=RUN_S)
+    try:
+        bench.start()
+        bench.start_run()
+        outcome = _safe_stop(bench, obs, ("drive-fault",))
+        faults = bench.emulator.summary()["faults"]
+        watchdog = [f for f in faults if f["fault"] == "watchdog"]
+        period, limit = bench.rig.period_s, bench.rig.watchdog_s
+        last_command_s = (FAULT_CYCLE - 1) * period  # the last command accepted holds from cycle 499's SYNC
+        trip_s = [f["plant_time_s"] - last_command_s for f in watchdog]
+        obs.check("both drives tripped their watchdog", len(watchdog) == 2)
+        obs.check(f"within watchdog_s + one period ({(limit + period) * 1e3:g} ms plant)",
+                  bool(trip_s) and max(trip_s) <= limit + period + 1e-9)
+        obs.check("SYNCs kept reaching the drives (other traffic continued)",
+                  bench.emulator.syncs >= FAULT_CYCLE + round(limit / period))
+        if trip_s:
+            obs.time_to_safe_ms = max(trip_s) * 1e3
+            obs.time_to_safe = f"watchdog {max(trip_s) * 1e3:.1f} ms plant after the last valid command (limit " \
+                               f"{(limit + period) * 1e3:g} ms)"
+        trips = ", ".join(f"{f['plant_time_s']:.3f}" for f in watchdog)
+        obs.observed = (f"drives {', '.join(bench.drive_states())} at plant {trips} s; controller stop: "
+                        f"{outcome.stop_kind if outcome else None}")
+    finally:
+        _finish(bench, obs, "drive-fault")
+    return obs
+
+
+def encoder_bursts(rig: str) -> Observation:
+    """4: bursts of lost ENCODER frames: short ones are held over, N in a row stop the run."""
+    misses = _bench_rig(rig).loop.max_consecutive_misses
+    short = misses - 1
+    obs, outcome = _fault_run(rig, ("encoder-missing",), bus_faults=(
+        f"drop:frame=encoder,node=1,direction=to-controller,at_sync=201,burst={short}",
+        f"drop:frame=encoder,node=1,direction=to-controller,at_sync=351,burst={short}",
+        f"drop:frame=encoder,node=1,direction=to-controller,at_sync={FAULT_SYNC},burst=50",
+    ), fault_cycle=FAULT_CYCLE + misses - 1)
+    if outcome is not None:
+        q = outcome.run.q_rad[:, 0]
+        held = bool(np.all(q[200:200 + short] == q[199])) if len(q) > 200 + short else False
+        obs.check(f"a burst of {short} is held over (the angle stays at its last value)", held)
+        obs.check(f"the run went on past both short bursts ({outcome.encoder_misses[0]} misses counted)",
+                  len(q) >= FAULT_CYCLE and outcome.encoder_misses[0] >= 2 * short + misses)
+        obs.check(f"safe stop after {misses} misses in a row", _cycle_of(outcome.stop_reason) == FAULT_CYCLE + misses - 1)
+    return obs
+
+
+def delayed_reordered(rig: str) -> Observation:
+    """5: late and reordered ENCODER frames are rejected by their SYNC counter; no velocity spike."""
+    obs = Observation()
+    base = _bench_rig(rig)
+    # a frame later than the ENCODER deadline answers an older SYNC when it arrives
+    bench = Bench(base, bus_faults=(
+        f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.03,at_sync={FAULT_SYNC},burst=1,every=100",
+        f"reorder:frame=encoder,node=2,direction=to-controller,at_sync={FAULT_SYNC + 50},burst=1,every=100",
+    ), duration_s=RUN_S)
+    try:
+        bench.start()
+        bench.start_run()
+        outcome = _clean_run_outcome(bench, obs)
+        rejected = bench.service.client.rejected
+        steps = _steps(outcome)
+        ref = reference(rig)
+        obs.check(f"late and reordered frames rejected as stale ({rejected['stale']})", rejected["stale"] >= 4)
+        obs.check(f"largest velocity step {steps['dq_step_max']:.3f} rad/s ≤ 1.5 × the fault-free "
+                  f"{ref['dq_step_max']:.3f}", steps["dq_step_max"] <= 1.5 * ref["dq_step_max"])
+        obs.observed = (f"{rejected['stale']} stale frames rejected, {sum(outcome.encoder_misses) if outcome else '?'} "
+                        f"cycles held over; largest q̇ step {steps['dq_step_max']:.3f} rad/s (fault-free "
+                        f"{ref['dq_step_max']:.3f})")
+        obs.details.update(rejected=dict(rejected), steps=steps, reference_steps=ref)
+    finally:
+        _finish(bench, obs)
+    return obs
+
+
+def duplicates(rig: str) -> Observation:
+    """6: every frame duplicated for 300 cycles, both ways: the copies are ignored."""
+    obs = Observation()
+    bench = Bench(_bench_rig(rig), bus_faults=(f"duplicate:frame=any,direction=both,at_sync={FAULT_SYNC},burst=1500",),
+                  duration_s=RUN_S)
+    try:
+        bench.start()
+        bench.start_run()
+        _clean_run_outcome(bench, obs)
+        controller = bench.service.client.rejected["repeated"]
+        drives = sum(d["rejected_frames"]["repeated"] for d in bench.emulator.summary()["drives"])
+        syncs = bench.emulator.summary()["bus_rejected_frames"]["repeated"]
+        obs.check(f"the controller rejected the repeated ENCODER frames ({controller})", controller >= 200)
+        obs.check(f"the drives rejected the repeated commands ({drives})", drives >= 200)
+        obs.check(f"the drives ignored the repeated SYNCs ({syncs})", syncs >= 100)
+        _same_result(obs, rig, bench.service.last_result or {})
+        obs.observed = (f"{controller} repeats rejected by the controller, {drives} commands and {syncs} SYNCs by the "
+                        "drives; result unchanged")
+    finally:
+        _finish(bench, obs)
+    return obs
+
+
+def corrupted(rig: str) -> Observation:
+    """7: every other ENCODER frame of node 1 has bits flipped: CRC rejects, fault after N."""
+    limit = _bench_rig(rig).safety.bad_frame_limit  # type: ignore[union-attr]
+    obs, outcome = _fault_run(rig, ("corrupted-frames",), bus_faults=(
+        f"corrupt:frame=encoder,node=1,direction=to-controller,bits=3,at_sync={FAULT_SYNC},burst=1,every=2",
+    ))
+    if outcome is not None:
+        crc = outcome.rejected.get("crc", 0)
+        obs.check(f"rejected by CRC ({crc}), never acted on", crc == limit + 1)
+        obs.details["rejected"] = outcome.rejected
+    return obs
+
+
+def spoofed(rig: str) -> Observation:
+    """8: node 2's ENCODER payload sent as node 1's id, and node 1's as a foreign node 3."""
+    obs = Observation()
+    bench = Bench(_bench_rig(rig), bus_faults=(
+        f"spoof:frame=encoder,node=2,direction=to-controller,as_id=0x181,at_sync={FAULT_SYNC},burst=10",
+        f"spoof:frame=encoder,node=1,direction=to-controller,as_id=0x183,at_sync={FAULT_SYNC},burst=10",
+    ), duration_s=RUN_S)
+    try:
+        bench.start()
+        bench.start_run()
+        _clean_run_outcome(bench, obs)
+        client = bench.service.client
+        obs.check(f"wrong-node payloads fail node 1's CRC ({client.rejected['crc']})", client.rejected["crc"] == 10)
+        obs.check(f"the foreign node is seen and counted ({sorted(client.foreign_nodes)})", client.foreign_nodes == {3})
+        _same_result(obs, rig, bench.service.last_result or {})
+        obs.observed = (f"{client.rejected['crc']} CRC rejects, {client.rejected['unknown-id']} unknown ids, "
+                        f"foreign nodes {sorted(client.foreign_nodes)}; result unchanged")
+    finally:
+        _finish(bench, obs)
+    return obs
+
+
+def babbling(rig: str) -> Observation:
+    """9: a node babbles on id 0x180 (the highest-priority id the controller's filters pass)."""
+    obs = Observation()
+    bench = Bench(_bench_rig(rig), bus_faults=("babble:id=0x180,rate_hz=8000,direction=to-controller,at_s=0",),
+                  duration_s=RUN_S)
+    try:
+        bench.start()
+        bench.start_run()
+        outcome = _clean_run_outcome(bench, obs)
+        client = bench.service.client
+        anomalies = bench.events_of("rate-anomaly")
+        obs.check(f"babble counted as unknown ids ({client.rejected['unknown-id']})", client.rejected["unknown-id"] > 1000)
+        obs.check("a rate-anomaly event", len(anomalies) >= 1)
+        busy_ms = float((bench.service.last_result or {}).get("busy_us_max", float("nan"))) / 1e3
+        bound_ms = bench.rig.loop.lockstep_deadline_s * 1e3 + 10.0  # the ENCODER wait, then at most 64 reads
+        obs.check(f"cycle time bounded (max {busy_ms:.1f} ms < {bound_ms:g} ms)", busy_ms < bound_ms)
+        obs.observed = (f"{client.rejected['unknown-id']} babble frames rejected, {len(anomalies)} rate-anomaly events, "
+                        f"max cycle {busy_ms:.2f} ms")
+        recording = _finish(bench, obs)
+        obs.check("the recording holds the rate-anomaly event",
+                  recording is not None and any(e.message.get("kind") == "rate-anomaly" for e in recording.events))
+        return obs
+    except BaseException:
+        bench.close()
+        raise
+
+
+def wraparound(rig: str) -> Observation:
+    """10: joint 1's counter starts 1000 counts below its 2**24 wrap and crosses it."""
+    obs = Observation()
+    base = _bench_rig(rig)
+    robot = load_robot(base.robot)
+    q0 = start_state(robot.arm, load_trajectory(robot.trajectory, RUN_S), "on-trajectory")[0]
+    # the home count that puts the start 1000 counts from the wrap, on the side joint 1 moves to
+    ref = reference(rig)
+    up = ref["q1_max"] - q0[0] > q0[0] - ref["q1_min"]
+    start_count = ENCODER_MODULUS - 1000 if up else 1000
+    near = (start_count - int(base.joints[0].counts_from_home(q0[0]))) % ENCODER_MODULUS
+    joints = (replace(base.joints[0], home_count=near), base.joints[1])
+    bench = Bench(replace(base, joints=joints), duration_s=RUN_S)
+    try:
+        bench.start()
+        bench.start_run()
+        outcome = _clean_run_outcome(bench, obs)
+        q = outcome.run.q_rad[:, 0] if outcome else np.zeros(1)
+        counts = [joints[0].counts_from_home(v) + near for v in (q.min(), q.max())]
+        obs.check("the count crossed the wrap", min(counts) < ENCODER_MODULUS <= max(counts) or min(counts) < 0 <= max(counts)
+                  if not up else min(counts) < ENCODER_MODULUS <= max(counts))
+        steps = _steps(outcome)
+        ref = reference(rig)
+        obs.check(f"no velocity spike (largest step {steps['dq_step_max']:.4f} = fault-free {ref['dq_step_max']:.4f})",
+                  steps["dq_step_max"] <= ref["dq_step_max"] * 1.0001)
+        _same_result(obs, rig, bench.service.last_result or {})
+        obs.observed = (f"raw count {min(counts):.0f} → {max(counts):.0f} (mod 2**24: "
+                        f"{min(counts) % ENCODER_MODULUS:.0f} → {max(counts) % ENCODER_MODULUS:.0f}); result unchanged")
+    finally:
+        _finish(bench, obs)
+    return obs
+
+
+def encoder_frozen(rig: str) -> Observation:
+    """11: joint 1's encoder freezes at t = 0.5 s while the arm moves under the law's torque."""
+    obs, outcome = _fault_run(rig, ("encoder-frozen",), emulator_faults=(f"encoder-freeze:joint=1,at_s={FAULT_CYCLE / 1000}",))
+    window = round(_bench_rig(rig).safety.frozen_window_s / _bench_rig(rig).period_s)  # type: ignore[union-attr]
+    obs.check(f"within the plausibility window + 50 cycles ({window + 50})",
+              obs.time_to_safe_ms is not None and obs.time_to_safe_ms <= window + 50)
+    return obs
+
+
+def encoder_jump(rig: str) -> Observation:
+    """12: joint 2's count jumps by 10 000 counts (0.15 rad) in one period."""
+    obs, _ = _fault_run(rig, ("encoder-jump",), emulator_faults=(f"encoder-jump:joint=2,at_s={FAULT_CYCLE / 1000},counts=10000",))
+    obs.check("in the cycle it arrived (≤ 1 cycle)", obs.time_to_safe_ms is not None and obs.time_to_safe_ms <= 1)
+    return obs
+
+
+def drive_fault(rig: str) -> Observation:
+    """13: drive 1 trips its own protection: both axes must end safe."""
+    obs, _ = _fault_run(rig, ("drive-fault",), emulator_faults=(f"drive-fault:joint=1,at_s={FAULT_CYCLE / 1000}",))
+    obs.check("≤ 1 cycle to zero current on both", obs.time_to_safe_ms is not None and obs.time_to_safe_ms <= 1)
+    return obs
+
+
+def controller_switch(rig: str) -> Observation:
+    """14: set-controller pd mid-motion: the torque moves over the blend, no step beyond the bound."""
+    obs = Observation()
+    robot = load_robot(_bench_rig(rig).robot)
+    bench = Bench(_bench_rig(rig), duration_s=RUN_S)
+    try:
+        bench.start()
+        bench.start_run()
+        publisher = bench.service.publisher
+        assert publisher is not None
+        bench.wait("cycle 500", lambda: (publisher.last_cycle or 0) >= FAULT_CYCLE)
+        reply = bench.command("set-controller", {"controller": "pd"})
+        obs.check("switch accepted", reply["ok"])
+        outcome = _clean_run_outcome(bench, obs)
+        steps = _steps(outcome)
+        ref = reference(rig)
+        pd_alone = load_controller("pd", robot)  # its own steps are the smallest: the fault-free law's bound
+        blend = max(1, round(bench.rig.service.switch_blend_s / bench.rig.period_s))
+        tau = outcome.run.torque_nm if outcome else np.zeros((2, 2))
+        # the bound: the law's own largest step plus 1/blend of the largest difference of the laws
+        bound = ref["tau_step_max"] + 35.0 / blend
+        obs.check(f"largest torque step {steps['tau_step_max']:.2f} N·m ≤ {bound:.2f} N·m "
+                  f"(fault-free {ref['tau_step_max']:.2f} + 35 N·m / {blend} cycles)", steps["tau_step_max"] <= bound)
+        obs.observed = (f"switched to {pd_alone.name} at {reply.get('message', '')}; largest step "
+                        f"{steps['tau_step_max']:.2f} N·m over {len(tau)} cycles")
+        obs.details.update(steps=steps, reference_steps=ref, bound_nm=bound)
+    finally:
+        _finish(bench, obs)
+    return obs
+
+
+class MisbehavingLaw:
+    """A test double: the rig's law, returning ``value`` on joint 1 from cycle 500 on (NaN,
+    inf, 1e6 N·m)."""
+
+    def __init__(self, controller: Controller, value: float) -> None:
+        self.controller, self.value = controller, value
+
+    def law(self) -> Controller:
+        """The misbehaving controller (each call counts its own cycles)."""
+        value, inner, calls = self.value, self.controller.law, [0]
+
+        def law(q: Any, dq: Any, ref: Any, params: Any, memory: Any) -> Any:
+            tau, memory = inner(q, dq, ref, params, memory)
+            calls[0] += 1
+            return ((value, tau[1]) if calls[0] > FAULT_CYCLE else tau), memory
+
+        return replace(self.controller, law=law, name=f"{self.controller.name} returning {value}")
+
+
+def bad_law_output(rig: str) -> Observation:
+    """15: a law returning NaN, inf or 1e6 N·m: none of it reaches the bus."""
+    obs = Observation()
+    robot = load_robot(_bench_rig(rig).robot)
+    base = load_controller(_bench_rig(rig).controller, robot)
+    lines, limit = [], _bench_rig(rig).joints[0].current_limit_a
+    for value, kinds in ((math.nan, ("non-finite-torque",)), (math.inf, ("non-finite-torque",)), (1e6, ("torque-rate",))):
+        misbehaving = MisbehavingLaw(base, value).law()
+        bench = Bench(_bench_rig(rig), controller=misbehaving, duration_s=RUN_S)
+        try:
+            bench.start()
+            bench.start_run()
+            sub = Observation()
+            outcome = _safe_stop(bench, sub, kinds)
+            seen = [abs(c) for _, node, c in bench.commands_seen if node == bench.rig.joints[0].node_id]
+            obs.checks += [(f"{value}: {name}", ok) for name, ok in sub.checks]
+            after = [c for t, node, c in bench.commands_seen]
+            obs.check(f"{value}: no current command beyond the joint's limit reached the drives (max {max(seen):.3f} A)",
+                      bool(seen) and max(seen) <= limit and all(math.isfinite(c) for c in after))
+            lines.append(f"{value}: {outcome.stop_kind if outcome else None}")
+            obs.time_to_safe = sub.time_to_safe
+            obs.time_to_safe_ms = sub.time_to_safe_ms
+        finally:
+            _finish(bench, obs, outcome.stop_kind if outcome else None)
+    obs.observed = "; ".join(lines) + " — stopped before sending"
+    return obs
+
+
+def bus_off(rig: str) -> Observation:
+    """16: bus-off, then error frames: stop commanding, fault, no automatic resume."""
+    obs = Observation()
+    bench = Bench(_bench_rig(rig), bus_faults=(f"bus-off:at_sync={FAULT_SYNC}",), duration_s=RUN_S)
+    outcome = None
+    try:
+        bench.start()
+        bench.start_run()
+        outcome = _safe_stop(bench, obs, ("bus-off",))
+        cleared = bench.command("clear-fault")
+        obs.check("clear-fault fails while the bus is off (the drives cannot answer)", not cleared["ok"])
+        bench.proxy.repair()
+        repaired = time.time()
+        time.sleep(0.5)
+        obs.check("still in fault after the bus came back (no automatic resume)", bench.service.mode == "fault")
+        obs.check("no current command reached the drives after the bus came back",
+                  not [c for t, _, c in bench.commands_seen if t > repaired])
+        obs.check("clear-fault, then start, works again",
+                  bench.command("clear-fault")["ok"] and bench.command("start")["ok"])
+        blocked = bench.proxy.summary()["directions"]["to-drives"]["blocked"]
+        obs.observed += f"; {blocked} frames to the drives lost while off"
+    finally:
+        _finish(bench, obs, outcome.stop_kind if outcome else None)
+    # error frames alone, beyond their limit within the window
+    errors, _ = _fault_run(rig, ("error-frames",), bus_faults=(
+        f"error-frames:rate_hz=500,direction=to-controller,at_sync={FAULT_SYNC}",))
+    obs.checks += [(f"error frames: {name}", ok) for name, ok in errors.checks]
+    obs.observed += f"; error frames at 500/s: {errors.details.get('stop_kind')} after {errors.time_to_safe_ms} cycles"
+    return obs
+
+
