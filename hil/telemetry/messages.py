@@ -17,14 +17,17 @@ import json
 import math
 from typing import Any
 
+from hil.service.supervisor import MODES as SUPERVISOR_MODES
+
 #: Modes of the controller service (``status.mode``).
-MODES = ("idle", "running", "stopping", "fault", "estop")
+MODES = SUPERVISOR_MODES
 
 #: foxglove.Log levels.
 LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 
 #: Event kinds.
-EVENT_KINDS = ("mode", "command", "fault", "run-start", "run-end", "controller", "telemetry")
+EVENT_KINDS = ("mode", "command", "fault", "run-start", "run-end", "controller", "telemetry", "rate-anomaly",
+               "zenoh-link")
 
 JSON_ENCODING = "application/json"
 
