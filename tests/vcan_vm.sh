@@ -64,7 +64,7 @@ LOG="$WORK/console.log"
     echo 'modprobe vcan && ip link add dev vcan0 type vcan && ip link set up vcan0 \'
     echo '    || { echo "vcan_vm: could not set up vcan0"; echo "VCAN_VM_STATUS=3"; exit 3; }'
     echo 'ip link set up lo  # Zenoh sessions of the service tests run over 127.0.0.1'
-    echo 'export HIL_VCAN=vcan0 PYTHONDONTWRITEBYTECODE=1 HOME=/tmp XDG_CACHE_HOME=/tmp/.cache'
+    echo 'export HIL_VCAN=vcan0 HIL_IN_VM=1 PYTHONDONTWRITEBYTECODE=1 HOME=/tmp XDG_CACHE_HOME=/tmp/.cache'
     echo 'export MPLCONFIGDIR=/tmp/.mpl PYTHONUNBUFFERED=1'
     printf 'cd %q || exit 3\n' "$REPO"
     printf '%q -m pytest -m %q -p no:cacheprovider -q' "$PY" 'vcan and not slow'
