@@ -87,6 +87,16 @@ def _telemetry(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     return results, format_telemetry(results), note
 
 
+def _safety(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
+    from hil.bench.safety import CALLS, benchmark_safety, format_safety
+
+    results = benchmark_safety(args.batches, args.repeats)
+    note = (f"The supervisor's checks of one cycle alone ({args.batches} batches of {CALLS} cycles, ns per cycle, "
+            f"loop overhead included), and the lockstep loop's busy time with and without the rig's [safety], "
+            f"{args.repeats} alternating runs each of the SCARA's 20-s task over the in-process emulator.")
+    return results, format_safety(results), note
+
+
 SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]]] = {
     "controllers": _controllers,
     "fuzzy": _fuzzy,
@@ -95,6 +105,7 @@ SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]
     "lockstep": _lockstep,
     "realtime": _realtime,
     "telemetry": _telemetry,
+    "safety": _safety,
 }
 
 

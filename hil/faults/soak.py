@@ -1,0 +1,229 @@
+"""The soak: a long realtime run of the whole rig with a random fault every few seconds and
+random mode commands, then an account of every safe stop.
+
+One :class:`hil.faults.bench.Bench` in realtime timing (emulator, fault proxy, service, Zenoh,
+MCAP recorder). Faults are drawn up front from a seeded generator, so that a soak can be
+repeated: emulator faults (encoder freeze and jump, a drive's own fault, a silent drive) on
+plant time, which in realtime is the wall clock since the emulator started, and bus faults
+(corrupted and dropped ENCODER bursts, error-frame bursts, bus-off) on the proxy's clock, which
+starts with it. An operator thread sends a random command every ``command_every_s``: start,
+stop, set-controller, set-gains, estop, and clear-fault then start when the service sits in
+fault or estop.
+
+At the end the recording is read back. Every ``fault`` event must be *explained*: it follows an
+injected fault that was active within :data:`EXPLAIN_S` before it (a fault of the drive, the
+bus or the sensor), else it is counted as unexplained. Estops are the operator's and counted
+apart. The resident set size is taken at the start and the end.
+"""
+
+from __future__ import annotations
+
+import json
+import random
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from drivers.rig import load_rig
+from hil.bench.machine import rss_mb
+from hil.faults.bench import Bench
+from hil.control.gains import gains_of
+
+#: A safe stop within this long after an injected fault became active is explained by it [s].
+EXPLAIN_S = 1.0
+
+
+@dataclass(frozen=True)
+class PlannedFault:
+    """One fault of the soak: where it is injected, its spec, and when it is active [s]."""
+
+    where: str  # emulator | proxy
+    spec: str
+    at_s: float
+    duration_s: float
+
+
+def plan_faults(duration_s: float, every_s: tuple[float, float], seed: int) -> list[PlannedFault]:
+    """A random fault every ``every_s`` (min, max) seconds from t = 3 s until ``duration_s``."""
+    rng = random.Random(seed)
+    plan, t = [], 3.0
+    while True:
+        t += rng.uniform(*every_s)
+        if t > duration_s - 2.0:
+            return plan
+        joint, node = rng.choice((1, 2)), rng.choice((1, 2))
+        kind = rng.choice(("encoder-freeze", "encoder-jump", "drive-fault", "drive-silent",
+                           "corrupt", "drop", "error-frames", "bus-off"))
+        at = round(t, 3)
+        if kind == "encoder-freeze":
+            plan.append(PlannedFault("emulator", f"encoder-freeze:joint={joint},at_s={at},duration_s=0.3", at, 0.3))
+        elif kind == "encoder-jump":
+            counts = rng.choice((-1, 1)) * rng.randint(5000, 50000)
+            plan.append(PlannedFault("emulator", f"encoder-jump:joint={joint},at_s={at},counts={counts},duration_s=0.2",
+                                     at, 0.2))
+        elif kind == "drive-fault":
+            plan.append(PlannedFault("emulator", f"drive-fault:joint={joint},at_s={at}", at, 0.0))
+        elif kind == "drive-silent":
+            plan.append(PlannedFault("emulator", f"drive-silent:joint={joint},at_s={at},duration_s=0.1", at, 0.1))
+        elif kind == "corrupt":
+            plan.append(PlannedFault("proxy", f"corrupt:frame=encoder,node={node},direction=to-controller,bits=2,"
+                                              f"at_s={at},duration_s=0.5", at, 0.5))
+        elif kind == "drop":
+            plan.append(PlannedFault("proxy", f"drop:frame=encoder,node={node},direction=to-controller,"
+                                              f"at_s={at},duration_s=0.02", at, 0.02))
+        elif kind == "error-frames":
+            plan.append(PlannedFault("proxy", f"error-frames:rate_hz=200,direction=to-controller,at_s={at},"
+                                              "duration_s=0.3", at, 0.3))
+        else:
+            plan.append(PlannedFault("proxy", f"bus-off:at_s={at},duration_s=0.2", at, 0.2))
+
+
+@dataclass
+class SoakReport:
+    """What a soak did and found; :meth:`as_dict` is its JSON."""
+
+    duration_s: float
+    seed: int
+    faults: list[PlannedFault]
+    commands: dict[str, int] = field(default_factory=dict)
+    replies_refused: int = 0
+    safe_stops: list[dict[str, Any]] = field(default_factory=list)
+    unexplained: list[dict[str, Any]] = field(default_factory=list)
+    estops: int = 0
+    runs: int = 0
+    rss_mb_start: float = 0.0
+    rss_mb_end: float = 0.0
+    recording: str = ""
+    recorded_events: int = 0
+    dropped_samples: int = 0
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        kinds: dict[str, int] = {}
+        for stop in self.safe_stops:
+            kinds[stop["stop_kind"]] = kinds.get(stop["stop_kind"], 0) + 1
+        return {
+            "duration_s": self.duration_s, "seed": self.seed, "faults_injected": len(self.faults),
+            "commands": self.commands, "replies_refused": self.replies_refused, "runs": self.runs,
+            "safe_stops": len(self.safe_stops), "safe_stops_by_kind": kinds, "estops": self.estops,
+            "unexplained": self.unexplained, "rss_mb_start": round(self.rss_mb_start, 1),
+            "rss_mb_end": round(self.rss_mb_end, 1), "recording": self.recording,
+            "recorded_events": self.recorded_events, "dropped_samples": self.dropped_samples,
+        }
+
+
+class _Operator:
+    """Random mode commands, one every ``every_s``, from a thread of its own."""
+
+    def __init__(self, bench: Bench, every_s: float, seed: int, report: SoakReport) -> None:
+        self.bench, self.every_s, self.rng, self.report = bench, every_s, random.Random(seed + 1), report
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, name="soak-operator", daemon=True)
+
+    def _send(self, verb: str, payload: dict[str, Any] | None = None) -> dict[str, Any]:
+        self.report.commands[verb] = self.report.commands.get(verb, 0) + 1
+        reply = self.bench.command(verb, payload)
+        self.report.replies_refused += not reply["ok"]
+        return reply
+
+    def _run(self) -> None:
+        service, rng = self.bench.service, self.rng
+        while not self.stop.wait(self.every_s):
+            if service.mode in ("fault", "estop"):
+                self._send("clear-fault")
+                self._send("start")
+                continue
+            if service.mode == "idle" and not service.holding:
+                self._send("start")
+                continue
+            roll = rng.random()
+            if roll < 0.25:
+                self._send("start")  # while holding: takes over; while running: refused
+            elif roll < 0.45:
+                self._send("stop")
+            elif roll < 0.65:
+                self._send("set-controller", {"controller": rng.choice(("pd", "pd-mbt", "pd-fm-lowcost"))})
+            elif roll < 0.85:
+                gains = gains_of(service.controller)
+                name = rng.choice(sorted(gains))
+                value = gains[name]
+                scale = rng.uniform(0.8, 1.2)
+                new = [v * scale for v in value] if isinstance(value, (list, tuple)) else value * scale
+                self._send("set-gains", {name: new})
+            elif roll < 0.9:
+                self._send("estop", {"reason": "soak operator"})
+                self.report.estops += 1
+
+    def start(self) -> None:
+        self.thread.start()
+
+    def join(self) -> None:
+        self.stop.set()
+        self.thread.join(30.0)
+
+
+def run_soak(duration_s: float = 600.0, seed: int = 1, fault_every_s: tuple[float, float] = (3.0, 6.0),
+             command_every_s: float = 1.5, workdir: Path | None = None) -> SoakReport:
+    """Run the soak on the SCARA rig in realtime; returns its report (see the module)."""
+    faults = plan_faults(duration_s, fault_every_s, seed)
+    report = SoakReport(duration_s, seed, faults)
+    rig = load_rig("scara")
+    from dataclasses import replace
+
+    rig = replace(rig, timing="realtime")
+    bench = Bench(rig, emulator_faults=[f.spec for f in faults if f.where == "emulator"],
+                  bus_faults=[f.spec for f in faults if f.where == "proxy"], duration_s=20.0, workdir=workdir,
+                  seed=seed)
+    operator = _Operator(bench, command_every_s, seed, report)
+    began = time.monotonic()
+    recording = None
+    try:
+        bench.start()
+        report.rss_mb_start = rss_mb()
+        bench.start_run()
+        operator.start()
+        while time.monotonic() - began < duration_s:
+            time.sleep(0.5)
+        operator.join()
+        report.rss_mb_end = rss_mb()
+        report.runs = bench.service.run_number
+        publisher = bench.service.publisher
+        report.dropped_samples = publisher.dropped if publisher is not None else 0
+    finally:
+        operator.join()
+        recording = bench.close()
+    report.recording = str(bench.recording_path)
+    if recording is not None:
+        report.recorded_events = len(recording.events)
+        _account(report, recording.events, began)
+    return report
+
+
+def _account(report: SoakReport, events: list[Any], began_s: float) -> None:
+    """Match every recorded safe stop to an injected fault active shortly before it."""
+    windows = [(f.at_s, f.at_s + f.duration_s + EXPLAIN_S, f.spec) for f in report.faults]
+    for timed in events:
+        event = timed.message
+        if event.get("kind") != "fault" or "stop_kind" not in event.get("data", {}):
+            continue
+        stamp = event["timestamp"]["sec"] + event["timestamp"]["nsec"] / 1e9 - began_s
+        data = event["data"]
+        causes = [spec for start, end, spec in windows if start - 0.05 <= stamp <= end]
+        stop = {"t_s": round(stamp, 3), "stop_kind": data.get("stop_kind"), "reason": data.get("reason"),
+                "explained_by": causes[:1]}
+        report.safe_stops.append(stop)
+        if not causes:
+            report.unexplained.append(stop)
+
+
+def main() -> None:  # pragma: no cover - a convenience for a shell
+    import sys
+
+    duration = float(sys.argv[1]) if len(sys.argv) > 1 else 60.0
+    print(json.dumps(run_soak(duration).as_dict(), indent=1, default=str))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
