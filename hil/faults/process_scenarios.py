@@ -32,6 +32,11 @@ RECORDED_S = 20.0
 PROCESS_READY_S = 120.0
 
 
+def _progress(started: float, what: str) -> None:
+    """One line on stderr with the seconds since ``started`` (a VM's log shows where time went)."""
+    print(f"hil faults: {time.monotonic() - started:7.1f} s  {what}", file=sys.stderr, flush=True)
+
+
 def _popen(*args: str) -> subprocess.Popen[str]:
     return subprocess.Popen([sys.executable, "-m", "hil", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
@@ -67,11 +72,13 @@ def _controller_silenced(can_spec: str, how: signal.Signals) -> Observation:
     interface, _, channel = can_spec.partition(":")
     rig = load_rig("scara")
     limit_s = rig.emulator.lockstep_wall_watchdog_s
+    began = time.monotonic()
     emulator = _popen("emulate", "--rig", "scara", "--can", can_spec, "--lockstep", "--no-zenoh", "--json")
     listener = can.Bus(interface=interface, channel=channel)
     controller = None
     try:
         _wait_line(emulator, "hil emulate: ready", PROCESS_READY_S)
+        _progress(began, "emulator ready")
         controller = _popen("run", "--rig", "scara", "--controller", "pd", "--can", can_spec, "--lockstep",
                             "--duration", "60")
         encoders, deadline = 0, time.monotonic() + PROCESS_READY_S
@@ -80,6 +87,7 @@ def _controller_silenced(can_spec: str, how: signal.Signals) -> Observation:
             encoders += msg is not None and msg.arbitration_id in (0x181, 0x182)
         if not obs.check("the controller's loop ran", encoders >= 50):
             return obs
+        _progress(began, f"controller running: {how.name}")
         os.kill(controller.pid, how)
         sent = time.monotonic()
         codecs = {FunctionCode.STATUS + j.node_id: NodeCodec(j.node_id) for j in rig.joints}
@@ -94,6 +102,7 @@ def _controller_silenced(can_spec: str, how: signal.Signals) -> Observation:
         obs.check("with fault watchdog and zero current",
                   all(s.fault == FaultCode.WATCHDOG and s.current_a == 0.0 for _, s in faults.values()))  # type: ignore[attr-defined]
         tripped = max((t for t, _ in faults.values()), default=float("nan"))
+        _progress(began, f"{len(faults)} drives in fault, {tripped:.3f} s after {how.name}")
         # the limit, one period, and what a VM under software emulation adds to both processes
         slack_s = 10.0 if os.environ.get("HIL_IN_VM") else 0.5
         obs.check(f"within lockstep_wall_watchdog_s + one period + {slack_s:g} s of slack",
@@ -112,6 +121,7 @@ def _controller_silenced(can_spec: str, how: signal.Signals) -> Observation:
                     statuses.append(codecs[msg.arbitration_id].decode_status(msg.data).state)
             obs.check("after SIGCONT the drives stay out of enabled (no resume)",
                       bool(statuses) and DriveState.ENABLED not in statuses)
+            _progress(began, f"after SIGCONT: {len(statuses)} STATUS frames, none enabled")
     finally:
         if controller is not None:
             if how == signal.SIGSTOP and controller.poll() is None:
@@ -120,6 +130,7 @@ def _controller_silenced(can_spec: str, how: signal.Signals) -> Observation:
         listener.shutdown()
         emulator.terminate()
         emulator.communicate(timeout=60)
+        _progress(began, "processes ended")
     return obs
 
 
