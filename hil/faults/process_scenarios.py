@@ -113,7 +113,7 @@ def _controller_silenced(can_spec: str, how: signal.Signals) -> Observation:
         if how == signal.SIGSTOP:  # a frozen controller that wakes up must not drive on
             os.kill(controller.pid, signal.SIGCONT)
             time.sleep(2.0)
-            msg, statuses = listener.recv(0.5), []
+            statuses: list[DriveState] = []
             end = time.monotonic() + 2.0
             while time.monotonic() < end:
                 msg = listener.recv(0.2)

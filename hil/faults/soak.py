@@ -48,7 +48,8 @@ class PlannedFault:
 def plan_faults(duration_s: float, every_s: tuple[float, float], seed: int) -> list[PlannedFault]:
     """A random fault every ``every_s`` (min, max) seconds from t = 3 s until ``duration_s``."""
     rng = random.Random(seed)
-    plan, t = [], 3.0
+    plan: list[PlannedFault] = []
+    t = 3.0
     while True:
         t += rng.uniform(*every_s)
         if t > duration_s - 2.0:
