@@ -178,6 +178,7 @@ class Emulator:
 
         self._syncs = 0
         self._last_sync = -1  # counter of the last SYNC handled (a repeat of it is ignored)
+        self._placement: tuple[Vec2, Vec2] | None = None  # place_arm's request, for the serving thread
         self._cycles = 0  # lockstep: periods integrated; plant time = cycles · period
         self._started = False  # lockstep: the first SYNC was seen
         self._plant_time_s = 0.0
@@ -230,6 +231,26 @@ class Emulator:
             self._injected.append(record)
 
     # -- state -------------------------------------------------------------------------------
+
+    def place_arm(self, q0: Vec2, dq0: Vec2) -> None:
+        """Put the arm at ``q0`` [rad] with ``dq0`` [rad/s], as a bench operator moves it by hand
+        between runs (the soak does, after a safe stop left it coasting). Safe from another
+        thread: the serving thread applies it at its next housekeeping.
+
+        Raises
+        ------
+        RuntimeError
+            While a drive is enabled: an arm under control is not moved by hand.
+        """
+        if any(drive.state is DriveState.ENABLED for drive in self.drives):
+            raise RuntimeError("the arm is moved by hand only while every drive is disabled or in fault")
+        self._placement = ((float(q0[0]), float(q0[1])), (float(dq0[0]), float(dq0[1])))
+
+    def _apply_placement(self) -> None:
+        placement, self._placement = self._placement, None
+        if placement is not None:
+            self._q, self._dq = placement
+            self._latched.extend([placement] * (self._latched.maxlen or 1))
 
     @property
     def q_rad(self) -> Vec2:
@@ -348,6 +369,7 @@ class Emulator:
     def housekeeping(self, now_s: float) -> None:
         """Watchdogs, the realtime plant advance and the periodic STATUS, at ``now_s`` [s]."""
         self._catch_up(now_s)
+        self._apply_placement()
         if now_s >= self._next_status_s:
             for index in range(len(self.drives)):
                 self._send_status(index, now_s)

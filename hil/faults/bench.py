@@ -88,12 +88,15 @@ class Bench:
     router
         A Zenoh router's endpoint for every session (default: the service's session listens
         on a free loopback port and the others connect to it).
+    tap
+        Keep every current command seen on the drives' side (:attr:`commands_seen`; off for a
+        long run: it grows by 2000 entries a second).
     """
 
     def __init__(self, rig: str | Rig = "scara", *, emulator_faults: Sequence[str | FaultSpec] = (),
                  bus_faults: Sequence[str | FaultSpec] = (), controller: str | Controller | None = None,
                  duration_s: float = 2.0, start: str = "on-trajectory", record: bool = True,
-                 workdir: Path | None = None, seed: int = 1, router: str | None = None) -> None:
+                 workdir: Path | None = None, seed: int = 1, router: str | None = None, tap: bool = True) -> None:
         base = rig if isinstance(rig, Rig) else load_rig(rig)
         name = f"faults-{uuid.uuid4().hex[:8]}"
         self.rig = replace(base, bus=replace(base.bus, interface="virtual", channel=f"{name}-ctl"))
@@ -124,6 +127,7 @@ class Bench:
         self._codecs = {NodeCodec(j.node_id).current_cmd_id: NodeCodec(j.node_id) for j in self.rig.joints}
         #: (monotonic [s], node, current [A]) of every valid CURRENT_CMD seen on the drives' side.
         self.commands_seen: list[tuple[float, int, float]] = []
+        self._tapping = tap
         self.service = ControllerService(self.rig, self._controller_bus, controller=law, trajectory=self.trajectory,
                                          start=start)
         # Zenoh: the service's session listens, the bench and the recorder connect (or all
@@ -162,7 +166,8 @@ class Bench:
         self.emulator.poll(0.0)
         self._thread(lambda: self.emulator.serve(self._stop.is_set), "bench-emulator")
         self._thread(lambda: self.pump.serve(self._stop.is_set), "bench-proxy")
-        self._thread(self._tap, "bench-tap")
+        if self._tapping:
+            self._thread(self._tap, "bench-tap")
         self.endpoint.start()
         self._service_thread = threading.Thread(target=self.service.serve, args=(self._service_shutdown,),
                                                 name="bench-service", daemon=True)
@@ -226,6 +231,11 @@ class Bench:
         with self._events_lock:
             self.events.append(json.loads(sample.payload.to_bytes()))
 
+    def clear_events(self) -> None:
+        """Forget the events received so far."""
+        with self._events_lock:
+            self.events.clear()
+
     def events_of(self, kind: str) -> list[dict[str, Any]]:
         """The events of ``kind`` received so far."""
         with self._events_lock:
@@ -261,6 +271,10 @@ class Bench:
         """Wait until the service's mode is one of ``modes``."""
         return str(self.wait(f"mode in {list(modes)}", lambda: self.service.mode if self.service.mode in modes else "",
                              timeout_s))
+
+    def place_arm_at_start(self) -> None:
+        """Put the arm back at the task's start, at rest, by hand (drives not enabled)."""
+        self.emulator.place_arm(*start_state(self.robot.arm, self.trajectory, "on-trajectory"))
 
     def drives_safe(self) -> bool:
         """Every emulated drive is out of ENABLED and applies zero current."""

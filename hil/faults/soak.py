@@ -1,8 +1,8 @@
 """The soak: a long realtime run of the whole rig with a random fault every few seconds and
 random mode commands, then an account of every safe stop.
 
-One :class:`hil.faults.bench.Bench` in realtime timing (emulator, fault proxy, service, Zenoh,
-MCAP recorder). Faults are drawn up front from a seeded generator, so that a soak can be
+One :class:`hil.faults.bench.Bench` in realtime timing (emulator, fault proxy, service, Zenoh),
+and ``hil record`` as a process of its own writing the MCAP file. Faults are drawn up front from a seeded generator, so that a soak can be
 repeated: emulator faults (encoder freeze and jump, a drive's own fault, a silent drive) on
 plant time, which in realtime is the wall clock since the emulator started, and bus faults
 (corrupted and dropped ENCODER bursts, error-frame bursts, bus-off) on the proxy's clock, which
@@ -20,6 +20,10 @@ from __future__ import annotations
 
 import json
 import random
+import signal
+import subprocess
+import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -29,6 +33,7 @@ from typing import Any
 from drivers.rig import load_rig
 from hil.bench.machine import rss_mb
 from hil.faults.bench import Bench
+from hil.recording.reader import read_recording
 from hil.control.gains import gains_of
 
 #: A safe stop within this long after an injected fault became active is explained by it [s].
@@ -130,32 +135,34 @@ class _Operator:
         return reply
 
     def _run(self) -> None:
+        """Between runs: disable a hold, clear a fault, put the arm back at the task's start
+        (by hand, as on a bench: a safe stop leaves it coasting) and start; while running: a
+        random stop, controller switch, gain change or estop."""
         service, rng = self.bench.service, self.rng
         while not self.stop.wait(self.every_s):
             if service.mode in ("fault", "estop"):
                 self._send("clear-fault")
+            elif service.mode == "idle" and service.holding:
+                self._send("stop")  # the hold ends, drives disabled
+            elif service.mode == "idle":
+                self.bench.place_arm_at_start()
+                time.sleep(0.05)
                 self._send("start")
-                continue
-            if service.mode == "idle" and not service.holding:
-                self._send("start")
-                continue
-            roll = rng.random()
-            if roll < 0.25:
-                self._send("start")  # while holding: takes over; while running: refused
-            elif roll < 0.45:
-                self._send("stop")
-            elif roll < 0.65:
-                self._send("set-controller", {"controller": rng.choice(("pd", "pd-mbt", "pd-fm-lowcost"))})
-            elif roll < 0.85:
-                gains = gains_of(service.controller)
-                name = rng.choice(sorted(gains))
-                value = gains[name]
-                scale = rng.uniform(0.8, 1.2)
-                new = [v * scale for v in value] if isinstance(value, (list, tuple)) else value * scale
-                self._send("set-gains", {name: new})
-            elif roll < 0.9:
-                self._send("estop", {"reason": "soak operator"})
-                self.report.estops += 1
+            elif service.mode == "running":
+                roll = rng.random()
+                if roll < 0.3:
+                    self._send("stop")
+                elif roll < 0.55:
+                    self._send("set-controller", {"controller": rng.choice(("pd", "pd-mbt", "pd-fm-lowcost"))})
+                elif roll < 0.8:
+                    gains = gains_of(service.controller)
+                    name = rng.choice(sorted(gains))
+                    value, scale = gains[name], rng.uniform(0.8, 1.2)
+                    new = [v * scale for v in value] if isinstance(value, (list, tuple)) else value * scale
+                    self._send("set-gains", {name: new})
+                elif roll < 0.85:
+                    self._send("estop", {"reason": "soak operator"})
+                    self.report.estops += 1
 
     def start(self) -> None:
         self.thread.start()
@@ -173,20 +180,35 @@ def run_soak(duration_s: float = 600.0, seed: int = 1, fault_every_s: tuple[floa
     rig = load_rig("scara")
     from dataclasses import replace
 
-    rig = replace(rig, timing="realtime")
+    # realtime; the ENCODER frames may take 0.8 ms (of the 1-ms period) rather than 0.5: the
+    # emulator answers from a thread of this process, not from a drive of its own
+    rig = replace(rig, timing="realtime", loop=replace(rig.loop, encoder_deadline_s=0.0008))
+    workdir = workdir or Path(tempfile.mkdtemp(prefix="hil-soak-"))
+    path = workdir / "soak.mcap"
+    # The recorder is a process of its own, as on a bench: in this one it would compete for
+    # the interpreter lock with the realtime loop, the emulator and the proxy.
     bench = Bench(rig, emulator_faults=[f.spec for f in faults if f.where == "emulator"],
                   bus_faults=[f.spec for f in faults if f.where == "proxy"], duration_s=20.0, workdir=workdir,
-                  seed=seed)
+                  seed=seed, record=False, tap=False)
     operator = _Operator(bench, command_every_s, seed, report)
     began = time.monotonic()
-    recording = None
+    recorder = None
     try:
         bench.start()
+        recorder = subprocess.Popen([sys.executable, "-m", "hil", "record", "--rig", rig.name, "--zenoh-endpoint",
+                                     bench.endpoint_address, str(path)], stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.PIPE, text=True)
+        assert recorder.stderr is not None
+        while not recorder.stderr.readline().startswith("hil record: ready"):
+            if recorder.poll() is not None:
+                raise RuntimeError("hil record exited before it was ready")
+        time.sleep(0.5)
         report.rss_mb_start = rss_mb()
         bench.start_run()
         operator.start()
         while time.monotonic() - began < duration_s:
             time.sleep(0.5)
+            bench.clear_events()  # the recording keeps them; the bench's own list would grow
         operator.join()
         report.rss_mb_end = rss_mb()
         report.runs = bench.service.run_number
@@ -194,11 +216,15 @@ def run_soak(duration_s: float = 600.0, seed: int = 1, fault_every_s: tuple[floa
         report.dropped_samples = publisher.dropped if publisher is not None else 0
     finally:
         operator.join()
-        recording = bench.close()
-    report.recording = str(bench.recording_path)
-    if recording is not None:
-        report.recorded_events = len(recording.events)
-        _account(report, recording.events, began)
+        time.sleep(0.5)  # the last events on their way
+        if recorder is not None:
+            recorder.send_signal(signal.SIGINT)  # it closes the file properly
+            recorder.communicate(timeout=60)
+        bench.close()
+    report.recording = str(path)
+    recording = read_recording(path)
+    report.recorded_events = len(recording.events)
+    _account(report, recording.events, began)
     return report
 
 

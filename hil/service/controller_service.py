@@ -363,6 +363,9 @@ class ControllerService:
             self.client.drain(IDLE_SLICE_S)
         except can.CanError as error:
             self._fault(f"bus error between runs: {error}")
+        if self.client.bus_off and self.mode not in ("fault", "estop"):
+            # seen now rather than at the next start: the operator clears it knowingly
+            self._fault("bus-off between runs: the CAN controller reported bus-off (error frame class 0x40)", "bus-off")
 
     def _runs(self, request: LoopRequest) -> None:
         """Run the requested trajectory, and each one started while holding, back to back."""
@@ -517,9 +520,9 @@ class ControllerService:
         except (can.CanError, ValueError) as error:
             self._event("fault", f"could not send zero current and DISABLE: {error}", "error")
 
-    def _fault(self, reason: str) -> None:
+    def _fault(self, reason: str, stop_kind: str = "bus-error") -> None:
         self._set_mode("fault", reason)
-        self._event("fault", reason, "error", reason=reason)
+        self._event("fault", reason, "error", reason=reason, stop_kind=stop_kind)
 
     def _set_mode(self, mode: str, reason: str | None, holding: bool = False, clearing: bool = False) -> bool:
         """Change the mode through the supervisor's table; False (and a warning event) when
