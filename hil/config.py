@@ -10,6 +10,7 @@ numbers, got 3``.
 from __future__ import annotations
 
 import math
+import sys
 import tomllib
 from pathlib import Path
 from typing import Any, Sequence
@@ -35,7 +36,13 @@ class ConfigError(ValueError):
         self.key = key
         self.message = message
         where = f"{self.path}: {key}" if key else self.path
-        super().__init__(f"{where}: {message}")
+        super().__init__(one_line(f"{where}: {message}"))
+
+
+def one_line(text: str) -> str:
+    """``text`` with line breaks and other control characters escaped (``\\n``), so that an error
+    built from a file's keys and values stays one line."""
+    return text if text.isprintable() else "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 def config_file(kind: str, name_or_path: str | Path) -> Path:
@@ -44,9 +51,18 @@ def config_file(kind: str, name_or_path: str | Path) -> Path:
     from hil import CONFIG_DIR
 
     candidate = Path(name_or_path)
-    if candidate.suffix == ".toml" or candidate.exists():
+    if candidate.suffix == ".toml" or exists(candidate):
         return candidate
     return CONFIG_DIR / kind / f"{name_or_path}.toml"
+
+
+def exists(path: Path) -> bool:
+    """Whether ``path`` exists; False also for a name the system refuses (too long, say), which
+    :func:`load_toml` then reports."""
+    try:
+        return path.exists()
+    except OSError:
+        return False
 
 
 def load_toml(path: str | Path) -> "Table":
@@ -59,14 +75,23 @@ def load_toml(path: str | Path) -> "Table":
     """
     path = Path(path)
     try:
-        with path.open("rb") as handle:
-            data = tomllib.load(handle)
+        raw = path.read_bytes()
     except FileNotFoundError:
         raise ConfigError(path, "", "no such file") from None
     except OSError as error:
         raise ConfigError(path, "", f"cannot read: {error.strerror}") from None
+    except ValueError as error:  # a NUL in the path
+        raise ConfigError(path, "", f"cannot read: {error}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as error:
+        raise ConfigError(path, "", f"invalid TOML: not UTF-8 text (byte {error.start})") from None
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(path, "", f"invalid TOML: {error}") from None
+    except ValueError:  # an integer of more digits than int() converts
+        raise ConfigError(path, "", f"invalid TOML: an integer of more than {sys.get_int_max_str_digits()} digits") from None
+    except RecursionError:
+        raise ConfigError(path, "", "invalid TOML: arrays or tables nested too deeply") from None
     return Table(data, path)
 
 
@@ -140,7 +165,10 @@ class Table:
         where = key if index is None else f"{key}[{index}]"
         if not _is_number(value):
             raise self.error(where, f"expected a number, got {type(value).__name__} {value!r}")
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # an integer beyond the float range
+            raise self.error(where, f"expected a finite number, got an integer of {value.bit_length()} bits") from None
         if not math.isfinite(number):
             raise self.error(where, f"expected a finite number, got {number!r}")
         if positive and number <= 0.0:

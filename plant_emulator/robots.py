@@ -6,11 +6,13 @@ and validating their files happens here, at the edge.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from hil.config import ConfigError, Table, config_file, load_toml
+from hil.config import ConfigError, Table, config_file, exists, load_toml
 from plant_emulator.models import cicese, scara
 from plant_emulator.models.two_link import TwoLinkArm
 
@@ -102,6 +104,10 @@ class Robot:
     path: Path
 
 
+def _all_finite(values: tuple[Any, ...]) -> bool:
+    return all(_all_finite(v) if isinstance(v, tuple) else math.isfinite(v) for v in values)
+
+
 def robot_path(name_or_path: str | Path) -> Path:
     """Resolve ``scara`` / ``cicese`` to ``configs/robots/<name>.toml``; paths pass through."""
     return config_file("robots", name_or_path)
@@ -140,14 +146,20 @@ def load_robot(name_or_path: str | Path) -> Robot:
     duration = defaults.number("duration_s", positive=True)
     defaults.finish()
     top.finish()
-    if not trajectory.exists():
+    if not exists(trajectory):
         raise ConfigError(path, "defaults.trajectory", f"no such file {trajectory}")
+    try:
+        arm = build(params, ELBOW_SIGNS[elbow])
+    except OverflowError:  # a parameter so large that its square is beyond the float range
+        arm = None
+    if arm is None or not _all_finite(dataclasses.astuple(arm.coefficients)):
+        raise ConfigError(path, "parameters", "the model's lumped coefficients are not finite: a parameter is far too large")
     return Robot(
         name=name,
         description=description,
         model=model,
         params=params,
-        arm=build(params, ELBOW_SIGNS[elbow]),
+        arm=arm,
         elbow=elbow,
         torque_limit_nm=(torque_limit[0], torque_limit[1]),
         min_abs_sin_q2=min_abs_sin_q2,

@@ -59,3 +59,53 @@ def client_session(zenoh_endpoint: str, hub_session: object) -> Iterator[object]
         yield session
     finally:
         session.close()
+
+
+# -- property tests: one definition, a few hundred examples by default, 10 000 with -m long ----
+
+from typing import Any
+
+from hypothesis import HealthCheck, settings
+
+#: Examples per property in the default run, and in the long run (``pytest -m long``).
+DEFAULT_EXAMPLES = 300
+LONG_EXAMPLES = 10_000
+
+
+@pytest.fixture(
+    params=[
+        pytest.param(DEFAULT_EXAMPLES, id="default"),
+        pytest.param(LONG_EXAMPLES, id="long", marks=pytest.mark.long),
+    ]
+)
+def property_settings(request: pytest.FixtureRequest) -> Iterator[settings]:
+    """Hypothesis settings for a property written once and run twice.
+
+    ``[default]`` runs :data:`DEFAULT_EXAMPLES` examples, derandomized (the same ones on every
+    run, so the default run cannot flake); ``[long]`` (``pytest -m long``) runs
+    :data:`LONG_EXAMPLES` random ones. Apply them to the property inside the test::
+
+        def test_something(property_settings):
+            @property_settings
+            @given(x=st.integers())
+            def check(x): ...
+
+            check()
+
+    ``--hypothesis-show-statistics`` reports the property under the test's name (the plugin
+    only sees tests that are themselves ``@given``).
+    """
+    from hypothesis.statistics import collector, describe_statistics
+
+    common = settings(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    if request.param == DEFAULT_EXAMPLES:
+        chosen = settings(common, max_examples=DEFAULT_EXAMPLES, derandomize=True, database=None)
+    else:
+        chosen = settings(common, max_examples=LONG_EXAMPLES)
+
+    def note_statistics(stats: dict[str, Any]) -> None:
+        stats["nodeid"] = request.node.nodeid
+        request.node.hypothesis_statistics = describe_statistics(stats)  # type: ignore[arg-type]
+
+    with collector.with_value(note_statistics):
+        yield chosen

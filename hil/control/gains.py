@@ -74,11 +74,15 @@ def with_gains(controller: Controller, updates: Any) -> Controller:
         for v in values:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise GainError(f"gain {name} must be a number, got {v!r}")
-            if not math.isfinite(v):
+            try:
+                number = float(v)
+            except OverflowError:  # a JSON integer beyond the float range
+                raise GainError(f"gain {name} must be finite, got an integer of {int(v).bit_length()} bits") from None
+            if not math.isfinite(number):
                 raise GainError(f"gain {name} must be finite, got {v!r}")
-            if v < 0 or (v == 0 and not zero_ok):
+            if number < 0 or (number == 0 and not zero_ok):
                 raise GainError(f"gain {name} must be {'non-negative' if zero_ok else 'positive'}, got {v!r}")
-            checked.append(float(v))
+            checked.append(number)
         changes[name] = tuple(checked) if arity == 2 else checked[0]
     assert all(name in {f.name for f in fields(controller.params)} for name in changes)
     return replace(controller, params=replace(controller.params, **changes))

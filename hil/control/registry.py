@@ -12,11 +12,12 @@ from pathlib import Path
 from typing import Any, Callable
 
 from hil import CONFIG_DIR
-from hil.config import ConfigError, Table, config_file, load_toml
+from hil.config import ConfigError, Table, config_file, exists, load_toml
 from hil.control import joint, operational
 from hil.control.base import Controller, LawFunction
 from hil.fuzzy.maps import FuzzyMatrixMap, load_map
 from hil.fuzzy.tabulated import tabulate
+from hil.fuzzy.takagi_sugeno import GenerationError
 from hil.trajectories.base import JOINT, OPERATIONAL
 from plant_emulator.robots import Robot
 
@@ -90,7 +91,13 @@ def _pd_fm(table: Table, robot: Robot) -> ReadParams:
         # "exact": the generated fuzzy inference; "table": the same map precomputed on a grid
         # and read back by bilinear interpolation (cheaper for gbellmf maps, see hil.fuzzy.tabulated).
         representation = maps.string(f"{key}_representation", "exact", choices=["exact", "table"])
-        evaluators[key] = tabulate(fuzzy_map) if representation == "table" else fuzzy_map.evaluator()
+        if representation == "exact":
+            evaluators[key] = fuzzy_map.evaluator()
+            continue
+        try:
+            evaluators[key] = tabulate(fuzzy_map)
+        except ValueError as error:  # a workspace too large to tabulate, or one its rules leave uncovered
+            raise maps.error(f"{key}_representation", f"cannot tabulate {fuzzy_map.source!r}: {error}") from None
     maps.finish()
     params = operational.SlotineLiParams(
         arm=robot.arm, kp_per_s=kp, kd_ns_per_m=kd, jt_map=evaluators["jt"], bjinv_map=evaluators["bjinv"]
@@ -120,11 +127,13 @@ def _sfc_ff(table: Table, robot: Robot) -> ReadParams:
     sfcs = load_sectorial(table.table("sfc"))
     if len(sfcs) != 2:
         raise table.error("sfc", f"expected one sectorial controller per joint (2), got {len(sfcs)}")
-    params = joint.SfcFeedforwardParams(
-        arm=robot.arm,
-        phi=(sfcs[0].compile(), sfcs[1].compile()),
-        viscous_nms_per_rad=_viscous(robot),
-    )
+    phis = []
+    for index, sfc in enumerate(sfcs):
+        try:
+            phis.append(sfc.compile())
+        except GenerationError as error:  # validated support points that still make a non-finite number
+            raise table.error(f"sfc.joint{index + 1}", f"cannot generate the evaluator: {error.detail}") from None
+    params = joint.SfcFeedforwardParams(arm=robot.arm, phi=(phis[0], phis[1]), viscous_nms_per_rad=_viscous(robot))
     return params, ()
 
 
@@ -180,7 +189,7 @@ def load_controller(name_or_path: str | Path, robot: Robot) -> Controller:
         robot's task.
     """
     path = controller_path(name_or_path)
-    if not path.exists():
+    if not exists(path):
         known = ", ".join(available_controllers(robot.name)) or "none"
         raise PairingError(
             f"no controller file {path}; controllers for robot {robot.name!r}: {known}"

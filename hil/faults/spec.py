@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
-from hil.config import ConfigError, load_toml
+from hil.config import ConfigError, load_toml, one_line
 
-_KIND = re.compile(r"^[a-z][a-z0-9-]*$")
-_KEY = re.compile(r"^[a-z][a-z0-9_]*$")
+_KIND = re.compile(r"[a-z][a-z0-9-]*")
+_KEY = re.compile(r"[a-z][a-z0-9_]*")
 
 
 class FaultSpecError(ValueError):
@@ -46,7 +46,7 @@ class FaultSpec:
     _read: set[str] = field(default_factory=set, repr=False, compare=False)
 
     def _error(self, key: str, message: str) -> FaultSpecError:
-        return FaultSpecError(f"{self.source}: {key}: {message}" if key else f"{self.source}: {message}")
+        return FaultSpecError(one_line(f"{self.source}: {key}: {message}" if key else f"{self.source}: {message}"))
 
     def number(self, key: str, default: float | None = None, minimum: float | None = None,
                maximum: float | None = None) -> float:
@@ -58,7 +58,10 @@ class FaultSpec:
             raise self._error(key, "required")
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise self._error(key, f"expected a number, got {value!r}")
-        value = float(value)
+        try:
+            value = float(value)
+        except OverflowError:  # an integer beyond the float range
+            raise self._error(key, f"expected a finite number, got an integer of {int(value).bit_length()} bits") from None
         if value != value or value in (float("inf"), float("-inf")):
             raise self._error(key, f"expected a finite number, got {value}")
         if minimum is not None and value < minimum:
@@ -129,13 +132,13 @@ def parse_fault(text: str) -> FaultSpec:
     """
     source = f"--fault {text!r}"
     kind, _, rest = text.strip().partition(":")
-    if not _KIND.match(kind):
+    if not _KIND.fullmatch(kind):
         raise FaultSpecError(f"{source}: expected KIND or KIND:key=value,… with a kind such as drop or encoder-freeze")
     params: dict[str, Any] = {}
     for item in filter(None, (part.strip() for part in rest.split(","))):
         key, sep, value = item.partition("=")
         key = key.strip()
-        if not sep or not _KEY.match(key) or not value.strip():
+        if not sep or not _KEY.fullmatch(key) or not value.strip():
             raise FaultSpecError(f"{source}: {item!r} is not key=value")
         if key in params:
             raise FaultSpecError(f"{source}: {key}: given twice")
@@ -161,7 +164,7 @@ def load_fault_file(path: str | Path) -> list[FaultSpec]:
     specs = []
     for index, item in enumerate(faults):
         kind = item.get("kind")
-        if not isinstance(kind, str) or not _KIND.match(kind):
+        if not isinstance(kind, str) or not _KIND.fullmatch(kind):
             raise ConfigError(path, f"fault[{index}].kind", f"expected a fault kind such as drop, got {kind!r}")
         params = {key: value for key, value in item.items() if key != "kind"}
         for key, value in params.items():

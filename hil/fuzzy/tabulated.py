@@ -20,6 +20,8 @@ from hil.fuzzy.maps import FuzzyMatrixMap, Matrix2
 #: workspace, 4.6 MB of Python floats).
 DEFAULT_ANGLE_STEP_RAD = math.radians(0.25)
 DEFAULT_RADIUS_STEP_M = 0.5e-3
+#: Most nodes a table may have: seven times paper 000's, about 100 MB of Python floats.
+MAX_NODES = 1_000_000
 
 
 def tabulate(
@@ -35,10 +37,22 @@ def tabulate(
         The exact map.
     angle_step_rad, radius_step_m
         Grid steps [rad], [m] (rounded down so the grid ends exactly on the workspace edges).
+
+    Raises
+    ------
+    ValueError
+        For steps that are not positive, a grid of more than :data:`MAX_NODES` nodes, or a
+        node where no rule of the map fires (:class:`~hil.fuzzy.takagi_sugeno.FuzzyDomainError`).
     """
     if not (angle_step_rad > 0 and radius_step_m > 0):
         raise ValueError("table steps must be positive")
     ws = fmap.workspace
+    nodes = ((ws.angle_max_rad - ws.angle_min_rad) / angle_step_rad + 2) * (
+        (ws.radius_max_m - ws.radius_min_m) / radius_step_m + 2)
+    if not nodes <= MAX_NODES:  # also for an infinite span (finite bounds far apart)
+        raise ValueError(
+            f"a table of its workspace at {angle_step_rad:g} rad × {radius_step_m:g} m would exceed {MAX_NODES} nodes"
+        )
     n_angle = max(2, math.ceil((ws.angle_max_rad - ws.angle_min_rad) / angle_step_rad) + 1)
     n_radius = max(2, math.ceil((ws.radius_max_m - ws.radius_min_m) / radius_step_m) + 1)
     angles = np.linspace(ws.angle_min_rad, ws.angle_max_rad, n_angle)

@@ -78,7 +78,7 @@ def parse_command(verb: str, payload: bytes) -> Command:
     if payload.strip():
         try:
             args = json.loads(payload)
-        except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        except (ValueError, RecursionError) as error:  # not UTF-8, not JSON, or nested too deep
             raise CommandError(f"{verb}: payload is not JSON: {error}") from None
     else:
         args = {}
@@ -107,5 +107,12 @@ def _check(verb: str, key: str, kind: str, value: Any) -> None:
         if not isinstance(value, str) or not value.strip():
             raise CommandError(f"{verb}: {key} must be a non-empty string, got {value!r}")
         return
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value) or value <= 0:
         raise CommandError(f"{verb}: {key} must be a positive number of seconds, got {value!r}")
+
+
+def _finite(value: int | float) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # a JSON integer beyond the float range
+        return False

@@ -187,7 +187,11 @@ def _scalar(f: Field, value: Any) -> Any:
             return math.nan
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise StateDecodeError(f"state field {f.name}: expected a number or null, got {value!r}")
-        return float(value)
+        try:
+            return float(value)
+        except OverflowError:  # a JSON integer beyond the float range
+            raise StateDecodeError(f"state field {f.name}: expected a number or null, got an integer of "
+                                   f"{int(value).bit_length()} bits") from None
     if isinstance(value, bool) or not isinstance(value, int):
         raise StateDecodeError(f"state field {f.name}: expected an integer, got {value!r}")
     return value
@@ -204,7 +208,7 @@ def decode_payload(payload: bytes, encoding: str) -> dict[str, Any]:
     if "json" in encoding:
         try:
             data = json.loads(payload)
-        except (json.JSONDecodeError, UnicodeDecodeError) as error:
+        except (ValueError, RecursionError) as error:  # also too many digits for int(), nesting too deep
             raise StateDecodeError(f"state sample is not JSON: {error}") from None
         return from_json_dict(data)
     return decode(payload)

@@ -99,6 +99,9 @@ REFUSED = [
     ("pd-fm-lowcost", {"kd_ns_per_m": math.nan}, "gain kd_ns_per_m must be finite"),
     ("pd-ff", {"kp_nm_per_rad": [100.0, math.nan]}, "gain kp_nm_per_rad must be finite, got nan"),
     ("pd-ff", {"kv_nms_per_rad": [math.inf, 1.0]}, "gain kv_nms_per_rad must be finite, got inf"),
+    # a JSON integer beyond the float range (was an OverflowError out of math.isfinite)
+    ("pd", {"kp_n_per_m": 10**400}, "gain kp_n_per_m must be finite, got an integer of 1329 bits"),
+    ("pd-ff", {"kv_nms_per_rad": [1, -(10**400)]}, "gain kv_nms_per_rad must be finite, got an integer of"),
     # negative
     ("pd", {"kp_n_per_m": -1}, "gain kp_n_per_m must be positive, got -1"),
     ("pd", {"kd_ns_per_m": -0.5}, "gain kd_ns_per_m must be non-negative, got -0.5"),

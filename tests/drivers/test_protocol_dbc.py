@@ -4,17 +4,13 @@
 cantools reads it and every message is encoded by one side and decoded by the other, for several
 nodes (the DBC declares node 1; another node's frame differs only in its id, which the CRC
 covers, so cantools encodes and decodes the data and the CRC is computed with ``drivers.crc``
-over that node's id). Then property tests over the whole field ranges: round trips, arbitrary
-bytes never crash a decoder, every single-bit error is caught, and a payload under another
-node's id is rejected.
-
-The properties run a few hundred examples by default and 10 000 in the ``slow`` run
-(``pytest -m slow tests/drivers/test_protocol_dbc.py``).
+over that node's id). The properties of the codecs on their own (round trips, arbitrary bytes,
+bit errors, ids, counters) are in ``test_protocol_properties.py``.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any
 
 import cantools
 import pytest
@@ -32,28 +28,18 @@ from drivers.protocol import (
     EncoderFrame,
     EncoderStatus,
     FaultCode,
-    FrameError,
     FunctionCode,
     NodeCodec,
     StatusFrame,
-    VelocityFrame,
     decode_sync,
     encode_sync,
     frame_id,
 )
 
 settings.register_profile("protocol", max_examples=300, deadline=None)
-settings.register_profile("protocol-slow", max_examples=10_000, deadline=None)
-
-#: Each property runs under both profiles; the second only in the slow run.
-PROFILES = pytest.mark.parametrize(
-    "profile",
-    [pytest.param("protocol", id="default"), pytest.param("protocol-slow", id="slow", marks=pytest.mark.slow)],
-)
 
 #: Nodes the cross-checks run for: the DBC's own node 1, its neighbour, the middle and the last.
 NODES = (1, 2, 64, 127)
-NODE_IDS = st.integers(min_value=1, max_value=127)
 
 #: Our codec's frame lengths, from encoding one frame each (not from a constant).
 CODEC_LENGTHS = {
@@ -265,134 +251,3 @@ def test_named_choices_decode_to_the_enum_names(db: Database) -> None:
     decoded = db.decode_message(0x281, frame)
     assert isinstance(decoded, dict)
     assert (str(decoded["state"]), str(decoded["fault_code"]), decoded["current"]) == ("fault", "quick_stop", -0.25)
-
-
-# -- properties over the whole field ranges ---------------------------------------------------
-
-#: A valid frame of some kind for some node: (decoder, payload, decoded value expected).
-Frame = tuple[Callable[[bytes], Any], bytes, Any]
-
-
-@st.composite
-def valid_frames(draw: st.DrawFn, node: int | None = None) -> Frame:
-    codec = NodeCodec(draw(NODE_IDS) if node is None else node)
-    kind = draw(st.sampled_from(["current_cmd", "encoder", "status", "drive_control", "velocity"]))
-    if kind == "velocity":
-        raw, sync = draw(st.integers(-(2**31) + 1, 2**31 - 1)), draw(st.integers(0, 255))
-        return codec.decode_velocity, codec.encode_velocity(raw * 1e-6, sync), VelocityFrame(raw * 1e-6, sync)
-    if kind == "current_cmd":
-        raw, alive = draw(st.integers(-32767, 32767)), draw(st.integers(0, 15))
-        return codec.decode_current_cmd, codec.encode_current_cmd(raw * 0.001, alive), CurrentCommand(raw * 0.001, alive)
-    if kind == "encoder":
-        count, sync = draw(st.integers(0, ENCODER_MODULUS - 1)), draw(st.integers(0, 255))
-        status = draw(st.integers(0, 15))
-        return codec.decode_encoder, codec.encode_encoder(count, sync, status), EncoderFrame(count, sync, status)
-    if kind == "status":
-        fields = (
-            draw(st.sampled_from(DriveState)),
-            draw(st.sampled_from(FaultCode)),
-            draw(st.integers(-32767, 32767)) * 0.001,
-            draw(st.integers(0, 0xFFFF)),
-            draw(st.integers(0, 255)),
-        )
-        return codec.decode_status, codec.encode_status(*fields), StatusFrame(*fields)
-    command = draw(st.sampled_from(ControlCommand))
-    return codec.decode_drive_control, codec.encode_drive_control(command), command
-
-
-@PROFILES
-def test_every_codec_round_trips(profile: str) -> None:
-    @settings(settings.get_profile(profile))
-    @given(frame=valid_frames())
-    def check(frame: Frame) -> None:
-        decode, data, expected = frame
-        assert decode(data) == expected
-
-    check()
-
-
-@PROFILES
-def test_sync_round_trips(profile: str) -> None:
-    @settings(settings.get_profile(profile))
-    @given(counter=st.integers(-(2**40), 2**40))
-    def check(counter: int) -> None:
-        assert decode_sync(encode_sync(counter)) == counter % 256
-
-    check()
-
-
-@PROFILES
-def test_current_rounds_to_the_nearest_milliampere(profile: str) -> None:
-    @settings(settings.get_profile(profile))
-    @given(node=NODE_IDS, current_a=st.floats(-32.767, 32.767), alive=st.integers(0, 2**31))
-    def check(node: int, current_a: float, alive: int) -> None:
-        codec = NodeCodec(node)
-        decoded = codec.decode_current_cmd(codec.encode_current_cmd(current_a, alive))
-        assert abs(decoded.current_a - current_a) <= 0.0005 + 1e-12
-        assert decoded.alive == alive % 16
-
-    check()
-
-
-DECODERS = ("decode_current_cmd", "decode_encoder", "decode_status", "decode_drive_control", "decode_velocity")
-
-
-@PROFILES
-def test_arbitrary_bytes_only_ever_raise_frame_error(profile: str) -> None:
-    @settings(settings.get_profile(profile))
-    @given(node=NODE_IDS, decoder=st.sampled_from(DECODERS + ("sync",)), data=st.binary(min_size=0, max_size=8))
-    def check(node: int, decoder: str, data: bytes) -> None:
-        decode = decode_sync if decoder == "sync" else getattr(NodeCodec(node), decoder)
-        try:
-            decode(data)
-        except FrameError as error:
-            assert error.kind in ("dlc", "crc", "value")
-
-    check()
-
-
-@PROFILES
-def test_every_single_bit_flip_is_caught_by_the_crc(profile: str) -> None:
-    @settings(settings.get_profile(profile))
-    @given(frame=valid_frames(), bit=st.integers(0, 63))
-    def check(frame: Frame, bit: int) -> None:
-        decode, data, _ = frame
-        bit %= 8 * len(data)
-        corrupted = bytearray(data)
-        corrupted[bit // 8] ^= 1 << (bit % 8)
-        with pytest.raises(FrameError) as raised:
-            decode(bytes(corrupted))
-        assert raised.value.kind == "crc"
-
-    check()
-
-
-@PROFILES
-def test_crc8_detects_every_single_bit_error_in_id_and_payload(profile: str) -> None:
-    # The protocol's claim as stated for the checksum itself: any message of id bytes and payload
-    # (2..9 bytes), any one bit flipped, the CRC differs.
-    @settings(settings.get_profile(profile))
-    @given(message=st.binary(min_size=2, max_size=9), bit=st.integers(0, 71))
-    def check(message: bytes, bit: int) -> None:
-        bit %= 8 * len(message)
-        flipped = bytearray(message)
-        flipped[bit // 8] ^= 1 << (bit % 8)
-        assert crc8(bytes(flipped)) != crc8(message)
-
-    check()
-
-
-@PROFILES
-def test_a_payload_under_another_nodes_id_fails_its_crc(profile: str) -> None:
-    @settings(settings.get_profile(profile))
-    @given(data=st.data(), sender=NODE_IDS, receiver=NODE_IDS)
-    def check(data: st.DataObject, sender: int, receiver: int) -> None:
-        if sender == receiver:
-            receiver = receiver % 127 + 1
-        decode, payload, _ = data.draw(valid_frames(sender))
-        wrong = getattr(NodeCodec(receiver), decode.__name__)
-        with pytest.raises(FrameError) as raised:
-            wrong(payload)
-        assert raised.value.kind == "crc"
-
-    check()

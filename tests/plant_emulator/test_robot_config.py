@@ -132,6 +132,11 @@ BAD_EDITS = [
     ("negative-limit", replace("torque_nm", "[100.0, -1.0]"), "limits.torque_nm[1]", "must be positive"),
     ("bad-start", replace("start", '"flying"'), "defaults.start", "must be one of"),
     ("no-trajectory-file", replace("trajectory", '"nowhere.toml"'), "defaults.trajectory", "no such file"),
+    # finite, but squared beyond the float range (was an OverflowError out of the model)
+    ("huge-length", replace("l1_m", "1e308"), "parameters", "coefficients are not finite"),
+    ("huge-inertias", lambda text: replace("i1_kgm2", "1.7e308")(replace("i2_kgm2", "1.7e308")(text)), "parameters",
+     "coefficients are not finite"),  # their sum overflows to inf, silently
+    ("integer-beyond-float", replace("m1_kg", "1" + "0" * 400), "parameters.m1_kg", "integer of 1329 bits"),
 ]
 
 

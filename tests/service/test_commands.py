@@ -1,14 +1,10 @@
 """Mode commands checked at the boundary (hil.service.commands.parse_command): every verb with
-its keys accepted, every malformed payload refused with a CommandError that says why, and
-arbitrary bytes never raising anything else."""
+its keys accepted, every malformed payload refused with a CommandError that says why. The
+properties over arbitrary bytes and JSON values are in test_commands_properties.py."""
 
 from __future__ import annotations
 
-import json
-
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
 
 from hil.service.commands import MAX_PAYLOAD, Command, CommandError, parse_command
 from hil.telemetry.keys import VERBS
@@ -97,6 +93,7 @@ REFUSED = [
     ("start", b'{"duration_s": Infinity}', "got inf"),
     ("start", b'{"duration_s": -Infinity}', "got -inf"),
     ("start", b'{"duration_s": 1e400}', "got inf"),  # overflows to inf in json.loads
+    ("start", b'{"duration_s": 1' + b"0" * 400 + b"}", "duration_s must be a positive number of seconds, got 1000"),
     ("set-trajectory", b'{"trajectory": "bertol-wave", "duration_s": NaN}', "duration_s must be a positive number"),
     ("set-trajectory", b'{"trajectory": "bertol-wave", "duration_s": -2}', "duration_s must be a positive number"),
 ]
@@ -125,43 +122,3 @@ def test_the_payload_size_is_bounded():
 
 def test_a_command_error_is_a_value_error():
     assert issubclass(CommandError, ValueError)
-
-
-# -- anything at all -----------------------------------------------------------------------
-
-_VERBS = st.one_of(st.sampled_from(VERBS), st.text(max_size=20))
-
-_JSON = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True, allow_infinity=True) | st.text(max_size=10),
-    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=10), inner, max_size=3),
-    max_leaves=8,
-)
-_KEYS = st.sampled_from(["trajectory", "controller", "duration_s", "reason", "kp_per_s", "x"])
-
-
-@settings(max_examples=400, deadline=None)
-@given(verb=_VERBS, payload=st.binary(max_size=200))
-def test_arbitrary_bytes_raise_nothing_but_a_command_error(verb, payload):
-    try:
-        command = parse_command(verb, payload)
-    except CommandError:
-        return
-    assert command.verb == verb and isinstance(command.args, dict)
-
-
-@settings(max_examples=400, deadline=None)
-@given(verb=st.sampled_from(VERBS), args=st.dictionaries(_KEYS, _JSON, max_size=4))
-def test_arbitrary_objects_raise_nothing_but_a_command_error(verb, args):
-    payload = json.dumps(args).encode()  # NaN and ±inf as JSON5-style literals, as json.loads reads them
-    try:
-        command = parse_command(verb, payload)
-    except CommandError:
-        return
-    assert command.verb == verb
-    if verb != "set-gains":
-        # what got through is what the schema allows
-        for key, value in command.args.items():
-            if key == "duration_s":
-                assert isinstance(value, (int, float)) and not isinstance(value, bool) and 0 < value < float("inf")
-            else:
-                assert isinstance(value, str) and value.strip()

@@ -1,4 +1,5 @@
-"""The state sample's layout: zenoh.ext compatible, the README's table, strict decoding."""
+"""The state sample's layout: zenoh.ext compatible, the README's table, strict decoding (its
+properties over arbitrary payloads are in test_state_properties.py)."""
 
 from __future__ import annotations
 
@@ -8,8 +9,6 @@ from pathlib import Path
 
 import pytest
 import zenoh
-from hypothesis import given, settings
-from hypothesis import strategies as st
 from zenoh.ext import Int64, UInt8, UInt32, UInt64, z_deserialize, z_serialize
 
 from hil.telemetry import state
@@ -88,19 +87,6 @@ def test_bad_json_samples_name_the_field(change, words):
         state.from_json_dict({})
     with pytest.raises(state.StateDecodeError, match="not JSON"):
         state.decode_payload(b"{", state.JSON_ENCODING)
-
-
-@settings(max_examples=300, deadline=None)
-@given(st.binary(max_size=400))
-def test_arbitrary_bytes_decode_or_raise_state_decode_error(payload):
-    try:
-        state.decode(payload)
-    except state.StateDecodeError:
-        pass
-    try:
-        state.decode_payload(payload, state.JSON_ENCODING)
-    except state.StateDecodeError:
-        pass
 
 
 def test_json_schema_lists_every_field():
