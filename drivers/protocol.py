@@ -349,7 +349,8 @@ class NodeCodec:
                 f"STATUS of node {self.node}: current {current_a} A, config CRC {config_crc}, "
                 f"rejected frames {rejected_frames} cannot be encoded"
             )
-        raw = max(-CURRENT_RAW_MAX, min(CURRENT_RAW_MAX, round(current_a * 1000.0)))
+        # saturate before rounding: a finite current beyond 1.8e305 A overflows round()
+        raw = round(max(-CURRENT_RAW_MAX, min(CURRENT_RAW_MAX, current_a * 1000.0)))
         body = _STATUS.pack(DriveState(state), FaultCode(fault), raw, config_crc, min(rejected_frames, 255))
         return body + bytes((self._crc(self._status_crc, body, 7),))
 

@@ -173,6 +173,10 @@ class EmulatorSettings:
     lockstep_wall_watchdog_s: float
 
 
+#: The emulator's longest encoder latency [SYNCs] and the shortest control period [s].
+MAX_LATENCY_CYCLES = 1000
+MIN_PERIOD_S = 1e-4
+
 #: What the supervisor does with a law's torque demand beyond ``torque_limit_nm``.
 TORQUE_OVER_LIMIT = ("saturate", "stop")
 
@@ -411,6 +415,8 @@ def load_rig(name_or_path: str | Path) -> Rig:
         robot = str(path.parent / robot)  # a robot file is found relative to the rig file
     controller = top.string("controller")
     period = top.number("period_s", positive=True)
+    if period < MIN_PERIOD_S:
+        raise ConfigError(path, "period_s", f"at least {MIN_PERIOD_S:g} s (10 kHz), got {period}")
     timing = top.string("timing", "lockstep", choices=TIMINGS)
     watchdog = top.number("watchdog_s", 0.020, positive=True)
     velocity_source = top.string("velocity_source", "encoder", choices=VELOCITY_SOURCES)
@@ -456,6 +462,9 @@ def load_rig(name_or_path: str | Path) -> Rig:
         lockstep_wall_watchdog_s=emulator_table.number("lockstep_wall_watchdog_s", 1.0, positive=True),
     )
     emulator_table.finish()
+    if emulator.encoder_latency_cycles > MAX_LATENCY_CYCLES:
+        raise ConfigError(path, "emulator.encoder_latency_cycles",
+                          f"at most {MAX_LATENCY_CYCLES} SYNCs, got {emulator.encoder_latency_cycles}")
     service_table = top.table("service", optional=True)
     service = ServiceSettings(
         end_of_run=service_table.string("end_of_run", "hold", choices=END_OF_RUN),

@@ -75,6 +75,8 @@ from drivers.protocol import (
     DriveState,
     FaultCode,
     FrameError,
+    VELOCITY_RAD_S_PER_BIT,
+    VELOCITY_RAW_MAX,
     FunctionCode,
     decode_sync,
     frame_id,
@@ -91,6 +93,9 @@ from plant_emulator.robots import Robot
 _SYNC, _CURRENT_CMD, _DRIVE_CONTROL = 0, 1, 2
 
 _FAULT = DriveState.FAULT
+
+#: The largest motor velocity a VELOCITY frame carries [rad/s].
+VELOCITY_LIMIT_RAD_S = VELOCITY_RAW_MAX * VELOCITY_RAD_S_PER_BIT
 
 
 class Emulator:
@@ -510,7 +515,9 @@ class Emulator:
             try:
                 send(can.Message(arbitration_id=drive.codec.encoder_id, is_extended_id=False, data=payload))
                 if self._reports_velocity:  # the drive's own velocity measurement, at the same instant
-                    velocity = drive.codec.encode_velocity(drive.joint.motor_velocity_rad_s(dq[index]), counter)
+                    # the field saturates, as a drive's measurement does (±2147 rad/s on the motor)
+                    motor = max(-VELOCITY_LIMIT_RAD_S, min(VELOCITY_LIMIT_RAD_S, drive.joint.motor_velocity_rad_s(dq[index])))
+                    velocity = drive.codec.encode_velocity(motor, counter)
                     send(can.Message(arbitration_id=drive.codec.velocity_id, is_extended_id=False, data=velocity))
             except can.CanError:
                 self._send_errors += 1

@@ -6,14 +6,14 @@ object, or nothing (taken as ``{}``). Each verb accepts only its own keys, with 
 ============== ==============================================================================
 verb           payload keys
 ============== ==============================================================================
-start          ``trajectory`` (str), ``controller`` (str), ``duration_s`` (number > 0): all optional
+start          ``trajectory`` (str), ``controller`` (str), ``duration_s`` (0 < number ≤ 600): all optional
 stop           none
 estop          ``reason`` (str, optional)
 clear-fault    none
 set-controller ``controller`` (str)
 set-gains      gain name → number, or [number, number] for per-joint gains (checked against
                the running law by :func:`hil.control.gains.with_gains`)
-set-trajectory ``trajectory`` (str), ``duration_s`` (number > 0, optional)
+set-trajectory ``trajectory`` (str), ``duration_s`` (0 < number ≤ 600, optional)
 ============== ==============================================================================
 
 Pure: json only.
@@ -30,6 +30,9 @@ from hil.telemetry.keys import VERBS
 
 #: Longest payload accepted [bytes].
 MAX_PAYLOAD = 4096
+
+#: Longest run a command may ask for [s]: 10 minutes at 1 kHz is 62 MB of per-cycle records.
+MAX_DURATION_S = 600.0
 
 #: verb → key → (type name, required)
 _SCHEMAS: dict[str, dict[str, tuple[str, bool]]] = {
@@ -109,6 +112,9 @@ def _check(verb: str, key: str, kind: str, value: Any) -> None:
         return
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value) or value <= 0:
         raise CommandError(f"{verb}: {key} must be a positive number of seconds, got {value!r}")
+    if value > MAX_DURATION_S:
+        raise CommandError(f"{verb}: {key} is at most {MAX_DURATION_S:g} s (a run's per-cycle records are allocated "
+                           f"before its first cycle), got {value!r}")
 
 
 def _finite(value: int | float) -> bool:

@@ -219,9 +219,6 @@ def test_encoders_give_a_frame_or_a_value_error(property_settings):
     check()
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError, reason=(
-    "drivers/protocol.py NodeCodec.encode_status: round(current_a * 1000.0) overflows for a finite "
-    "|current_a| > 1.8e305 A before it is saturated; the docstring promises saturation (or ValueError)"))
 def test_status_saturates_even_an_absurd_current():
     frame = NodeCodec(1).encode_status(DriveState.ENABLED, FaultCode.NONE, 1e306, 0, 0)
     assert NodeCodec(1).decode_status(frame).current_a == 32.767

@@ -285,3 +285,16 @@ def test_joint_drive_is_frozen(scara: Rig) -> None:
     joint: JointDrive = scara.joints[0]
     with pytest.raises(dataclasses.FrozenInstanceError):
         joint.node_id = 5  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("key, old, new, message", [
+    ("emulator.encoder_latency_cycles", "encoder_latency_cycles = 0", "encoder_latency_cycles = 1001", "at most 1000"),
+    ("period_s", "period_s = 0.001 ", "period_s = 0.00001 ", "at least 0.0001 s"),
+])
+def test_bounds_that_would_exhaust_the_emulator_are_refused(tmp_path, key, old, new, message):
+    text = rig_path("scara").read_text()
+    assert old in text
+    path = tmp_path / "rig.toml"
+    path.write_text(text.replace(old, new))
+    with pytest.raises(ConfigError, match=f"{key}: {message}"):
+        load_rig(path)

@@ -147,10 +147,6 @@ def test_any_frame_at_any_time_is_handled_or_counted_once(property_settings, bus
     assert seen >= {*FRAME_ERROR_KINDS, "sync", "ENABLED", "FAULT"}, seen
 
 
-@pytest.mark.xfail(strict=True, raises=ValueError, reason=(
-    "plant_emulator/emulator.py Emulator._on_sync: with velocity_source = 'drive' the motor velocity is "
-    "passed to NodeCodec.encode_velocity unclipped; past ±2147 rad/s (SCARA: 21.5 rad/s at the joint, "
-    "reached after ~170 ms of full current) encode_velocity raises ValueError out of Emulator.handle"))
 def test_valid_commands_at_full_current_never_crash_an_ideal_sensor_emulator(bus, robot):
     rig = load_rig("scara").with_ideal_sensors(Q0)
     clock = FakeClock()

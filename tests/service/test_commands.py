@@ -4,6 +4,8 @@ properties over arbitrary bytes and JSON values are in test_commands_properties.
 
 from __future__ import annotations
 
+import json
+
 import pytest
 
 from hil.service.commands import MAX_PAYLOAD, Command, CommandError, parse_command
@@ -122,3 +124,11 @@ def test_the_payload_size_is_bounded():
 
 def test_a_command_error_is_a_value_error():
     assert issubclass(CommandError, ValueError)
+
+
+def test_a_run_longer_than_ten_minutes_is_refused():
+    from hil.service.commands import MAX_DURATION_S
+
+    assert parse_command("start", b'{"duration_s": 600}').args == {"duration_s": 600}
+    with pytest.raises(CommandError, match="duration_s is at most 600 s"):
+        parse_command("start", json.dumps({"duration_s": MAX_DURATION_S + 0.1}).encode())

@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from hil.control import Controller, load_controller
 from hil.control.gains import GainError, gains_of, tunable_gains, with_gains
-from hil.service.commands import MAX_PAYLOAD, Command, CommandError, parse_command
+from hil.service.commands import MAX_DURATION_S, MAX_PAYLOAD, Command, CommandError, parse_command
 from hil.telemetry.keys import VERBS
 from plant_emulator.robots import load_robot
 
@@ -37,7 +37,8 @@ _JSON = st.recursive(
 
 
 def _is_duration(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) and value > 0
+    return (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+            and 0 < value <= MAX_DURATION_S)
 
 
 def refused_or_checked(verb: str, payload: bytes) -> Command | None:
@@ -99,7 +100,7 @@ _WORDS = st.text(min_size=1, max_size=20).filter(str.strip)
 def valid_commands(draw: st.DrawFn) -> tuple[str, dict[str, Any]]:
     """A verb with a payload its schema accepts (optional keys present or not)."""
     verb = draw(st.sampled_from(VERBS))
-    durations = st.floats(min_value=5e-324, allow_infinity=False) | st.integers(1, 10**300)
+    durations = st.floats(min_value=5e-324, max_value=MAX_DURATION_S) | st.integers(1, int(MAX_DURATION_S))
     optional = {
         "start": {"trajectory": _WORDS, "controller": _WORDS, "duration_s": durations},
         "estop": {"reason": _WORDS},
