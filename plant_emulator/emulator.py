@@ -184,6 +184,7 @@ class Emulator:
         self._syncs = 0
         self._last_sync = -1  # counter of the last SYNC handled (a repeat of it is ignored)
         self._placement: tuple[Vec2, Vec2] | None = None  # place_arm's request, for the serving thread
+        self._real_clock = clock is time.monotonic  # frame timestamps are comparable to it
         self._cycles = 0  # lockstep: periods integrated; plant time = cycles · period
         self._started = False  # lockstep: the first SYNC was seen
         self._plant_time_s = 0.0
@@ -406,7 +407,7 @@ class Emulator:
         code, index = route
         if code == _SYNC:
             if not self._lockstep:
-                self._catch_up(now_s)
+                self._catch_up(self._arrival_s(msg, now_s))
             self._on_sync(msg.data, now_s)  # lockstep: checks both watchdog clocks itself
             return
         drive = self.drives[index]
@@ -453,6 +454,18 @@ class Emulator:
             drives[first].check_watchdog(when)
             self._send_status(first, when)
         self._advance_to(now_s - self._t0_s)
+
+    def _arrival_s(self, msg: can.Message, now_s: float) -> float:
+        """Realtime: when ``msg`` reached the bus, on the monotonic clock [s]. A drive latches its
+        encoder as the SYNC arrives; this process may handle it later (a thread switch, a
+        stall), and latching then would put the sample late by that much: a velocity spike in
+        a controller that differentiates positions over the SYNCs' spacing. The frame's
+        timestamp (the kernel's on SocketCAN, the sender's on a virtual bus: wall-clock time)
+        gives its age; never before the plant's present. With an injected clock, ``now_s``."""
+        if not self._real_clock or not msg.timestamp:
+            return now_s
+        age = time.time() - msg.timestamp
+        return max(now_s - min(max(age, 0.0), self._period_s), self._t0_s + self._plant_time_s)
 
     def _torques(self) -> Vec2:
         """The joint torques applied to the arm [N·m], saturated at the robot's limits."""

@@ -33,7 +33,7 @@ from drivers.protocol import DriveState, FunctionCode, NodeCodec
 from drivers.rig import Rig, load_rig
 from hil.control import load_controller
 from hil.control.base import Controller
-from hil.faults.proxy import FaultProxy, ProxyPump
+from hil.faults.proxy import CoHostedProxy, FaultProxy, ProxyPump
 from hil.faults.spec import FaultSpec, parse_fault
 from hil.recording.reader import Recording, read_recording
 from hil.recording.recorder import Recorder, RecorderOptions
@@ -43,6 +43,7 @@ from hil.sim.start import start_state
 from hil.telemetry.keys import RigKeys
 from hil.telemetry.zenoh_session import CONNECT, LISTEN, close_session, default_config, open_session
 from hil.trajectories import load_trajectory
+from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
 from plant_emulator.emulator import Emulator
 from plant_emulator.robots import load_robot
 
@@ -91,12 +92,17 @@ class Bench:
     tap
         Keep every current command seen on the drives' side (:attr:`commands_seen`; off for a
         long run: it grows by 2000 entries a second).
+    cohosted
+        No emulator or proxy threads: the controller's reads turn the proxy and the emulator
+        (:class:`hil.faults.proxy.CoHostedProxy`), as ``hil serve --in-process`` does; what a
+        realtime loop needs in one process.
     """
 
     def __init__(self, rig: str | Rig = "scara", *, emulator_faults: Sequence[str | FaultSpec] = (),
                  bus_faults: Sequence[str | FaultSpec] = (), controller: str | Controller | None = None,
                  duration_s: float = 2.0, start: str = "on-trajectory", record: bool = True,
-                 workdir: Path | None = None, seed: int = 1, router: str | None = None, tap: bool = True) -> None:
+                 workdir: Path | None = None, seed: int = 1, router: str | None = None, tap: bool = True,
+                 cohosted: bool = False) -> None:
         base = rig if isinstance(rig, Rig) else load_rig(rig)
         name = f"faults-{uuid.uuid4().hex[:8]}"
         self.rig = replace(base, bus=replace(base.bus, interface="virtual", channel=f"{name}-ctl"))
@@ -111,23 +117,29 @@ class Bench:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         # the drive side
-        self._drive_bus = can.Bus(interface="virtual", channel=f"{name}-drv")
-        self._proxy_drive_bus = can.Bus(interface="virtual", channel=f"{name}-drv")
+        self._drive_bus = LeanVirtualBus(channel=f"{name}-drv")
+        self._proxy_drive_bus = LeanVirtualBus(channel=f"{name}-drv")
         self.emulator = Emulator(self.rig, self.robot, self._drive_bus, q0, dq0, faults=faults_of(emulator_faults))
         # the proxy, and the controller's side of it
-        self._proxy_controller_bus = can.Bus(interface="virtual", channel=f"{name}-ctl")
+        self._proxy_controller_bus = LeanVirtualBus(channel=f"{name}-ctl")
         self.proxy = FaultProxy(faults_of(bus_faults), seed=seed)
-        self.pump = ProxyPump(self._proxy_controller_bus, self._proxy_drive_bus, self.proxy)
+        self.pump: ProxyPump | None = None
         # No receive filters here: python-can filters a virtual bus in software and would drop
         # the error frames that SocketCAN delivers past the id filters (CAN_RAW_ERR_FILTER).
         # Only the proxy sends on this channel, and only what the drives' side would.
-        self._controller_bus = can.Bus(interface="virtual", channel=f"{name}-ctl")
+        self._controller_bus: can.BusABC
+        if cohosted:
+            turn = CoHostedProxy(self.proxy, self._proxy_controller_bus, self._proxy_drive_bus,
+                                 emulator_turn(self.emulator, self._drive_bus, self.rig.period_s))
+            self._controller_bus = CoHostedBus(LeanVirtualBus(channel=f"{name}-ctl"), turn.turn)
+        else:
+            self.pump = ProxyPump(self._proxy_controller_bus, self._proxy_drive_bus, self.proxy)
+            self._controller_bus = LeanVirtualBus(channel=f"{name}-ctl")
         # a passive listener on the drives' side: every current command that reached the drives
-        self._tap_bus = can.Bus(interface="virtual", channel=f"{name}-drv")
+        self._tap_bus = LeanVirtualBus(channel=f"{name}-drv") if tap else None  # unread, its queue would grow
         self._codecs = {NodeCodec(j.node_id).current_cmd_id: NodeCodec(j.node_id) for j in self.rig.joints}
         #: (monotonic [s], node, current [A]) of every valid CURRENT_CMD seen on the drives' side.
         self.commands_seen: list[tuple[float, int, float]] = []
-        self._tapping = tap
         self.service = ControllerService(self.rig, self._controller_bus, controller=law, trajectory=self.trajectory,
                                          start=start)
         # Zenoh: the service's session listens, the bench and the recorder connect (or all
@@ -164,9 +176,11 @@ class Bench:
         """Start the emulator, the proxy, the service and the recorder; returns once the
         recorder is ready and the drives' STATUS has reached the service."""
         self.emulator.poll(0.0)
-        self._thread(lambda: self.emulator.serve(self._stop.is_set), "bench-emulator")
-        self._thread(lambda: self.pump.serve(self._stop.is_set), "bench-proxy")
-        if self._tapping:
+        if self.pump is not None:
+            pump = self.pump
+            self._thread(lambda: self.emulator.serve(self._stop.is_set), "bench-emulator")
+            self._thread(lambda: pump.serve(self._stop.is_set), "bench-proxy")
+        if self._tap_bus is not None:
             self._thread(self._tap, "bench-tap")
         self.endpoint.start()
         self._service_thread = threading.Thread(target=self.service.serve, args=(self._service_shutdown,),
@@ -209,12 +223,14 @@ class Bench:
         close_session(self.hub)
         for bus in (self._controller_bus, self._proxy_controller_bus, self._proxy_drive_bus, self._drive_bus,
                     self._tap_bus):
-            bus.shutdown()
+            if bus is not None:
+                bus.shutdown()
         return recording
 
     # -- observing -------------------------------------------------------------------------
 
     def _tap(self) -> None:
+        assert self._tap_bus is not None
         while not self._stop.is_set():
             msg = self._tap_bus.recv(0.05)
             if msg is None or msg.is_error_frame:

@@ -7,7 +7,9 @@ way. It has two parts:
 - :class:`FaultProxy`, the pure core: frames in, frames out with the time each is due; no bus,
   no clock (time is passed in [s] since the proxy started), deterministic given a seed;
 - :class:`ProxyPump`, which reads both buses, feeds the core and sends what it returns at the
-  time it is due.
+  time it is due;
+- :class:`CoHostedProxy`, the same without threads, turned by a controller that hosts the
+  emulator in its own process.
 
 Faults apply in the order given, each to what the ones before it left (``duplicate`` then
 ``corrupt`` corrupts both copies). CAN error frames received on either side are counted and not
@@ -42,7 +44,7 @@ from hil.faults.bus_faults import (
 )
 from hil.faults.spec import FaultSpec
 
-__all__ = ["DIRECTIONS", "TO_CONTROLLER", "TO_DRIVES", "Emission", "FaultProxy", "ProxyPump"]
+__all__ = ["DIRECTIONS", "TO_CONTROLLER", "TO_DRIVES", "CoHostedProxy", "Emission", "FaultProxy", "ProxyPump"]
 
 #: Counters of each direction in :meth:`FaultProxy.summary`.
 DIRECTION_COUNTERS = ("received", "forwarded", "injected", "blocked", "error_frames_received")
@@ -299,3 +301,56 @@ class ProxyPump:
                 counts.update(sent=self.sent[direction], send_errors=self.send_errors[direction])
             summary["late_s_max"] = self.late_s_max
         return summary
+
+
+class CoHostedProxy:
+    """The proxy without threads, for a controller that hosts the emulator in its own process
+    (:class:`plant_emulator.cohosted.CoHostedBus`): each turn forwards what the controller
+    sent, lets the emulator answer, forwards its answers back, and releases what fell due.
+
+    A realtime loop in one Python process cannot afford the pump's thread hand-overs (each a
+    wake-up and the interpreter lock: a median of about 100 µs per frame and hop, and
+    milliseconds now and then); here a frame costs the core's few microseconds. Delayed frames
+    leave at the first turn after their time.
+
+    Parameters
+    ----------
+    proxy
+        The core.
+    controller_side, drive_side
+        The proxy's own buses on the controller's and on the drives' channel.
+    emulator_turn
+        The co-hosted emulator's turn (:func:`plant_emulator.cohosted.emulator_turn`).
+    clock
+        Monotonic clock [s].
+    """
+
+    def __init__(self, proxy: FaultProxy, controller_side: can.BusABC, drive_side: can.BusABC,
+                 emulator_turn: Callable[[], None], clock: Callable[[], float] = time.monotonic) -> None:
+        self.proxy = proxy
+        self._side = {TO_DRIVES: drive_side, TO_CONTROLLER: controller_side}  # where each direction goes
+        self._source = {TO_DRIVES: controller_side, TO_CONTROLLER: drive_side}
+        self._emulator_turn = emulator_turn
+        self._clock = clock
+        self._start_s = clock()
+        self.send_errors = 0
+
+    def turn(self) -> None:
+        """One turn: controller → drives, the emulator, drives → controller, due frames."""
+        now_s = self._clock() - self._start_s
+        self._forward(TO_DRIVES, now_s)
+        self._emulator_turn()
+        self._forward(TO_CONTROLLER, now_s)
+        self._send(self.proxy.due(now_s))
+
+    def _forward(self, direction: str, now_s: float) -> None:
+        source, proxy = self._source[direction], self.proxy
+        while (msg := source.recv(0.0)) is not None:
+            self._send(proxy.on_frame(msg, direction, now_s))
+
+    def _send(self, emissions: list[Emission]) -> None:
+        for _, direction, msg in emissions:
+            try:
+                self._side[direction].send(msg)
+            except can.CanError:
+                self.send_errors += 1

@@ -1,8 +1,10 @@
 """The soak: a long realtime run of the whole rig with a random fault every few seconds and
 random mode commands, then an account of every safe stop.
 
-One :class:`hil.faults.bench.Bench` in realtime timing (emulator, fault proxy, service, Zenoh),
-and ``hil record`` as a process of its own writing the MCAP file. Faults are drawn up front from a seeded generator, so that a soak can be
+One :class:`hil.faults.bench.Bench` in realtime timing, co-hosted (the controller's reads turn
+the fault proxy and the emulator, no threads between them: the way ``hil serve --in-process``
+runs realtime), with its service on Zenoh, and ``hil record`` as a process of its own writing
+the MCAP file. Faults are drawn up front from a seeded generator, so that a soak can be
 repeated: emulator faults (encoder freeze and jump, a drive's own fault, a silent drive) on
 plant time, which in realtime is the wall clock since the emulator started, and bus faults
 (corrupted and dropped ENCODER bursts, error-frame bursts, bus-off) on the proxy's clock, which
@@ -12,7 +14,9 @@ fault or estop.
 
 At the end the recording is read back. Every ``fault`` event must be *explained*: it follows an
 injected fault that was active within :data:`EXPLAIN_S` before it (a fault of the drive, the
-bus or the sensor), else it is counted as unexplained. Estops are the operator's and counted
+bus or the sensor), or it is the drives' watchdog after the controller itself stalled past it
+(the detecting cycle woke at least ``watchdog_s`` − one period late: counted as a host stall);
+else it is counted as unexplained. Estops are the operator's and counted
 apart. The resident set size is taken at the start and the end.
 """
 
@@ -104,6 +108,9 @@ class SoakReport:
     recording: str = ""
     recorded_events: int = 0
     dropped_samples: int = 0
+    host_stalls: int = 0
+    watchdog_s: float = 0.02
+    period_s: float = 0.001
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -117,6 +124,7 @@ class SoakReport:
             "unexplained": self.unexplained, "rss_mb_start": round(self.rss_mb_start, 1),
             "rss_mb_end": round(self.rss_mb_end, 1), "recording": self.recording,
             "recorded_events": self.recorded_events, "dropped_samples": self.dropped_samples,
+            "host_stalls": self.host_stalls,
         }
 
 
@@ -177,19 +185,18 @@ def run_soak(duration_s: float = 600.0, seed: int = 1, fault_every_s: tuple[floa
     """Run the soak on the SCARA rig in realtime; returns its report (see the module)."""
     faults = plan_faults(duration_s, fault_every_s, seed)
     report = SoakReport(duration_s, seed, faults)
+    report.watchdog_s, report.period_s = load_rig("scara").watchdog_s, load_rig("scara").period_s
     rig = load_rig("scara")
     from dataclasses import replace
 
-    # realtime; the ENCODER frames may take 0.8 ms (of the 1-ms period) rather than 0.5: the
-    # emulator answers from a thread of this process, not from a drive of its own
-    rig = replace(rig, timing="realtime", loop=replace(rig.loop, encoder_deadline_s=0.0008))
+    rig = replace(rig, timing="realtime")
     workdir = workdir or Path(tempfile.mkdtemp(prefix="hil-soak-"))
     path = workdir / "soak.mcap"
     # The recorder is a process of its own, as on a bench: in this one it would compete for
     # the interpreter lock with the realtime loop, the emulator and the proxy.
     bench = Bench(rig, emulator_faults=[f.spec for f in faults if f.where == "emulator"],
                   bus_faults=[f.spec for f in faults if f.where == "proxy"], duration_s=20.0, workdir=workdir,
-                  seed=seed, record=False, tap=False)
+                  seed=seed, record=False, tap=False, cohosted=True)
     operator = _Operator(bench, command_every_s, seed, report)
     began = time.monotonic()
     recorder = None
@@ -238,6 +245,12 @@ def _account(report: SoakReport, events: list[Any], began_s: float) -> None:
         stamp = event["timestamp"]["sec"] + event["timestamp"]["nsec"] / 1e9 - began_s
         data = event["data"]
         causes = [spec for start, end, spec in windows if start - 0.05 <= stamp <= end]
+        late_us = (data.get("time_to_safe") or {}).get("lateness_us")
+        if not causes and "watchdog" in str(data.get("reason")) and late_us is not None \
+                and late_us >= (report.watchdog_s - report.period_s) * 1e6:
+            # the drives did what they must: the controller itself stalled past their watchdog
+            causes = [f"host stall: the controller woke {late_us / 1e3:.1f} ms late"]
+            report.host_stalls += 1
         stop = {"t_s": round(stamp, 3), "stop_kind": data.get("stop_kind"), "reason": data.get("reason"),
                 "explained_by": causes[:1]}
         report.safe_stops.append(stop)

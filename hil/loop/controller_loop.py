@@ -62,6 +62,9 @@ from hil.sim.simulate import Run
 from hil.trajectories.base import OPERATIONAL, Reference, Trajectory
 from plant_emulator.robots import Robot
 
+#: Realtime: the velocity is differentiated over at least this many periods of SYNC spacing.
+MIN_SPAN_PERIODS = 0.5
+
 #: How long the shut-down waits for the drives to confirm DISABLE [s].
 DISABLE_CONFIRM_S = 0.5
 
@@ -109,8 +112,9 @@ class LoopOutcome:
     time_to_safe
         For every stop: monotonic [ns] of the detection (``detected_ns``), of the zero
         currents going out (``zeroed_ns``) and of the last drive confirming in STATUS
-        (``confirmed_ns``, None if one did not), and the delays ``zeroed_after_us`` and
-        ``confirmed_after_ms``.
+        (``confirmed_ns``, None if one did not), the delays ``zeroed_after_us`` and
+        ``confirmed_after_ms``, and how late the detecting cycle woke (``lateness_us``, paced
+        cycles only: a host stall shows here).
     """
 
     run: Run
@@ -415,6 +419,7 @@ class ControllerLoop:
         if hooks and pace:
             hooks.on_pace(start_ns, period_ns)
         k = 0
+        due_ns = woke_ns = start_ns
         while True:
             if not holding and k == cycles:  # the trajectory's end
                 if hooks is None or hooks.end_of_run == "disable":
@@ -521,8 +526,14 @@ class ControllerLoop:
             else:
                 # realtime: the SYNCs' actual spacing; lockstep: whole periods, deterministic
                 periods = (sync_ns - sampled_ns) / period_ns if realtime else float(k - sampled_k)
-                dq = estimator.update(q, periods)
-                sampled_ns, sampled_k = sync_ns, k
+                if periods < MIN_SPAN_PERIODS and not first:
+                    # Cycles run back to back after a late one: a count difference over a
+                    # fraction of the period is mostly quantisation (1 count over 0.1 ms is
+                    # 0.15 rad/s on the SCARA). Keep the estimate until the span is long enough.
+                    dq = held_dq
+                else:
+                    dq = estimator.update(q, periods)
+                    sampled_ns, sampled_k = sync_ns, k
             held_dq = dq
             if guard is not None:
                 if first:
@@ -597,7 +608,9 @@ class ControllerLoop:
         if detected_ns:
             outcome.stop_kind = stop_kind or ended
             outcome.time_to_safe = {"detected_ns": detected_ns,
-                                    "joint": None if violation is None else violation.joint}
+                                    "joint": None if violation is None else violation.joint,
+                                    # how late the detecting cycle woke (a host stall shows here)
+                                    "lateness_us": (woke_ns - due_ns) / 1e3 if pace else None}
         return outcome
 
     def _outcome(self, rows: np.ndarray, times: CycleTimes, done: int, stop_reason: str | None,
