@@ -14,9 +14,10 @@ fault or estop.
 
 At the end the recording is read back. Every ``fault`` event must be *explained*: it follows an
 injected fault that was active within :data:`EXPLAIN_S` before it (a fault of the drive, the
-bus or the sensor), or it is the drives' watchdog after the controller itself stalled past it
-(the detecting cycle woke at least ``watchdog_s`` − one period late: counted as a host stall);
-else it is counted as unexplained. Estops are the operator's and counted
+bus or the sensor), or it follows a stall of the loop itself (a cycle of the 100 before it woke
+at least :data:`STALL_PERIODS` periods late: the drives' watchdog trips, or a model-based law
+corrects what the arm did meanwhile with a torque step beyond the rate limit), counted apart as
+a host stall; else it is unexplained. Estops are the operator's and counted
 apart. The resident set size is taken at the start and the end.
 """
 
@@ -42,6 +43,9 @@ from hil.control.gains import gains_of
 
 #: A safe stop within this long after an injected fault became active is explained by it [s].
 EXPLAIN_S = 1.0
+#: A safe stop is put down to a host stall when the loop woke at least this many periods late
+#: in the 100 cycles before it (and no injected fault explains it).
+STALL_PERIODS = 2.0
 
 
 @dataclass(frozen=True)
@@ -245,11 +249,12 @@ def _account(report: SoakReport, events: list[Any], began_s: float) -> None:
         stamp = event["timestamp"]["sec"] + event["timestamp"]["nsec"] / 1e9 - began_s
         data = event["data"]
         causes = [spec for start, end, spec in windows if start - 0.05 <= stamp <= end]
-        late_us = (data.get("time_to_safe") or {}).get("lateness_us")
-        if not causes and "watchdog" in str(data.get("reason")) and late_us is not None \
-                and late_us >= (report.watchdog_s - report.period_s) * 1e6:
-            # the drives did what they must: the controller itself stalled past their watchdog
-            causes = [f"host stall: the controller woke {late_us / 1e3:.1f} ms late"]
+        timing = data.get("time_to_safe") or {}
+        late_us = max(timing.get("lateness_us") or 0.0, timing.get("lateness_us_recent_max") or 0.0)
+        if not causes and late_us >= STALL_PERIODS * report.period_s * 1e6:
+            # the loop itself stalled just before: the drives' watchdog, or a law's correction
+            # of what the arm did meanwhile, stopped it; the host, not an injected fault
+            causes = [f"host stall: a cycle woke {late_us / 1e3:.1f} ms late"]
             report.host_stalls += 1
         stop = {"t_s": round(stamp, 3), "stop_kind": data.get("stop_kind"), "reason": data.get("reason"),
                 "explained_by": causes[:1]}

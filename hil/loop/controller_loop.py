@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 import threading
+from contextlib import nullcontext
 import time
 from collections import deque
 from dataclasses import dataclass, field
@@ -56,11 +57,14 @@ from hil.control.base import Controller, NonFiniteInputError, SingularConfigurat
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
 from hil.loop.estimator import VelocityEstimator
 from hil.loop.limits import CycleGuard, Violation
-from hil.loop.realtime import frozen_gc, sleep_until
+from hil.loop.realtime import frozen_gc, short_switch_interval, sleep_until
 from hil.loop.timing import CycleTimes
 from hil.sim.simulate import Run
 from hil.trajectories.base import OPERATIONAL, Reference, Trajectory
 from plant_emulator.robots import Robot
+
+#: A stop's record gives the largest lateness of this many cycles before it.
+RECENT_CYCLES = 100
 
 #: Realtime: the velocity is differentiated over at least this many periods of SYNC spacing.
 MIN_SPAN_PERIODS = 0.5
@@ -113,8 +117,9 @@ class LoopOutcome:
         For every stop: monotonic [ns] of the detection (``detected_ns``), of the zero
         currents going out (``zeroed_ns``) and of the last drive confirming in STATUS
         (``confirmed_ns``, None if one did not), the delays ``zeroed_after_us`` and
-        ``confirmed_after_ms``, and how late the detecting cycle woke (``lateness_us``, paced
-        cycles only: a host stall shows here).
+        ``confirmed_after_ms``, and how late the detecting cycle woke (``lateness_us``) and the
+        largest lateness of the 100 cycles before (``lateness_us_recent_max``), paced cycles
+        only: a host stall shows here.
     """
 
     run: Run
@@ -326,7 +331,7 @@ class ControllerLoop:
         """
         # The collector is frozen before enabling: a full collection takes longer than the
         # drives' watchdog allows between enable and the first command.
-        with frozen_gc():
+        with frozen_gc(), (short_switch_interval() if self.realtime else nullcontext()):
             handover = False
             try:
                 if not (self.hooks and self.hooks.enabled):
@@ -609,9 +614,20 @@ class ControllerLoop:
             outcome.stop_kind = stop_kind or ended
             outcome.time_to_safe = {"detected_ns": detected_ns,
                                     "joint": None if violation is None else violation.joint,
-                                    # how late the detecting cycle woke (a host stall shows here)
-                                    "lateness_us": (woke_ns - due_ns) / 1e3 if pace else None}
+                                    # how late the detecting cycle woke, and the cycles before it
+                                    # (a host stall shows here)
+                                    "lateness_us": (woke_ns - due_ns) / 1e3 if pace else None,
+                                    "lateness_us_recent_max": self._recent_lateness_us(times, holding, pace)}
         return outcome
+
+    @staticmethod
+    def _recent_lateness_us(times: CycleTimes, holding: bool, paced: bool) -> float | None:
+        """The largest wake-up lateness of the last :data:`RECENT_CYCLES` cycles of the
+        trajectory [µs]; None in a hold (not recorded) or unpaced."""
+        count = times.count
+        if holding or not paced or count == 0:
+            return None
+        return float(times.lateness_ns[max(0, count - RECENT_CYCLES):count].max()) / 1e3
 
     def _outcome(self, rows: np.ndarray, times: CycleTimes, done: int, stop_reason: str | None,
                  missed_total: list[int], rss_start: float, ended: str) -> LoopOutcome:

@@ -103,19 +103,17 @@ class CycleGuard:
             return Violation("bus-off", None, "the CAN controller reported bus-off (error frame class 0x40)")
         slot = k % self._window
         safety = self.safety
-        if k >= self._window:
-            if corrupted - self._corrupted[slot] > safety.bad_frame_limit:
-                return Violation("corrupted-frames", None,
-                                 f"{corrupted - self._corrupted[slot]} corrupted frames (CRC, length) within "
-                                 f"{safety.frame_window_s:g} s, limit {safety.bad_frame_limit}")
-            if error_frames - self._errors[slot] > safety.error_frame_limit:
-                return Violation("error-frames", None,
-                                 f"{error_frames - self._errors[slot]} CAN error frames within "
-                                 f"{safety.frame_window_s:g} s, limit {safety.error_frame_limit}")
-        elif corrupted > safety.bad_frame_limit or error_frames > safety.error_frame_limit:
-            kind = "corrupted-frames" if corrupted > safety.bad_frame_limit else "error-frames"
-            return Violation(kind, None, f"{corrupted} corrupted and {error_frames} error frames within "
-                                         f"{k + 1} cycles, limits {safety.bad_frame_limit} / {safety.error_frame_limit}")
+        if k == 0:  # the client's totals include what came before this run
+            self._corrupted = [corrupted] * self._window
+            self._errors = [error_frames] * self._window
+        if corrupted - self._corrupted[slot] > safety.bad_frame_limit:
+            return Violation("corrupted-frames", None,
+                             f"{corrupted - self._corrupted[slot]} corrupted frames (CRC, length) within "
+                             f"{safety.frame_window_s:g} s, limit {safety.bad_frame_limit}")
+        if error_frames - self._errors[slot] > safety.error_frame_limit:
+            return Violation("error-frames", None,
+                             f"{error_frames - self._errors[slot]} CAN error frames within "
+                             f"{safety.frame_window_s:g} s, limit {safety.error_frame_limit}")
         self._corrupted[slot], self._errors[slot] = corrupted, error_frames
         return None
 

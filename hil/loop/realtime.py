@@ -11,6 +11,7 @@ import ctypes
 import ctypes.util
 import gc
 import os
+import sys
 import time
 from contextlib import contextmanager
 from typing import Iterator
@@ -57,6 +58,28 @@ def frozen_gc() -> Iterator[None]:
         gc.unfreeze()
         if was_enabled:
             gc.enable()
+
+
+#: The interpreter-lock hand-over interval while a loop is paced [s] (CPython's default is 5 ms).
+SWITCH_INTERVAL_S = 0.0005
+
+
+@contextmanager
+def short_switch_interval(interval_s: float = SWITCH_INTERVAL_S) -> Iterator[None]:
+    """Hand the interpreter lock over every ``interval_s`` inside.
+
+    A thread that wakes for its cycle must get the lock from whichever thread holds it (the
+    telemetry publisher, a command being checked): CPython asks for it back only every switch
+    interval, 5 ms by default, which is five periods of a 1 kHz loop. Measured on the SCARA's
+    realtime bench (service, Zenoh, co-hosted emulator and fault proxy in one process, 5 s):
+    lateness at most 6.7 ms and 18 deadline misses with 5 ms, 0.69 ms and 1 miss with 0.5 ms.
+    """
+    previous = sys.getswitchinterval()
+    sys.setswitchinterval(interval_s)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(previous)
 
 
 def sleep_until(deadline_ns: int) -> int:

@@ -109,7 +109,9 @@ def test_corrupted_and_error_frames_within_the_window_and_bus_off():
     verdicts = [g.frames(k, k // 40, 0, False) for k in range(3 * window)]  # 25 per window
     first = next(k for k, v in enumerate(verdicts) if v is not None)
     assert verdicts[first].kind == "corrupted-frames" and first <= 40 * (limit + 1)
-    assert guard().frames(0, 0, SCARA.safety.error_frame_limit + 1, False).kind == "error-frames"
+    g = guard()
+    assert g.frames(0, 0, 0, False) is None
+    assert g.frames(1, 0, SCARA.safety.error_frame_limit + 1, False).kind == "error-frames"
     assert guard().frames(7, 0, 1, True).kind == "bus-off"
 
 
@@ -123,3 +125,10 @@ def test_a_rate_anomaly_is_reported_once_per_window():
     reports = [k for k, note in enumerate(babbling) if note]
     assert len(reports) == 3 and reports[1] - reports[0] > window  # one per window
     assert "babbling node" in babbling[reports[0]]
+
+
+def test_the_windows_count_from_the_run_start_not_from_the_client_s_first_frame():
+    g = guard()
+    before = SCARA.safety.error_frame_limit * 5  # error frames of earlier runs and between runs
+    assert all(g.frames(k, before, before, False) is None for k in range(100))
+    assert g.frames(100, before, before + SCARA.safety.error_frame_limit + 1, False).kind == "error-frames"
