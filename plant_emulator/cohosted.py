@@ -98,9 +98,11 @@ class LeanVirtualBus(VirtualBus):
         self.queue = lean  # type: ignore[assignment]
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        """Queue an independent copy of ``msg`` for every other bus on the channel."""
+        """Queue an independent copy of ``msg`` for every other bus on the channel, stamped with
+        the time of sending (wall clock, as python-can's) unless it carries a stamp of its own
+        (a frame a co-hosted proxy forwards keeps the time it reached the proxy)."""
         self._check_if_open()
-        stamp = time.time()
+        stamp = msg.timestamp or time.time()
         for bus_queue in self.channel:
             if bus_queue is self.queue and not self.receive_own_messages:
                 continue

@@ -346,7 +346,12 @@ class CoHostedProxy:
     def _forward(self, direction: str, now_s: float) -> None:
         source, proxy = self._source[direction], self.proxy
         while (msg := source.recv(0.0)) is not None:
-            self._send(proxy.on_frame(msg, direction, now_s))
+            emissions = proxy.on_frame(msg, direction, now_s)
+            for emission in emissions:
+                # a proxy on a bus forwards within microseconds: the frame reaches the other side
+                # when it was sent (plus any delay the fault gave it), not when this turn ran
+                emission.msg.timestamp = msg.timestamp + (emission.at_s - now_s)
+            self._send(emissions)
 
     def _send(self, emissions: list[Emission]) -> None:
         for _, direction, msg in emissions:
