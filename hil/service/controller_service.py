@@ -199,7 +199,7 @@ class ControllerService:
         def refuse(reason: str) -> dict[str, Any]:
             return messages.reply_refused(verb, reason)
 
-        running = self.mode == "running" or self.holding
+        running = self.mode in ("enabling", "running") or self.holding  # the loop takes it at a cycle boundary
         if verb == "estop":
             return self._estop(args.get("reason", "requested"))
         if verb == "clear-fault":
@@ -209,8 +209,8 @@ class ControllerService:
         if self.mode in ("fault", "estop") and verb == "start":
             return refuse(f"in {self.mode} ({self.stop_reason}): clear-fault first")
         if verb == "start":
-            if self.mode == "running":
-                return refuse(f"already running run {self.run_number}: stop first")
+            if self.mode in ("enabling", "running"):
+                return refuse(f"already {self.mode} run {self.run_number}: stop first")
             try:
                 controller, trajectory = self._setup(args)
             except _SETUP_ERRORS as error:
@@ -275,7 +275,7 @@ class ControllerService:
             )
 
     def _estop(self, reason: str) -> dict[str, Any]:
-        if self.mode == "running" or self.holding:
+        if self.mode in ("enabling", "running") or self.holding:  # the loop's first cycle boundary takes it
             request = LoopRequest("estop", payload=reason)
             self._inbox.appendleft(request)  # before anything else queued
             return self._wait(request, "estop")
