@@ -16,7 +16,7 @@ SCENARIOS: tuple[Scenario, ...] = (
              "as 1; after SIGCONT the drives stay disabled", process.controller_frozen, needs="kernel-can"),
     Scenario(4, "encoder-burst-loss", "node 1's ENCODER lost in bursts of 4, 4, then 50",
              "short bursts held over; safe stop after 5 in a row", bench.encoder_bursts),
-    Scenario(5, "delayed-reordered", "node 1's ENCODER 30 ms late, node 2's reordered, every 100 cycles",
+    Scenario(5, "delayed-reordered", "node 1's ENCODER 150 ms late, node 2's reordered, every 100 cycles",
              "rejected by the SYNC counter, no velocity spike", bench.delayed_reordered),
     Scenario(6, "duplicates", "every frame both ways duplicated for 300 cycles",
              "copies ignored; the result equals the fault-free run", bench.duplicates),

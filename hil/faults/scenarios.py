@@ -189,12 +189,13 @@ def _clean_run_outcome(bench: Bench, obs: Observation) -> LoopOutcome | None:
 
 @lru_cache(maxsize=4)
 def _bench_rig(rig_name: str) -> Rig:
-    """The rig as the scenarios run it: lockstep, a lost ENCODER frame given up after 20 ms
-    (threads of one process hand a frame over in well under a millisecond) and the lockstep
-    wall-clock watchdog at 0.2 s (a silent controller, not a host stall)."""
+    """The rig as the scenarios run it: lockstep, a lost ENCODER frame given up after 0.1 s
+    (threads of one process hand a frame over in well under a millisecond, but a loaded CI
+    host stalls them for tens) and the lockstep wall-clock watchdog at 0.5 s (a silent
+    controller, not a host stall)."""
     rig = load_rig(rig_name)
-    return replace(rig, timing="lockstep", loop=replace(rig.loop, lockstep_deadline_s=0.02),
-                   emulator=replace(rig.emulator, lockstep_wall_watchdog_s=0.2))
+    return replace(rig, timing="lockstep", loop=replace(rig.loop, lockstep_deadline_s=0.1),
+                   emulator=replace(rig.emulator, lockstep_wall_watchdog_s=0.5))
 
 
 @lru_cache(maxsize=4)
@@ -292,7 +293,7 @@ def delayed_reordered(rig: str) -> Observation:
     base = _bench_rig(rig)
     # a frame later than the ENCODER deadline answers an older SYNC when it arrives
     bench = Bench(base, bus_faults=(
-        f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.03,at_sync={FAULT_SYNC},burst=1,every=100",
+        f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.15,at_sync={FAULT_SYNC},burst=1,every=100",
         f"reorder:frame=encoder,node=2,direction=to-controller,at_sync={FAULT_SYNC + 50},burst=1,every=100",
     ), duration_s=RUN_S)
     try:

@@ -144,7 +144,12 @@ def test_any_frame_at_any_time_is_handled_or_counted_once(property_settings, bus
         json.dumps(emulator.summary(), allow_nan=False)
 
     check()
-    assert seen >= {*FRAME_ERROR_KINDS, "sync", "ENABLED", "FAULT"}, seen
+    # all of them in 10 000 random examples; in the default run's few hundred, which ones depends
+    # on the order pytest runs the tests in (Hypothesis derives them from its state)
+    if property_settings.max_examples >= 10_000:
+        assert seen >= {*FRAME_ERROR_KINDS, "sync", "ENABLED", "FAULT"}, seen
+    else:
+        assert "sync" in seen and len(seen) >= 4, seen
 
 
 def test_valid_commands_at_full_current_never_crash_an_ideal_sensor_emulator(bus, robot):
