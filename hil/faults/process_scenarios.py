@@ -23,7 +23,7 @@ from pathlib import Path
 from drivers.protocol import DriveState, FaultCode, FunctionCode, NodeCodec
 from drivers.rig import load_rig
 from hil.faults.bench import Bench, free_tcp_port
-from hil.faults.scenarios import FAULT_CYCLE, Observation, _bench_rig, _clean_run_outcome, _finish
+from hil.faults.scenarios import FAULT_CYCLE, Observation, _bench_rig, _clean_run_outcome
 from hil.recording.reader import RecordingError, read_recording
 
 #: The recorder scenario's run [s]: long enough to be killed in the middle of it.
@@ -168,7 +168,7 @@ def zenoh_link_lost(rig: str) -> Observation:
             router.kill()
             killed = time.monotonic()
             if policy == "continue":
-                outcome = _clean_run_outcome(bench, obs)
+                _clean_run_outcome(bench, obs)
                 result = bench.service.last_result or {}
                 cycles = result.get("cycles")
                 obs.check(f"continue: all {cycles} cycles ran", cycles == 4000)
@@ -177,7 +177,6 @@ def zenoh_link_lost(rig: str) -> Observation:
                 obs.check(f"continue: nothing blocked the loop (longest cycle {busy_ms:.1f} ms < {bound_ms:g} ms)",
                           busy_ms < bound_ms)
                 lines.append(f"continue: {cycles} cycles, longest {busy_ms:.1f} ms")
-                del outcome
             else:
                 bench.wait("the hold after the loss", lambda: bench.service.holding, 10.0)
                 held = time.monotonic() - killed

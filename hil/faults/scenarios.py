@@ -133,7 +133,8 @@ def _safe_stop(bench: Bench, obs: Observation, kinds: tuple[str, ...], fault_cyc
     zeroed and out of ENABLED, and a start refused until clear-fault. Returns the outcome."""
     bench.wait_mode(("fault",))
     outcome = bench.service.last_outcome
-    bench.wait("the drives zeroed and out of enabled", bench.drives_safe, 3.0) if not bench.drives_safe() else None
+    if not bench.drives_safe():
+        bench.wait("the drives zeroed and out of enabled", bench.drives_safe, 3.0)
     obs.check("mode fault", bench.service.mode == "fault")
     kind = outcome.stop_kind if outcome else None
     obs.check(f"stop kind in {kinds}", kind in kinds)
@@ -381,7 +382,7 @@ def babbling(rig: str) -> Observation:
     try:
         bench.start()
         bench.start_run()
-        outcome = _clean_run_outcome(bench, obs)
+        _clean_run_outcome(bench, obs)
         client = bench.service.client
         anomalies = bench.events_of("rate-anomaly")
         obs.check(f"babble counted as unknown ids ({client.rejected['unknown-id']})", client.rejected["unknown-id"] > 1000)
@@ -419,8 +420,7 @@ def wraparound(rig: str) -> Observation:
         outcome = _clean_run_outcome(bench, obs)
         q = outcome.run.q_rad[:, 0] if outcome else np.zeros(1)
         counts = [joints[0].counts_from_home(v) + near for v in (q.min(), q.max())]
-        obs.check("the count crossed the wrap", min(counts) < ENCODER_MODULUS <= max(counts) or min(counts) < 0 <= max(counts)
-                  if not up else min(counts) < ENCODER_MODULUS <= max(counts))
+        obs.check("the count crossed the wrap", min(counts) // ENCODER_MODULUS != max(counts) // ENCODER_MODULUS)
         steps = _steps(outcome)
         ref = reference(rig)
         obs.check(f"no velocity spike (largest step {steps['dq_step_max']:.4f} = fault-free {ref['dq_step_max']:.4f})",
@@ -459,7 +459,6 @@ def drive_fault(rig: str) -> Observation:
 def controller_switch(rig: str) -> Observation:
     """14: set-controller pd mid-motion: the torque moves over the blend, no step beyond the bound."""
     obs = Observation()
-    robot = load_robot(_bench_rig(rig).robot)
     bench = Bench(_bench_rig(rig), duration_s=RUN_S)
     try:
         bench.start()
@@ -472,15 +471,12 @@ def controller_switch(rig: str) -> Observation:
         outcome = _clean_run_outcome(bench, obs)
         steps = _steps(outcome)
         ref = reference(rig)
-        pd_alone = load_controller("pd", robot)  # its own steps are the smallest: the fault-free law's bound
         blend = max(1, round(bench.rig.service.switch_blend_s / bench.rig.period_s))
-        tau = outcome.run.torque_nm if outcome else np.zeros((2, 2))
         # the bound: the law's own largest step plus 1/blend of the largest difference of the laws
         bound = ref["tau_step_max"] + 35.0 / blend
         obs.check(f"largest torque step {steps['tau_step_max']:.2f} N·m ≤ {bound:.2f} N·m "
                   f"(fault-free {ref['tau_step_max']:.2f} + 35 N·m / {blend} cycles)", steps["tau_step_max"] <= bound)
-        obs.observed = (f"switched to {pd_alone.name} at {reply.get('message', '')}; largest step "
-                        f"{steps['tau_step_max']:.2f} N·m over {len(tau)} cycles")
+        obs.observed = f"{reply.get('message', '')}; largest step {steps['tau_step_max']:.2f} N·m over {steps['cycles']} cycles"
         obs.details.update(steps=steps, reference_steps=ref, bound_nm=bound)
     finally:
         _finish(bench, obs)

@@ -31,7 +31,7 @@ import sys
 import tempfile
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -190,10 +190,7 @@ def run_soak(duration_s: float = 600.0, seed: int = 1, fault_every_s: tuple[floa
     faults = plan_faults(duration_s, fault_every_s, seed)
     report = SoakReport(duration_s, seed, faults)
     report.watchdog_s, report.period_s = load_rig("scara").watchdog_s, load_rig("scara").period_s
-    rig = load_rig("scara")
-    from dataclasses import replace
-
-    rig = replace(rig, timing="realtime")
+    rig = replace(load_rig("scara"), timing="realtime")
     workdir = workdir or Path(tempfile.mkdtemp(prefix="hil-soak-"))
     path = workdir / "soak.mcap"
     # The recorder is a process of its own, as on a bench: in this one it would compete for
