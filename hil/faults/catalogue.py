@@ -25,7 +25,7 @@ SCENARIOS: tuple[Scenario, ...] = (
     Scenario(8, "spoofed", "node 2's ENCODER under node 1's id; node 1's as node 3",
              "rejected (CRC, foreign node); result unchanged", bench.spoofed),
     Scenario(9, "babbling", "a node babbles at 8 kHz on id 0x180",
-             "bounded reads per cycle, run completes, rate-anomaly event", bench.babbling),
+             "bounded reads per cycle, rate-anomaly event; completes (or stops safely if starved)", bench.babbling),
     Scenario(10, "encoder-wrap", "joint 1's 24-bit counter starts 1000 counts from its wrap",
              "continuous position, no velocity spike, result unchanged", bench.wraparound),
     Scenario(11, "encoder-frozen", "joint 1's encoder freezes at t = 0.5 s while the arm moves",

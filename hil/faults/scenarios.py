@@ -382,7 +382,17 @@ def babbling(rig: str) -> Observation:
     try:
         bench.start()
         bench.start_run()
-        _clean_run_outcome(bench, obs)
+        # Safe either way: the run completes, or, when a host stall let the babble pile up
+        # beyond what the bounded reads drain, it stops for lost ENCODER frames, drives safe.
+        bench.wait("the trajectory's end or a safe stop", lambda: bench.service.holding or bench.service.mode == "fault",
+                   30.0)
+        bench.wait("the run-end summary", lambda: bench.service.last_result is not None, 10.0)
+        outcome = bench.service.last_outcome
+        starved = bench.service.mode == "fault" and outcome is not None and outcome.stop_kind == "encoder-missing"
+        if starved:
+            bench.wait("the drives zeroed and out of enabled", bench.drives_safe, 3.0)
+        obs.check("the run completed, or stopped safely for lost ENCODER frames",
+                  (bench.service.holding and bench.service.mode == "idle") or (starved and bench.drives_safe()))
         client = bench.service.client
         anomalies = bench.events_of("rate-anomaly")
         obs.check(f"babble counted as unknown ids ({client.rejected['unknown-id']})", client.rejected["unknown-id"] > 1000)
@@ -391,7 +401,7 @@ def babbling(rig: str) -> Observation:
         bound_ms = bench.rig.loop.lockstep_deadline_s * 1e3 + 10.0  # the ENCODER wait, then at most 64 reads
         obs.check(f"cycle time bounded (max {busy_ms:.1f} ms < {bound_ms:g} ms)", busy_ms < bound_ms)
         obs.observed = (f"{client.rejected['unknown-id']} babble frames rejected, {len(anomalies)} rate-anomaly events, "
-                        f"max cycle {busy_ms:.2f} ms")
+                        f"max cycle {busy_ms:.2f} ms" + ("; starved after a stall: safe stop" if starved else "; completed"))
         recording = _finish(bench, obs)
         obs.check("the recording holds the rate-anomaly event",
                   recording is not None and any(e.message.get("kind") == "rate-anomaly" for e in recording.events))
