@@ -23,8 +23,9 @@ lockstep (virtual plant time)
 realtime
     The plant follows the monotonic clock whatever the controller does: plant time is the
     time since the emulator started. Before any frame is handled and in housekeeping, the
-    arm is integrated from the last plant time to now (whole periods with the full RK4
-    substeps, then the remainder), so a command takes effect when it is received. A watchdog
+    arm is integrated from the last plant time to the frame's arrival or now (whole periods with the full RK4
+    substeps, then the remainder), so a command takes effect when it reached the bus (its
+    timestamp) and a SYNC latches the encoders then, however late it is handled. A watchdog
     deadline that passed meanwhile is honoured at its own instant: the arm is integrated up
     to it, the drive trips, and the rest runs at zero torque. A stalled controller thus leaves
     the arm moving under its last command until the watchdog trips.
@@ -94,6 +95,9 @@ _SYNC, _CURRENT_CMD, _DRIVE_CONTROL = 0, 1, 2
 
 _FAULT = DriveState.FAULT
 
+#: Realtime: a frame's timestamp is trusted as its arrival on the bus up to this age [s]; an
+#: older stamp (another clock, a clock step) counts as this old.
+MAX_FRAME_AGE_S = 0.1
 #: The largest motor velocity a VELOCITY frame carries [rad/s].
 VELOCITY_LIMIT_RAD_S = VELOCITY_RAW_MAX * VELOCITY_RAD_S_PER_BIT
 
@@ -119,6 +123,10 @@ class Emulator:
         ``lockstep`` or ``realtime``; ``None`` takes ``rig.timing``.
     clock
         Monotonic clock [s]; tests inject a fake one.
+    wall_clock
+        The clock frame timestamps are on [s] (python-can's: wall-clock time); None takes
+        ``time.time`` with the real monotonic clock and trusts no timestamp with an injected
+        one (frames then arrive when handled).
     faults
         Faults to inject on a schedule of plant time, validated (a list of
         :class:`~hil.faults.spec.FaultSpec` is validated here); ``None`` or empty: none.
@@ -141,6 +149,7 @@ class Emulator:
         timing: str | None = None,
         clock: Callable[[], float] = time.monotonic,
         faults: EmulatorFaults | Sequence[FaultSpec] | None = None,
+        wall_clock: Callable[[], float] | None = None,
     ) -> None:
         timing = rig.timing if timing is None else timing
         if timing not in TIMINGS:
@@ -184,7 +193,8 @@ class Emulator:
         self._syncs = 0
         self._last_sync = -1  # counter of the last SYNC handled (a repeat of it is ignored)
         self._placement: tuple[Vec2, Vec2] | None = None  # place_arm's request, for the serving thread
-        self._real_clock = clock is time.monotonic  # frame timestamps are comparable to it
+        # the clock frame timestamps are comparable to (None: they are not trusted)
+        self._wall_clock = wall_clock if wall_clock is not None else time.time if clock is time.monotonic else None
         self._cycles = 0  # lockstep: periods integrated; plant time = cycles · period
         self._started = False  # lockstep: the first SYNC was seen
         self._plant_time_s = 0.0
@@ -405,15 +415,15 @@ class Emulator:
             self._bus_rejected["unknown-id"] += 1
             return
         code, index = route
+        if not self._lockstep:
+            # A drive acts on a frame as it reaches the bus; this process may handle it later.
+            now_s = self._arrival_s(msg, now_s)
+            self._catch_up(now_s)
         if code == _SYNC:
-            if not self._lockstep:
-                self._catch_up(self._arrival_s(msg, now_s))
             self._on_sync(msg.data, now_s)  # lockstep: checks both watchdog clocks itself
             return
         drive = self.drives[index]
-        if not self._lockstep:
-            self._catch_up(now_s)
-        elif drive.check_watchdog(now_s):  # a command arriving after the deadline is too late
+        if self._lockstep and drive.check_watchdog(now_s):  # a command arriving after the deadline is too late
             self._send_status(index, now_s)
         silent = self._silent
         if silent is not None and silent[index]:  # a dead transceiver: the drive never sees it
@@ -456,16 +466,21 @@ class Emulator:
         self._advance_to(now_s - self._t0_s)
 
     def _arrival_s(self, msg: can.Message, now_s: float) -> float:
-        """Realtime: when ``msg`` reached the bus, on the monotonic clock [s]. A drive latches its
-        encoder as the SYNC arrives; this process may handle it later (a thread switch, a
-        stall), and latching then would put the sample late by that much: a velocity spike in
-        a controller that differentiates positions over the SYNCs' spacing. The frame's
-        timestamp (the kernel's on SocketCAN, the sender's on a virtual bus: wall-clock time)
-        gives its age; never before the plant's present. With an injected clock, ``now_s``."""
-        if not self._real_clock or not msg.timestamp:
+        """Realtime: when ``msg`` reached the bus, on the monotonic clock [s].
+
+        A drive latches its encoder as the SYNC arrives and applies a current command as it
+        arrives; this process may handle them later (a thread switch, a stall, or, co-hosted,
+        the controller's next read: its commands wait there for most of a period). Acting at
+        the handling time would latch a sample late by that much (a velocity spike in a
+        controller that differentiates positions over the SYNCs' spacing) and hold the old
+        torque too long; a command handled after the SYNC that followed it would even move
+        that SYNC's latch. The frame's timestamp (the kernel's on SocketCAN, the sender's on
+        a virtual bus: wall-clock time) gives its age, trusted up to :data:`MAX_FRAME_AGE_S`;
+        never before the plant's present. With an injected clock, ``now_s``."""
+        if self._wall_clock is None or not msg.timestamp:
             return now_s
-        age = time.time() - msg.timestamp
-        return max(now_s - min(max(age, 0.0), self._period_s), self._t0_s + self._plant_time_s)
+        age = self._wall_clock() - msg.timestamp
+        return max(now_s - min(max(age, 0.0), MAX_FRAME_AGE_S), self._t0_s + self._plant_time_s)
 
     def _torques(self) -> Vec2:
         """The joint torques applied to the arm [N·m], saturated at the robot's limits."""

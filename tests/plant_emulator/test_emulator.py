@@ -99,11 +99,16 @@ class Bench:
         return {c.node: c.decode_status(m.data) for m in self.frames() for c in self.codecs if m.arbitration_id == c.status_id}
 
     def torques(self, currents_a: tuple[float, float]) -> tuple[float, float]:
-        lim1, lim2 = self.robot.torque_limit_nm
-        j1, j2 = self.rig.joints
-        c1 = max(-j1.current_limit_a, min(j1.current_limit_a, currents_a[0]))
-        c2 = max(-j2.current_limit_a, min(j2.current_limit_a, currents_a[1]))
-        return (max(-lim1, min(lim1, j1.torque_nm(c1))), max(-lim2, min(lim2, j2.torque_nm(c2))))
+        return _torques(self.rig, self.robot, currents_a)
+
+
+def _torques(rig: Rig, robot: Robot, currents_a: tuple[float, float]) -> tuple[float, float]:
+    """The joint torques [N·m] the arm gets for commanded currents [A]: both limits applied."""
+    lim1, lim2 = robot.torque_limit_nm
+    j1, j2 = rig.joints
+    c1 = max(-j1.current_limit_a, min(j1.current_limit_a, currents_a[0]))
+    c2 = max(-j2.current_limit_a, min(j2.current_limit_a, currents_a[1]))
+    return (max(-lim1, min(lim1, j1.torque_nm(c1))), max(-lim2, min(lim2, j2.torque_nm(c2))))
 
 
 @pytest.fixture(scope="module")
@@ -316,6 +321,45 @@ def test_realtime_command_takes_effect_when_received_and_sync_latches_now(bench)
     drives = b.emulator.drives
     assert [f.count for f in frames] == [drives[i].encoder_count(b.emulator.q_rad[i]) for i in range(2)]
     assert [f.sync_counter for f in frames] == [7, 7]
+
+
+def test_realtime_frames_take_effect_at_their_timestamp_however_late_they_are_handled(scara):
+    """A co-hosted emulator handles the controller's last commands only at its next read, just
+    after the next SYNC: the command must still act from when it was sent, and the SYNC must
+    latch when it was sent, not when the late command moved the plant on."""
+    rig, robot = scara
+    clock, wall = FakeClock(), FakeClock(T0_S + 5000.0)  # python-can stamps on wall-clock time
+    channel = f"test-emulator-{next(_CHANNELS)}"
+    bus, controller = can.Bus(interface="virtual", channel=channel), can.Bus(interface="virtual", channel=channel)
+    try:
+        emulator = Emulator(rig, robot, bus, Q0, (0.0, 0.0), timing="realtime", clock=clock, wall_clock=wall)
+        codecs = [NodeCodec(j.node_id) for j in rig.joints]
+
+        def frame(arbitration_id: int, data: bytes, sent_after_s: float) -> can.Message:
+            stamp = wall.now_s - (clock.now_s - T0_S) + sent_after_s  # the wall time of T0_S + sent_after_s
+            return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, timestamp=stamp)
+
+        for codec in codecs:
+            emulator.handle(frame(codec.drive_control_id, codec.encode_drive_control(ControlCommand.ENABLE), 0.0),
+                            clock())
+        for codec, current in zip(codecs, (2.0, 0.0)):
+            emulator.handle(frame(codec.current_cmd_id, codec.encode_current_cmd(current, 0), 0.0), clock())
+        clock.advance(0.0029)
+        wall.advance(0.0029)
+        # sent at 2.0 ms and 2.5 ms, both handled now, at 2.9 ms
+        for codec, current in zip(codecs, (-3.0, 1.0)):
+            emulator.handle(frame(codec.current_cmd_id, codec.encode_current_cmd(current, 1), 0.002), clock())
+        emulator.handle(frame(FunctionCode.SYNC, encode_sync(1), 0.0025), clock())
+        q, dq = _hand(robot, Q0, (0.0, 0.0), _torques(rig, robot, (2.0, 0.0)), [0.001, 0.001])
+        q, dq = _hand(robot, q, dq, _torques(rig, robot, (-3.0, 1.0)), [0.0005])
+        assert emulator.plant_time_s == pytest.approx(0.0025)
+        assert emulator.q_rad == pytest.approx(q, abs=1e-12)  # handled as it came: 2e-5 rad off
+        counts = [codec.decode_encoder(m.data).count for m in iter(lambda: controller.recv(0.0), None)
+                  for codec in codecs if m.arbitration_id == codec.encoder_id]
+        assert counts == [emulator.drives[i].encoder_count(q[i]) for i in range(2)]
+    finally:
+        bus.shutdown()
+        controller.shutdown()
 
 
 def test_realtime_stalled_controller_leaves_the_arm_moving_until_the_watchdog(bench):
