@@ -68,6 +68,8 @@ RECENT_CYCLES = 100
 
 #: Realtime: the velocity is differentiated over at least this many periods of SYNC spacing.
 MIN_SPAN_PERIODS = 0.5
+#: Realtime: a SYNC whose send took longer than this many periods has an uncertain instant.
+SYNC_SLACK_PERIODS = 0.05
 
 #: How long the shut-down waits for the drives to confirm DISABLE [s].
 DISABLE_CONFIRM_S = 0.5
@@ -394,6 +396,8 @@ class ControllerLoop:
         sampled_ns, sampled_k = 0, -1  # SYNC time and cycle of the last complete sample
         velocity_from_drive = client.velocity_from_drive
         held_dq = (0.0, 0.0)
+        sync_slack_ns = SYNC_SLACK_PERIODS * period_ns
+        slack_held = False  # the last cycle held the velocity for a slow SYNC send
         stop_reason: str | None = None
         ended = "completed"
         handover: LoopRequest | None = None
@@ -531,14 +535,19 @@ class ControllerLoop:
             else:
                 # realtime: the SYNCs' actual spacing; lockstep: whole periods, deterministic
                 periods = (sync_ns - sampled_ns) / period_ns if realtime else float(k - sampled_k)
-                if periods < MIN_SPAN_PERIODS and not first:
+                slow_send = realtime and sync_ns - woke_ns > sync_slack_ns and not slack_held
+                if (periods < MIN_SPAN_PERIODS or slow_send) and not first:
                     # Cycles run back to back after a late one: a count difference over a
                     # fraction of the period is mostly quantisation (1 count over 0.1 ms is
                     # 0.15 rad/s on the SCARA). Keep the estimate until the span is long enough.
+                    # A slow send (the thread lost the processor between waking and the time
+                    # taken after the send): the drives latched somewhere in between, so the
+                    # span is not known; keep the estimate for this one cycle.
                     dq = held_dq
                 else:
                     dq = estimator.update(q, periods)
                     sampled_ns, sampled_k = sync_ns, k
+                slack_held = slow_send
             held_dq = dq
             if guard is not None:
                 if first:

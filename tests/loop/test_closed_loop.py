@@ -1,6 +1,7 @@
 """Controller and emulator in one process over python-can's virtual bus, every frame encoded,
 sent, received and checked: determinism, agreement with ``hil simulate``, safe stops."""
 
+import time
 from dataclasses import replace
 
 import can
@@ -204,6 +205,49 @@ def test_realtime_in_process_paces_cycles_by_the_clock():
     assert result["wall_s"] >= 0.299  # absolute deadlines: 300 periods of 1 ms cannot finish sooner
     assert 0.299 <= emulator["plant_time_s"] < 1.0  # the plant followed the clock (plus start and stop)
     assert min(outcome.times.lateness_ns[:300]) >= 0  # never woken before the deadline
+
+
+class SlowSyncBus(can.BusABC):
+    """A test double for a thread that loses the processor right after a SYNC went out: the
+    drives latch at the send, but the controller's clock reads the time ``stall_s`` later."""
+
+    def __init__(self, bus, slow_syncs, stall_s):
+        self._bus, self._slow, self._stall_s, self._syncs = bus, set(slow_syncs), stall_s, 0
+        super().__init__(channel=None)
+
+    def send(self, msg, timeout=None):
+        self._bus.send(msg, timeout)
+        if msg.arbitration_id == FunctionCode.SYNC:
+            self._syncs += 1
+            if self._syncs in self._slow:
+                until = time.perf_counter() + self._stall_s
+                while time.perf_counter() < until:
+                    pass
+
+    def _recv_internal(self, timeout):
+        return self._bus.recv(timeout), True
+
+    def shutdown(self):
+        super().shutdown()
+        self._bus.shutdown()
+
+
+def test_realtime_velocity_is_held_over_a_sync_whose_send_was_slow():
+    rig = resolve_rig("scara", realtime=True)
+    plan = plan_run(replace(rig, watchdog_s=0.5), "pd", None, 1.0)
+    slow = (601, 901)  # SYNC n opens cycle n - 1; the arm moves at about 0.5 rad/s there
+    plan, emulator, bus = cohosted(plan, lambda bus: SlowSyncBus(bus, slow, stall_s=0.0004))
+    try:
+        result, outcome = run_plan(plan, bus)
+    finally:
+        bus.shutdown()
+    assert result["stop_reason"] is None
+    dq = outcome.run.dq_rad_s
+    for k in (600, 900):
+        assert tuple(dq[k]) == tuple(dq[k - 1])  # held, not differentiated over a span 0.4 ms off
+        # the next sample spans two periods from the last good one: no spike (taken over the
+        # SYNC times as read, the two were 0.34 and 0.78 rad/s where the arm moved at 0.48)
+        assert abs(dq[k + 1] - dq[k - 1]).max() < 0.05 + 0.1 * abs(dq[k - 1]).max(), dq[k - 2:k + 3]
 
 
 def test_run_json_has_every_key_of_simulate_json_in_the_same_order(scara_plan):
