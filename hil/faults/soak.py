@@ -124,7 +124,8 @@ class SoakReport:
         return {
             "duration_s": self.duration_s, "seed": self.seed, "faults_injected": len(self.faults),
             "commands": self.commands, "replies_refused": self.replies_refused, "runs": self.runs,
-            "safe_stops": len(self.safe_stops), "safe_stops_by_kind": kinds, "estops": self.estops,
+            "safe_stops": len(self.safe_stops), "safe_stops_by_kind": kinds, "stops": self.safe_stops,
+            "estops": self.estops,
             "unexplained": self.unexplained, "rss_mb_start": round(self.rss_mb_start, 1),
             "rss_mb_end": round(self.rss_mb_end, 1), "recording": self.recording,
             "recorded_events": self.recorded_events, "dropped_samples": self.dropped_samples,
