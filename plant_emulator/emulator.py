@@ -23,12 +23,13 @@ lockstep (virtual plant time)
 realtime
     The plant follows the monotonic clock whatever the controller does: plant time is the
     time since the emulator started. Before any frame is handled and in housekeeping, the
-    arm is integrated from the last plant time to the frame's arrival or now (whole periods with the full RK4
-    substeps, then the remainder), so a command takes effect when it reached the bus (its
-    timestamp) and a SYNC latches the encoders then, however late it is handled. A watchdog
-    deadline that passed meanwhile is honoured at its own instant: the arm is integrated up
-    to it, the drive trips, and the rest runs at zero torque. A stalled controller thus leaves
-    the arm moving under its last command until the watchdog trips.
+    arm is integrated from the last plant time to the frame's arrival or to now (whole
+    periods with the full RK4 substeps, then the remainder), so a command takes effect when
+    it reached the bus (its timestamp) and a SYNC latches the encoders then, however late
+    it is handled. A watchdog deadline that passed meanwhile is honoured at its own instant:
+    the arm is integrated up to it, the drive trips, and the rest runs at zero torque. A
+    stalled controller thus leaves the arm moving under its last command until the watchdog
+    trips.
 
 Encoders
     On SYNC each drive latches its encoder from the joint angle of
@@ -423,7 +424,7 @@ class Emulator:
             self._on_sync(msg.data, now_s)  # lockstep: checks both watchdog clocks itself
             return
         drive = self.drives[index]
-        if self._lockstep and drive.check_watchdog(now_s):  # a command arriving after the deadline is too late
+        if self._lockstep and drive.check_watchdog(now_s):  # a command after the deadline is too late
             self._send_status(index, now_s)
         silent = self._silent
         if silent is not None and silent[index]:  # a dead transceiver: the drive never sees it
