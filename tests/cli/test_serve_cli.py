@@ -14,7 +14,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -22,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from drivers.transport import socketcan_available
+from hil_process import HilProcess
 
 ROOT = Path(__file__).resolve().parents[2]
 SERVE = [sys.executable, "-m", "hil", "serve"]
@@ -93,47 +93,6 @@ def test_other_bad_input_is_a_one_line_error(args, reason):
 
 # -- a service with no drives behind it ---------------------------------------------------------
 
-class Served:
-    """``hil serve`` running, its stderr read line by line on a thread."""
-
-    def __init__(self, *args: str) -> None:
-        self.process = subprocess.Popen([*SERVE, *args], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                        text=True)
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.process.stderr is not None
-        for line in self.process.stderr:
-            self.lines.append(line.rstrip("\n"))
-
-    def wait_for_line(self, start: str, timeout_s: float = 30.0) -> str:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for line in self.lines:
-                if line.startswith(start):
-                    return line
-            if self.process.poll() is not None:
-                self._reader.join(2.0)
-                break
-            time.sleep(0.02)
-        raise AssertionError(f"no line starting {start!r}; stderr: {self.lines}")
-
-    def stop(self) -> int:
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-        try:
-            return self.process.wait(20.0)
-        finally:
-            self._reader.join(5.0)
-
-    def kill(self) -> None:
-        if self.process.poll() is None:
-            self.process.kill()
-            self.process.wait(10.0)
-
-
 @pytest.fixture
 def client(zenoh_endpoint: str) -> Iterator[object]:
     from hil.telemetry.zenoh_session import CONNECT, default_config, open_session
@@ -157,9 +116,10 @@ def alive(client: object, timeout_s: float = 10.0, want: bool = True) -> list[st
 
 
 def test_serve_without_drives_starts_refuses_start_and_exits_0_on_sigterm(zenoh_endpoint, client):
-    served = Served("--rig", "scara", "--can", "virtual:hil-serve-test-no-drives", "--zenoh-endpoint", zenoh_endpoint)
+    served = HilProcess("serve", "--rig", "scara", "--can", "virtual:hil-serve-test-no-drives", "--zenoh-endpoint",
+                        zenoh_endpoint, stdout=subprocess.PIPE)
     try:
-        ready = served.wait_for_line("hil serve: ready")
+        ready = served.wait_for(r"^hil serve: ready", timeout_s=30.0)
         assert ready == (f"hil serve: ready rig scara on virtual:hil-serve-test-no-drives, zenoh {zenoh_endpoint}, "
                          "mode idle")
         assert alive(client) == ["hil/scara/alive/controller"]
@@ -194,9 +154,10 @@ def test_serve_without_drives_starts_refuses_start_and_exits_0_on_sigterm(zenoh_
 
 
 def test_serve_exits_0_on_sigint_too(zenoh_endpoint, client):
-    served = Served("--can", "virtual:hil-serve-test-sigint", "--zenoh-endpoint", zenoh_endpoint)
+    served = HilProcess("serve", "--can", "virtual:hil-serve-test-sigint", "--zenoh-endpoint", zenoh_endpoint,
+                        stdout=subprocess.PIPE)
     try:
-        served.wait_for_line("hil serve: ready")
+        served.wait_for(r"^hil serve: ready", timeout_s=30.0)
         assert alive(client) == ["hil/scara/alive/controller"]
         served.process.send_signal(signal.SIGINT)
         assert served.process.wait(20.0) == 0

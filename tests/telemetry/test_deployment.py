@@ -11,11 +11,9 @@ from __future__ import annotations
 import json
 import re
 import shutil
-import signal
 import stat
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -25,11 +23,11 @@ import pytest
 import zenoh
 
 from hil.cli.cmd import main as cmd_main
+from hil_process import HilProcess
 from hil.cli.router import main as router_main, multicast_warning
 from hil.telemetry.deployment import USERS, DeploymentError, make_deployment
 from hil.telemetry.zenoh_session import ZenohSetupError, close_session, load_config, open_session
 
-ROOT = Path(__file__).resolve().parents[2]
 
 needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="the openssl command makes the certificates")
 
@@ -117,51 +115,10 @@ def test_make_deployment_on_the_command_line_and_never_over_existing_files(tmp_p
 
 # -- the bench running --------------------------------------------------------------------------
 
-class Process:
-    """A ``hil`` subcommand running, its stderr read line by line on a thread."""
-
-    def __init__(self, *args: str) -> None:
-        self.process = subprocess.Popen([sys.executable, "-m", "hil", *args], cwd=ROOT, stdout=subprocess.DEVNULL,
-                                        stderr=subprocess.PIPE, text=True)
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-
-    def _read(self) -> None:
-        assert self.process.stderr is not None
-        for line in self.process.stderr:
-            self.lines.append(line.rstrip("\n"))
-
-    def wait_for(self, pattern: str, timeout_s: float = 20.0, since: int = 0) -> str:
-        """The first stderr line from line ``since`` on matching the regular expression ``pattern``."""
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            for line in self.lines[since:]:
-                if re.search(pattern, line):
-                    return line
-            if self.process.poll() is not None:
-                self._reader.join(2.0)
-            time.sleep(0.02)
-        raise AssertionError(f"no line matching {pattern!r}; stderr: {self.lines}")
-
-    def stop(self) -> int:
-        """SIGTERM, then the exit status (a kill after 15 s)."""
-        if self.process.poll() is None:
-            self.process.send_signal(signal.SIGTERM)
-        try:
-            return self.process.wait(15.0)
-        except subprocess.TimeoutExpired:
-            self.process.kill()
-            self.process.wait(10.0)
-            raise
-        finally:
-            self._reader.join(5.0)
-
-
 @pytest.fixture
-def processes() -> Iterator[list[Process]]:
+def processes() -> Iterator[list[HilProcess]]:
     """Processes a test starts; whatever still runs at its end is terminated, then killed."""
-    started: list[Process] = []
+    started: list[HilProcess] = []
     try:
         yield started
     finally:
@@ -208,16 +165,16 @@ def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flow
     begun = time.monotonic()
     made = make_deployment(tmp_path / "bench", tls_endpoint)
     reader_config, operator_config = str(made.clients["reader"]), str(made.clients["operator"])
-    router = Process("router", "--zenoh-config", str(made.router))
+    router = HilProcess("router", "--zenoh-config", str(made.router))
     processes.append(router)
     assert router.wait_for(r"^hil router: ready") == (f"hil router: ready, listening on {made.endpoint} ({made.router}); "
                                                       "logging refusals")
     assert len(router.lines) == 1  # no warning (multicast scouting is off)
-    served = Process("serve", "--in-process", "--rig", "scara", "--zenoh-config", str(made.clients["service"]))
+    served = HilProcess("serve", "--in-process", "--rig", "scara", "--zenoh-config", str(made.clients["service"]))
     processes.append(served)
     served.wait_for(r"^hil serve: ready rig scara")
     recording = tmp_path / "bench.mcap"
-    recorder = Process("record", str(recording), "--rig", "scara", "--zenoh-config", str(made.clients["recorder"]))
+    recorder = HilProcess("record", str(recording), "--rig", "scara", "--zenoh-config", str(made.clients["recorder"]))
     processes.append(recorder)
     timings = {"up": time.monotonic() - begun}
 
