@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+import os
+import signal
 import sys
 
 #: subcommand → (module, one-line help)
@@ -50,7 +52,35 @@ def main(argv: list[str] | None = None) -> int:
         print(f"hil: error: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
         return 2
     module = importlib.import_module(SUBCOMMANDS[name][0])
-    return int(module.main(rest))
+    try:
+        status = int(module.main(rest))
+        sys.stdout.flush()
+    except SystemExit as stop:  # argparse: --help (0) or a refused argument (2), already printed
+        return _exit_status(stop.code)
+    except BrokenPipeError:
+        return _reader_gone()
+    return status
+
+
+def _exit_status(code: object) -> int:
+    """The status a :class:`SystemExit` stands for (as the interpreter would exit with it)."""
+    if code is None or isinstance(code, int):
+        return int(code or 0)
+    print(code, file=sys.stderr)
+    return 1
+
+
+def _reader_gone() -> int:
+    """The reader of stdout went away (``hil report … | head``): end quietly, as a tool that
+    SIGPIPE ends would, with status 128 + SIGPIPE. What is still buffered goes to /dev/null, so
+    that the interpreter's last flush raises nothing either."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):  # a stdout without a file descriptor (a test's capture)
+        pass
+    return 128 + signal.SIGPIPE
 
 
 if __name__ == "__main__":

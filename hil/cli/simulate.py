@@ -10,34 +10,52 @@ import json
 import math
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
-from hil.cli.common import UsageError, add_debug_flag, run
+from hil.cli.common import (
+    ArgumentParser, UsageError, add_debug_flag, bounded_float, bounded_int, duration, output_file, run,
+)
 from hil.control import PairingError, available_controllers, load_controller
 from hil.control.registry import PAPER_CONTROLLERS
+from hil.service.commands import MAX_DURATION_S
 from hil.sim.paper_figures import PAPER
 from hil.sim.simulate import SimulationError, simulate, summarise
 from hil.sim.start import StartError, TrajectoryError, check_reachable, check_start, start_state
 from hil.trajectories import OPERATIONAL, load_trajectory
 from plant_emulator.robots import load_robot
 
+#: Control periods ``--period`` accepts [s]: 100 µs (10 kHz, a rig file's shortest) to 100 ms.
+PERIOD_RANGE_S = (1e-4, 0.1)
+#: Most RK4 substeps per period ``--substeps`` accepts.
+MAX_SUBSTEPS = 100
+#: Most control periods one run may have (10 minutes at 1 kHz: every cycle's record is kept).
+MAX_CYCLES = 600_000
+#: What ``--plot`` may write (matplotlib picks the format from the suffix).
+PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil simulate``."""
-    parser = argparse.ArgumentParser(prog="hil simulate", description=__doc__)
+    parser = ArgumentParser(prog="hil simulate", description=__doc__)
     parser.add_argument("--robot", default="scara", help="robot name or file (default: scara)")
     parser.add_argument("--controller", help="controller name or file (default: the paper's proposed law)")
     parser.add_argument("--compare", action="store_true", help="run every controller available for the robot")
     parser.add_argument("--trajectory", help="trajectory name or file (default: the robot's paper task)")
-    parser.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: the robot's)")
-    parser.add_argument("--period", type=float, metavar="S", help="control period [s] (default: the paper's)")
-    parser.add_argument("--substeps", type=int, metavar="N", help="RK4 substeps per period (default: the robot's)")
+    parser.add_argument("--duration", type=duration(), metavar="S",
+                        help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the robot's)")
+    parser.add_argument("--period", type=bounded_float(*PERIOD_RANGE_S, "s"), metavar="S",
+                        help=f"control period [s], in [{PERIOD_RANGE_S[0]:g}, {PERIOD_RANGE_S[1]:g}] (default: the paper's)")
+    parser.add_argument("--substeps", type=bounded_int(1, MAX_SUBSTEPS), metavar="N",
+                        help=f"RK4 substeps per period, 1..{MAX_SUBSTEPS} (default: the robot's)")
     parser.add_argument(
         "--start",
         help="on-trajectory | hanging | Q1,Q2 [rad], at rest (default: the robot's)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    parser.add_argument("--plot", metavar="PNG", help="write a figure (path, errors, torques)")
+    parser.add_argument("--plot", metavar="PNG|DIR", type=output_file(*PLOT_SUFFIXES, directory_ok=True),
+                        help="write a figure (path, errors, torques): a file ending in .png, .pdf or .svg in an "
+                             "existing directory, or a directory (simulate-ROBOT-CONTROLLER.png in it)")
     add_debug_flag(parser)
     return parser
 
@@ -58,6 +76,9 @@ def _simulate(args: argparse.Namespace) -> int:
         raise UsageError("--period and --duration must be positive and --substeps at least 1")
     if duration < period:
         raise UsageError(f"--duration {duration} s is shorter than one control period ({period} s)")
+    if duration / period > MAX_CYCLES:
+        raise UsageError(f"--duration {duration:g} s at --period {period:g} s is {duration / period:.0f} cycles; "
+                         f"at most {MAX_CYCLES} (10 minutes at 1 kHz)")
     start = args.start or robot.start
     if args.compare:
         names = available_controllers(robot.name)
@@ -90,11 +111,12 @@ def _simulate(args: argparse.Namespace) -> int:
         results.append(result)
         runs.append((controller.name, series))
 
+    figure = None
     if args.plot:
         from hil.sim.plot import plot_runs
 
         title = f"{robot.description}: {', '.join(names)} ({trajectory.name}, start {start})"
-        plot_runs(runs, trajectory.space, args.plot, title)
+        figure = plot_runs(runs, trajectory.space, plot_path(args.plot, robot.name, names, args.compare), title)
     if args.json:
         payload: Any = results[0] if len(results) == 1 and not args.compare else {"runs": results}
         print(json.dumps(payload, indent=None))
@@ -102,9 +124,18 @@ def _simulate(args: argparse.Namespace) -> int:
         print(format_table(results, trajectory.space))
         for source, quality in qualities.items():
             print(map_note(source, quality))
-        if args.plot:
-            print(f"figure: {args.plot}")
+        if figure is not None:
+            print(f"figure: {figure}")
     return 0
+
+
+def plot_path(plot: str, robot: str, controllers: list[str], compare: bool) -> Path:
+    """Where ``--plot`` writes: the file given, or ``simulate-ROBOT-CONTROLLER.png`` (``-compare``
+    for ``--compare``) in the directory given."""
+    path = Path(plot)
+    if path.is_dir():
+        return path / f"simulate-{robot}-{'compare' if compare else controllers[0]}.png"
+    return path
 
 
 def map_qualities(robot: Any, maps: list[Any]) -> dict[str, Any]:
