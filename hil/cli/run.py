@@ -15,11 +15,12 @@ from typing import Any
 
 from drivers.client import DriveError, RigMismatchError
 from drivers.transport import BusOpenError, parse_can_spec
-from hil.cli.common import UsageError, add_debug_flag, run
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, duration, run
 from hil.cli.simulate import format_table
 from hil.control import PairingError
-from hil.loop.realtime import lock_memory, set_rt_priority
+from hil.loop.realtime import RealtimeChoice, choose_realtime, lock_memory, query_limits, realtime_thread, set_rt_priority
 from hil.loop.session import RunPlan, open_controller_bus, plan_run, resolve_rig, run_plan
+from hil.service.commands import MAX_DURATION_S
 from hil.sim.start import StartError, TrajectoryError
 
 #: Errors that mean the input was wrong (exit 2).
@@ -33,7 +34,8 @@ def add_run_arguments(parser: argparse.ArgumentParser, default_rig: str | None =
     parser.add_argument("--rig", default=default_rig, help=f"rig name or file (default: {default_rig})")
     parser.add_argument("--controller", help="controller name or file (default: the rig's)")
     parser.add_argument("--trajectory", help="trajectory name or file (default: the robot's paper task)")
-    parser.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: the robot's)")
+    parser.add_argument("--duration", type=duration(), metavar="S",
+                        help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the robot's)")
     parser.add_argument("--can", metavar="INTERFACE:CHANNEL", help="bus, e.g. socketcan:vcan0 (default: the rig's)")
     timing = parser.add_mutually_exclusive_group()
     timing.add_argument("--realtime", action="store_true", default=None, help="pace by the wall clock")
@@ -43,15 +45,18 @@ def add_run_arguments(parser: argparse.ArgumentParser, default_rig: str | None =
         action="store_true",
         help="2**28 counts per radian homed at the start pose, no noise, the drives' VELOCITY frames (both ends must agree)",
     )
-    parser.add_argument("--rt-priority", type=int, metavar="N", help="run the loop at SCHED_FIFO priority N (1..99)")
-    parser.add_argument("--lock-memory", action="store_true", help="mlockall the process (no page faults in the loop)")
+    parser.add_argument("--rt-priority", type=int, metavar="N",
+                        help="SCHED_FIFO priority of the loop's thread, 1..99, or 0 for normal priority (default: in realtime, "
+                             "hil run and hil serve take 50 where the process may)")
+    parser.add_argument("--lock-memory", action=argparse.BooleanOptionalAction, default=None,
+                        help="mlockall the process, no page faults in the loop (default: with a SCHED_FIFO priority)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     add_debug_flag(parser)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil run``."""
-    parser = argparse.ArgumentParser(prog="hil run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ArgumentParser(prog="hil run", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_arguments(parser)
     return parser
 
@@ -75,6 +80,8 @@ def plan_from_args(args: argparse.Namespace) -> RunPlan:
     if args.can is not None:
         checked_can_spec(args.can)
     rig = resolve_rig(args.rig, args.can, args.realtime)
+    if args.duration is not None and args.duration < rig.period_s:
+        raise UsageError(f"--duration {args.duration:g} s is shorter than rig {rig.name}'s control period ({rig.period_s:g} s)")
     emulated_bus = rig.bus.interface == "virtual" or rig.bus.channel.startswith("vcan")
     if rig.timing == "lockstep" and args.realtime is None and not emulated_bus:
         # Lockstep sends the next SYNC as soon as a cycle is done: right for the emulator, wrong
@@ -86,12 +93,24 @@ def plan_from_args(args: argparse.Namespace) -> RunPlan:
     return plan_run(rig, args.controller, args.trajectory, args.duration, None, args.ideal_sensors)
 
 
+def realtime_choice(args: argparse.Namespace, realtime: bool) -> RealtimeChoice:
+    """``--rt-priority`` and ``--lock-memory`` against what this process may do (the default:
+    SCHED_FIFO 50 and locked memory for a realtime run where permitted); exit 2 for a priority
+    outside 0..99 or one given for a lockstep run."""
+    try:
+        return choose_realtime(realtime, args.rt_priority, args.lock_memory, query_limits())
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+
 def realtime_setup(args: argparse.Namespace) -> list[str]:
-    """Apply ``--rt-priority`` and ``--lock-memory``; one note each on what the OS allowed."""
-    if args.rt_priority is not None and not 1 <= args.rt_priority <= 99:
-        raise UsageError("--rt-priority must be 1..99")
+    """Apply an explicit ``--rt-priority`` and ``--lock-memory`` for good, with no default (as
+    ``hil demo`` does); one note each on what the OS allowed. ``hil run`` and ``hil serve`` use
+    :func:`realtime_choice` and :func:`hil.loop.realtime.realtime_thread` instead."""
+    if args.rt_priority is not None and not 0 <= args.rt_priority <= 99:
+        raise UsageError("--rt-priority must be 0..99 (0: normal priority)")
     notes = []
-    if args.rt_priority is not None:
+    if args.rt_priority:
         notes.append(set_rt_priority(args.rt_priority))
     if args.lock_memory:
         notes.append(lock_memory())
@@ -100,16 +119,19 @@ def realtime_setup(args: argparse.Namespace) -> list[str]:
 
 def _run(args: argparse.Namespace) -> int:
     plan = plan_from_args(args)
-    notes = realtime_setup(args)
+    choice = realtime_choice(args, plan.realtime)
     bus = open_controller_bus(plan.rig)
     try:
-        result, _ = run_plan(plan, bus)
+        with realtime_thread(choice) as taken:
+            if taken.line:
+                print(f"hil run: {taken.line}", file=sys.stderr, flush=True)
+            result, _ = run_plan(plan, bus)
     except DriveError as error:
         print(f"hil run: cannot start: {error}", file=sys.stderr)
         return 1
     finally:
         bus.shutdown()
-    result["realtime_notes"] = notes + result["realtime_notes"]
+    result["realtime_notes"] = ([taken.line] if taken.line else []) + result["realtime_notes"]
     return report(result, args.json, "hil run")
 
 

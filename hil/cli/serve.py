@@ -17,9 +17,11 @@ import threading
 import can
 
 from drivers.rig import Rig
-from hil.cli.common import UsageError, add_debug_flag, on_stop_signals, run
-from hil.cli.run import RUN_INPUT_ERRORS, checked_can_spec, realtime_setup
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, duration, on_stop_signals, run
+from hil.cli.run import RUN_INPUT_ERRORS, checked_can_spec, realtime_choice
+from hil.loop.realtime import realtime_thread
 from hil.loop.session import open_controller_bus, resolve_rig
+from hil.service.commands import MAX_DURATION_S
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
 from hil.telemetry.zenoh_session import (
@@ -32,11 +34,12 @@ READY = f"{PROG}: ready"
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil serve``."""
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rig", default="scara", help="rig name or file (default: scara)")
     parser.add_argument("--controller", help="the first run's controller (default: the rig's)")
     parser.add_argument("--trajectory", help="the first run's trajectory (default: the robot's paper task)")
-    parser.add_argument("--duration", type=float, metavar="S", help="run length [s] (default: the trajectory's)")
+    parser.add_argument("--duration", type=duration(), metavar="S",
+                        help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the trajectory's)")
     parser.add_argument("--can", metavar="INTERFACE:CHANNEL", help="bus, e.g. socketcan:vcan0 (default: the rig's)")
     timing = parser.add_mutually_exclusive_group()
     timing.add_argument("--realtime", action="store_true", default=None, help="pace by the wall clock")
@@ -47,8 +50,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--start", action="store_true", help="start the first run at once, as `hil cmd start` would")
     parser.add_argument("--state-encoding", choices=("binary", "json"), default="binary",
                         help="state samples in the documented binary layout (default) or as JSON")
-    parser.add_argument("--rt-priority", type=int, metavar="N", help="run the loop at SCHED_FIFO priority N (1..99)")
-    parser.add_argument("--lock-memory", action="store_true", help="mlockall the process")
+    parser.add_argument("--rt-priority", type=int, metavar="N",
+                        help="SCHED_FIFO priority of the loop's thread, 1..99, or 0 for normal priority (default: 50 "
+                             "in realtime where the process may)")
+    parser.add_argument("--lock-memory", action=argparse.BooleanOptionalAction, default=None,
+                        help="mlockall the process (default: with a SCHED_FIFO priority)")
     add_zenoh_arguments(parser)
     add_debug_flag(parser)
     return parser
@@ -63,9 +69,9 @@ def main(argv: list[str] | None = None) -> int:
 def _serve(args: argparse.Namespace) -> int:
     if args.can is not None:
         checked_can_spec(args.can)
-    if args.duration is not None and args.duration <= 0:
-        raise UsageError("--duration must be positive")
     rig = resolve_rig(args.rig, args.can, args.realtime)
+    if args.duration is not None and args.duration < rig.period_s:
+        raise UsageError(f"--duration {args.duration:g} s is shorter than rig {rig.name}'s control period ({rig.period_s:g} s)")
     if args.ideal_sensors:
         from hil.sim.start import start_state
         from hil.trajectories import load_trajectory
@@ -74,14 +80,26 @@ def _serve(args: argparse.Namespace) -> int:
         robot = load_robot(rig.robot)
         q0, _ = start_state(robot.arm, load_trajectory(args.trajectory or robot.trajectory), robot.start)
         rig = rig.with_ideal_sensors(q0)
-    notes = realtime_setup(args)
+    choice = realtime_choice(args, rig.timing == "realtime")
     shutdown = threading.Event()
-    with on_stop_signals(lambda name: shutdown.set()):
-        service = _serve_until(args, rig, notes, shutdown)
+    # The main thread runs the loop: it takes the priority, and every thread started from here
+    # on (Zenoh's, the publisher, the command threads) begins at normal priority.
+    with on_stop_signals(lambda name: shutdown.set()), realtime_thread(choice) as taken:
+        if taken.line:
+            print(f"{PROG}: {taken.line}", file=sys.stderr, flush=True)
+        service = _serve_until(args, rig, [taken.line] if taken.line else [], shutdown)
     for result in service.results:
         print(f"{PROG}: run {result['run']}: {result['controller']} on {result['trajectory']}, {result['cycles']} cycles"
               + (f", stopped: {result['stop_reason']}" if result["stop_reason"] else ""), file=sys.stderr)
     return 0
+
+
+def _start_first_run(service: ControllerService) -> None:
+    """``--start``: the first run, as ``hil cmd start`` would; a refusal is said on stderr (the
+    service keeps serving, idle)."""
+    reply = service.handle("start", b"")
+    if not reply.get("ok"):
+        print(f"{PROG}: --start refused: {reply.get('reason')}", file=sys.stderr, flush=True)
 
 
 def _serve_until(args: argparse.Namespace, rig: Rig, notes: list[str], shutdown: threading.Event) -> ControllerService:
@@ -110,7 +128,7 @@ def _serve_until(args: argparse.Namespace, rig: Rig, notes: list[str], shutdown:
             print(f"{READY} rig {rig.name} on {rig.bus.interface}:{rig.bus.channel}, "
                   f"zenoh {args.zenoh_config or args.zenoh_endpoint}, mode idle", file=sys.stderr, flush=True)
             if args.start:
-                threading.Thread(target=service.handle, args=("start", b""), daemon=True).start()
+                threading.Thread(target=_start_first_run, args=(service,), daemon=True).start()
             try:
                 service.serve(shutdown)
             finally:

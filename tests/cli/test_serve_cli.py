@@ -84,7 +84,7 @@ def test_the_rigs_own_bus_missing_is_a_one_line_error():
 
 @pytest.mark.parametrize(("args", "reason"), [
     (("--rig", "no-such-rig"), "no-such-rig.toml"),
-    (("--duration", "0"), "--duration must be positive"),
+    (("--duration", "0"), "argument --duration: must be a number in (0, 600] s; got '0'"),
     (("--controller", "pd-ff"), "has gains for robot 'cicese', not 'scara'"),
 ])
 def test_other_bad_input_is_a_one_line_error(args, reason):
