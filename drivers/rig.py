@@ -271,6 +271,44 @@ class ServiceSettings:
     zenoh_loss: str = "continue"
 
 
+#: What the controller does when a run starts away from the trajectory's first point.
+APPROACH_POLICIES = ("move", "refuse", "direct")
+
+
+@dataclass(frozen=True)
+class ApproachSettings:
+    """A start away from the trajectory's first point (``[approach]``; ``hil.trajectories.approach``).
+
+    The measured pose of the run's first sample decides: within ``tolerance_rad`` of the
+    first point on every joint, the trajectory starts at once, as it always did.
+
+    Attributes
+    ----------
+    policy
+        ``move``: the loop first moves the arm to the first point (a synchronised joint-space
+        move, speed- and acceleration-limited, then ``settle_s`` at rest there) before the
+        trajectory's time starts; ``refuse``: as ``move`` up to ``refuse_beyond_rad``, and a
+        start farther away is refused before the drives are enabled, naming the distance;
+        ``direct``: the trajectory starts at once wherever the arm is (the papers' own
+        experiment: paper 001 starts hanging, SEED_NOTES 001-5).
+    tolerance_rad
+        Per joint, the distance from the first point below which there is no approach [rad].
+    max_speed_rad_s, max_accel_rad_s2
+        Per joint, the approach's speed and acceleration limits [rad/s], [rad/s²].
+    settle_s
+        How long the approach holds the first point at rest before the trajectory starts [s].
+    refuse_beyond_rad
+        ``refuse`` only: per joint, the distance beyond which a start is refused [rad].
+    """
+
+    policy: str = "direct"
+    tolerance_rad: tuple[float, float] = (1e-3, 1e-3)
+    max_speed_rad_s: tuple[float, float] = (1.0, 1.0)
+    max_accel_rad_s2: tuple[float, float] = (2.0, 2.0)
+    settle_s: float = 0.2
+    refuse_beyond_rad: tuple[float, float] | None = None
+
+
 @dataclass(frozen=True)
 class Rig:
     """A rig as configured: robot, bus, drives, timing.
@@ -313,6 +351,9 @@ class Rig:
     safety
         The supervisor's limits (``[safety]``; None: only the torque limits and the frame
         checks of the loop).
+    approach
+        What a start away from the trajectory's first point does (``[approach]``; without
+        the table: ``direct``, the trajectory starts at once).
     """
 
     name: str
@@ -331,6 +372,7 @@ class Rig:
     path: Path
     service: ServiceSettings = ServiceSettings()
     safety: SafetySettings | None = None
+    approach: ApproachSettings = ApproachSettings()
 
     def config_crc(self, joint: JointDrive) -> int:
         """CRC-16 of what drive and controller must agree on for ``joint`` (sent in STATUS)."""
@@ -473,6 +515,7 @@ def load_rig(name_or_path: str | Path) -> Rig:
     )
     service_table.finish()
     safety = _read_safety(top.table("safety"), period) if top.has("safety") else None
+    approach = _read_approach(top.table("approach"), safety) if top.has("approach") else ApproachSettings()
     top.finish()
     if watchdog < period:
         raise ConfigError(path, "watchdog_s", f"must be at least one period ({period} s), got {watchdog}")
@@ -493,6 +536,7 @@ def load_rig(name_or_path: str | Path) -> Rig:
         path=path,
         service=service,
         safety=safety,
+        approach=approach,
     )
 
 
@@ -531,3 +575,35 @@ def _read_safety(table: Table, period_s: float) -> SafetySettings:
         if getattr(safety, key) < 2 * period_s:
             raise table.error(key, f"must span at least two periods ({2 * period_s:g} s)")
     return safety
+
+
+def _read_approach(table: Table, safety: SafetySettings | None) -> ApproachSettings:
+    """The ``[approach]`` table: the limits a move needs, each within the supervisor's."""
+    policy = table.string("policy", choices=APPROACH_POLICIES)
+    default = ApproachSettings()
+    moves = policy != "direct"
+    # a move needs its limits stated; the direct policy may leave them out
+    speed = _pair(table, "max_speed_rad_s", default=None if moves else default.max_speed_rad_s)
+    accel = _pair(table, "max_accel_rad_s2", default=None if moves else default.max_accel_rad_s2)
+    refuse = _pair(table, "refuse_beyond_rad") if policy == "refuse" else None
+    if policy != "refuse" and table.has("refuse_beyond_rad"):
+        raise table.error("refuse_beyond_rad", f"applies to policy \"refuse\" only (policy is {policy!r})")
+    settings = ApproachSettings(
+        policy=policy,
+        tolerance_rad=_pair(table, "tolerance_rad", default=default.tolerance_rad),
+        max_speed_rad_s=speed,
+        max_accel_rad_s2=accel,
+        settle_s=table.number("settle_s", default.settle_s, non_negative=True),
+        refuse_beyond_rad=refuse,
+    )
+    table.finish()
+    if settings.settle_s > 60.0:
+        raise table.error("settle_s", f"at most 60 s, got {settings.settle_s}")
+    for j in (0, 1):
+        if refuse is not None and not refuse[j] > settings.tolerance_rad[j]:
+            raise table.error("refuse_beyond_rad", f"joint {j + 1}: must exceed tolerance_rad "
+                                                   f"({refuse[j]} ≤ {settings.tolerance_rad[j]})")
+        if moves and safety is not None and not speed[j] < safety.velocity_limit_rad_s[j]:
+            raise table.error("max_speed_rad_s", f"joint {j + 1}: must be below the supervisor's "
+                                                 f"safety.velocity_limit_rad_s ({speed[j]} ≥ {safety.velocity_limit_rad_s[j]})")
+    return settings

@@ -66,6 +66,26 @@ def test_scara_torque_limits_equal_the_robot_files(scara: Rig) -> None:
     assert tuple(j.torque_limit_nm for j in scara.joints) == pytest.approx(robot.torque_limit_nm, rel=1e-12)
 
 
+def test_approach_tables(scara: Rig, cicese: Rig, tmp_path: Path) -> None:
+    # the SCARA moves to the first point; the CICESE rig runs paper 001's experiment as printed
+    # (hanging, straight into the trajectory: SEED_NOTES 001-5)
+    assert scara.approach.policy == "move" and cicese.approach.policy == "direct"
+    for rig in (scara, cicese):
+        assert rig.safety is not None
+        assert all(v < limit for v, limit in zip(rig.approach.max_speed_rad_s, rig.safety.velocity_limit_rad_s))
+        assert rig.approach.tolerance_rad == (0.001, 0.001) and rig.approach.refuse_beyond_rad is None
+    data = _scara_data()
+    del data["approach"]
+    path = tmp_path / "no-approach.toml"
+    path.write_text(tomli_w.dumps(data))
+    assert load_rig(path).approach.policy == "direct"  # a rig file without the table starts as it always did
+    data = _scara_data()
+    data["approach"] = {"policy": "refuse", "max_speed_rad_s": [1.0, 1.0], "max_accel_rad_s2": [1.0, 1.0],
+                        "refuse_beyond_rad": [0.2, 0.3]}
+    path.write_text(tomli_w.dumps(data))
+    assert load_rig(path).approach.refuse_beyond_rad == (0.2, 0.3)
+
+
 def test_cicese_is_direct_drive(cicese: Rig) -> None:
     assert cicese.period_s == 0.0025
     for joint in cicese.joints:
@@ -117,6 +137,20 @@ def _delete(key: str) -> Callable[[dict[str, Any]], None]:
     return mutate
 
 
+def _delete_in(table: str, key: str) -> Callable[[dict[str, Any]], None]:
+    def mutate(data: dict[str, Any]) -> None:
+        del data[table][key]
+
+    return mutate
+
+
+def _refuse_at(distance: list[float]) -> Callable[[dict[str, Any]], None]:
+    def mutate(data: dict[str, Any]) -> None:
+        data["approach"].update(policy="refuse", refuse_beyond_rad=distance)
+
+    return mutate
+
+
 def _duplicate_nodes(data: dict[str, Any]) -> None:
     data["joints"][1]["node_id"] = data["joints"][0]["node_id"]
 
@@ -159,6 +193,22 @@ BAD = [
     ("bad-timing", _set("timing", "fast"), "timing", "lockstep, realtime"),
     ("bad-estimator", _set("controller_loop.velocity_estimator", "kalman"),
      "controller_loop.velocity_estimator", "must be one of"),
+    ("bad-approach-policy", _set("approach.policy", "jump"), "approach.policy", "must be one of"),
+    ("approach-speed-missing", _delete_in("approach", "max_speed_rad_s"), "approach.max_speed_rad_s", "missing key"),
+    ("approach-speed-zero", _set("approach.max_speed_rad_s", [0.0, 1.0]), "approach.max_speed_rad_s[0]", "positive"),
+    ("approach-accel-nan", _set("approach.max_accel_rad_s2", [1.0, math.nan]), "approach.max_accel_rad_s2[1]", "finite"),
+    ("approach-speed-beyond-supervisor", _set("approach.max_speed_rad_s", [1.0, 6.0]), "approach.max_speed_rad_s",
+     "velocity_limit_rad_s"),
+    ("approach-tolerance-one", _set("approach.tolerance_rad", [0.001]), "approach.tolerance_rad", "2"),
+    ("approach-settle-negative", _set("approach.settle_s", -0.1), "approach.settle_s", "not be negative"),
+    ("approach-settle-long", _set("approach.settle_s", 61.0), "approach.settle_s", "at most 60 s"),
+    ("approach-refuse-without-distance", _set("approach.policy", "refuse"), "approach.refuse_beyond_rad",
+     "missing key"),
+    ("approach-refuse-within-tolerance", _refuse_at([0.0005, 0.5]), "approach.refuse_beyond_rad",
+     "must exceed tolerance_rad"),
+    ("approach-distance-without-refuse", _set("approach.refuse_beyond_rad", [0.5, 0.5]),
+     "approach.refuse_beyond_rad", "policy \"refuse\" only"),
+    ("unknown-approach-key", _set("approach.speed", 1), "approach.speed", "unknown key"),
 ]
 
 
