@@ -38,7 +38,10 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
-from hil.cli.common import UsageError, add_debug_flag, on_stop_signals, run
+from hil.cli.common import (
+    MAX_WALL_DURATION_S, ArgumentParser, UsageError, add_debug_flag, bounded_float, bounded_int, duration, on_stop_signals,
+    run,
+)
 from hil.monitor.discovery import RigDiscoveryError, discover_rig
 from hil.monitor.feed import RigFeed
 from hil.monitor.model import CycleCounter, MonitorState
@@ -62,16 +65,23 @@ JSON_IDLE_S = 0.002
 #: Highest --rate [Hz].
 MAX_RATE_HZ = 50.0
 
+#: Smallest and largest --ring [samples] (the largest is the --json FIFO's, 65 s at 1 kHz: zenoh
+#: allocates the ring up front, and a huge one aborts the process).
+MIN_RING, MAX_RING = 16, JSON_FIFO
+
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil monitor``."""
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rig", help="rig name (default: the rig whose controller is alive, else scara)")
     parser.add_argument("--json", action="store_true", help="print every sample and message as a JSON line, no view")
-    parser.add_argument("--rate", type=float, default=5.0, metavar="HZ", help="refreshes of the view per second (default 5)")
-    parser.add_argument("--duration", type=float, metavar="S", help="end after S seconds (default: at SIGINT)")
-    parser.add_argument("--ring", type=int, default=4096, metavar="N",
-                        help="state samples the view keeps between refreshes; older ones are dropped (default 4096)")
+    parser.add_argument("--rate", type=bounded_float(0.0, MAX_RATE_HZ, "Hz", low_open=True), default=5.0, metavar="HZ",
+                        help=f"refreshes of the view per second, in (0, {MAX_RATE_HZ:g}] (default 5)")
+    parser.add_argument("--duration", type=duration(MAX_WALL_DURATION_S), metavar="S",
+                        help=f"end after S seconds, in (0, {MAX_WALL_DURATION_S:g}] (default: at SIGINT)")
+    parser.add_argument("--ring", type=bounded_int(MIN_RING, MAX_RING, "samples"), default=4096, metavar="N",
+                        help=f"state samples the view keeps between refreshes, {MIN_RING}..{MAX_RING}; older ones are "
+                             "dropped (default 4096)")
     add_zenoh_arguments(parser)
     add_debug_flag(parser)
     return parser
@@ -84,12 +94,6 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _check(args: argparse.Namespace) -> None:
-    if not (0 < args.rate <= MAX_RATE_HZ):
-        raise UsageError(f"--rate must be in (0, {MAX_RATE_HZ:g}] Hz, got {args.rate:g}")
-    if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
-        raise UsageError(f"--duration must be a positive number of seconds, got {args.duration:g}")
-    if args.ring < 16:
-        raise UsageError(f"--ring must be at least 16 samples, got {args.ring}")
     if args.rig is not None:
         try:
             check_rig_name(args.rig)

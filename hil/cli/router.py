@@ -28,7 +28,7 @@ from typing import Callable
 
 import zenoh
 
-from hil.cli.common import add_debug_flag, on_stop_signals, run
+from hil.cli.common import ArgumentParser, add_debug_flag, on_stop_signals, output_directory, run, zenoh_endpoint
 from hil.telemetry.deployment import USERS, DeploymentError, make_deployment
 from hil.telemetry.router_log import DIRECTIVES, DenialLog, strip_colours
 from hil.telemetry.zenoh_session import ZenohSetupError, close_session, load_config, open_session
@@ -41,8 +41,8 @@ DEFAULT_LISTEN, DEFAULT_DEPLOYMENT_LISTEN = "tcp/127.0.0.1:7447", "tls/127.0.0.1
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil router``."""
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--listen", metavar="ENDPOINT",
+    parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--listen", metavar="ENDPOINT", type=zenoh_endpoint,
                         help=f"where to listen (default {DEFAULT_LISTEN}; tcp/0.0.0.0:7447 for other machines); "
                              f"with --make-deployment the tls/HOST:PORT the clients connect to "
                              f"(default {DEFAULT_DEPLOYMENT_LISTEN})")
@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--log-denials", action=argparse.BooleanOptionalAction, default=None,
                         help="one stderr line per message dropped by access control and per session refused "
                              "(default: on when the config enables access control or user/password authentication)")
-    parser.add_argument("--make-deployment", metavar="DIR",
+    parser.add_argument("--make-deployment", metavar="DIR", type=output_directory,
                         help="write an authenticated bench into DIR (a throw-away CA, the router's certificate, "
                              "passwords, router and client configs) and exit")
     add_debug_flag(parser)
