@@ -26,11 +26,13 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NoReturn, Sequence, TextIO
+from typing import Any, Sequence, TextIO
 
 import numpy as np
 
-from hil.cli.common import UsageError, add_debug_flag, run
+from hil.cli.common import (
+    ArgumentParser, UsageError, add_debug_flag, bounded_float, bounded_int, input_file, output_file, run, seed,
+)
 from hil.config import ConfigError
 from hil.fitting import fit_matrix, to_fuzzy_map
 from hil.fitting.anfis import MF_TYPES, AnfisOptions, ElementSpec, FitResult, TSModel
@@ -45,19 +47,25 @@ PROG = "hil fit-maps"
 #: The robot fitted on unless ``--robot`` says otherwise: paper 000's SCARA.
 DEFAULT_ROBOT = "scara"
 INPUT_CHOICES = {"angle": ("angle",), "angle+radius": ("angle", "radius")}
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error (exit status 2)."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+#: Most membership functions per input (--mfs): 10 × 10 rules per element, whose least squares
+#: stay well within memory and a few seconds per epoch.
+MAX_MFS = 10
+#: Most premise gradient steps (--epochs).
+MAX_EPOCHS = 100_000
+#: Finest and coarsest Cartesian grid spacing (--grid-spacing, --train grid:H) [m].
+SPACING_RANGE_M = (0.001, 0.1)
+#: Most points of the evaluation grid or a training set (the least squares hold one row per point
+#: and rule consequent).
+MAX_POINTS = 200_000
+#: Largest radius bound of the workspace (--radius-min, --radius-max) [m]; the arm's reach is checked after.
+MAX_RADIUS_M = 10.0
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil fit-maps``."""
-    parser = _Parser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--check", nargs="+", metavar="FILE", help="evaluate existing map files instead of fitting")
+    parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--check", nargs="+", metavar="FILE", type=input_file,
+                        help="evaluate existing map files instead of fitting")
     setup = parser.add_argument_group("map structure (a preset sets all; explicit flags override it)")
     setup.add_argument("--preset", choices=sorted(PAPER_ERRORS), help="paper 000's setup of Table 2, 3 or 4")
     setup.add_argument("--matrix", choices=MATRIX_KINDS, help="JT = J^T, BJinv = B·J^-1")
@@ -65,36 +73,38 @@ def build_parser() -> argparse.ArgumentParser:
     setup.add_argument(
         "--mfs",
         metavar="SPEC",
-        help='MFs per input: "3" (every input), "3,2" (angle, radius), or four groups for the '
+        help=f'MFs per input, 1..{MAX_MFS}: "3" (every input), "3,2" (angle, radius), or four groups for the '
         'elements 11/12/21/22, e.g. "3,2/2,2/2,2/2,2" (default 3)',
     )
     setup.add_argument("--inputs", choices=sorted(INPUT_CHOICES), help="map inputs (default angle+radius)")
     setup.add_argument("--order", type=int, choices=(0, 1), help="consequents: 0 constant, 1 linear (default 0)")
     learning = parser.add_argument_group("hybrid learning")
-    learning.add_argument("--epochs", type=int, default=200, metavar="N", help="premise gradient steps (default 200)")
-    learning.add_argument(
-        "--step", type=float, default=0.01, metavar="K", help="initial step, in units of each input's range (0.01)"
-    )
+    learning.add_argument("--epochs", type=bounded_int(0, MAX_EPOCHS), default=200, metavar="N",
+                          help=f"premise gradient steps, 0..{MAX_EPOCHS} (default 200)")
+    learning.add_argument("--step", type=bounded_float(0.0, 1.0, low_open=True), default=0.01, metavar="K",
+                          help="initial step, in units of each input's range, in (0, 1] (0.01)")
     learning.add_argument(
         "--train",
         default="grid",
         metavar="SET",
         help='training set: "grid" (the evaluation grid), "grid:H" (Cartesian, spacing H m), '
-        '"polar:NAxNR" or "random:N" (uniform by area, --seed) (default grid)',
+        f'"polar:NAxNR" or "random:N" (uniform by area, --seed); at most {MAX_POINTS} points (default grid)',
     )
-    learning.add_argument("--seed", type=int, default=0, help="seed of the random training set (default 0)")
-    learning.add_argument("--out", metavar="FILE", help="write the fitted map here (TOML map file)")
+    learning.add_argument("--seed", type=seed, default=0, help="seed of the random training set, 0..2**32-1 (default 0)")
+    learning.add_argument("--out", metavar="FILE", type=output_file(".toml"),
+                          help="write the fitted map here (a .toml map file in an existing directory)")
     domain = parser.add_argument_group("workspace and evaluation grid (defaults: paper 000 Sec. 5)")
     domain.add_argument(
         "--robot", help=f"robot name or file (default {DEFAULT_ROBOT}; with --check, the robot the map file names)"
     )
-    domain.add_argument("--angle-min", type=float, metavar="RAD", help="default 0")
-    domain.add_argument("--angle-max", type=float, metavar="RAD", help="default pi/2")
-    domain.add_argument("--radius-min", type=float, metavar="M", help="default 0.295")
-    domain.add_argument("--radius-max", type=float, metavar="M", help="default 0.495")
-    domain.add_argument(
-        "--grid-spacing", type=float, default=0.005, metavar="M", help="Cartesian evaluation grid spacing (0.005)"
-    )
+    angle, radius = bounded_float(-math.pi, math.pi, "rad"), bounded_float(0.0, MAX_RADIUS_M, "m", low_open=True)
+    domain.add_argument("--angle-min", type=angle, metavar="RAD", help="in [-pi, pi] (default 0)")
+    domain.add_argument("--angle-max", type=angle, metavar="RAD", help="in [-pi, pi] (default pi/2)")
+    domain.add_argument("--radius-min", type=radius, metavar="M", help="default 0.295")
+    domain.add_argument("--radius-max", type=radius, metavar="M", help="default 0.495")
+    domain.add_argument("--grid-spacing", type=bounded_float(*SPACING_RANGE_M, "m"), default=0.005, metavar="M",
+                        help=f"Cartesian evaluation grid spacing, in [{SPACING_RANGE_M[0]:g}, {SPACING_RANGE_M[1]:g}] "
+                             "(0.005)")
     output = parser.add_argument_group("output")
     output.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     output.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -169,10 +179,21 @@ def _grid(arm: Any, workspace: Workspace, spacing_m: float) -> _Grid:
             f"radius range {workspace.radius_min_m:g}..{workspace.radius_max_m:g} m is out of reach: the arm reaches "
             f"strictly between {abs(l1 - l2):g} and {l1 + l2:g} m (J is singular at the ends)"
         )
+    _check_points(workspace, spacing_m, "the evaluation grid", "a coarser --grid-spacing")
     x, y = workspace.cartesian_grid(spacing_m)
     if x.size < 4:
         raise UsageError(f"the evaluation grid has only {x.size} points; use a finer --grid-spacing")
     return _Grid(workspace, spacing_m, x, y, exact_matrices(arm, x, y))
+
+
+def _check_points(workspace: Workspace, spacing_m: float, what: str, instead: str) -> None:
+    """Refuse a Cartesian grid of more than :data:`MAX_POINTS` points before making it (its
+    count is about the sector's area over h²)."""
+    area_m2 = 0.5 * (workspace.angle_max_rad - workspace.angle_min_rad) * (workspace.radius_max_m**2 - workspace.radius_min_m**2)
+    estimate = area_m2 / spacing_m**2
+    if estimate > MAX_POINTS:
+        raise UsageError(f"{what} at h = {spacing_m * 1e3:g} mm has about {estimate:.0f} points; at most {MAX_POINTS} "
+                         f"(use {instead})")
 
 
 def _parse_mfs(text: str, n_inputs: int) -> dict[str, tuple[int, ...]]:
@@ -187,8 +208,8 @@ def _parse_mfs(text: str, n_inputs: int) -> dict[str, tuple[int, ...]]:
             raise UsageError(f"--mfs {text!r}: expected integers separated by commas") from None
         if len(values) == 1:
             values = values * n_inputs
-        if len(values) != n_inputs or any(v < 1 for v in values):
-            raise UsageError(f"--mfs {text!r}: need {n_inputs} positive count(s) per element for {n_inputs} input(s)")
+        if len(values) != n_inputs or any(not 1 <= v <= MAX_MFS for v in values):
+            raise UsageError(f"--mfs {text!r}: need {n_inputs} count(s) in 1..{MAX_MFS} per element for {n_inputs} input(s)")
         counts.append(values)
     if len(counts) == 1:
         counts *= 4
@@ -216,26 +237,40 @@ def _specs(args: argparse.Namespace) -> tuple[str, dict[str, ElementSpec], Paper
 
 def _training_set(args: argparse.Namespace, grid: _Grid) -> tuple[np.ndarray, np.ndarray, str]:
     kind, _, value = args.train.partition(":")
+    form = f'--train {args.train!r}: expected "grid", "grid:H", "polar:NAxNR" or "random:N"'
+    if kind == "grid" and not value:
+        return grid.x, grid.y, f"the evaluation grid ({grid.x.size} points)"
+    if kind == "grid":
+        spacing = _number(value, float, form)
+        if not SPACING_RANGE_M[0] <= spacing <= SPACING_RANGE_M[1]:  # NaN too
+            raise UsageError(f"--train {args.train!r}: H must be in [{SPACING_RANGE_M[0]:g}, {SPACING_RANGE_M[1]:g}] m")
+        _check_points(grid.workspace, spacing, f"--train {args.train!r}", "a larger H")
+        x, y = grid.workspace.cartesian_grid(spacing)
+        return x, y, f"Cartesian grid h = {spacing * 1e3:g} mm ({x.size} points)"
+    if kind == "polar":
+        counts = [_number(v, int, form) for v in value.lower().split("x")]
+        if len(counts) != 2:
+            raise UsageError(form)
+        n_angle, n_radius = counts
+        if not (n_angle >= 2 and n_radius >= 2 and n_angle * n_radius <= MAX_POINTS):
+            raise UsageError(f"--train {args.train!r}: NA and NR at least 2 each, NA·NR at most {MAX_POINTS}")
+        x, y = polar_grid(grid.workspace, n_angle, n_radius)
+        return x, y, f"polar grid {n_angle} x {n_radius}"
+    if kind == "random":
+        n = _number(value, int, form)
+        if not 1 <= n <= MAX_POINTS:
+            raise UsageError(f"--train {args.train!r}: N must be in 1..{MAX_POINTS}")
+        x, y = random_points(grid.workspace, n, args.seed)
+        return x, y, f"{n} random points (seed {args.seed})"
+    raise UsageError(form)
+
+
+def _number(text: str, kind: type[float] | type[int], form: str) -> Any:
+    """``kind(text)``, or a :class:`UsageError` saying ``form``."""
     try:
-        if kind == "grid" and not value:
-            return grid.x, grid.y, f"the evaluation grid ({grid.x.size} points)"
-        if kind == "grid":
-            spacing = float(value)
-            if not 0.0 < spacing <= 0.1:
-                raise ValueError
-            x, y = grid.workspace.cartesian_grid(spacing)
-            return x, y, f"Cartesian grid h = {spacing * 1e3:g} mm ({x.size} points)"
-        if kind == "polar":
-            n_angle, n_radius = (int(v) for v in value.lower().split("x"))
-            x, y = polar_grid(grid.workspace, n_angle, n_radius)
-            return x, y, f"polar grid {n_angle} x {n_radius}"
-        if kind == "random":
-            n = int(value)
-            x, y = random_points(grid.workspace, n, args.seed)
-            return x, y, f"{n} random points (seed {args.seed})"
+        return kind(text)
     except ValueError:
-        pass
-    raise UsageError(f'--train {args.train!r}: expected "grid", "grid:H", "polar:NAxNR" or "random:N"')
+        raise UsageError(form) from None
 
 
 # -- the two commands ---------------------------------------------------------------------------
@@ -289,10 +324,6 @@ def _check(args: argparse.Namespace) -> int:
 
 def _fit(args: argparse.Namespace) -> int:
     matrix, specs, paper = _specs(args)
-    if args.epochs < 0:
-        raise UsageError(f"--epochs must not be negative, got {args.epochs}")
-    if not args.step > 0.0:
-        raise UsageError(f"--step must be positive, got {args.step}")
     robot = load_robot(args.robot or DEFAULT_ROBOT)
     grid = _grid(robot.arm, _workspace(args, Workspace()), args.grid_spacing)
     x, y, train_text = _training_set(args, grid)
