@@ -15,22 +15,22 @@ import argparse
 import json
 import sys
 
-from hil.cli.common import UsageError, add_debug_flag, run
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, can_channel, run
 
 PROG = "hil faults"
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil faults``."""
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="action", required=True)
     run_parser = sub.add_parser("run", help="run the scenarios (all, or those named)")
     run_parser.add_argument("scenarios", nargs="*", metavar="N|NAME", help="scenario numbers or names (default: all)")
     run_parser.add_argument("--list", action="store_true", help="list the scenarios and exit")
     run_parser.add_argument("--json", action="store_true", help="one JSON object per scenario on stdout")
     run_parser.add_argument("--rig", default="scara", help="rig of the in-process scenarios (default scara)")
-    run_parser.add_argument("--can", metavar="INTERFACE:CHANNEL",
-                            help="kernel CAN channel for the process scenarios (socketcan:vcan0)")
+    run_parser.add_argument("--can", metavar="socketcan:CHANNEL", type=can_channel,
+                            help="kernel CAN channel for the process scenarios (socketcan:vcan0); it must exist")
     add_debug_flag(run_parser)
     return parser
 
@@ -39,6 +39,20 @@ def main(argv: list[str] | None = None) -> int:
     """Run ``hil faults``; returns the exit status."""
     args = build_parser().parse_args(argv)
     return run(_faults, args, PROG)
+
+
+def _check_kernel_channel(spec: str) -> None:
+    """An explicit ``--can`` must be a socketcan channel that exists (the process scenarios share
+    it between processes; python-can's virtual buses do not reach across them)."""
+    from drivers.transport import CREATE_VCAN0, socketcan_available
+
+    interface, _, channel = spec.partition(":")
+    if interface != "socketcan":
+        raise UsageError(f"--can {spec!r}: the process scenarios need a kernel channel two processes share, "
+                         "socketcan:CHANNEL (e.g. socketcan:vcan0)")
+    if not socketcan_available(channel):
+        create = CREATE_VCAN0.replace("vcan0", channel)
+        raise UsageError(f"--can {spec!r}: no CAN channel {channel} on this host (a virtual one: {create})")
 
 
 def _faults(args: argparse.Namespace) -> int:
@@ -50,6 +64,8 @@ def _faults(args: argparse.Namespace) -> int:
         raise UsageError(str(error)) from None
     if args.rig != "scara":
         raise UsageError("the scenarios are written for the SCARA's task and 1 ms period: --rig scara")
+    if args.can is not None:
+        _check_kernel_channel(args.can)
     if args.list:
         for s in scenarios:
             needs = f"  [{s.needs}]" if s.needs else ""
