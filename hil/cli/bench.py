@@ -18,9 +18,12 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from hil.cli.common import UsageError, add_debug_flag, run
+from hil.cli.common import ArgumentParser, add_debug_flag, bounded_int, output_directory, run
 
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
+
+#: Upper bounds of --batches, --cases and --repeats (a run of each suite stays within hours).
+MAX_BATCHES, MAX_CASES, MAX_REPEATS = 100_000, 10_000, 100
 
 
 def _controllers(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
@@ -65,12 +68,10 @@ def _lockstep(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
 
 
 def _realtime(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.realtime import benchmark_realtime, format_realtime
+    from hil.bench.realtime import NOTE, PACING_S, benchmark_realtime, format_realtime
 
     results = benchmark_realtime(args.repeats)
-    note = (f"{args.repeats} realtime runs of the SCARA's 20-s task at 1 kHz at normal priority, then {args.repeats} at "
-            "SCHED_FIFO 50 where permitted; emulator and controller in one process over python-can's virtual bus "
-            "(no vcan0 here), garbage collector frozen.")
+    note = NOTE.format(repeats=args.repeats, pacing=PACING_S)
     return results, format_realtime(results), note
 
 
@@ -111,13 +112,17 @@ SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil bench``."""
-    parser = argparse.ArgumentParser(prog="hil bench", description=__doc__,
+    parser = ArgumentParser(prog="hil bench", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("suite", choices=sorted(SUITES), help="what to benchmark")
-    parser.add_argument("--batches", type=int, default=300, help="timed batches (controllers, fuzzy, codec; default 300)")
-    parser.add_argument("--cases", type=int, default=200, help="inputs per batch (controllers; default 200)")
-    parser.add_argument("--repeats", type=int, default=3, help="runs per pairing (simulate; default 3)")
-    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="results directory (default benchmarks/results)")
+    parser.add_argument("--batches", type=bounded_int(1, MAX_BATCHES), default=300,
+                        help=f"timed batches (controllers, fuzzy, codec, safety), 1..{MAX_BATCHES} (default 300)")
+    parser.add_argument("--cases", type=bounded_int(1, MAX_CASES), default=200,
+                        help=f"inputs per batch (controllers), 1..{MAX_CASES} (default 200)")
+    parser.add_argument("--repeats", type=bounded_int(1, MAX_REPEATS), default=3,
+                        help=f"runs per pairing (simulate, lockstep, realtime, telemetry, safety), 1..{MAX_REPEATS} (default 3)")
+    parser.add_argument("--out", type=output_directory, default=DEFAULT_OUT,
+                        help="results directory, made if missing (default benchmarks/results)")
     parser.add_argument("--no-write", action="store_true", help="print only, write no files")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     add_debug_flag(parser)
@@ -135,8 +140,6 @@ def main(argv: list[str] | None = None) -> int:
 def _bench(args: argparse.Namespace) -> int:
     from hil.bench.machine import machine_info
 
-    if min(args.batches, args.cases, args.repeats) < 1:
-        raise UsageError("--batches, --cases and --repeats must be at least 1")
     results, table, note = SUITES[args.suite](args)
     record = {
         "command": args.command,
@@ -146,12 +149,13 @@ def _bench(args: argparse.Namespace) -> int:
     }
     print(json.dumps(record) if args.json else table)
     if not args.no_write:
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / f"{args.suite}.json").write_text(json.dumps(record, indent=2) + "\n")
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / f"{args.suite}.json").write_text(json.dumps(record, indent=2) + "\n")
         machine = ", ".join(f"{k} {v}" for k, v in record["machine"].items())
-        (args.out / f"{args.suite}.md").write_text(
+        (out / f"{args.suite}.md").write_text(
             f"# {args.command}\n\nDate: {record['date']}  \nMachine: {machine}\n\n{note}\n\n{table}\n"
         )
         if not args.json:
-            print(f"results: {args.out / (args.suite + '.md')}")
+            print(f"results: {out / (args.suite + '.md')}")
     return 0

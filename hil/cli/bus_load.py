@@ -15,16 +15,16 @@ from dataclasses import asdict
 
 from drivers.busload import DEFAULT_MAX_LOAD, BusLoad, bus_load
 from drivers.rig import load_rig
-from hil.cli.common import UsageError, add_debug_flag, run
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, run
 
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil bus-load``."""
-    parser = argparse.ArgumentParser(prog="hil bus-load", description=__doc__,
+    parser = ArgumentParser(prog="hil bus-load", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rig", required=True, metavar="FILE|NAME", help="rig name (scara, cicese) or file")
     parser.add_argument("--max-load", type=float, default=100.0 * DEFAULT_MAX_LOAD, metavar="PERCENT",
-                        help=f"fail above this load [%% of the bit rate] (default {100.0 * DEFAULT_MAX_LOAD:g})")
+                        help=f"fail above this load [%% of the bit rate], in (0, 100] (default {100.0 * DEFAULT_MAX_LOAD:g})")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     add_debug_flag(parser)
     return parser

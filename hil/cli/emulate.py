@@ -3,7 +3,9 @@ bus, speaking the drive protocol, until SIGINT or SIGTERM; then a summary (a tab
 or one JSON object on stdout with ``--json``).
 
 Once the bus is open and the first STATUS frames are out it prints one line to stderr that
-starts with ``hil emulate: ready`` (``hil demo`` and the tests wait for it).
+starts with ``hil emulate: ready`` (``hil demo`` and the tests wait for it). SIGHUP stops it
+as SIGTERM does; started with ``HIL_PARENT_PID`` in its environment (as ``hil demo`` starts
+it), so does that parent's end, even a SIGKILL (:mod:`hil.cli.parent_watch`).
 
 ``--fault KIND:key=value,…`` (repeatable) and ``--faults FILE`` (a scenario file of
 ``[[fault]]`` tables) schedule faults on plant time (:mod:`plant_emulator.faults`): they are
@@ -21,7 +23,8 @@ from typing import Any
 from drivers.rig import load_rig
 from drivers.transport import BusOpenError, open_bus, parse_can_spec
 from hil.bench.machine import rss_mb
-from hil.cli.common import UsageError, add_debug_flag, on_stop_signals, run
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, on_stop_signals, run
+from hil.cli.parent_watch import watch_parent
 from hil.config import ConfigError
 from hil.faults.spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
 from hil.telemetry.keys import RigKeys
@@ -42,7 +45,7 @@ READY = f"{PROG}: ready"
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil emulate``."""
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__)
+    parser = ArgumentParser(prog=PROG, description=__doc__)
     parser.add_argument("--rig", required=True, help="rig name (scara, cicese) or file")
     parser.add_argument("--can", metavar="INTERFACE:CHANNEL", help="bus to serve (default: the rig's, e.g. socketcan:vcan0)")
     timing = parser.add_mutually_exclusive_group()
@@ -110,6 +113,7 @@ def _emulate(args: argparse.Namespace) -> int:
     bus = open_bus(interface, channel, rig.bus.bitrate_bit_s)
     try:
         with on_stop_signals(lambda name: stop.set()):
+            watch_parent(lambda reason: stop.set())  # with HIL_PARENT_PID: stop once that process is gone
             emulator = Emulator(rig, robot, bus, q0, dq0, timing=timing, faults=faults)
             emulator.poll(0.0)  # the first STATUS frames
             rss_start = rss_mb()

@@ -18,7 +18,7 @@ import threading
 from typing import Any
 
 from drivers.transport import BusOpenError, open_bus, parse_can_spec
-from hil.cli.common import UsageError, add_debug_flag, on_stop_signals, run
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, on_stop_signals, run, seed
 from hil.faults.spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
 
 PROG = "hil fault-proxy"
@@ -39,7 +39,7 @@ _EPILOG = """fault kinds and their keys (KIND:key=value,...; in a file, [[fault]
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil fault-proxy``."""
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__, epilog=_EPILOG,
+    parser = ArgumentParser(prog=PROG, description=__doc__, epilog=_EPILOG,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--controller-side", required=True, metavar="INTERFACE:CHANNEL",
                         help="the controller's channel, e.g. socketcan:vcan0")
@@ -48,7 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
                         help="a fault KIND:key=value,... (repeatable; applied after --faults, in order)")
     parser.add_argument("--faults", metavar="FILE", help="a scenario file of [[fault]] tables (configs/faults/*.toml)")
-    parser.add_argument("--seed", type=int, default=0, help="seed of every random choice (default 0)")
+    parser.add_argument("--seed", type=seed, default=0, help="seed of every random choice, 0..2**32-1 (default 0)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     add_debug_flag(parser)
     return parser
