@@ -55,7 +55,7 @@ class RecorderOptions:
     Attributes
     ----------
     path
-        The MCAP file to write.
+        The MCAP file to write (created: an existing one is refused unless :attr:`overwrite`).
     rig
         The rig whose ``hil/<rig>/**`` is recorded.
     duration_s
@@ -70,6 +70,8 @@ class RecorderOptions:
         The command that started the recorder, for the ``recording`` metadata.
     config_timeout_s
         How long to wait for the answer on ``hil/<rig>/config`` [s].
+    overwrite
+        Replace an existing file at :attr:`path` (never one another writer holds).
     """
 
     path: Path
@@ -80,6 +82,7 @@ class RecorderOptions:
     can_spec: str | None = None
     command_line: tuple[str, ...] = field(default_factory=tuple)
     config_timeout_s: float = CONFIG_TIMEOUT_S
+    overwrite: bool = False
 
 
 def query_config(session: zenoh.Session, key: str, timeout_s: float) -> tuple[dict[str, Any] | None, str]:
@@ -177,7 +180,7 @@ class Recorder:
                 # held until the session closes: others see the recorder while it records
                 token = session.liveliness().declare_token(keys.alive_token("recorder"))  # noqa: F841
                 answer, config_note = query_config(session, keys.config, options.config_timeout_s)
-                writer = RecordingWriter(options.path)
+                writer = RecordingWriter(options.path, overwrite=options.overwrite)
                 self._write_start_metadata(writer, answer, config_note)
                 self.config_present = answer is not None
                 if bus is not None:

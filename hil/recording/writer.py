@@ -32,6 +32,11 @@ loses at most about one chunk, and the file reads back up to its last complete c
 Metadata values must be strings in MCAP; every value is stored as JSON text
 (:func:`metadata_values`), so ``"pd"`` is stored as ``"\\"pd\\""`` and ``0.001`` as ``"0.001"``.
 
+One writer per file: the file is created with ``O_EXCL`` (an existing one is refused unless
+the caller asks to replace it) and held under an exclusive advisory lock (``flock``) until it
+is closed, so a second writer, even one asked to replace it, is refused while the first
+writes (:func:`open_exclusive`).
+
 No Zenoh here: samples arrive as (key, payload, encoding, receive time).
 """
 
@@ -40,6 +45,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import os
 import time
 from pathlib import Path
 from types import TracebackType
@@ -146,6 +152,86 @@ class RecordingWriteError(RuntimeError):
     """The recording file cannot be created or written; names the file."""
 
 
+class RecordingExistsError(RecordingWriteError):
+    """The recording file exists and replacing it was not asked for."""
+
+
+def _try_lock(file: IO[bytes]) -> bool:
+    """An exclusive advisory lock on ``file`` without waiting; False when another holds one
+    (True where the OS has no ``flock``: then ``O_EXCL`` alone keeps writers apart)."""
+    try:
+        import fcntl
+    except ImportError:  # not a POSIX system
+        return True
+    try:
+        fcntl.flock(file.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
+def _names(path: Path, file: IO[bytes]) -> bool:
+    """Whether ``path`` still names the file open as ``file``."""
+    try:
+        return os.path.samestat(os.stat(path), os.fstat(file.fileno()))
+    except FileNotFoundError:
+        return False
+
+
+def _unlink_unless_held(path: Path) -> None:
+    """Remove ``path`` unless a writer holds it; a reader of the old file keeps it.
+
+    Raises
+    ------
+    RecordingWriteError
+        When another writer holds it.
+    """
+    try:
+        old = open(path, "rb")
+    except FileNotFoundError:
+        return  # gone meanwhile
+    with old:  # the lock is held until the old file is unlinked, then released with it
+        if not _try_lock(old):
+            raise RecordingWriteError(f"{path} is being written by another process: not replaced")
+        if _names(path, old):  # (else it was replaced meanwhile: look again)
+            os.unlink(path)
+
+
+def open_exclusive(path: Path, overwrite: bool = False) -> IO[bytes]:
+    """``path`` created for writing by this process alone, and locked until it is closed.
+
+    Parameters
+    ----------
+    path
+        The file to create.
+    overwrite
+        Replace an existing file (unlinked first, so a reader of it keeps the old one) unless
+        another writer holds it.
+
+    Raises
+    ------
+    RecordingExistsError
+        When ``path`` exists and ``overwrite`` is false.
+    RecordingWriteError
+        When another writer holds ``path``, or it cannot be created (names the file and why).
+    """
+    for _ in range(5):  # each turn loses only to another writer that changed the file meanwhile
+        try:
+            file = open(path, "xb")
+        except FileExistsError:
+            if not overwrite:
+                raise RecordingExistsError(f"{path} exists") from None
+            _unlink_unless_held(path)
+            continue
+        except OSError as error:
+            raise RecordingWriteError(f"cannot create {path}: {error.strerror or error}") from None
+        if _try_lock(file) and _names(path, file):
+            return file
+        file.close()  # another writer replaced it between its creation and its lock
+        break
+    raise RecordingWriteError(f"{path} is being written by another process")
+
+
 def schema_for(topic: str) -> tuple[str, dict[str, Any]]:
     """The schema name and JSON schema of a topic's messages."""
     if topic.startswith("can/"):
@@ -194,7 +280,9 @@ class RecordingWriter:
     Parameters
     ----------
     path
-        The file to create (replaced if it exists).
+        The file to create (:func:`open_exclusive`).
+    overwrite
+        Replace an existing file (never one another writer holds).
     library
         The MCAP header's ``library`` string.
     chunk_size
@@ -206,8 +294,10 @@ class RecordingWriter:
 
     Raises
     ------
+    RecordingExistsError
+        When the file exists and ``overwrite`` is false.
     RecordingWriteError
-        When the file cannot be created.
+        When the file cannot be created, or another writer holds it.
 
     Attributes
     ----------
@@ -228,12 +318,10 @@ class RecordingWriter:
         chunk_size: int = CHUNK_SIZE,
         flush_interval_s: float = FLUSH_INTERVAL_S,
         compression: CompressionType = CompressionType.ZSTD,
+        overwrite: bool = False,
     ) -> None:
         self.path = Path(path)
-        try:
-            self._file: IO[bytes] = open(self.path, "wb")
-        except OSError as error:
-            raise RecordingWriteError(f"cannot create {self.path}: {error.strerror or error}") from None
+        self._file: IO[bytes] = open_exclusive(self.path, overwrite)
         self._mcap = Writer(self._file, chunk_size=chunk_size, compression=compression)
         self.packed_chunk_indexes = _pack_chunk_indexes(self._mcap)
         self._mcap.start(profile="", library=library)

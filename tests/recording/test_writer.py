@@ -22,7 +22,9 @@ from hil.recording.continuity import Continuity
 from hil.recording.reader import read_recording
 from hil.recording.recorder import Recorder, RecorderOptions
 from hil.recording.synthetic import stats_message, status_message, synthetic_sample
-from hil.recording.writer import CHUNK_SIZE, RecordingWriteError, RecordingWriter, metadata_values
+from hil.recording.writer import (
+    CHUNK_SIZE, RecordingExistsError, RecordingWriteError, RecordingWriter, metadata_values,
+)
 from hil.telemetry import messages, state
 from hil.telemetry.keys import RigKeys
 from hil.telemetry.zenoh_session import CONNECT, default_config
@@ -149,6 +151,79 @@ def test_a_flush_puts_everything_received_on_disk_before_the_file_is_closed(tmp_
 def test_an_output_path_that_cannot_be_created_is_one_error_naming_it(tmp_path):
     with pytest.raises(RecordingWriteError, match="cannot create .*nodir"):
         RecordingWriter(tmp_path / "nodir" / "x.mcap")
+
+
+def _write_one(writer: RecordingWriter, cycle: int) -> None:
+    writer.write_zenoh(KEYS.state, synthetic_sample(1, cycle, 0.001, cycle), state.BINARY_ENCODING, cycle)
+
+
+def test_an_existing_file_is_refused_and_left_as_it_was(tmp_path):
+    path = tmp_path / "x.mcap"
+    path.write_bytes(b"an earlier run")
+    with pytest.raises(RecordingExistsError, match=f"{path} exists"):
+        RecordingWriter(path)
+    assert path.read_bytes() == b"an earlier run"
+
+
+def test_overwrite_replaces_a_file_and_a_reader_of_the_old_one_keeps_it(tmp_path):
+    path = tmp_path / "x.mcap"
+    path.write_bytes(b"an earlier run")
+    with open(path, "rb") as old:
+        with RecordingWriter(path, overwrite=True) as writer:
+            _write_one(writer, 7)
+        assert old.read() == b"an earlier run"  # unlinked, not truncated under the reader
+    (run,) = read_recording(path).runs
+    assert list(run.state.trajectory["cycle"]) == [7]
+
+
+def test_two_writers_never_share_a_file_even_with_overwrite(tmp_path):
+    """The first writer holds its file (O_EXCL, then an exclusive flock until it is closed):
+    a second is refused, with or without overwrite, and the first file reads back intact."""
+    path = tmp_path / "x.mcap"
+    with RecordingWriter(path) as first:
+        _write_one(first, 1)
+        with pytest.raises(RecordingExistsError):
+            RecordingWriter(path)
+        with pytest.raises(RecordingWriteError, match="being written by another process"):
+            RecordingWriter(path, overwrite=True)
+        _write_one(first, 2)
+    (run,) = read_recording(path).runs
+    assert list(run.state.trajectory["cycle"]) == [1, 2]
+    with RecordingWriter(path, overwrite=True) as second:  # closed: now it may be replaced
+        _write_one(second, 3)
+    (run,) = read_recording(path).runs
+    assert list(run.state.trajectory["cycle"]) == [3]
+
+
+def test_overwriting_writers_in_threads_leave_one_whole_file(tmp_path):
+    """Eight writers asked to replace the same file at once: each either writes a file of its
+    own or is refused, never two into one; what is left reads back whole."""
+    path = tmp_path / "x.mcap"
+    path.write_bytes(b"an earlier run")
+    barrier = threading.Barrier(8)
+    outcomes: list[str] = []
+
+    def write(n: int) -> None:
+        barrier.wait()
+        try:
+            with RecordingWriter(path, overwrite=True) as writer:
+                for k in range(200):
+                    _write_one(writer, n * 1000 + k)
+            outcomes.append("written")
+        except RecordingWriteError:
+            outcomes.append("refused")
+
+    threads = [threading.Thread(target=write, args=(n,)) for n in range(8)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(30)
+    assert len(outcomes) == 8 and "written" in outcomes
+    recording = read_recording(path)
+    assert recording.closed and not recording.truncated
+    (run,) = recording.runs
+    cycles = list(run.state.trajectory["cycle"])
+    assert len(cycles) == 200 and cycles == list(range(cycles[0], cycles[0] + 200))  # one writer's, whole
 
 
 def test_metadata_values_are_json_text():
