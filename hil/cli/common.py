@@ -78,12 +78,19 @@ def run(command: Callable[[argparse.Namespace], int], args: argparse.Namespace, 
         return 1
 
 
+#: The signals :func:`on_stop_signals` turns into a clean stop (SIGHUP where the OS has it).
+STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM) + (
+    (signal.SIGHUP,) if hasattr(signal, "SIGHUP") else ())
+
+
 @contextmanager
 def on_stop_signals(stop: Callable[[str], None]) -> Iterator[None]:
-    """While inside, SIGINT and SIGTERM call ``stop(signal name)`` instead of ending the
-    process (so the process can shut its bus, session and files down itself); the previous
-    handlers come back on the way out. Only the main thread may install handlers: elsewhere
-    (tests calling ``main``) nothing is installed."""
+    """While inside, SIGINT, SIGTERM and SIGHUP call ``stop(signal name)`` instead of ending
+    the process (so the process can shut its bus, session and files down itself: a closed
+    terminal or a supervisor's stop is handled as Ctrl-C is); the previous handlers come back
+    on the way out. A signal the process was started ignoring (``nohup``'s SIGHUP) stays
+    ignored. Only the main thread may install handlers: elsewhere (tests calling ``main``)
+    nothing is installed."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -91,7 +98,8 @@ def on_stop_signals(stop: Callable[[str], None]) -> Iterator[None]:
     def handler(signum: int, frame: FrameType | None) -> None:
         stop(signal.Signals(signum).name)
 
-    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    # a signal the caller ignores stays ignored (nohup's SIGHUP, a shell's background job's SIGINT)
+    previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS if signal.getsignal(sig) is not signal.SIG_IGN}
     try:
         yield
     finally:

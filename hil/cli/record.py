@@ -2,11 +2,16 @@
 events) and optionally its CAN bus, into one MCAP file that Foxglove opens and ``hil report``
 reads.
 
-Prints ``hil record: ready`` on stderr once subscribed. Stops on SIGINT/SIGTERM, after
-``--duration``, or with ``--until-run-end`` shortly after the controller's run-end event; it
-always closes the file properly (summary and index) before it exits. A recorder that is
-killed leaves a file that reads back up to its last complete chunk (at most about a second
-is lost).
+An existing OUT.mcap is refused unless ``--overwrite``; the file is created exclusively and
+locked while it is written, so two recorders never write one file (even with
+``--overwrite``, the second is refused while the first writes).
+
+Prints ``hil record: ready`` on stderr once subscribed. Stops on SIGINT, SIGTERM or SIGHUP,
+after ``--duration``, or with ``--until-run-end`` shortly after the controller's run-end
+event; it always closes the file properly (summary and index) before it exits. Started with
+``HIL_PARENT_PID`` in its environment (as ``hil demo`` starts it), it stops the same way
+once that parent is gone, even one killed outright. A recorder that is itself killed leaves
+a file that reads back up to its last complete chunk (at most about a second is lost).
 
 Exit status: 0 when the file was written, 2 for bad input (arguments, a Zenoh config, a CAN
 channel or an output path that cannot be used), 1 otherwise.
@@ -22,8 +27,9 @@ from typing import Any
 
 from drivers.transport import BusOpenError
 from hil.cli.common import UsageError, add_debug_flag, on_stop_signals, run
+from hil.cli.parent_watch import watch_parent
 from hil.recording.recorder import GRACE_S, Recorder, RecorderOptions
-from hil.recording.writer import RecordingWriteError
+from hil.recording.writer import RecordingExistsError, RecordingWriteError
 from hil.telemetry.zenoh_session import CONNECT, ZenohSetupError, add_zenoh_arguments, config_from_args
 
 PROG = "hil record"
@@ -32,7 +38,9 @@ PROG = "hil record"
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil record``."""
     parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("out", metavar="OUT.mcap", help="the file to write (replaced if it exists)")
+    parser.add_argument("out", metavar="OUT.mcap", help="the file to write (an existing one is refused unless --overwrite)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace an existing OUT.mcap (not one another recorder is writing)")
     parser.add_argument("--rig", default="scara", help="record hil/RIG/** (default: scara)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds (default: when signalled)")
     parser.add_argument("--until-run-end", action="store_true",
@@ -59,8 +67,11 @@ def _record(args: argparse.Namespace) -> int:
         raise UsageError(f"--duration must be positive, got {args.duration}")
     if not args.grace >= 0:
         raise UsageError(f"--grace must not be negative, got {args.grace}")
+    path = Path(args.out)
+    check_out_path(path, args.overwrite)
     options = RecorderOptions(
-        path=Path(args.out),
+        path=path,
+        overwrite=args.overwrite,
         rig=args.rig,
         duration_s=args.duration,
         until_run_end=args.until_run_end,
@@ -74,11 +85,32 @@ def _record(args: argparse.Namespace) -> int:
         raise UsageError(str(error)) from None
 
     with on_stop_signals(recorder.request_stop):
-        summary = recorder.run(on_ready=lambda: print(f"{PROG}: ready", file=sys.stderr, flush=True))
+        watch_parent(recorder.request_stop)  # with HIL_PARENT_PID: stop once that process is gone
+        try:
+            summary = recorder.run(on_ready=lambda: print(f"{PROG}: ready", file=sys.stderr, flush=True))
+        except RecordingExistsError as error:  # created by another process since the check
+            raise UsageError(f"{error} (give --overwrite to replace it)") from None
     print(summary_line(summary), file=sys.stderr)
     if args.json:
         print(json.dumps(summary))
     return 0
+
+
+def check_out_path(path: Path, overwrite: bool) -> None:
+    """Refuse, before any work, an output that is a directory, sits in no directory, or
+    exists (unless ``overwrite``).
+
+    Raises
+    ------
+    UsageError
+        One line naming ``path`` and what to do.
+    """
+    if path.is_dir():
+        raise UsageError(f"{path} is a directory: give the file to write, e.g. {path / 'run.mcap'}")
+    if path.exists() and not overwrite:
+        raise UsageError(f"{path} exists (give --overwrite to replace it)")
+    if not path.parent.is_dir():
+        raise UsageError(f"cannot create {path}: no directory {path.parent}")
 
 
 def summary_line(summary: dict[str, Any]) -> str:

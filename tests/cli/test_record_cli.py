@@ -1,10 +1,13 @@
 """``hil record`` as its own process against a 1 kHz stream this test publishes on a real Zenoh
-hub: one state sample per cycle, continuous; SIGTERM/SIGINT close the file properly; SIGKILL
-leaves a file readable up to its last complete chunk; bad input is one line with exit 2."""
+hub: one state sample per cycle, continuous; SIGTERM/SIGINT/SIGHUP close the file properly;
+SIGKILL leaves a file readable up to its last complete chunk; bad input is one line with exit
+2; an existing file is refused unless ``--overwrite``, and never written by two recorders; a
+recorder whose parent (``HIL_PARENT_PID``) is gone stops and closes its file."""
 
 from __future__ import annotations
 
 import json
+import os
 import select
 import signal
 import subprocess
@@ -27,11 +30,11 @@ RIG = "rigcli"
 KEYS = RigKeys(RIG)
 
 
-def start_recorder(path: Path, endpoint: str, *extra: str) -> subprocess.Popen[str]:
+def start_recorder(path: Path, endpoint: str, *extra: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
     """``python -m hil record`` waiting until it says it is ready."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "hil", "record", str(path), "--rig", RIG, "--zenoh-endpoint", endpoint, *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
     )
     assert proc.stderr is not None
     ready, _, _ = select.select([proc.stderr], [], [], 15.0)
@@ -119,7 +122,7 @@ def test_records_a_1khz_run_until_its_end_one_sample_per_cycle(tmp_path, zenoh_e
     assert recording.missing == []
 
 
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT, signal.SIGHUP])
 def test_a_signal_closes_the_file_properly_and_the_token_goes(tmp_path, zenoh_endpoint, hub_session, sig):
     hub: zenoh.Session = hub_session  # type: ignore[assignment]
     path = tmp_path / "sig.mcap"
@@ -217,6 +220,57 @@ def test_a_missing_socketcan_channel_is_one_line_with_the_commands_that_create_i
 def test_an_output_that_cannot_be_created_is_one_line_and_exit_2(tmp_path, capsys, zenoh_endpoint, hub_session):
     assert main([str(tmp_path / "nodir" / "x.mcap"), "--zenoh-endpoint", zenoh_endpoint]) == 2
     assert "cannot create" in _one_line(capsys)
+
+
+def test_an_existing_output_is_refused_before_any_work_and_left_as_it_was(tmp_path, capsys):
+    path = tmp_path / "x.mcap"
+    path.write_bytes(b"an earlier run")
+    assert main([str(path), "--zenoh-endpoint", "tcp/127.0.0.1:1"]) == 2  # no session was tried: no hub there
+    assert _one_line(capsys) == f"hil record: error: {path} exists (give --overwrite to replace it)"
+    assert path.read_bytes() == b"an earlier run"
+    assert main([str(tmp_path), "--zenoh-endpoint", "tcp/127.0.0.1:1"]) == 2
+    assert "is a directory" in _one_line(capsys)
+
+
+def test_overwrite_replaces_a_file_but_never_one_another_recorder_writes(tmp_path, capsys, zenoh_endpoint,
+                                                                          hub_session):
+    hub: zenoh.Session = hub_session  # type: ignore[assignment]
+    path = tmp_path / "run.mcap"
+    first = start_recorder(path, zenoh_endpoint)
+    try:
+        publish_1khz(hub, publisher(hub), range(300))
+        assert main([str(path), "--rig", RIG, "--zenoh-endpoint", zenoh_endpoint]) == 2
+        assert _one_line(capsys).endswith(f"{path} exists (give --overwrite to replace it)")
+        assert main([str(path), "--rig", RIG, "--zenoh-endpoint", zenoh_endpoint, "--overwrite"]) == 2
+        assert _one_line(capsys) == f"hil record: error: {path} is being written by another process: not replaced"
+        time.sleep(0.2)
+        first.send_signal(signal.SIGTERM)
+        _, err = first.communicate(timeout=15)
+    finally:
+        if first.poll() is None:
+            first.kill()
+    assert first.returncode == 0, err
+    assert read_recording(path).state["cycle"].tolist() == list(range(300))  # the refused ones left it whole
+    second = start_recorder(path, zenoh_endpoint, "--overwrite", "--duration", "0.3")
+    _, err = second.communicate(timeout=15)
+    assert second.returncode == 0, err
+    recording = read_recording(path)
+    assert recording.closed and len(recording.state) == 0 and "--overwrite" in recording.metadata["recording"]["command"]
+
+
+def test_a_recorder_whose_parent_is_gone_stops_and_closes_its_file(tmp_path, zenoh_endpoint, hub_session):
+    """``HIL_PARENT_PID`` names a process that is not its parent (as when the parent died
+    while the recorder was starting): it stops at once, by itself, with a closed file."""
+    path = tmp_path / "orphan.mcap"
+    recorder = start_recorder(path, zenoh_endpoint, "--json", env=dict(os.environ, HIL_PARENT_PID=str(os.getpid() + 10**6)))
+    try:
+        out, err = recorder.communicate(timeout=15)
+    finally:
+        if recorder.poll() is None:
+            recorder.kill()
+    assert recorder.returncode == 0, err
+    assert json.loads(out)["stopped_by"] == "parent exited"
+    assert read_recording(path).closed
 
 
 def test_a_real_run_published_and_recorded_reports_the_controllers_figures(tmp_path, zenoh_endpoint, hub_session):
