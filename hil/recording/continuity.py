@@ -1,7 +1,7 @@
 """Cycle continuity of the state stream: per run, which cycle indices arrived and which did not.
 
 The controller numbers its cycles ``k = 0, 1, 2, …`` within each run (the state sample's
-``cycle``), through the trajectory and the hold phase alike. A gap is a jump in ``k``; the
+``cycle``), through the approach, the trajectory and the hold phase alike. A gap is a jump in ``k``; the
 cycles it skips are *missing*. Only counters are kept, so memory does not grow with the
 length of a recording (one small record per run).
 
@@ -14,7 +14,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from hil.telemetry.state import PHASE_HOLD
+from hil.telemetry.state import PHASE_APPROACH, PHASE_HOLD
 
 
 @dataclass
@@ -29,8 +29,9 @@ class RunContinuity:
         The first cycle index seen and the highest one.
     samples
         Samples seen (repeats included).
-    trajectory_samples, hold_samples
-        Of those, in the trajectory phase and in the hold phase after it.
+    trajectory_samples, hold_samples, approach_samples
+        Of those, in the trajectory phase, in the hold phase after it and in the approach to
+        its first point before it.
     gaps
         Jumps forward in the cycle index.
     missing
@@ -46,6 +47,7 @@ class RunContinuity:
     samples: int = 0
     trajectory_samples: int = 0
     hold_samples: int = 0
+    approach_samples: int = 0
     gaps: int = 0
     missing: int = 0
     out_of_order: int = 0
@@ -86,6 +88,8 @@ class Continuity:
         track.samples += 1
         if phase == PHASE_HOLD:
             track.hold_samples += 1
+        elif phase == PHASE_APPROACH:
+            track.approach_samples += 1
         else:
             track.trajectory_samples += 1
 

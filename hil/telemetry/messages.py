@@ -27,7 +27,7 @@ LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 
 #: Event kinds.
 EVENT_KINDS = ("mode", "command", "fault", "run-start", "run-end", "controller", "telemetry", "rate-anomaly",
-               "zenoh-link")
+               "zenoh-link", "approach")
 
 JSON_ENCODING = "application/json"
 

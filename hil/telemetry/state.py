@@ -33,10 +33,12 @@ from typing import Any
 BINARY_ENCODING = "application/octet-stream;hil.state.v1"
 JSON_ENCODING = "application/json;hil.state.v1"
 
-#: Phase of a cycle: following the trajectory, or holding its last point after its end.
+#: Phase of a cycle: following the trajectory, holding its last point after its end, or
+#: approaching its first point before its time starts (a start from elsewhere; ``t_s`` < 0).
 PHASE_TRAJECTORY = 0
 PHASE_HOLD = 1
-PHASES = {PHASE_TRAJECTORY: "trajectory", PHASE_HOLD: "hold"}
+PHASE_APPROACH = 2
+PHASES = {PHASE_TRAJECTORY: "trajectory", PHASE_HOLD: "hold", PHASE_APPROACH: "approach"}
 
 
 @dataclass(frozen=True)
@@ -65,8 +67,9 @@ class Field:
 FIELDS = (
     Field("run", "u32", "", "run number of this service, counted from 1 at each start"),
     Field("cycle", "u64", "", "cycle index k within the run, from 0; continues through the hold phase"),
-    Field("phase", "u8", "", "0: following the trajectory; 1: holding its last point after its end"),
-    Field("t_s", "f64", "s", "trajectory time k·T"),
+    Field("phase", "u8", "", "0: following the trajectory; 1: holding its last point after its end; "
+                             "2: approaching its first point before its time starts"),
+    Field("t_s", "f64", "s", "trajectory time (k − n)·T after n approach cycles (0 without): negative in the approach"),
     Field("stamp_ns", "i64", "ns", "CLOCK_MONOTONIC of the controller host when SYNC was sent"),
     Field("lateness_ns", "i64", "ns", "wake-up lateness of the cycle (0 in lockstep)"),
     Field("compute_ns", "u32", "ns", "estimate + reference + law + saturation time"),
