@@ -31,6 +31,19 @@ blended the same way, from the law on the last (moving) reference to the law on 
 rest: without it the feedforward of a trajectory cut short steps at once (−66 N·m on the
 SCARA's joint 2 after 1 s of its task), which the supervisor's torque-rate limit stops.
 
+A start away from the trajectory's first point (rig ``[approach]``, policy ``move``): the
+measured pose of the first sample decides. Within ``tolerance_rad`` of q_d(0) (or of the inverse
+kinematics of x_d(0)) on every joint the trajectory starts at once, exactly as without the
+table. Farther away, the loop first follows a synchronised, speed- and acceleration-limited
+joint-space move to that point and rests there for ``settle_s``
+(:mod:`hil.trajectories.approach`; an operational-space law sees the move's forward
+kinematics), and only then does the trajectory's time start: the approach's n cycles are
+published with phase ``approach`` and t = (k − n)·T < 0, and are not in the run's rows, its
+timing or its figures (the outcome's ``approach`` says how long it took). Policy ``refuse``
+measures the pose with one SYNC before the drives are enabled and refuses a start farther
+than ``refuse_beyond_rad`` (:class:`StartRefused`, naming the distance per joint); ``direct``
+starts the trajectory wherever the arm is (the papers' experiment).
+
 The supervisor's limits (rig ``[safety]``, :mod:`hil.loop.limits`) are checked every cycle:
 the bus counters after the ENCODER frames are in, the measurement before the law, the torque
 before it is sent. A violation ends the run before anything computed from it reaches the bus.
@@ -49,7 +62,7 @@ from typing import Any, Callable
 import can
 import numpy as np
 
-from drivers.client import DriveClient
+from drivers.client import DriveClient, DriveError
 from drivers.protocol import ControlCommand, DriveState, count_step
 from drivers.rig import Rig
 from hil.bench.machine import rss_mb
@@ -60,6 +73,8 @@ from hil.loop.limits import CycleGuard, Violation
 from hil.loop.realtime import frozen_gc, short_switch_interval, sleep_until
 from hil.loop.timing import CycleTimes
 from hil.sim.simulate import Run
+from hil.telemetry.state import PHASE_APPROACH
+from hil.trajectories.approach import JointApproach, OperationalApproach, approach_target, plan_approach
 from hil.trajectories.base import OPERATIONAL, Reference, Trajectory
 from plant_emulator.robots import Robot
 
@@ -77,6 +92,17 @@ DISABLE_CONFIRM_S = 0.5
 
 class SafeStop(RuntimeError):
     """The loop stopped early and brought the drives to zero current, disabled; says why."""
+
+
+class StartRefused(DriveError):
+    """A start the rig's ``[approach]`` refuses: the arm is too far from the trajectory's first
+    point. A :class:`DriveError`, so that whoever starts the loop treats it as a start that could
+    not happen (the drives are left disabled)."""
+
+
+def approach_distance_rad(q_rad: tuple[float, float], target_rad: tuple[float, float]) -> tuple[float, float]:
+    """Per joint, |q − q1| [rad]: how far the arm is from the trajectory's first point."""
+    return (abs(q_rad[0] - target_rad[0]), abs(q_rad[1] - target_rad[1]))
 
 
 @dataclass
@@ -122,6 +148,11 @@ class LoopOutcome:
         ``confirmed_after_ms``, and how late the detecting cycle woke (``lateness_us``) and the
         largest lateness of the 100 cycles before (``lateness_us_recent_max``), paced cycles
         only: a host stall shows here.
+    approach
+        None when the trajectory started at once; else the move to its first point: ``policy``,
+        ``from_rad``, ``to_rad``, ``distance_rad`` (per joint [rad]), ``move_s`` (the move),
+        ``settle_s`` (at rest after it), ``duration_s`` (``cycles`` periods: both, rounded up
+        to whole cycles), ``peak_speed_rad_s``, ``peak_accel_rad_s2`` (of the reference).
     """
 
     run: Run
@@ -137,6 +168,7 @@ class LoopOutcome:
     closing: "LoopRequest | None" = None
     stop_kind: str | None = None
     time_to_safe: dict[str, Any] | None = None
+    approach: dict[str, Any] | None = None
 
 
 @dataclass
@@ -280,6 +312,8 @@ class ControllerLoop:
         #: Monotonic [ns] of the zero currents of the stop and of the drives' confirmation.
         self._zeroed_ns: int | None = None
         self._confirmed_ns: int | None = None
+        #: The approach of this run, once the first sample decided (:attr:`LoopOutcome.approach`).
+        self._approach: dict[str, Any] | None = None
 
     # -- start and stop ------------------------------------------------------------------
 
@@ -294,8 +328,60 @@ class ControllerLoop:
         client, timeout = self.client, self.rig.loop.startup_timeout_s
         client.wait_for_status(timeout)
         client.check_configuration()
+        if self.rig.approach.policy == "refuse":
+            self.refuse_if_far()  # before anything is enabled
         client.command_all(ControlCommand.ENABLE)
         client.wait_for_status(timeout, lambda status: status.state == DriveState.ENABLED)
+
+    def refuse_if_far(self) -> None:
+        """Policy ``refuse``: measure the pose with one SYNC (the drives answer it, enabled or
+        not) and refuse a start farther than ``refuse_beyond_rad`` from the first point.
+
+        Raises
+        ------
+        StartRefused
+            Naming the distance per joint.
+        DriveError
+            When not every drive answered the SYNC.
+        """
+        client, joints, settings = self.client, self.rig.joints, self.rig.approach
+        client.discard_pending()
+        client.send_sync()
+        client.collect_encoders(time.monotonic() + self.rig.loop.lockstep_deadline_s)
+        if not all(client.received):
+            missing = [j.name for j, seen in zip(joints, client.received) if not seen]
+            raise DriveError(f"no ENCODER frame from {', '.join(missing)} to measure the start pose")
+        q = (joints[0].joint_rad(count_step(joints[0].home_count, client.counts[0])),
+             joints[1].joint_rad(count_step(joints[1].home_count, client.counts[1])))
+        target = approach_target(self.robot.arm, self.trajectory)
+        distance = approach_distance_rad(q, target)
+        beyond = settings.refuse_beyond_rad or (math.inf, math.inf)
+        if distance[0] > beyond[0] or distance[1] > beyond[1]:
+            raise StartRefused(
+                f"start refused: the arm is {distance[0]:.4f} / {distance[1]:.4f} rad ({joints[0].name} / "
+                f"{joints[1].name}) from the trajectory's first point ({target[0]:.4f}, {target[1]:.4f}) rad, "
+                f"beyond the rig's approach.refuse_beyond_rad {beyond[0]:g} / {beyond[1]:g} rad"
+            )
+
+    def _plan_approach(self, q: tuple[float, float]) -> tuple[int, JointApproach | OperationalApproach | None]:
+        """At the first sample: the approach's cycles (0: start at once) and its reference."""
+        settings, period_s = self.rig.approach, self.rig.period_s
+        if settings.policy == "direct":
+            return 0, None
+        target = approach_target(self.robot.arm, self.trajectory)
+        distance = approach_distance_rad(q, target)
+        if distance[0] <= settings.tolerance_rad[0] and distance[1] <= settings.tolerance_rad[1]:
+            return 0, None
+        move = plan_approach(self.robot.arm, self.trajectory, q, settings.max_speed_rad_s, settings.max_accel_rad_s2)
+        joint = move.joint if isinstance(move, OperationalApproach) else move
+        cycles = max(1, math.ceil((joint.duration_s + settings.settle_s) / period_s - 1e-9))
+        self._approach = {
+            "policy": settings.policy, "from_rad": list(q), "to_rad": list(target), "distance_rad": list(distance),
+            "move_s": joint.duration_s, "settle_s": settings.settle_s, "duration_s": cycles * period_s,
+            "cycles": cycles, "peak_speed_rad_s": list(joint.peak_speed_rad_s),
+            "peak_accel_rad_s2": list(joint.peak_accel_rad_s2),
+        }
+        return cycles, move
 
     def _zero_now(self) -> None:
         """Zero current on every drive at once (the safe stop's first frames); never raises."""
@@ -340,6 +426,8 @@ class ControllerLoop:
                     if self.hooks:
                         self.hooks.on_mode("enabling")
                     self.start_drives()
+                elif self.rig.approach.policy == "refuse":
+                    self.refuse_if_far()  # a start taken over while holding: the drives are enabled
                 outcome = self._cycles()
                 handover = outcome.ended == "handover"
             finally:
@@ -413,6 +501,10 @@ class ControllerLoop:
         holding = False  # past the trajectory (or a stop): holding hold_ref under control
         hold_ref = Reference((0.0, 0.0), (0.0, 0.0), (0.0, 0.0))
         trajectory_cycles = cycles  # cycles of the trajectory phase, once it is over
+        # The approach to the trajectory's first point: cycles 0..k0-1 (decided at the first
+        # sample; k0 = 0 when the trajectory starts at once). Cycle k is trajectory cycle k - k0.
+        k0 = 0
+        approach_sample = sample
         position: tuple[float, float] = (0.0, 0.0)
         ref = hold_ref
         # a bumpless switch: the old law, its params and memory, and cycles left of the blend
@@ -430,7 +522,7 @@ class ControllerLoop:
         k = 0
         due_ns = woke_ns = start_ns
         while True:
-            if not holding and k == cycles:  # the trajectory's end
+            if not holding and k - k0 == cycles:  # the trajectory's end
                 if hooks is None or hooks.end_of_run == "disable":
                     break
                 holding, trajectory_cycles = True, k
@@ -448,7 +540,7 @@ class ControllerLoop:
                 request = inbox.popleft()
                 verb = request.verb
                 if verb == "estop":
-                    stop_reason, ended = f"estop at t = {k * period_s:.4f} s: {request.payload or 'requested'}", "estop"
+                    stop_reason, ended = f"estop at t = {(k - k0) * period_s:.4f} s: {request.payload or 'requested'}", "estop"
                     hooks.on_mode("stopping") if hooks else None
                     closing, request.message = request, "drives zeroed and disabled"
                     break
@@ -456,18 +548,19 @@ class ControllerLoop:
                     if holding or hooks is None or hooks.end_of_run == "disable" or request.payload == "disable":
                         ended = "stopped"
                         if not holding:  # mid-trajectory: the result says why it is short
-                            stop_reason = f"stopped by command at t = {k * period_s:.4f} s"
+                            stop_reason = f"stopped by command at t = {(k - k0) * period_s:.4f} s"
                         hooks.on_mode("stopping") if hooks else None
                         closing, request.message = request, "stopped, drives disabled"
                         break
-                    holding, trajectory_cycles = True, k
+                    holding, trajectory_cycles = True, max(0, k - k0)  # none if stopped in the approach
                     hold_ref = Reference(position, (0.0, 0.0), (0.0, 0.0))  # where the arm is, at rest
                     old_law, old_params, old_memory, old_ref = law, params, memory, ref
                     blend_cycles = blend_left = blend_steps
                     hooks.on_trajectory_end(self._outcome(
-                        rows, times, k, f"stopped by command at t = {k * period_s:.4f} s", missed_total, rss_start, "held"))
+                        rows, times, trajectory_cycles, f"stopped by command at t = {(k - k0) * period_s:.4f} s",
+                        missed_total, rss_start, "held"))
                     hooks.on_mode("holding")  # before the answer, so that it says the mode it left
-                    request.answer(True, f"stopped at t = {k * period_s:.4f} s, holding the position under control")
+                    request.answer(True, f"stopped at t = {(k - k0) * period_s:.4f} s, holding the position under control")
                     if not pace:
                         pace, start_ns = True, clock() - k * period_ns
                         hooks.on_pace(start_ns, period_ns)
@@ -476,7 +569,7 @@ class ControllerLoop:
                     law, params = request.controller.law, request.controller.params
                     memory = request.controller.initial_memory()
                     blend_cycles = blend_left = blend_steps
-                    request.answer(True, f"switched to {request.controller.name} at t = {k * period_s:.4f} s "
+                    request.answer(True, f"switched to {request.controller.name} at t = {(k - k0) * period_s:.4f} s "
                                          f"(blended over {blend_cycles} cycles)")
                 elif verb == "start" and holding:
                     ended, handover = "handover", request  # answered by the next run
@@ -511,20 +604,20 @@ class ControllerLoop:
                 j = 0 if misses[0] >= max_misses else 1
                 stop_reason = (
                     f"{misses[j]} ENCODER frames in a row missing from drive node {joints[j].node_id} "
-                    f"({joints[j].name}) at t = {k * period_s:.4f} s"
+                    f"({joints[j].name}) at t = {(k - k0) * period_s:.4f} s"
                 )
                 stop_kind = "encoder-missing"
                 break
             if client.fault_reported and (faults := client.drive_faults()):
-                stop_reason, stop_kind = f"{'; '.join(faults)} at t = {k * period_s:.4f} s", "drive-fault"
+                stop_reason, stop_kind = f"{'; '.join(faults)} at t = {(k - k0) * period_s:.4f} s", "drive-fault"
                 break
             if guard is not None:
                 violation = guard.frames(k, client.corrupted_frames, client.error_frames, client.bus_off)
                 if violation is not None:
                     break
                 if on_event is not None and (anomaly := guard.rate_anomaly(k, client.frames_in)):
-                    on_event("rate-anomaly", f"{anomaly} at t = {k * period_s:.4f} s", "warning",
-                             t_s=k * period_s, frames_in=client.frames_in)
+                    on_event("rate-anomaly", f"{anomaly} at t = {(k - k0) * period_s:.4f} s", "warning",
+                             t_s=(k - k0) * period_s, frames_in=client.frames_in)
             started_ns = clock()
             q = (joints[0].joint_rad(from_home[0]), joints[1].joint_rad(from_home[1]))
             if not (received[0] and received[1]):
@@ -559,9 +652,25 @@ class ControllerLoop:
                 for j in (0, 1):
                     if received[j]:
                         q_last[j], k_last[j] = q[j], k
+            if first:
+                # The measured pose (inside the supervisor's limits) decides whether the
+                # trajectory starts at once or after an approach to its first point.
+                k0, move = self._plan_approach(q)
+                if move is not None:
+                    approach_sample = move.sample
+                    if on_event is not None and (a := self._approach) is not None:
+                        on_event("approach", f"approach to the trajectory's first point: {a['distance_rad'][0]:.4f} / "
+                                 f"{a['distance_rad'][1]:.4f} rad away, {a['duration_s']:.3f} s "
+                                 f"({a['move_s']:.3f} s moving, {a['settle_s']:g} s at rest)", **a)
             first = False
-            t = k * period_s
-            ref = hold_ref if holding else sample(t)
+            t = (k - k0) * period_s
+            approaching = k < k0 and not holding
+            if holding:
+                ref = hold_ref
+            elif approaching:
+                ref = approach_sample(k * period_s)
+            else:
+                ref = sample(t)
             try:
                 demand, memory = law(q, dq, ref, params, memory)
                 if blend_left:
@@ -594,12 +703,13 @@ class ControllerLoop:
             saturated1, saturated2 = tau1 != demand[0], tau2 != demand[1]
             if publish is not None:
                 publish((
-                    run_number, k, int(holding), t, sync_ns, woke_ns - due_ns, compute_ns, sent_ns - sync_ns,
+                    run_number, k, PHASE_APPROACH if approaching else int(holding), t, sync_ns, woke_ns - due_ns,
+                    compute_ns, sent_ns - sync_ns,
                     q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
                     tau1, tau2, currents[0], currents[1], saturated1, saturated2, operational,
                 ))
-            if not holding:
-                rows[k] = (
+            if not (holding or approaching):
+                rows[k - k0] = (
                     t, q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
                     tau1, tau2, saturated1 or saturated2, compute_ns,
                 )
@@ -611,7 +721,7 @@ class ControllerLoop:
             detected_ns = clock()
             self._zero_now()  # before anything else: the outcome below takes a while to build
         if violation is not None:
-            stop_reason, stop_kind = f"{violation.kind}: {violation.message} at t = {k * period_s:.4f} s", violation.kind
+            stop_reason, stop_kind = f"{violation.kind}: {violation.message} at t = {(k - k0) * period_s:.4f} s", violation.kind
         if stop_reason is not None and ended not in ("estop", "stopped"):
             ended = "safe-stop"
         elif ended == "completed" and holding:
@@ -642,4 +752,5 @@ class ControllerLoop:
                  missed_total: list[int], rss_start: float, ended: str) -> LoopOutcome:
         """The outcome of the first ``done`` cycles (a copy of the rows: the loop may go on)."""
         return LoopOutcome(Run.from_rows(rows[:done].copy()), times, stop_reason, list(missed_total),
-                           dict(self.client.rejected), rss_start, rss_mb(), ended=ended)
+                           dict(self.client.rejected), rss_start, rss_mb(), ended=ended,
+                           approach=None if self._approach is None else dict(self._approach))

@@ -151,6 +151,8 @@ def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float) -> dict[str, A
         realtime_notes=outcome.notes,
         rss_mb_start=outcome.rss_mb_start,
         rss_mb_end=outcome.rss_mb_end,
+        # the move to the trajectory's first point before its time started (not in the figures)
+        approach=outcome.approach,
     )
     return result
 
