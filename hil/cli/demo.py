@@ -5,7 +5,8 @@ Default: the SCARA rig, ``pd-fm-lowcost``, the paper's 20-s task, lockstep.
 
 - Emulator: where vcan0 exists, ``hil emulate`` runs as its own process over it, as on a
   bench; where it does not, emulator and controller share this process over python-can's
-  virtual bus, and the demo says so.
+  virtual bus, and the demo says so. An explicit ``--can socketcan:CHANNEL`` is used or
+  refused (exit 2), never replaced by the in-process bus.
 - Controller: the same service as ``hil serve`` (Zenoh telemetry on ``hil/<rig>/**``),
   listening on a free loopback port (or ``--zenoh-endpoint``); the demo starts its one run
   itself and disables the drives at its end.
@@ -13,6 +14,14 @@ Default: the SCARA rig, ``pd-fm-lowcost``, the paper's 20-s task, lockstep.
   after the run's end; lockstep telemetry is lossless, so the recording has every cycle.
 
 ``--no-record`` leaves the recorder and the report out (the result table only).
+
+Run directory: ``runs/<rig>-<controller>-<time>``, made with ``os.mkdir`` so that it is this
+demo's alone: when another demo took the name (the same second, another process), ``-2``,
+``-3``, … is appended. ``--out DIR`` must be missing or empty unless ``--overwrite``.
+
+SIGINT, SIGTERM and SIGHUP end the run the same way: the recorder and the emulator stop,
+the recording is closed (it reads back), ``hil demo: interrupted``, exit status 130. The
+children also end by themselves when the demo is killed outright (:mod:`hil.cli.parent_watch`).
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import os
 import select
 import signal
 import subprocess
@@ -33,7 +43,8 @@ import can
 
 from drivers.client import DriveError
 from drivers.transport import CREATE_VCAN0, socketcan_available
-from hil.cli.common import UsageError, run
+from hil.cli.common import UsageError, on_stop_signals, run
+from hil.cli.parent_watch import child_env
 from hil.cli.run import RUN_INPUT_ERRORS, add_run_arguments, checked_can_spec, plan_from_args, realtime_setup, report
 from hil.loop.controller_loop import LoopRequest
 from hil.loop.session import RunPlan, cohosted_bus, open_controller_bus
@@ -49,6 +60,10 @@ READY_TIMEOUT_S = 120.0
 EMULATOR_READY_S = READY_TIMEOUT_S
 #: How long the recorder may take to write its last samples and close the file after the run [s].
 RECORDER_CLOSE_S = 120.0
+#: Where the run directories go without ``--out``.
+RUNS_DIR = Path("runs")
+#: Suffixes tried after a taken run-directory name (``-2`` … ``-999``).
+MAX_SUFFIX = 999
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -56,7 +71,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hil demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_arguments(parser)
     parser.add_argument("--in-process", action="store_true", help="one process over python-can's virtual bus even if vcan0 exists")
-    parser.add_argument("--out", metavar="DIR", help="where the recording and plots go (default: runs/<rig>-<controller>-<time>)")
+    parser.add_argument("--out", metavar="DIR",
+                        help="where the recording and plots go, a new or empty directory "
+                             "(default: a new runs/<rig>-<controller>-<time>[-N])")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="--out may hold an earlier run: its recording and plots are replaced")
     parser.add_argument("--no-record", action="store_true", help="no recorder, no report: the result table only")
     group = parser.add_argument_group("zenoh")
     group.add_argument("--zenoh-endpoint", metavar="ENDPOINT", help="the controller listens here (default: a free loopback port)")
@@ -71,73 +90,190 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _demo(args: argparse.Namespace) -> int:
-    channel = checked_can_spec(args.can)[1] if args.can else "vcan0"
-    if args.can is None:
-        args.can = f"socketcan:{channel}"
-    two_processes = not args.in_process and args.can.startswith("socketcan:") and socketcan_available(channel)
+    can_spec, two_processes = demo_bus(args.can, args.in_process)
+    args.can = can_spec
+    out_dir = RUNS_DIR  # the parent of a new run directory, unless --out
+    if args.out is not None and not args.no_record:
+        out_dir = check_out_dir(Path(args.out), args.overwrite)
     plan = plan_from_args(args)
     # one run, then the drives off: the demo ends (hil serve's default is to hold)
     plan = replace(plan, rig=replace(plan.rig, service=replace(plan.rig.service, end_of_run="disable")))
     notes = realtime_setup(args)  # the controller's process (in-process: both nodes')
     endpoint = args.zenoh_endpoint or f"tcp/127.0.0.1:{_free_port()}"
     zenoh_config = load_config(args.zenoh_config) if args.zenoh_config else default_config(endpoint, LISTEN)
-    out_dir = Path(args.out) if args.out else _default_out(plan)
     if two_processes:
         print(f"hil demo: emulator and controller as two processes over {args.can}", file=sys.stderr)
     else:
-        why = "--in-process" if args.in_process else f"no {channel} on this host ({CREATE_VCAN0} would create one)"
+        why = "--in-process" if args.in_process else f"no vcan0 on this host ({CREATE_VCAN0} would create one)"
         print(f"hil demo: {why}: emulator and controller run in this process over python-can's virtual bus",
               file=sys.stderr)
+    recording: Path | None = None
+    made = False  # whether this demo made out_dir (removed again if the run left it empty)
+    try:
+        with on_stop_signals(_interrupt):  # SIGTERM and SIGHUP end the demo as Ctrl-C does
+            if not args.no_record:
+                if args.out is None:
+                    out_dir = claim_run_dir(out_dir, f"{plan.rig.name}-{plan.controller.name}-{_stamp()}")
+                    made = True
+                else:
+                    made = _make_out_dir(out_dir)
+                recording = out_dir / "run.mcap"
+            try:
+                result = _demo_run(args, plan, notes, endpoint, zenoh_config, recording, two_processes)
+            except DriveError as error:
+                print(f"hil demo: cannot start: {error}", file=sys.stderr)
+                return 1
+            if recording is not None:
+                result["recording"] = str(recording)
+                result["report_dir"] = str(out_dir)
+            status = report(result, args.json, "hil demo")
+            if recording is not None and not args.json:
+                from hil.cli.report import main as report_main
+
+                print()
+                report_main([str(recording), "--out", str(out_dir)])
+                print(f"recording: {recording}\nplots: {out_dir}")
+            return status
+    except KeyboardInterrupt:
+        if recording is not None and recording.exists():
+            print(f"hil demo: the recording up to the interruption: {recording}", file=sys.stderr)
+        raise
+    finally:
+        if made and not any(out_dir.iterdir()):  # made for a run that wrote nothing
+            out_dir.rmdir()
+
+
+def _demo_run(args: argparse.Namespace, plan: RunPlan, notes: list[str], endpoint: str, zenoh_config: Any,
+              recording: Path | None, two_processes: bool) -> dict[str, Any]:
+    """The recorder (unless ``recording`` is None), the emulator and one run; the run's result."""
     session = open_session(zenoh_config, "hil demo")
     children: list[subprocess.Popen[str]] = []
     try:
-        recording = None
-        if not args.no_record:
-            try:
-                out_dir.mkdir(parents=True, exist_ok=True)
-            except OSError as error:
-                raise UsageError(f"cannot write the recording to {out_dir}: {error.strerror} (give --out DIR)") from None
-            recording = out_dir / "run.mcap"
-            recorder = _start(_recorder_command(plan, recording, endpoint, args.zenoh_config), "hil record: ready", children)
+        if recording is not None:
+            command = _recorder_command(plan, recording, endpoint, args.zenoh_config, args.overwrite)
+            recorder = _start(command, "hil record: ready", children)
             _wait_alive(session, RigKeys(plan.rig.name).alive_token("recorder"), READY_TIMEOUT_S)
-        try:
-            if two_processes:
-                emulator = _start(emulator_command(plan, args.can, args.trajectory), "hil emulate: ready", children)
-                result = _run(plan, open_controller_bus(plan.rig), session)
-                emulator_summary = _stop_emulator(emulator)
-            else:
-                rig, bus, emulator_bus = cohosted_bus(plan.rig, plan.robot, plan.trajectory, plan.start)
-                try:
-                    result = _run(replace(plan, rig=rig), bus, session)
-                    emulator_summary = bus.emulator.summary()
-                finally:
-                    emulator_bus.shutdown()
-        except DriveError as error:
-            print(f"hil demo: cannot start: {error}", file=sys.stderr)
-            return 1
+        if two_processes:
+            emulator = _start(emulator_command(plan, args.can, args.trajectory), "hil emulate: ready", children)
+            result = _run(plan, open_controller_bus(plan.rig), session)
+            emulator_summary = _stop_emulator(emulator)
+        else:
+            rig, bus, emulator_bus = cohosted_bus(plan.rig, plan.robot, plan.trajectory, plan.start)
+            try:
+                result = _run(replace(plan, rig=rig), bus, session)
+                emulator_summary = bus.emulator.summary()
+            finally:
+                emulator_bus.shutdown()
         result["emulator"] = emulator_summary
         result["realtime_notes"] = notes + result["realtime_notes"]
         if recording is not None:
             _wait_exit(recorder, RECORDER_CLOSE_S, "hil record")
-            result["recording"] = str(recording)
-            result["report_dir"] = str(out_dir)
+        return result
     finally:
-        for child in children:
+        for child in children:  # a run that failed or was interrupted: each child stops as on SIGTERM
             if child.poll() is None:
                 child.send_signal(signal.SIGTERM)
                 try:
                     child.wait(timeout=30)
                 except subprocess.TimeoutExpired:
                     child.kill()
+                    child.wait()
         close_session(session)
-    status = report(result, args.json, "hil demo")
-    if recording is not None and not args.json:
-        from hil.cli.report import main as report_main
 
-        print()
-        report_main([str(recording), "--out", str(out_dir)])
-        print(f"recording: {recording}\nplots: {out_dir}")
-    return status
+
+def _interrupt(signal_name: str) -> None:
+    """SIGTERM and SIGHUP as SIGINT: a KeyboardInterrupt in the main thread, whose way out
+    stops the children, closes the recording and the session."""
+    raise KeyboardInterrupt(signal_name)
+
+
+def demo_bus(can: str | None, in_process: bool) -> tuple[str, bool]:
+    """The CAN spec the demo's run is planned on, and whether the emulator is a process of
+    its own over it.
+
+    Without ``--can``: vcan0 where it exists (and not ``--in-process``), else this process
+    over python-can's virtual bus. An explicit ``--can`` is used or refused: a socketcan
+    channel of this host, never the in-process bus in its place.
+
+    Raises
+    ------
+    UsageError
+        For an explicit ``--can`` that is malformed, not socketcan, not on this host, or given
+        with ``--in-process``; one line naming it.
+    """
+    if can is None:
+        return "socketcan:vcan0", not in_process and socketcan_available("vcan0")
+    interface, channel = checked_can_spec(can)
+    if in_process:
+        raise UsageError(f"--can {can} with --in-process: the in-process demo runs over python-can's virtual bus; "
+                         "give one of them")
+    if interface == "virtual":
+        raise UsageError(f"--can {can}: python-can's virtual bus does not reach the emulator's process; "
+                         "leave --can out to run both in this process")
+    if interface != "socketcan":
+        raise UsageError(f"--can {can}: hil demo puts its emulator on a socketcan channel (e.g. socketcan:vcan0); "
+                         "for real drives use hil run")
+    if not socketcan_available(channel):
+        raise UsageError(f"--can {can}: no CAN interface {channel} on this host (make one: modprobe vcan; "
+                         f"ip link add dev {channel} type vcan; ip link set up {channel}); "
+                         "or leave --can out to run in this process")
+    return can, True
+
+
+def check_out_dir(path: Path, overwrite: bool) -> Path:
+    """``--out DIR`` checked before any work: a missing directory (made later), an empty one
+    or, with ``overwrite``, any directory.
+
+    Raises
+    ------
+    UsageError
+        When it is not a directory, or holds files and ``overwrite`` is false.
+    """
+    if not path.exists():
+        return path
+    if not path.is_dir():
+        raise UsageError(f"--out {path} exists and is not a directory")
+    if not overwrite and any(path.iterdir()):
+        raise UsageError(f"--out {path} is not empty (give --overwrite to replace its recording and plots, "
+                         "or leave --out out for a new run directory)")
+    return path
+
+
+def _make_out_dir(path: Path) -> bool:
+    """Make ``--out DIR`` (and its parents) unless it exists; whether this call made it. One
+    that another demo made meanwhile is used: its recording then refuses to be shared."""
+    try:
+        path.mkdir(parents=True)
+    except FileExistsError:
+        return False
+    except OSError as error:
+        raise UsageError(f"cannot write the recording to {path}: {error.strerror} (give --out DIR)") from None
+    return True
+
+
+def claim_run_dir(parent: Path, name: str, max_suffix: int = MAX_SUFFIX) -> Path:
+    """A new directory ``parent/name``, or ``parent/name-2``, ``-3``, … when the name is taken.
+
+    ``os.mkdir`` makes the directory or fails, atomically, so two demos (the same second,
+    two processes) never share one.
+
+    Raises
+    ------
+    UsageError
+        When ``parent`` cannot be written or every suffix up to ``max_suffix`` is taken.
+    """
+    try:
+        parent.mkdir(parents=True, exist_ok=True)
+        for suffix in range(1, max_suffix + 1):
+            path = parent / (name if suffix == 1 else f"{name}-{suffix}")
+            try:
+                os.mkdir(path)
+            except FileExistsError:
+                continue
+            return path
+    except OSError as error:
+        raise UsageError(f"cannot make a run directory in {parent}: {error.strerror} (give --out DIR)") from None
+    raise UsageError(f"{parent / name} and its suffixes up to -{max_suffix} are taken (give --out DIR)")
 
 
 def _run(plan: RunPlan, bus: can.BusABC, session: Any) -> dict[str, Any]:
@@ -174,16 +310,26 @@ def emulator_command(plan: RunPlan, can_spec: str, trajectory: str | None = None
     return command
 
 
-def _recorder_command(plan: RunPlan, path: Path, endpoint: str, zenoh_config: str | None) -> list[str]:
+def _recorder_command(plan: RunPlan, path: Path, endpoint: str, zenoh_config: str | None,
+                      overwrite: bool = False) -> list[str]:
     command = [sys.executable, "-m", "hil", "record", str(path), "--rig", plan.rig.name, "--until-run-end"]
+    command += ["--overwrite"] if overwrite else []
     command += ["--zenoh-config", zenoh_config] if zenoh_config else ["--zenoh-endpoint", endpoint]
     return command
 
 
 def _start(command: list[str], ready: str, children: list[subprocess.Popen[str]]) -> subprocess.Popen[str]:
-    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    """``command`` started as a child that ends with this process (:func:`child_env`), once it
+    printed ``ready``; a child that refused its input (exit 2) is this demo's bad input."""
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env())
     children.append(process)
-    wait_ready(process, READY_TIMEOUT_S, ready)
+    try:
+        wait_ready(process, READY_TIMEOUT_S, ready)
+    except ChildExited as error:
+        if error.status == 2 and error.said:  # its input refused, e.g. the recording exists (another demo's)
+            name = ready.split(":")[0]
+            raise UsageError(f"{name} refused: {error.said.removeprefix(f'{name}: error: ')}") from None
+        raise
     return process
 
 
@@ -223,24 +369,48 @@ def _wait_alive(session: Any, token: str, timeout_s: float) -> None:
     raise DriveError(f"the recorder's liveliness token {token} did not appear within {timeout_s:g} s")
 
 
+class ChildExited(DriveError):
+    """A child process exited before it was ready.
+
+    Attributes
+    ----------
+    status
+        Its exit status.
+    said
+        The last line it printed on stderr ('' if none).
+    """
+
+    def __init__(self, name: str, status: int, said: str) -> None:
+        super().__init__(f"{name} exited with status {status} before it was ready" + (f": {said}" if said else ""))
+        self.status, self.said = status, said
+
+
 def wait_ready(process: subprocess.Popen[str], timeout_s: float, ready: str = "hil emulate: ready") -> None:
     """Wait for a child's ready line on its stderr.
 
     Raises
     ------
+    ChildExited
+        When the process exits first.
     DriveError
-        When the process exits first or stays silent for ``timeout_s`` [s].
+        When it stays silent for ``timeout_s`` [s].
     """
     assert process.stderr is not None
     deadline = time.monotonic() + timeout_s
+    said = ""
     while (remaining := deadline - time.monotonic()) > 0:
         if not select.select([process.stderr], [], [], remaining)[0]:
             break
         line = process.stderr.readline()
         if line.startswith(ready):
             return
-        if not line and process.poll() is not None:
-            raise DriveError(f"{ready.split(':')[0]} exited with status {process.returncode} before it was ready")
+        said = line.strip() or said
+        if not line:  # end of its stderr: it is exiting
+            try:
+                process.wait(timeout=min(remaining, 10.0))
+            except subprocess.TimeoutExpired:
+                break
+            raise ChildExited(ready.split(":")[0], process.returncode, said)
     raise DriveError(f"{ready.split(':')[0]} was not ready within {timeout_s:g} s")
 
 
@@ -252,7 +422,7 @@ def _free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def _default_out(plan: RunPlan) -> Path:
-    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path("runs") / f"{plan.rig.name}-{plan.controller.name}-{stamp}"
+def _stamp() -> str:
+    """The local time to the second, as in a run directory's name."""
+    return datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
 
