@@ -139,8 +139,8 @@ def _demo(args: argparse.Namespace) -> int:
             print(f"hil demo: the recording up to the interruption: {recording}", file=sys.stderr)
         raise
     finally:
-        if made and not any(out_dir.iterdir()):  # made for a run that wrote nothing
-            out_dir.rmdir()
+        if made:
+            _remove_if_empty(out_dir)
 
 
 def _demo_run(args: argparse.Namespace, plan: RunPlan, notes: list[str], endpoint: str, zenoh_config: Any,
@@ -179,6 +179,14 @@ def _demo_run(args: argparse.Namespace, plan: RunPlan, notes: list[str], endpoin
                     child.kill()
                     child.wait()
         close_session(session)
+
+
+def _remove_if_empty(path: Path) -> None:
+    """Remove the run directory this demo made if the run left nothing in it."""
+    try:
+        path.rmdir()  # fails when it holds anything
+    except OSError:
+        pass
 
 
 def _interrupt(signal_name: str) -> None:
