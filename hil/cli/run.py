@@ -72,8 +72,7 @@ def checked_can_spec(spec: str) -> tuple[str, str]:
     try:
         return parse_can_spec(spec)
     except ValueError as error:
-        message = str(error)
-        raise UsageError(message if message.startswith("--can") else f"--can: {message}") from None
+        raise UsageError(str(error)) from None
 
 
 def plan_from_args(args: argparse.Namespace) -> RunPlan:
