@@ -3,70 +3,150 @@
 Emulator and controller share one process over python-can's virtual bus (this host has no
 vcan0), so the numbers include the emulator's work inside each cycle: a two-process run over
 vcan0 on a host with CAN support spreads that over two processes. Each run reports wake-up
-lateness, compute time, SYNC-to-last-command latency (p50 / p99 / max), deadline misses and the
-process's RSS at the start and end; the runs are repeated at normal priority and, where the OS
-allows it, at SCHED_FIFO, since a shared machine's scheduler is most of what a p99 measures.
+lateness, compute time, SYNC-to-last-command latency (p50 / p99 / max), deadline misses, the
+drives' watchdog trips, the CPU time of the loop's thread (the co-hosted emulator runs in it)
+as a share of the run's wall time, the process's RSS at the start and end, and the host's
+load average and steal time around the run (a shared machine's scheduler is most of what a
+p99 measures). Runs alternate between normal priority and what ``hil run`` takes by default
+where the OS allows it (SCHED_FIFO 50, memory locked), so that both see the same host.
+
+Before them, a bare pacing test: :func:`hil.loop.realtime.sleep_until` alone at 1 kHz with and
+without its last-100-µs spin, at both priorities — what the spin buys at normal priority, and
+what sleeping all the way costs at SCHED_FIFO.
 """
 
 from __future__ import annotations
 
 import os
 import statistics
+import time
+from contextlib import nullcontext
 from typing import Any
 
-from hil.loop.realtime import set_rt_priority
+import numpy as np
+
+from hil.loop.realtime import SPIN_NS, choose_realtime, query_limits, realtime_thread, sleep_until
 from hil.loop.session import plan_run, resolve_rig, run_in_process
 from hil.loop.timing import TIMING_KEYS
 
-#: SCHED_FIFO priority of the prioritised runs.
+#: SCHED_FIFO priority of the prioritised runs (``hil run``'s default).
 FIFO_PRIORITY = 50
+#: Length of each bare pacing test [s].
+PACING_S = 5.0
+
+NOTE = ("{repeats} realtime runs of the SCARA's 20-s task at 1 kHz at normal priority and {repeats} with what `hil run` "
+        "takes by default where permitted (SCHED_FIFO 50 on the loop's thread, memory locked), alternating; emulator "
+        "and controller in one process over python-can's virtual bus (no vcan0 here), garbage collector frozen. Loop "
+        "CPU: the loop thread's CPU time (the co-hosted emulator's included) over the run's wall time. Load: the "
+        "1-minute load average before → after the run, and the host's steal time during it. Before the runs, "
+        "sleep_until alone at 1 kHz for {pacing:g} s per row.")
 
 
 def realtime_run(rig_name: str = "scara", controller: str | None = None, duration_s: float | None = None) -> dict[str, Any]:
-    """One realtime run of the rig's default task; the timing summary and memory."""
+    """One realtime run of the rig's default task; the timing summary, memory, the loop thread's
+    CPU and the host's load around it."""
     plan = plan_run(resolve_rig(rig_name, realtime=True), controller, None, duration_s)
+    load_start, steal_start = os.getloadavg()[0], _steal_jiffies()
+    cpu_start, wall_start = time.thread_time_ns(), time.monotonic_ns()
     result, _, emulator = run_in_process(plan)
+    cpu_ns, wall_ns = time.thread_time_ns() - cpu_start, time.monotonic_ns() - wall_start
     keep = ("rig", "controller", "duration_s", "period_s", *TIMING_KEYS, "stop_reason", "encoder_misses",
             "max_error_m", "rss_mb_start", "rss_mb_end")
     record = {key: result.get(key) for key in keep}
     record["emulator_faults"] = emulator["faults"]
+    record["watchdog_trips"] = sum(1 for fault in emulator["faults"] if fault["fault"] == "watchdog")
+    record["loop_cpu_fraction"] = cpu_ns / wall_ns
+    record["load_1min"] = [load_start, os.getloadavg()[0]]
+    steal_end = _steal_jiffies()
+    record["steal_fraction"] = (None if steal_start is None or steal_end is None else
+                                (steal_end - steal_start) / (os.sysconf("SC_CLK_TCK") * wall_ns / 1e9 * (os.cpu_count() or 1)))
     return record
 
 
-def benchmark_realtime(repeats: int = 3, duration_s: float | None = None) -> dict[str, Any]:
-    """``repeats`` runs at normal priority, then ``repeats`` at SCHED_FIFO if permitted."""
-    results: dict[str, Any] = {"normal": [realtime_run(duration_s=duration_s) for _ in range(repeats)]}
-    note = set_rt_priority(FIFO_PRIORITY)
-    results["fifo_note"] = note
-    if note.startswith("SCHED_FIFO priority"):
-        try:
-            results["fifo"] = [realtime_run(duration_s=duration_s) for _ in range(repeats)]
-        finally:
-            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+def pacing_run(spin_ns: int, seconds: float = PACING_S, period_ns: int = 1_000_000) -> dict[str, Any]:
+    """:func:`sleep_until` alone at ``period_ns`` for ``seconds``: wake-up lateness p50 / p99 /
+    max [µs] and the thread's CPU time over the wall time."""
+    cycles = int(seconds * 1e9 / period_ns)
+    late_ns = np.zeros(cycles, dtype=np.int64)
+    start_ns = time.monotonic_ns() + period_ns
+    cpu_start = time.thread_time_ns()
+    for k in range(cycles):
+        due_ns = start_ns + k * period_ns
+        late_ns[k] = sleep_until(due_ns, spin_ns) - due_ns
+    cpu_fraction = (time.thread_time_ns() - cpu_start) / (cycles * period_ns)
+    p50, p99 = np.percentile(late_ns, (50, 99)) / 1e3
+    return {"spin_us": spin_ns / 1e3, "lateness_us_p50": float(p50), "lateness_us_p99": float(p99),
+            "lateness_us_max": float(late_ns.max() / 1e3), "cpu_fraction": cpu_fraction,
+            "load_1min": os.getloadavg()[0]}
+
+
+def benchmark_realtime(repeats: int = 3, duration_s: float | None = None, pacing_s: float = PACING_S) -> dict[str, Any]:
+    """``repeats`` runs at normal priority alternating with ``repeats`` at ``hil run``'s default
+    (SCHED_FIFO 50 and locked memory) where permitted; bare pacing tests first."""
+    choice = choose_realtime(True, FIFO_PRIORITY, None, query_limits())
+    results: dict[str, Any] = {"normal": [], "fifo": [], "pacing": []}
+    with realtime_thread(choice) as taken:
+        results["fifo_note"] = taken.line
+        fifo = taken.priority > 0
+    for priority in ("normal", "fifo") if fifo else ("normal",):
+        for spin_ns in (SPIN_NS, 0):
+            with realtime_thread(choice) if priority == "fifo" else nullcontext():
+                results["pacing"].append({"priority": priority, **pacing_run(spin_ns, pacing_s)})
+    for _ in range(repeats):
+        results["normal"].append(realtime_run(duration_s=duration_s))
+        if fifo:
+            with realtime_thread(choice):
+                results["fifo"].append(realtime_run(duration_s=duration_s))
+    if not fifo:
+        del results["fifo"]
     return results
 
 
+def _steal_jiffies() -> int | None:
+    """The host's steal time so far (all CPUs, /proc/stat) [clock ticks]; None off Linux."""
+    try:
+        with open("/proc/stat", encoding="ascii") as stat:
+            fields = stat.readline().split()
+        return int(fields[8])
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def format_realtime(results: dict[str, Any]) -> str:
-    """A Markdown table of :func:`benchmark_realtime`'s runs, and the medians per priority."""
+    """Markdown tables of :func:`benchmark_realtime`'s pacing tests and runs, and the medians per
+    priority."""
     lines = [
-        "| priority | run | lateness p50 / p99 / max µs | compute p50 / p99 / max µs | SYNC→last command p50 / p99 / max µs "
-        "| deadline misses | encoder misses | stop / faults | RSS start → end MB |",
-        "|---|---:|---|---|---|---:|---|---|---|",
+        "| sleep_until alone | spin µs | lateness p50 / p99 / max µs | thread CPU | load 1 min |",
+        "|---|---:|---|---:|---:|",
     ]
-    for priority in ("normal", "fifo"):
-        for i, r in enumerate(results.get(priority, []), 1):
-            lines.append(
-                f"| {priority} | {i} | {_us(r, 'lateness')} | {_us(r, 'compute')} | {_us(r, 'latency')} | "
-                f"{r['deadline_misses']} ({100 * r['deadline_miss_fraction']:.2f} %) | {r['encoder_misses']} | "
-                f"{r['stop_reason'] or 'none'} / {r['emulator_faults'] or 'none'} | {r['rss_mb_start']:.1f} → {r['rss_mb_end']:.1f} |"
-            )
+    for r in results.get("pacing", []):
+        lines.append(f"| {r['priority']} | {r['spin_us']:.0f} | {_us(r, 'lateness')} | {100 * r['cpu_fraction']:.1f} % "
+                     f"| {r['load_1min']:.2f} |")
+    lines += [
+        "",
+        "| priority | run | lateness p50 / p99 / max µs | compute p50 / p99 / max µs | SYNC→last command p50 / p99 / max µs "
+        "| deadline misses | watchdog trips | loop CPU | load 1 min, steal | stop | RSS start → end MB |",
+        "|---|---:|---|---|---|---:|---:|---:|---|---|---|",
+    ]
+    runs = [(i, priority, r) for priority in ("normal", "fifo") for i, r in enumerate(results.get(priority, []))]
+    for i, priority, r in sorted(runs, key=lambda run: run[0]):  # in the order they ran
+        steal = "—" if r["steal_fraction"] is None else f"{100 * r['steal_fraction']:.1f} %"
+        lines.append(
+            f"| {priority} | {i + 1} | {_us(r, 'lateness')} | {_us(r, 'compute')} | {_us(r, 'latency')} | "
+            f"{r['deadline_misses']} ({100 * r['deadline_miss_fraction']:.2f} %) | {r['watchdog_trips']} | "
+            f"{100 * r['loop_cpu_fraction']:.0f} % | {r['load_1min'][0]:.2f} → {r['load_1min'][1]:.2f}, {steal} | "
+            f"{r['stop_reason'] or 'none'} | {r['rss_mb_start']:.1f} → {r['rss_mb_end']:.1f} |"
+        )
     lines.append("")
     for priority in ("normal", "fifo"):
-        runs = results.get(priority, [])
-        if runs:
-            p99 = statistics.median(r["lateness_us_p99"] for r in runs)
-            misses = statistics.median(100 * r["deadline_miss_fraction"] for r in runs)
-            lines.append(f"- {priority}: median over {len(runs)} runs of lateness p99 {p99:.0f} µs, deadline misses {misses:.2f} %")
+        runs_at = results.get(priority, [])
+        if runs_at:
+            p99 = statistics.median(r["lateness_us_p99"] for r in runs_at)
+            misses = statistics.median(100 * r["deadline_miss_fraction"] for r in runs_at)
+            trips = sum(r["watchdog_trips"] > 0 for r in runs_at)
+            cpu = statistics.median(100 * r["loop_cpu_fraction"] for r in runs_at)
+            lines.append(f"- {priority}: median over {len(runs_at)} runs of lateness p99 {p99:.0f} µs, deadline misses "
+                         f"{misses:.2f} %, loop CPU {cpu:.0f} %; runs with a watchdog trip: {trips}")
     lines.append(f"- SCHED_FIFO: {results['fifo_note']}")
     return "\n".join(lines)
 

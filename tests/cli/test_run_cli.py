@@ -68,10 +68,10 @@ def test_no_emulator_on_the_bus_exits_1_naming_the_silent_drives(tmp_path, capsy
     assert "no STATUS from drive node 1 (joint1), node 2 (joint2) within 0.2 s on virtual:nobody" in line
 
 
-@pytest.mark.parametrize("priority", ["0", "100", "-1"])
-def test_rt_priority_outside_1_to_99_exits_2(capsys, priority):
+@pytest.mark.parametrize("priority", ["100", "-1"])
+def test_rt_priority_outside_0_to_99_exits_2(capsys, priority):
     assert main(["--rt-priority", priority, "--can", "virtual:nobody", "--duration", "0.2"]) == 2
-    assert one_line(capsys) == "hil run: error: --rt-priority must be 1..99"
+    assert one_line(capsys) == "hil run: error: --rt-priority must be 0..99 (0: normal priority)"
 
 
 def test_a_controller_for_another_robot_exits_2_naming_both_robots(capsys):
