@@ -268,3 +268,27 @@ def test_from_random_reachable_poses_no_supervisor_limit_trips(rig_name, control
 
 #: What the property test measured, per (rig, controller) (printed by ``-s`` runs of this file).
 MEASURED: dict[tuple[str, str], list[dict[str, Any]]] = {}
+
+
+def test_the_service_answers_a_refused_start_and_stays_idle_with_the_drives_disabled(hub_session):
+    from hil.service.controller_service import ControllerService
+    from hil.service.endpoint import ServiceEndpoint
+
+    rig = moving("scara", "refuse", refuse_beyond_rad=(0.1, 0.1))
+    plan = plan_run(rig, "pd-fm-lowcost", None, 1.0, FAR["scara"])
+    rig, bus, emulator_bus = cohosted_bus(plan.rig, plan.robot, plan.trajectory, plan.start)
+    service = ControllerService(rig, bus, duration_s=1.0)
+    endpoint = ServiceEndpoint(service, hub_session)
+    endpoint.start()
+    try:
+        request = LoopRequest("start", payload=(service.controller, service.trajectory, {}))
+        service.run_once(request)
+        summary = bus.emulator.summary()
+    finally:
+        endpoint.close()
+        bus.shutdown()
+        emulator_bus.shutdown()
+    assert request.done.is_set() and not request.ok
+    assert request.message.startswith("cannot start: start refused: the arm is 2.1064 / 1.0477 rad")
+    assert (service.mode, service.holding) == ("idle", False) and "start refused" in (service.stop_reason or "")
+    assert [d["state"] for d in summary["drives"]] == ["disabled", "disabled"] and summary["syncs"] == 1

@@ -280,7 +280,10 @@ def check_state(svc: Service, run: int, trajectory_cycles: int | None = None) ->
     cycles = [s["cycle"] for s in samples]
     assert cycles == list(range(len(samples))), "cycle indices are not continuous from 0"
     phases = [s["phase"] for s in samples]
-    assert phases == sorted(phases) and set(phases) <= {state.PHASE_TRAJECTORY, state.PHASE_HOLD}
+    # a run that starts where an earlier one left the arm first approaches the trajectory's start
+    order = {state.PHASE_APPROACH: 0, state.PHASE_TRAJECTORY: 1, state.PHASE_HOLD: 2}
+    assert set(phases) <= set(order) and phases == sorted(phases, key=order.__getitem__)
+    approach = phases.count(state.PHASE_APPROACH)
     tracking = [s for s in samples if s["phase"] == state.PHASE_TRAJECTORY]
     holding = [s for s in samples if s["phase"] == state.PHASE_HOLD]
     assert len(tracking) == trajectory_cycles
@@ -293,7 +296,7 @@ def check_state(svc: Service, run: int, trajectory_cycles: int | None = None) ->
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
     trajectory = load_trajectory(svc.service.trajectory.name, svc.service.trajectory.duration_s)
     for s in samples:
-        assert s["t_s"] == s["cycle"] * period_s
+        assert s["t_s"] == (s["cycle"] - approach) * period_s
         assert s["x_m"] == fk(s["q_rad"])
         if operational:
             assert all(math.isnan(v) for v in s["q_d_rad"]) and all(math.isfinite(v) for v in s["x_d_m"])
