@@ -43,7 +43,7 @@ import can
 
 from drivers.client import DriveError
 from drivers.transport import CREATE_VCAN0, socketcan_available
-from hil.cli.common import UsageError, on_stop_signals, run
+from hil.cli.common import ArgumentParser, UsageError, input_file, on_stop_signals, output_directory, run, zenoh_endpoint
 from hil.cli.parent_watch import child_env
 from hil.cli.run import RUN_INPUT_ERRORS, add_run_arguments, checked_can_spec, plan_from_args, realtime_setup, report
 from hil.loop.controller_loop import LoopRequest
@@ -68,18 +68,20 @@ MAX_SUFFIX = 999
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil demo``."""
-    parser = argparse.ArgumentParser(prog="hil demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ArgumentParser(prog="hil demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_arguments(parser)
     parser.add_argument("--in-process", action="store_true", help="one process over python-can's virtual bus even if vcan0 exists")
-    parser.add_argument("--out", metavar="DIR",
+    parser.add_argument("--out", metavar="DIR", type=output_directory,
                         help="where the recording and plots go, a new or empty directory "
                              "(default: a new runs/<rig>-<controller>-<time>[-N])")
     parser.add_argument("--overwrite", action="store_true",
                         help="--out may hold an earlier run: its recording and plots are replaced")
     parser.add_argument("--no-record", action="store_true", help="no recorder, no report: the result table only")
     group = parser.add_argument_group("zenoh")
-    group.add_argument("--zenoh-endpoint", metavar="ENDPOINT", help="the controller listens here (default: a free loopback port)")
-    group.add_argument("--zenoh-config", metavar="FILE", help="Zenoh's own JSON5 config instead (the recorder gets it too)")
+    group.add_argument("--zenoh-endpoint", metavar="ENDPOINT", type=zenoh_endpoint,
+                       help="the controller listens here, PROTOCOL/HOST:PORT (default: a free loopback port)")
+    group.add_argument("--zenoh-config", metavar="FILE", type=input_file,
+                       help="Zenoh's own JSON5 config instead (the recorder gets it too)")
     return parser
 
 

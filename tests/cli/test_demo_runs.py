@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 
 from drivers.transport import socketcan_available
+from hil.cli import main as hil_main
 from hil.cli.demo import claim_run_dir, main
 from hil.recording.reader import read_recording
 
@@ -134,8 +135,8 @@ def test_an_out_directory_that_holds_a_run_is_refused_unless_overwrite(tmp_path,
 def test_an_out_that_is_a_file_is_refused(tmp_path, capsys):
     out = tmp_path / "file"
     out.write_text("x")
-    assert main(["--duration", "0.3", "--out", str(out)]) == 2
-    assert one_error_line(capsys) == f"hil demo: error: --out {out} exists and is not a directory"
+    assert hil_main(["demo", "--duration", "0.3", "--out", str(out)]) == 2  # refused by argparse: SystemExit
+    assert one_error_line(capsys) == f"hil demo: error: argument --out: '{out}' is not a directory (see --help)"
 
 
 def test_a_missing_out_directory_is_made_with_its_parents(tmp_path, capsys):

@@ -20,6 +20,7 @@ import zenoh
 from mcap.reader import make_reader
 
 from drivers.transport import CREATE_VCAN0, socketcan_available
+from hil.cli import main as hil_main
 from hil.cli.record import main
 from hil.recording.reader import read_recording
 from hil.recording.synthetic import stats_message, status_message, synthetic_sample
@@ -206,7 +207,7 @@ def _one_line(capsys: pytest.CaptureFixture[str]) -> str:
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path, capsys, args, named):
-    assert main([str(tmp_path / "x.mcap"), *args]) == 2
+    assert hil_main(["record", str(tmp_path / "x.mcap"), *args]) == 2  # some refused by argparse: SystemExit
     assert named in _one_line(capsys)
     assert not (tmp_path / "x.mcap").exists()
 
@@ -218,8 +219,9 @@ def test_a_missing_socketcan_channel_is_one_line_with_the_commands_that_create_i
 
 
 def test_an_output_that_cannot_be_created_is_one_line_and_exit_2(tmp_path, capsys, zenoh_endpoint, hub_session):
-    assert main([str(tmp_path / "nodir" / "x.mcap"), "--zenoh-endpoint", zenoh_endpoint]) == 2
-    assert "cannot create" in _one_line(capsys)
+    assert hil_main(["record", str(tmp_path / "nodir" / "x.mcap"), "--zenoh-endpoint", zenoh_endpoint]) == 2
+    line = _one_line(capsys)
+    assert "nodir' of " in line and "does not exist" in line
 
 
 def test_an_existing_output_is_refused_before_any_work_and_left_as_it_was(tmp_path, capsys):
@@ -228,7 +230,7 @@ def test_an_existing_output_is_refused_before_any_work_and_left_as_it_was(tmp_pa
     assert main([str(path), "--zenoh-endpoint", "tcp/127.0.0.1:1"]) == 2  # no session was tried: no hub there
     assert _one_line(capsys) == f"hil record: error: {path} exists (give --overwrite to replace it)"
     assert path.read_bytes() == b"an earlier run"
-    assert main([str(tmp_path), "--zenoh-endpoint", "tcp/127.0.0.1:1"]) == 2
+    assert hil_main(["record", str(tmp_path), "--zenoh-endpoint", "tcp/127.0.0.1:1"]) == 2
     assert "is a directory" in _one_line(capsys)
 
 
