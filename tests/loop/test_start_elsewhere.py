@@ -133,7 +133,7 @@ def test_after_the_approach_the_figures_are_those_of_a_start_on_the_trajectory()
     far, _, _, _, _ = run_with_telemetry(plan_run(moving("scara"), "pd-fm-lowcost", None, 5.0, FAR["scara"]))
     assert far["approach"] is not None and on["approach"] is None
     assert far["cycles"] == on["cycles"] == 5000
-    assert far["max_error_m"] == pytest.approx(on["max_error_m"], rel=0.2)  # 5.06e-3 / 5.10e-3 m measured
+    assert far["max_error_m"] == pytest.approx(on["max_error_m"], rel=0.2)  # 5.0564e-3 m both, measured
     assert far["rms_error_m"] == pytest.approx(on["rms_error_m"], rel=0.05)
     assert far["peak_torque_nm"] == pytest.approx(on["peak_torque_nm"], rel=0.05)
     cicese_on, _, _ = run_in_process(plan_run(moving("cicese"), "sfc-ff", None, 6.0, "on-trajectory"))
