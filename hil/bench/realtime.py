@@ -125,7 +125,7 @@ def format_realtime(results: dict[str, Any]) -> str:
     lines += [
         "",
         "| priority | run | lateness p50 / p99 / max µs | compute p50 / p99 / max µs | SYNC→last command p50 / p99 / max µs "
-        "| deadline misses | watchdog trips | loop CPU | load 1 min, steal | stop | RSS start → end MB |",
+        "| deadline misses | drives whose watchdog tripped | loop CPU | load 1 min, steal | stop | RSS start → end MB |",
         "|---|---:|---|---|---|---:|---:|---:|---|---|---|",
     ]
     runs = [(i, priority, r) for priority in ("normal", "fifo") for i, r in enumerate(results.get(priority, []))]
