@@ -195,11 +195,37 @@ class LoopRequest:
     ok: bool = False
     message: str = ""
     done: threading.Event = field(default_factory=threading.Event)
+    #: ``queued`` → ``taken`` (the main thread has it, a start not yet enabling the drives) →
+    #: ``committed`` (carried out, whatever comes); ``withdrawn``: its sender gave up first.
+    stage: str = "queued"
+    #: An estop's: monotonic [ns] of the zero currents it caused (for its reply).
+    zeroed_ns: int | None = None
+    _stage_lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
 
     def answer(self, ok: bool, message: str) -> None:
         """Set the answer and wake whoever waits for it."""
         self.ok, self.message = ok, message
         self.done.set()
+
+    def claim(self, commit: bool = True) -> bool:
+        """Take the request to carry it out; False when its sender withdrew it first.
+        ``commit`` False: taken, but still withdrawable until :meth:`claim` commits it (a
+        start is committed just before the drives are enabled)."""
+        with self._stage_lock:
+            if self.stage == "withdrawn":
+                return False
+            if self.stage != "committed":
+                self.stage = "committed" if commit else "taken"
+            return True
+
+    def withdraw(self) -> bool:
+        """The sender gives up (its deadline passed): True when nothing was done and nothing
+        will be; False when it is committed (under way or done)."""
+        with self._stage_lock:
+            if self.stage == "committed":
+                return False
+            self.stage = "withdrawn"
+            return True
 
 
 @dataclass
@@ -237,6 +263,10 @@ class ServiceHooks:
     on_event
         ``(kind, message, level, **data)``: an event from the loop thread (a rate anomaly);
         must not block.
+    before_enable
+        Called in the loop thread just before ENABLE goes to the drives; raises
+        :class:`drivers.client.DriveError` when the start must not enable them after all (an
+        estop came first, or the start's sender gave up waiting).
     """
 
     run_number: int
@@ -251,6 +281,7 @@ class ServiceHooks:
     on_mode: Callable[[str], None] = lambda mode: None
     on_pace: Callable[[int, int], None] = lambda origin_ns, period_ns: None
     on_event: Callable[..., None] = lambda kind, message, level="info", **data: None
+    before_enable: Callable[[], None] = lambda: None
 
 
 def torque_limits(rig: Rig, robot: Robot) -> tuple[float, float]:
@@ -330,6 +361,8 @@ class ControllerLoop:
         client.check_configuration()
         if self.rig.approach.policy == "refuse":
             self.refuse_if_far()  # before anything is enabled
+        if self.hooks is not None:
+            self.hooks.before_enable()  # the service's last word: raises DriveError to not enable
         client.command_all(ControlCommand.ENABLE)
         client.wait_for_status(timeout, lambda status: status.state == DriveState.ENABLED)
 
@@ -536,8 +569,7 @@ class ControllerLoop:
                 if not pace:  # lockstep holds at the wall-clock period: no reason to race
                     pace, start_ns = True, clock() - k * period_ns
                     hooks.on_pace(start_ns, period_ns)
-            if inbox:
-                request = inbox.popleft()
+            if inbox and (request := inbox.popleft()).claim():  # a withdrawn one is dropped
                 verb = request.verb
                 if verb == "estop":
                     stop_reason, ended = f"estop at t = {(k - k0) * period_s:.4f} s: {request.payload or 'requested'}", "estop"

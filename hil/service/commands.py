@@ -8,7 +8,8 @@ verb           payload keys
 ============== ==============================================================================
 start          ``trajectory`` (str), ``controller`` (str), ``duration_s`` (0 < number ≤ 600): all optional
 stop           none
-estop          ``reason`` (str, optional)
+estop          ``reason`` (str, optional); never refused: any payload is an estop
+               (:func:`estop_reason`)
 clear-fault    none
 set-controller ``controller`` (str)
 set-gains      gain name → number, or [number, number] for per-joint gains (checked against
@@ -28,8 +29,11 @@ from typing import Any
 
 from hil.telemetry.keys import VERBS
 
-#: Longest payload accepted [bytes].
+#: Longest payload accepted [bytes] (an estop's is never refused: :func:`estop_reason`).
 MAX_PAYLOAD = 4096
+
+#: Longest text of a client's that is echoed back in a reply or an event [characters].
+MAX_ECHO = 200
 
 #: Longest run a command may ask for [s]: 10 minutes at 1 kHz is 62 MB of per-cycle records.
 MAX_DURATION_S = 600.0
@@ -103,6 +107,35 @@ def parse_command(verb: str, payload: bytes) -> Command:
             continue
         _check(verb, key, kind, args[key])
     return Command(verb, args)
+
+
+def estop_reason(payload: bytes) -> str:
+    """The reason of an estop, whatever its payload: an estop is never refused.
+
+    The ``reason`` of a JSON object payload, else ``requested`` for an empty payload, else a
+    note on what was unreadable; in every case made printable and cut to :data:`MAX_ECHO`
+    characters (:func:`printable`). Never raises.
+    """
+    if not payload.strip():
+        return "requested"
+    if len(payload) > 64 * MAX_PAYLOAD:  # not worth parsing: the estop still happens
+        return f"requested (payload of {len(payload)} bytes not read)"
+    try:
+        args = json.loads(payload)
+    except (ValueError, RecursionError):
+        return "requested (payload not JSON: " + printable(payload.decode(errors="replace")) + ")"
+    reason = args.get("reason") if isinstance(args, dict) else None
+    if isinstance(reason, str) and reason.strip():
+        return printable(reason)
+    return "requested"
+
+
+def printable(text: str, limit: int = MAX_ECHO) -> str:
+    """``text`` safe to echo into a reply, an event or a terminal: control characters
+    (newlines, terminal escapes) written as escapes (``\\n``, ``\\x1b``), at most ``limit``
+    characters (then ``…``)."""
+    out = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in text[:limit + 1])
+    return out if len(out) <= limit else out[:limit] + "…"
 
 
 def _check(verb: str, key: str, kind: str, value: Any) -> None:

@@ -15,9 +15,17 @@ estop: ``clear-fault``, then ``start``.
 
 Threads: the caller's thread owns the bus and runs :meth:`ControllerService.serve` (the
 control loop while running; between runs it drains the bus and waits for work). Commands
-arrive from the Zenoh endpoint's thread through :meth:`ControllerService.handle`, which checks
-them, and queues for the main thread or the loop what must happen on the bus; it answers
-once it happened. Telemetry goes through the :class:`hil.telemetry.publisher.TelemetryPublisher`.
+arrive from the Zenoh endpoint's threads through :meth:`ControllerService.handle`, which checks
+them one at a time (``_lock``), and queues for the main thread or the loop what must happen on
+the bus; it answers once it happened. A command has a deadline (its sender's timeout): one
+not carried out by then is withdrawn and never carried out later, and a start whose deadline
+passed before the drives answered does not enable them.
+
+The **estop** has a path of its own (:meth:`ControllerService.estop`) that takes no lock a
+command holds while it is checked: it latches the mode at once, and puts the estop first in
+the running loop's requests (taken at its next cycle boundary) or, between runs, on the main
+thread's queue; whatever is being checked or queued, its reply says when the zero current
+went out. Telemetry goes through the :class:`hil.telemetry.publisher.TelemetryPublisher`.
 """
 
 from __future__ import annotations
@@ -40,8 +48,8 @@ from hil.control.base import Controller
 from hil.control.gains import GainError, gains_of, with_gains
 from hil.loop.controller_loop import ControllerLoop, LoopOutcome, LoopRequest, ServiceHooks
 from hil.loop.session import RunPlan, result_of
-from hil.service.commands import Command, CommandError, parse_command
-from hil.service.supervisor import Supervisor, TransitionRefused
+from hil.service.commands import Command, CommandError, estop_reason, parse_command, printable
+from hil.service.supervisor import LATCHED, Supervisor, TransitionRefused
 from hil.sim.start import StartError, TrajectoryError, check_reachable
 from hil.telemetry import messages
 from hil.telemetry.publisher import LOCKSTEP_BACKLOG, TelemetryPublisher
@@ -49,10 +57,16 @@ from hil.trajectories import load_trajectory
 from hil.trajectories.base import Trajectory
 from plant_emulator.robots import Robot, load_robot
 
-#: How long a command waits for the main thread or the loop to carry it out [s].
+#: A command's deadline when its sender gives none: this long after it arrived [s].
 COMMAND_TIMEOUT_S = 10.0
-#: Between runs, the main thread drains the bus in slices this long [s].
-IDLE_SLICE_S = 0.02
+#: How much longer a committed command (under way when its deadline passed) is waited for [s].
+COMMITTED_WAIT_S = 10.0
+#: Between runs, the main thread drains the bus in slices this long [s]; an estop waits at
+#: most one slice for it.
+IDLE_SLICE_S = 0.001
+#: How long an estop's reply waits for the zero current to go out [s]; the mode is latched
+#: at once, so a later reply says so instead.
+ESTOP_REPLY_S = 1.0
 
 #: Errors of a controller or trajectory name that refuse a command (their text is the reason).
 _SETUP_ERRORS = (ConfigError, PairingError, TrajectoryError, StartError, GainError, ValueError)
@@ -108,10 +122,15 @@ class ControllerService:
         self.last_outcome: LoopOutcome | None = None
         self.publisher: TelemetryPublisher | None = None
         # Commands are carried out one at a time (_lock, held while one is checked, e.g. a
-        # controller file loaded); the loop and the main thread only ever take _state_lock,
-        # for a few assignments, so a slow command never stalls a cycle.
+        # controller file loaded); the loop, the main thread and the estop only ever take
+        # _state_lock, for a few assignments, so a slow command never stalls a cycle or an estop.
         self._lock = threading.RLock()
         self._state_lock = threading.Lock()
+        #: A loop is running (enabling included) and takes requests from ``_inbox``
+        #: (changed under ``_state_lock``, so that a request goes to the loop or the main thread).
+        self._loop_active = False
+        #: Monotonic [ns] of the main thread's last zero currents (an estop between runs).
+        self._zeroed_ns: int | None = None
         self._inbox: deque[LoopRequest] = deque()  # for the running loop
         self._main: queue.Queue[LoopRequest] = queue.Queue()  # for the main thread between runs
         self._pending_start: LoopRequest | None = None
@@ -173,39 +192,100 @@ class ControllerService:
 
     # -- commands (any thread) -----------------------------------------------------------
 
-    def handle(self, verb: str, payload: bytes) -> dict[str, Any]:
+    def handle(self, verb: str, payload: bytes, deadline_ns: int | None = None) -> dict[str, Any]:
         """Carry out one mode command; returns the reply (``ok``, and ``message`` or ``reason``).
+
+        Parameters
+        ----------
+        verb, payload
+            The command (:func:`hil.service.commands.parse_command`); ``estop`` goes to
+            :meth:`estop` whatever its payload.
+        deadline_ns
+            Monotonic [ns] after which its sender no longer waits (default: now +
+            :data:`COMMAND_TIMEOUT_S`): a command not carried out by then is refused and
+            withdrawn, never carried out later.
 
         Never raises: a command that cannot be carried out is refused with the reason, the
         mode is left as it was, and an event says so.
         """
+        if verb == "estop":
+            return self.estop(estop_reason(payload))
+        if deadline_ns is None:
+            deadline_ns = time.monotonic_ns() + int(COMMAND_TIMEOUT_S * 1e9)
         try:
             command = parse_command(verb, payload)
             with self._lock:
-                reply = self._dispatch(command)
+                if time.monotonic_ns() > deadline_ns:  # it waited for the commands before it
+                    reply = messages.reply_refused(verb, "not carried out: its deadline passed while it was queued")
+                else:
+                    reply = self._dispatch(command, deadline_ns)
         except CommandError as error:
             reply = messages.reply_refused(verb, str(error))
         except Exception as error:  # noqa: BLE001 - a reply, never a dead endpoint
             reply = messages.reply_refused(verb, f"internal error: {type(error).__name__}: {error}")
-        reply["mode"] = self.mode
-        self._event("command", f"{verb}: " + (reply.get("message") or f"refused: {reply.get('reason')}"),
-                    "info" if reply["ok"] else "warning", verb=verb, ok=reply["ok"],
-                    reason=reply.get("reason"), payload=payload.decode(errors="replace")[:200])
+        self._finish_reply(verb, reply, payload)
         return reply
 
-    def _dispatch(self, command: Command) -> dict[str, Any]:
+    def _finish_reply(self, verb: str, reply: dict[str, Any], payload: bytes) -> None:
+        """The mode goes into the reply, the client's text comes out printable, an event says it."""
+        reply["mode"] = self.mode
+        for key in ("message", "reason"):
+            if isinstance(reply.get(key), str):
+                reply[key] = printable(reply[key], 1000)
+        self._event("command", f"{verb}: " + (reply.get("message") or f"refused: {reply.get('reason')}"),
+                    "info" if reply["ok"] else "warning", verb=verb, ok=reply["ok"],
+                    reason=reply.get("reason"), payload=printable(payload.decode(errors="replace")))
+
+    def estop(self, reason: str) -> dict[str, Any]:
+        """Emergency stop, from any thread, whatever else is queued or being checked: never
+        refused, and it takes no lock a command holds.
+
+        The mode is latched to ``estop`` at once (nothing started after this can enable the
+        drives); the running loop (enabling, running or holding) takes the estop first at its
+        next cycle boundary, else the main thread does at once. The reply waits up to
+        :data:`ESTOP_REPLY_S` for the zero current to be sent and gives its monotonic time
+        (``zeroed_ns``, this host's clock).
+
+        Parameters
+        ----------
+        reason
+            Why (printable: :func:`hil.service.commands.estop_reason`); in the mode's reason.
+        """
+        received_ns = time.monotonic_ns()
+        reason = printable(reason)
+        request = LoopRequest("estop", payload=reason)
+        self._to_loop_or_main(request, first=True)
+        self._set_mode("estop", f"estop: {reason}")
+        if request.done.wait(ESTOP_REPLY_S):
+            reply = messages.reply_ok("estop", request.message, received_ns=received_ns, zeroed_ns=request.zeroed_ns,
+                                      run=self.run_number)
+        else:
+            reply = messages.reply_ok("estop", f"estop latched; zero current and DISABLE not yet confirmed within "
+                                               f"{ESTOP_REPLY_S:g} s (mode estop: nothing can enable the drives)",
+                                      received_ns=received_ns, zeroed_ns=None, run=self.run_number)
+        self._finish_reply("estop", reply, reason.encode())
+        return reply
+
+    def _to_loop_or_main(self, request: LoopRequest, first: bool = False) -> None:
+        """Queue ``request`` for the running loop's next cycle boundary (``first``: before
+        anything queued there), or for the main thread when no loop runs."""
+        with self._state_lock:
+            if self._loop_active:
+                self._inbox.appendleft(request) if first else self._inbox.append(request)
+                return
+        self._main.put(request)
+
+    def _dispatch(self, command: Command, deadline_ns: int) -> dict[str, Any]:
         verb, args = command.verb, command.args
 
         def refuse(reason: str) -> dict[str, Any]:
             return messages.reply_refused(verb, reason)
 
         running = self.mode in ("enabling", "running") or self.holding  # the loop takes it at a cycle boundary
-        if verb == "estop":
-            return self._estop(args.get("reason", "requested"))
         if verb == "clear-fault":
             if self.mode not in ("fault", "estop"):
                 return messages.reply_ok(verb, f"no fault to clear (mode {self.mode})")
-            return self._on_main(LoopRequest("clear-fault"), verb)
+            return self._on_main(LoopRequest("clear-fault"), verb, deadline_ns)
         if self.mode in ("fault", "estop") and verb == "start":
             return refuse(f"in {self.mode} ({self.stop_reason}): clear-fault first")
         if verb == "start":
@@ -215,14 +295,19 @@ class ControllerService:
                 controller, trajectory = self._setup(args)
             except _SETUP_ERRORS as error:
                 return refuse(str(error))
+            # the check may take seconds (a 10-minute trajectory): what came meanwhile wins
+            if self.mode in LATCHED:
+                return refuse(f"{self.mode} while the start was being checked ({self.stop_reason}): clear-fault first")
+            if time.monotonic_ns() > deadline_ns:
+                return refuse("not carried out: its deadline passed while the trajectory was being checked")
             request = LoopRequest("start", payload=(controller, trajectory, args))
             if self.holding:
-                return self._on_loop(request, verb)
-            return self._on_main(request, verb)
+                return self._on_loop(request, verb, deadline_ns)
+            return self._on_main(request, verb, deadline_ns)
         if verb == "stop":
             if not running:
                 return messages.reply_ok(verb, f"nothing to stop (mode {self.mode}, drives disabled)")
-            return self._on_loop(LoopRequest("stop"), verb)
+            return self._on_loop(LoopRequest("stop"), verb, deadline_ns)
         if verb == "set-trajectory":
             if running:
                 return refuse("cannot change the trajectory of a run: stop first, or start with {\"trajectory\": …}")
@@ -244,7 +329,7 @@ class ControllerService:
             except _SETUP_ERRORS as error:
                 return refuse(str(error))
             if running:
-                reply = self._on_loop(LoopRequest("switch", controller=controller), verb)
+                reply = self._on_loop(LoopRequest("switch", controller=controller), verb, deadline_ns)
             else:
                 reply = messages.reply_ok(verb, f"{controller.name} for the next start")
             if reply["ok"]:
@@ -274,30 +359,26 @@ class ControllerService:
                 f"is in {trajectory.space} space"
             )
 
-    def _estop(self, reason: str) -> dict[str, Any]:
-        if self.mode in ("enabling", "running") or self.holding:  # the loop's first cycle boundary takes it
-            request = LoopRequest("estop", payload=reason)
-            self._inbox.appendleft(request)  # before anything else queued
-            return self._wait(request, "estop")
-        return self._on_main(LoopRequest("estop", payload=reason), "estop")
+    def _on_loop(self, request: LoopRequest, verb: str, deadline_ns: int) -> dict[str, Any]:
+        self._to_loop_or_main(request)  # the run may have ended since the mode was read
+        return self._wait(request, verb, deadline_ns)
 
-    def _on_loop(self, request: LoopRequest, verb: str) -> dict[str, Any]:
-        self._inbox.append(request)
-        return self._wait(request, verb)
-
-    def _on_main(self, request: LoopRequest, verb: str) -> dict[str, Any]:
+    def _on_main(self, request: LoopRequest, verb: str, deadline_ns: int) -> dict[str, Any]:
         self._main.put(request)
-        return self._wait(request, verb)
+        return self._wait(request, verb, deadline_ns)
 
-    def _wait(self, request: LoopRequest, verb: str) -> dict[str, Any]:
-        # The lock is released while waiting: the main thread and the loop take it to change mode.
-        self._lock.release()
+    def _wait(self, request: LoopRequest, verb: str, deadline_ns: int) -> dict[str, Any]:
+        """The answer to ``request`` by its deadline; past it, the request is withdrawn (never
+        carried out later) unless it is committed, and then its answer is awaited."""
+        self._lock.release()  # the main thread and the loop do not need it, but may be slow
         try:
-            answered = request.done.wait(COMMAND_TIMEOUT_S)
+            answered = request.done.wait(max(0.0, (deadline_ns - time.monotonic_ns()) / 1e9))
+            if not answered and not request.withdraw():  # under way: it will be answered
+                answered = request.done.wait(COMMITTED_WAIT_S)
         finally:
             self._lock.acquire()
         if not answered:
-            return messages.reply_refused(verb, f"not carried out within {COMMAND_TIMEOUT_S:g} s (mode {self.mode})")
+            return messages.reply_refused(verb, f"not carried out: its deadline passed first (mode {self.mode})")
         if request.ok:
             return messages.reply_ok(verb, request.message, run=self.run_number)
         return messages.reply_refused(verb, request.message)
@@ -313,7 +394,7 @@ class ControllerService:
         self._event("zenoh-link", f"Zenoh link lost: no router reachable ({policy})", "warning", up=False,
                     policy=policy)
         if policy == "stop" and self.mode == "running":  # a hold goes on: its stop would disable
-            self._inbox.append(LoopRequest("stop", payload="zenoh-loss"))
+            self._to_loop_or_main(LoopRequest("stop", payload="zenoh-loss"))
 
     # -- the main thread -----------------------------------------------------------------
 
@@ -347,16 +428,26 @@ class ControllerService:
         self._carry_out(request)
 
     def _carry_out(self, request: LoopRequest) -> None:
-        if request.verb == "start":
-            self._runs(request)
-        elif request.verb == "estop":
+        if request.verb == "estop":  # never withdrawn; again after a loop took it is harmless
             self._disable_drives()
             self._set_mode("estop", f"estop: {request.payload}")
-            request.answer(True, "drives zeroed and disabled")
+            if not request.done.is_set():
+                request.zeroed_ns = self._zeroed_ns
+                request.answer(True, "drives zeroed and disabled")
+            return
+        if not request.claim(commit=request.verb != "start"):  # its sender gave up
+            return
+        if request.verb == "start":
+            if self.mode in LATCHED:  # an estop or fault came after it was checked
+                request.answer(False, f"in {self.mode} ({self.stop_reason}): clear-fault first")
+                return
+            self._runs(request)
         elif request.verb == "clear-fault":
             self._clear_fault(request)
+        elif request.verb == "stop":  # the run it meant ended meanwhile
+            request.answer(True, f"nothing to stop (mode {self.mode}, drives disabled)")
         else:
-            request.answer(False, f"{request.verb} cannot be carried out between runs")
+            request.answer(False, f"{request.verb}: the run ended before it was applied")
 
     def _drain(self) -> None:
         try:
@@ -375,6 +466,10 @@ class ControllerService:
             controller, trajectory, _ = next_request.payload
             outcome = self._one_run(next_request, controller, trajectory, enabled)
             next_request, enabled = (outcome.handover, True) if outcome and outcome.handover else (None, False)
+            if next_request is not None and self.mode in LATCHED:  # an estop as the run handed over
+                self._disable_drives()
+                next_request.answer(False, f"in {self.mode} ({self.stop_reason}): clear-fault first")
+                next_request = None
 
     def _one_run(self, request: LoopRequest, controller: Controller, trajectory: Trajectory,
                  enabled: bool) -> LoopOutcome | None:
@@ -397,26 +492,38 @@ class ControllerService:
                                                                  in_loop=True),
             wait_for_room=None if self.realtime else publisher.wait_for_room, backlog=LOCKSTEP_BACKLOG,
             enabled=enabled, on_mode=self._on_loop_mode, on_pace=publisher.align, on_event=self._event,
+            before_enable=lambda: self._commit_start(request),
         )
         loop = ControllerLoop(self.rig, self.robot, controller, trajectory, self.client.bus, trajectory.duration_s,
                               self.realtime, hooks, self.client)
         self._event("run-start", f"run {run}: {controller.name} on {trajectory.name} ({trajectory.duration_s:g} s)",
                     **self._run_description(run, controller, trajectory))
+        with self._state_lock:
+            self._loop_active = True
         try:
             outcome = loop.run()
         except DriveError as error:
+            self._loop_ended()
             reason = f"cannot start: {error}"
             in_fault = any(s is not None and s.state == DriveState.FAULT for s in self.client.statuses)
-            self._set_mode("fault" if in_fault else "idle", reason)
+            if self.mode not in LATCHED:
+                self._set_mode("fault" if in_fault else "idle", reason)
             request.answer(False, reason)
             self._event("run-end", f"run {run} did not start: {error}", "error", run=run, result=None, reason=reason)
             return None
         except Exception as error:  # noqa: BLE001 - a bug must still leave the service in fault, drives off
+            self._loop_ended()
             reason = f"controller error: {type(error).__name__}: {error}"
             self._set_mode("fault", reason)
             request.answer(False, reason)
             self._pending_start = None
             return None
+        self._loop_ended(outcome)
+        closing = outcome.closing
+        if closing is not None and closing.verb == "estop" and outcome.time_to_safe is not None:
+            # answered now, not after the run's summary: the mode has said estop since it came
+            closing.zeroed_ns = outcome.time_to_safe.get("zeroed_ns")
+            closing.answer(True, closing.message)
         if not request.done.is_set():  # it stopped before its first cycle
             request.answer(outcome.stop_reason is None, outcome.stop_reason or f"run {run} ended at once")
         self._pending_start = None
@@ -425,36 +532,55 @@ class ControllerService:
         self._after_run(outcome)
         return outcome
 
+    def _commit_start(self, request: LoopRequest) -> None:
+        """Just before the drives are enabled (the loop thread): the start is carried out now,
+        unless an estop or fault came first or its sender gave up waiting."""
+        with self._state_lock:
+            latched, reason = self.mode in LATCHED, self.stop_reason
+        if latched:
+            raise DriveError(f"{self.mode} before the drives were enabled ({reason})")
+        if not request.claim():
+            raise DriveError("its sender gave up waiting (deadline passed) before the drives were enabled")
+
+    def _loop_ended(self, outcome: LoopOutcome | None = None) -> None:
+        """No loop takes requests from now on: what is left in its inbox goes to the main
+        thread (an estop: it zeroes and disables again, and answers) or is refused."""
+        with self._state_lock:
+            self._loop_active = False
+            left = list(self._inbox)
+            self._inbox.clear()
+        ended = outcome.ended if outcome is not None else "not started"
+        for request in left:
+            if request.verb == "estop":
+                self._main.put(request)
+            else:
+                request.answer(False, f"run ended ({ended}) before it was applied")
+
     def _after_run(self, outcome: LoopOutcome) -> None:
         self.last_outcome = outcome
         if self.publisher is not None:
             self.publisher.unalign()
-        left, estops = list(self._inbox), []
-        self._inbox.clear()
-        for request in left:  # nobody will take these now, but an estop is never dropped
-            if request.verb == "estop":
-                estops.append(request)
-            else:
-                request.answer(False, f"run ended ({outcome.ended}) before it was applied")
         if outcome.ended == "handover":
-            self._inbox.extend(estops)  # the next run takes them at its first cycle boundary
             return
-        for request in estops:
-            self._main.put(request)  # the main thread zeroes, disables, and goes to estop
         if outcome.ended == "estop":
             self._set_mode("estop", outcome.stop_reason)
+        elif self.mode in LATCHED:
+            pass  # an estop came as the run ended: it stays (the main thread disables again)
         elif outcome.ended == "safe-stop":
             self._set_mode("fault", outcome.stop_reason)
             self._event("fault", f"safe stop: {outcome.stop_reason}", "error", reason=outcome.stop_reason,
                         stop_kind=outcome.stop_kind, time_to_safe=outcome.time_to_safe, notes=outcome.notes)
         else:
             self._set_mode("idle", None)
-        if outcome.closing is not None:  # the stop or estop that ended it: answered in its final mode
+        if outcome.closing is not None and not outcome.closing.done.is_set():  # answered in its final mode
             outcome.closing.answer(True, outcome.closing.message)
 
     def _on_loop_mode(self, mode: str) -> None:
         """From the loop thread: ``enabling`` before the drives are enabled, ``running`` once
-        they are, ``holding`` after the trajectory, ``stopping`` while they are disabled."""
+        they are, ``holding`` after the trajectory, ``stopping`` while they are disabled.
+        After an estop or a fault the mode stays latched whatever the loop's phase."""
+        if self.mode in LATCHED:
+            return
         if mode == "running":
             if self._set_mode("running", None, holding=False):
                 self._answer_start(True)
@@ -516,6 +642,7 @@ class ControllerService:
     def _disable_drives(self) -> None:
         try:
             self.client.send_currents((0.0, 0.0))
+            self._zeroed_ns = time.monotonic_ns()
             self.client.command_all(ControlCommand.DISABLE)
         except (can.CanError, ValueError) as error:
             self._event("fault", f"could not send zero current and DISABLE: {error}", "error")
