@@ -13,8 +13,11 @@ set-controller, ``trajectory`` for start and set-trajectory, ``reason`` for esto
 
 Before querying it waits (up to ``--wait``) for the controller's liveliness token
 ``hil/<rig>/alive/controller``: a client in peer mode reaches the hub a moment after it opens.
-The reply is awaited up to ``--timeout`` (default 12 s: the service itself gives up on a
-command that the control loop has not taken within 10 s, and says so).
+The reply is awaited up to ``--timeout`` (default 12 s). The timeout goes with the query (its
+attachment, ``{"timeout_s": T}``): the service withdraws a command it has not carried out
+within 80 % of it and says so, so a command this client gave up on is never carried out
+later. A service with a full command queue answers ``refused: busy: …`` at once; an estop is
+never queued behind other commands, nor refused.
 Without ``--rig`` the rig is the one whose controller is alive (``scara`` when none is).
 
 Prints ``ok: <message>`` or ``refused: <reason>`` (``--json``: the reply object, one line).
@@ -248,7 +251,8 @@ def send(session: zenoh.Session, key_expr: str, verb: str, payload: dict[str, An
         reply) or nobody answered in time (zenoh's ``Timeout`` error reply). A ``Timeout`` after
         real replies is dropped.
     """
-    replies = list(session.get(key_expr, payload=json.dumps(payload), encoding=JSON_ENCODING, timeout=timeout_s))
+    replies = list(session.get(key_expr, payload=json.dumps(payload), encoding=JSON_ENCODING, timeout=timeout_s,
+                               attachment=json.dumps({"timeout_s": timeout_s})))
     outcomes: list[Outcome] = []
     timed_out = False
     for reply in replies:

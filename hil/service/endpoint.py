@@ -1,31 +1,59 @@
 """The controller service on Zenoh: command and config queryables, liveliness, telemetry.
 
-One queryable on ``hil/<rig>/cmd/*`` takes every verb (one per verb next to a catch-all
-would answer twice); it and the ``hil/<rig>/config`` queryable use FIFO channels drained by
-threads of their own, never Python callbacks (those run on a thread Zenoh keeps alive, and
-slow a 1 kHz loop in the same process). Every query is answered inside ``with query:``, which
-finalises it: otherwise the client waits for its timeout after the reply.
+Two queryables take the commands, each with a callback run in a Python thread of its own
+that zenoh-python keeps (``indirect``: blocked in Rust between queries):
 
-The threads poll their channel every :data:`POLL_S` rather than block in ``recv()``, so that
-:meth:`ServiceEndpoint.close` can end and join them: a thread still inside a Zenoh call when
-the interpreter exits is killed there, and the process aborts ("FATAL: exception not
-rethrown", seen in the VM).
+- ``hil/<rig>/cmd/estop``, declared *complete*: zenoh's default query target (best matching)
+  sends an estop query to it alone, so an estop never waits behind the other commands'
+  queries; its callback carries it out at once (:meth:`ControllerService.estop`, which takes
+  no lock a command holds), in that thread: one hand-over less between threads, each of
+  which waits for the interpreter lock;
+- ``hil/<rig>/cmd/*`` for every other verb (one queryable per verb next to a catch-all would
+  answer twice): its callback only sorts, in microseconds, into a bounded queue
+  (:data:`COMMAND_QUEUE`) answered one at a time by the command thread, or, when that is
+  full, answers ``busy`` at once: every query gets a reply, never silence. An estop query
+  reaches this queryable too (both match its key): it is finalised here without a reply, the
+  estop queryable answers it.
+
+A command's deadline is its sender's timeout, sent as the query's attachment (JSON
+``{"timeout_s": T}``, :func:`deadline_of`); the service withdraws a command not carried out
+by :data:`DEADLINE_SHARE` of it, so that a client that gave up never sees it carried out
+later. Without one, :data:`hil.service.controller_service.COMMAND_TIMEOUT_S` applies.
+
+The ``hil/<rig>/config`` queryable and the router watch are polled by threads of their own
+every :data:`POLL_S`. Every query is answered inside ``with query:``, which finalises it:
+otherwise the client waits for its timeout after the reply. The threads wait on Python
+queues, never inside a Zenoh call, so that :meth:`ServiceEndpoint.close` can end and join
+them: a thread still inside a Zenoh call when the interpreter exits is killed there, and the
+process aborts ("FATAL: exception not rethrown", seen in the VM).
 """
 
 from __future__ import annotations
 
+import json
+import math
+import queue
 import threading
+import time
 from typing import Any, Callable
 
 import zenoh
 
-from hil.service.controller_service import ControllerService
+from hil.service.commands import estop_reason
+from hil.service.controller_service import COMMAND_TIMEOUT_S, ControllerService
 from hil.telemetry import messages
 from hil.telemetry.keys import RigKeys, verb_of
 from hil.telemetry.publisher import TelemetryPublisher
 
-#: How often the answering threads look for a query [s] (a command waits at most this long).
+#: How often the config thread looks for a query [s].
 POLL_S = 0.01
+#: Commands (not estops) that may wait for the command thread; one more is answered ``busy``.
+COMMAND_QUEUE = 32
+#: The share of its sender's timeout after which a command is withdrawn (the rest is for
+#: the reply's way back).
+DEADLINE_SHARE = 0.8
+#: The longest deadline a sender may ask for [s].
+MAX_TIMEOUT_S = 600.0
 #: How long closing waits for a command being carried out [s].
 COMMAND_JOIN_S = 15.0
 
@@ -59,10 +87,18 @@ class ServiceEndpoint:
             bitrate_bit_s=service.rig.bus.bitrate_bit_s, json_state=json_state,
         )
         service.attach(self.publisher)
-        self._commands = session.declare_queryable(self.keys.commands, zenoh.handlers.FifoChannel(64))
+        # (query, verb, deadline [monotonic ns]) for the command thread
+        self._queued: queue.Queue[tuple[zenoh.Query, str, int]] = queue.Queue(COMMAND_QUEUE)
+        #: Queries answered ``busy`` (the command queue was full).
+        self.busy_replies = 0
+        self._estop: Any = session.declare_queryable(self.keys.command("estop"),
+                                                zenoh.handlers.Callback(self._carry_out_estop, indirect=True),
+                                                complete=True)
+        self._commands: Any = session.declare_queryable(self.keys.commands,
+                                                   zenoh.handlers.Callback(self._sort_query, indirect=True))
         self._config = session.declare_queryable(self.keys.config, zenoh.handlers.FifoChannel(16))
         self._threads = [
-            threading.Thread(target=self._answer, args=(self._commands, self._command_reply), name="hil-commands", daemon=True),
+            threading.Thread(target=self._take_commands, name="hil-commands", daemon=True),
             threading.Thread(target=self._answer, args=(self._config, self._config_reply), name="hil-config", daemon=True),
         ]
         self._token: Any = None
@@ -84,12 +120,67 @@ class ServiceEndpoint:
         answered first) and withdraw the token; the caller closes the session."""
         self.publisher.event("mode", f"controller service of rig {self.service.rig.name} going down", mode=self.service.mode)
         self.publisher.stop()
+        self._estop.undeclare()
+        self._commands.undeclare()  # no more queries sorted; those queued are answered
         self._closing.set()
         for thread in self._threads:
             if thread.is_alive():
                 thread.join(timeout=COMMAND_JOIN_S)
         if self._token is not None:
             self._token.undeclare()
+
+    def _carry_out_estop(self, query: zenoh.Query) -> None:
+        """The estop queryable's callback thread: the estop now, then its reply."""
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        try:
+            reply = self.service.estop(estop_reason(payload))
+        except Exception as error:  # noqa: BLE001 - answer, whatever happened
+            reply = messages.reply_refused("estop", f"internal error: {error}")
+        self._send(query, bool(reply["ok"]), messages.dumps(reply))
+
+    def _sort_query(self, query: zenoh.Query) -> None:
+        """The commands' callback thread: a command to the bounded queue, or ``busy`` at
+        once; returns within microseconds."""
+        verb = verb_of(str(query.key_expr))
+        if verb == "estop":  # the estop queryable has it too, and answers it
+            with query:
+                return
+        item = (query, verb, deadline_of(query, time.monotonic_ns()))
+        try:
+            self._queued.put_nowait(item)
+        except queue.Full:
+            self.busy_replies += 1
+            reply = messages.reply_refused(verb, f"busy: {COMMAND_QUEUE} commands are waiting; try again", busy=True,
+                                           mode=self.service.mode)
+            self._send(query, False, messages.dumps(reply))
+
+    def _take_commands(self) -> None:
+        """The command thread: answer each queued query, in order, until closed (then what
+        is left is answered too)."""
+        while True:
+            try:
+                query, verb, deadline_ns = self._queued.get(timeout=POLL_S)
+            except queue.Empty:
+                if self._closing.is_set():
+                    return
+                continue
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            try:
+                reply = self.service.handle(verb, payload, deadline_ns)
+            except Exception as error:  # noqa: BLE001 - answer, whatever happened
+                reply = messages.reply_refused(verb, f"internal error: {error}")
+            self._send(query, bool(reply["ok"]), messages.dumps(reply))
+
+    @staticmethod
+    def _send(query: zenoh.Query, ok: bool, payload: bytes) -> None:
+        with query:
+            try:
+                if ok:
+                    query.reply(query.key_expr, payload, encoding=zenoh.Encoding(messages.JSON_ENCODING))
+                else:
+                    query.reply_err(payload, encoding=zenoh.Encoding(messages.JSON_ENCODING))
+            except zenoh.ZError:
+                pass  # the session closed, or the client is gone: nobody to tell
 
     def _answer(self, queryable: Any, reply: Callable[[zenoh.Query], tuple[bool, bytes]]) -> None:
         while not self._closing.is_set():
@@ -129,11 +220,23 @@ class ServiceEndpoint:
                 self.service.on_zenoh_link(False)
             had_router = routers > 0
 
-    def _command_reply(self, query: zenoh.Query) -> tuple[bool, bytes]:
-        payload = query.payload.to_bytes() if query.payload is not None else b""
-        verb = verb_of(str(query.key_expr))
-        reply = self.service.handle(verb, payload)
-        return bool(reply["ok"]), messages.dumps(reply)
-
     def _config_reply(self, query: zenoh.Query) -> tuple[bool, bytes]:
         return True, messages.dumps(self.service.config())
+
+
+def deadline_of(query: zenoh.Query, received_ns: int) -> int:
+    """When the service gives up on a command [monotonic ns]: :data:`DEADLINE_SHARE` of the
+    sender's timeout (the query's attachment, JSON ``{"timeout_s": T}``, 0 < T ≤
+    :data:`MAX_TIMEOUT_S`) after ``received_ns``; without a usable one,
+    :data:`hil.service.controller_service.COMMAND_TIMEOUT_S`."""
+    timeout_s = COMMAND_TIMEOUT_S / DEADLINE_SHARE
+    attachment = query.attachment
+    if attachment is not None:
+        try:
+            asked = json.loads(attachment.to_bytes()).get("timeout_s")
+        except (ValueError, AttributeError, RecursionError):
+            asked = None
+        if isinstance(asked, (int, float)) and not isinstance(asked, bool) and math.isfinite(asked) \
+                and 0 < asked <= MAX_TIMEOUT_S:
+            timeout_s = float(asked)
+    return received_ns + int(DEADLINE_SHARE * timeout_s * 1e9)
