@@ -5,7 +5,9 @@ machine, in ``benchmarks/results/<suite>.md`` and ``.json``.
   cost relative to ``pd-mbt`` measured in the same run, and its arithmetic operation count;
 - ``fuzzy``: µs per call of the compiled fuzzy evaluators (TS elements, whole maps, SFC);
 - ``simulate``: wall time of each paper pairing's full offline run;
-- ``codec``: ns per encode and per decode of each drive-protocol frame, against the 2 µs target.
+- ``codec``: ns per encode and per decode of each drive-protocol frame, against the 2 µs target;
+- ``estop``: estop → zero current over Zenoh on loopback, idle, running, holding and under a
+  flood of 200 concurrent commands (p50/p99/max over ``--tries`` each).
 """
 
 from __future__ import annotations
@@ -22,8 +24,8 @@ from hil.cli.common import ArgumentParser, add_debug_flag, bounded_int, output_d
 
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
 
-#: Upper bounds of --batches, --cases and --repeats (a run of each suite stays within hours).
-MAX_BATCHES, MAX_CASES, MAX_REPEATS = 100_000, 10_000, 100
+#: Upper bounds of --batches, --cases, --repeats and --tries (a run of each suite stays within hours).
+MAX_BATCHES, MAX_CASES, MAX_REPEATS, MAX_TRIES = 100_000, 10_000, 100, 10_000
 
 
 def _controllers(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
@@ -98,6 +100,19 @@ def _safety(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     return results, format_safety(results), note
 
 
+def _estop(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
+    from hil.bench.estop import FLOOD, benchmark_estop, format_estop
+
+    results = benchmark_estop(args.tries)
+    note = (f"The SCARA rig in realtime at 1 kHz, co-hosted (the emulator turned by the loop's reads, as `hil serve "
+            f"--in-process`), the service's loop thread at SCHED_FIFO 50 ({results['service_realtime']}), its Zenoh "
+            f"session listening on loopback, a client session in the same process. {args.tries} estops per situation "
+            f"(idle; running the paper's task, 50–300 ms in; holding after a 0.1-s trajectory; running with {FLOOD} "
+            "commands sent at once just before the estop); estop → zero current is the client's send to the "
+            "service's first zero-current frames (the same monotonic clock); the reply is the first to arrive.")
+    return results, format_estop(results), note
+
+
 SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]]] = {
     "controllers": _controllers,
     "fuzzy": _fuzzy,
@@ -107,6 +122,7 @@ SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]
     "realtime": _realtime,
     "telemetry": _telemetry,
     "safety": _safety,
+    "estop": _estop,
 }
 
 
@@ -121,6 +137,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"inputs per batch (controllers), 1..{MAX_CASES} (default 200)")
     parser.add_argument("--repeats", type=bounded_int(1, MAX_REPEATS), default=3,
                         help=f"runs per pairing (simulate, lockstep, realtime, telemetry, safety), 1..{MAX_REPEATS} (default 3)")
+    parser.add_argument("--tries", type=bounded_int(1, MAX_TRIES), default=100,
+                        help=f"estops per situation (estop), 1..{MAX_TRIES} (default 100)")
     parser.add_argument("--out", type=output_directory, default=DEFAULT_OUT,
                         help="results directory, made if missing (default benchmarks/results)")
     parser.add_argument("--no-write", action="store_true", help="print only, write no files")

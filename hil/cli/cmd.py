@@ -24,7 +24,8 @@ Prints ``ok: <message>`` or ``refused: <reason>`` (``--json``: the reply object,
 
 Exit status: 0 accepted; 1 refused; 2 bad input (an unknown verb without ``--raw``, a malformed
 argument or payload, several rigs alive and no ``--rig``); 3 no controller alive or answering,
-or no reply within ``--timeout`` (the command may still be carried out). A query that a router's
+or no reply within ``--timeout`` (the service withdraws a command not carried out within 80 % of
+it; one already under way, e.g. a start enabling the drives, goes on). A query that a router's
 access control refuses gets no reply at all, as if no controller were there: exit 3, and the
 router logs the denial (``hil router``).
 """
@@ -33,7 +34,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import re
 import sys
 import time
@@ -42,7 +42,7 @@ from typing import Any
 
 import zenoh
 
-from hil.cli.common import UsageError, add_debug_flag, run
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, duration, run
 from hil.monitor.discovery import RigDiscoveryError, controller_alive, discover_rig
 from hil.telemetry.keys import VERBS, RigKeys, check_rig_name
 from hil.telemetry.messages import JSON_ENCODING
@@ -54,6 +54,11 @@ PROG = "hil cmd"
 
 #: The key a single bare argument stands for, per verb.
 MAIN_KEY = {"start": "trajectory", "set-trajectory": "trajectory", "set-controller": "controller", "estop": "reason"}
+
+#: Longest ``--timeout`` [s]: the longest deadline a service takes (:data:`hil.service.endpoint.MAX_TIMEOUT_S`).
+MAX_TIMEOUT_S = 600.0
+#: Longest ``--wait`` for the controller's liveliness token [s].
+MAX_WAIT_S = 60.0
 
 #: Exit statuses.
 EXIT_OK, EXIT_REFUSED, EXIT_USAGE, EXIT_NO_ANSWER = 0, 1, 2, 3
@@ -67,15 +72,15 @@ _TIMEOUT_PAYLOAD = "Timeout"
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil cmd``."""
-    parser = argparse.ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("verb", metavar="VERB", help=f"one of {', '.join(VERBS)}")
     parser.add_argument("args", nargs="*", metavar="ARG", help="key=value pairs of the payload, or the verb's main value")
     parser.add_argument("--rig", help="rig name (default: the rig whose controller is alive, else scara)")
     parser.add_argument("--json-payload", metavar="JSON", help="a JSON object the key=value pairs are added to")
-    parser.add_argument("--timeout", type=float, default=12.0, metavar="S",
-                        help="longest wait for the reply [s] (default 12)")
-    parser.add_argument("--wait", type=float, default=3.0, metavar="S",
-                        help="longest wait for the controller's liveliness token [s] (default 3)")
+    parser.add_argument("--timeout", type=duration(MAX_TIMEOUT_S), default=12.0, metavar="S",
+                        help=f"longest wait for the reply, (0, {MAX_TIMEOUT_S:g}] s (default 12)")
+    parser.add_argument("--wait", type=duration(MAX_WAIT_S), default=3.0, metavar="S",
+                        help=f"longest wait for the controller's liveliness token, (0, {MAX_WAIT_S:g}] s (default 3)")
     parser.add_argument("--raw", action="store_true", help="send a verb that is not in the list (the service decides)")
     parser.add_argument("--json", action="store_true", help="print the reply as one JSON object")
     add_zenoh_arguments(parser)
@@ -193,10 +198,6 @@ class Outcome:
 def _cmd(args: argparse.Namespace) -> int:
     verb = check_verb(args.verb, args.raw)
     payload = build_payload(verb, args.args, args.json_payload)
-    for name in ("timeout", "wait"):
-        value = getattr(args, name)
-        if not (value > 0 and math.isfinite(value)):
-            raise UsageError(f"--{name} must be a positive number of seconds, got {value:g}")
     if args.rig is not None:
         try:
             check_rig_name(args.rig)
@@ -251,8 +252,12 @@ def send(session: zenoh.Session, key_expr: str, verb: str, payload: dict[str, An
         reply) or nobody answered in time (zenoh's ``Timeout`` error reply). A ``Timeout`` after
         real replies is dropped.
     """
+    # BLOCK: neither the query nor its replies are dropped on a congested link (a link that
+    # carries 1-kHz telemetry); an estop goes at the highest priority, ahead of that telemetry
+    priority = zenoh.Priority.REAL_TIME if verb == "estop" else zenoh.Priority.INTERACTIVE_HIGH
     replies = list(session.get(key_expr, payload=json.dumps(payload), encoding=JSON_ENCODING, timeout=timeout_s,
-                               attachment=json.dumps({"timeout_s": timeout_s})))
+                               attachment=json.dumps({"timeout_s": timeout_s}),
+                               congestion_control=zenoh.CongestionControl.BLOCK, priority=priority))
     outcomes: list[Outcome] = []
     timed_out = False
     for reply in replies:

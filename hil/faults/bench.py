@@ -96,13 +96,17 @@ class Bench:
         No emulator or proxy threads: the controller's reads turn the proxy and the emulator
         (:class:`hil.faults.proxy.CoHostedProxy`), as ``hil serve --in-process`` does; what a
         realtime loop needs in one process.
+    rt_priority
+        SCHED_FIFO priority of the service's thread (its loop), as ``hil serve`` takes it in
+        realtime where permitted; 0: normal priority.
     """
 
     def __init__(self, rig: str | Rig = "scara", *, emulator_faults: Sequence[str | FaultSpec] = (),
                  bus_faults: Sequence[str | FaultSpec] = (), controller: str | Controller | None = None,
                  duration_s: float = 2.0, start: str = "on-trajectory", record: bool = True,
                  workdir: Path | None = None, seed: int = 1, router: str | None = None, tap: bool = True,
-                 cohosted: bool = False) -> None:
+                 cohosted: bool = False, rt_priority: int = 0) -> None:
+        self.rt_priority = rt_priority
         base = rig if isinstance(rig, Rig) else load_rig(rig)
         name = f"faults-{uuid.uuid4().hex[:8]}"
         self.rig = replace(base, bus=replace(base.bus, interface="virtual", channel=f"{name}-ctl"))
@@ -183,8 +187,7 @@ class Bench:
         if self._tap_bus is not None:
             self._thread(self._tap, "bench-tap")
         self.endpoint.start()
-        self._service_thread = threading.Thread(target=self.service.serve, args=(self._service_shutdown,),
-                                                name="bench-service", daemon=True)
+        self._service_thread = threading.Thread(target=self._serve, name="bench-service", daemon=True)
         self._service_thread.start()
         if self.recording_path is not None:
             ready = threading.Event()
@@ -200,6 +203,13 @@ class Bench:
                 raise RuntimeError("the recorder did not get ready")
         self.wait("every drive's STATUS", lambda: all(s is not None for s in self.service.client.statuses))
         time.sleep(0.3)  # Zenoh reaches a new subscriber about 0.3 s after it is declared
+
+    def _serve(self) -> None:
+        from hil.loop.realtime import RealtimeChoice, realtime_thread
+
+        with realtime_thread(RealtimeChoice(self.rt_priority, lock_memory=False)) as taken:
+            self.service_realtime_line = taken.line
+            self.service.serve(self._service_shutdown)
 
     def close(self) -> Recording | None:
         """Stop everything (the service first: its drives end disabled); returns the recording

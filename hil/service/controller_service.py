@@ -34,7 +34,7 @@ import dataclasses
 import queue
 import threading
 import time
-from collections import deque
+from collections import OrderedDict, deque
 from typing import Any
 
 import can
@@ -67,6 +67,9 @@ IDLE_SLICE_S = 0.001
 #: How long an estop's reply waits for the zero current to go out [s]; the mode is latched
 #: at once, so a later reply says so instead.
 ESTOP_REPLY_S = 1.0
+
+#: How many trajectories found reachable are remembered (a start of one is not checked again).
+CHECKS_KEPT = 16
 
 #: Errors of a controller or trajectory name that refuse a command (their text is the reason).
 _SETUP_ERRORS = (ConfigError, PairingError, TrajectoryError, StartError, GainError, ValueError)
@@ -131,6 +134,8 @@ class ControllerService:
         self._loop_active = False
         #: Monotonic [ns] of the main thread's last zero currents (an estop between runs).
         self._zeroed_ns: int | None = None
+        #: Trajectories (with the map workspaces) found reachable, the latest last.
+        self._reachable: OrderedDict[Any, None] = OrderedDict()
         self._inbox: deque[LoopRequest] = deque()  # for the running loop
         self._main: queue.Queue[LoopRequest] = queue.Queue()  # for the main thread between runs
         self._pending_start: LoopRequest | None = None
@@ -349,8 +354,24 @@ class ControllerService:
         else:
             trajectory = self.trajectory
         self._check_pair(controller, trajectory)
-        check_reachable(self.robot.arm, trajectory, self.robot.min_abs_sin_q2, trajectory.duration_s, controller.maps)
+        self._check_reachable(controller, trajectory)
         return controller, trajectory
+
+    def _check_reachable(self, controller: Controller, trajectory: Trajectory) -> None:
+        """:func:`hil.sim.start.check_reachable`, once per trajectory and map workspaces: a
+        10-minute trajectory has 600 000 points to check at 1 ms, which took 6–17 s here."""
+        key: Any = (trajectory, trajectory.duration_s, tuple(m.workspace for m in controller.maps))
+        try:
+            known = key in self._reachable
+        except TypeError:  # a trajectory that is not a frozen dataclass: check every time
+            known, key = False, None
+        if known:
+            return
+        check_reachable(self.robot.arm, trajectory, self.robot.min_abs_sin_q2, trajectory.duration_s, controller.maps)
+        if key is not None:
+            self._reachable[key] = None
+            while len(self._reachable) > CHECKS_KEPT:
+                self._reachable.popitem(last=False)
 
     def _check_pair(self, controller: Controller, trajectory: Trajectory) -> None:
         if controller.space != trajectory.space:

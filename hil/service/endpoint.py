@@ -35,7 +35,7 @@ import math
 import queue
 import threading
 import time
-from typing import Any, Callable
+from typing import Any
 
 import zenoh
 
@@ -99,7 +99,7 @@ class ServiceEndpoint:
         self._config = session.declare_queryable(self.keys.config, zenoh.handlers.FifoChannel(16))
         self._threads = [
             threading.Thread(target=self._take_commands, name="hil-commands", daemon=True),
-            threading.Thread(target=self._answer, args=(self._config, self._config_reply), name="hil-config", daemon=True),
+            threading.Thread(target=self._answer_config, name="hil-config", daemon=True),
         ]
         self._token: Any = None
         self._closing = threading.Event()
@@ -173,6 +173,9 @@ class ServiceEndpoint:
 
     @staticmethod
     def _send(query: zenoh.Query, ok: bool, payload: bytes) -> None:
+        """Reply and finalise. A reply takes its query's QoS: ``hil cmd`` asks for congestion
+        control BLOCK, so that replies are not dropped on a link congested by telemetry (200
+        concurrent commands lost 33 of 20 000 replies with the default, DROP)."""
         with query:
             try:
                 if ok:
@@ -182,27 +185,22 @@ class ServiceEndpoint:
             except zenoh.ZError:
                 pass  # the session closed, or the client is gone: nobody to tell
 
-    def _answer(self, queryable: Any, reply: Callable[[zenoh.Query], tuple[bool, bytes]]) -> None:
+    def _answer_config(self) -> None:
+        """The config thread: every :data:`POLL_S`, answer what queries came."""
         while not self._closing.is_set():
             try:
-                query = queryable.try_recv()
+                query = self._config.try_recv()
             except zenoh.ZError:  # the session closed: done
                 return
             if query is None:
                 self._closing.wait(POLL_S)
                 continue
-            with query:
-                try:
-                    ok, payload = reply(query)
-                except Exception as error:  # noqa: BLE001 - answer, whatever happened
-                    ok, payload = False, messages.dumps(messages.reply_refused("?", f"internal error: {error}"))
-                try:
-                    if ok:
-                        query.reply(query.key_expr, payload, encoding=zenoh.Encoding(messages.JSON_ENCODING))
-                    else:
-                        query.reply_err(payload, encoding=zenoh.Encoding(messages.JSON_ENCODING))
-                except zenoh.ZError:
-                    return
+            try:
+                payload = messages.dumps(self.service.config())
+            except Exception as error:  # noqa: BLE001 - answer, whatever happened
+                self._send(query, False, messages.dumps(messages.reply_refused("config", f"internal error: {error}")))
+                continue
+            self._send(query, True, payload)
 
     def _watch_routers(self) -> None:
         """Every :data:`LINK_POLL_S`: has the session lost every router it had? Then tell the
@@ -219,9 +217,6 @@ class ServiceEndpoint:
             elif had_router and not routers:
                 self.service.on_zenoh_link(False)
             had_router = routers > 0
-
-    def _config_reply(self, query: zenoh.Query) -> tuple[bool, bytes]:
-        return True, messages.dumps(self.service.config())
 
 
 def deadline_of(query: zenoh.Query, received_ns: int) -> int:

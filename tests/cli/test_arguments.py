@@ -5,7 +5,7 @@ range), nothing on stdout, no traceback, no hang.
 :data:`ROWS` is the table: an argv after ``hil`` and the words the line must hold. ``{tmp}`` is
 a fresh directory and ``{tmp}/file`` a regular file in it. Each row runs in-process through
 :func:`hil.cli.main` under a 20-s alarm; a few run as processes too (exit status of the process,
-and a closed stdout). ``hil cmd`` is left out: its command path is being rewritten.
+and a closed stdout).
 """
 
 from __future__ import annotations
@@ -35,6 +35,12 @@ DURATION = "(0, 600] s"
 P = pytest.param
 
 ROWS = [
+    # -- hil cmd -----------------------------------------------------------------------------------
+    *(P(["cmd", "stop", "--timeout", v], ("--timeout", "(0, 600] s"), id=f"cmd-timeout-{v}")
+      for v in ("0", "-1", "nan", "inf", "601", "1e9", "x")),
+    *(P(["cmd", "stop", "--wait", v], ("--wait", "(0, 60] s"), id=f"cmd-wait-{v}")
+      for v in ("0", "-1", "nan", "61")),
+    P(["cmd", "stop", "--zenoh-endpoint", "garbage"], ("--zenoh-endpoint",), id="cmd-endpoint"),
     # -- hil simulate --------------------------------------------------------------------------
     *(P(["simulate", "--duration", v], ("--duration", DURATION), id=f"simulate-duration-{v}")
       for v in ("inf", "nan", "-1", "0", "601", "1e7", "1e400", "ten", "")),
@@ -233,11 +239,11 @@ def _refused(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
     return lines[0]
 
 
-def test_the_table_covers_every_subcommand_but_cmd() -> None:
+def test_the_table_covers_every_subcommand() -> None:
     from hil.cli import SUBCOMMANDS
 
     walked = {row.values[0][0] for row in ROWS}
-    assert walked == set(SUBCOMMANDS) - {"cmd"}
+    assert walked == set(SUBCOMMANDS)
     print(f"argument table: {len(ROWS)} rows over {len(walked)} subcommands")
 
 

@@ -665,7 +665,8 @@ def test_estop_from_running_and_from_holding_disables_the_drives(make_service):
     svc.wait("the first sample", lambda: svc.state)
     reply = svc.cmd("estop", b'{"reason": "test"}')
     assert (reply["ok"], reply["message"], reply["mode"]) == (True, "drives zeroed and disabled", "estop")
-    status = svc.wait_status("estop", lambda s: s["mode"] == "estop")
+    # latched at once with the reason given, then the loop's account of where it stopped
+    status = svc.wait_status("the loop's estop", lambda s: s["mode"] == "estop" and s["stop_reason"] != "estop: test")
     assert re.fullmatch(r"estop at t = [0-9.]+ s: test", status["stop_reason"]) and status["holding"] is False
     assert drive_states(svc.wait_drives("disabled")) == ["disabled", "disabled"]
     result = check_result(svc, 1, check_state(svc, 1)[0])
