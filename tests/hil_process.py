@@ -11,6 +11,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from hil.cli.parent_watch import child_env
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -27,7 +29,7 @@ class HilProcess:
 
     def __init__(self, *args: str, stdout: Any = subprocess.DEVNULL) -> None:
         self.process = subprocess.Popen([sys.executable, "-m", "hil", *args], cwd=ROOT, stdout=stdout,
-                                        stderr=subprocess.PIPE, text=True)
+                                        stderr=subprocess.PIPE, text=True, env=child_env())
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import random
 import statistics
 import time
@@ -41,6 +42,8 @@ from hil.telemetry.keys import RigKeys
 #: Commands sent at once in the ``flood`` situation.
 FLOOD = 200
 SITUATIONS = ("idle", "running", "holding", "flood")
+#: Length of the runs an estop interrupts [s] (the paper's task).
+RUN_S = 20.0
 #: Longest wait for any reply [s].
 REPLY_TIMEOUT_S = 10.0
 
@@ -118,16 +121,37 @@ def _flood_payloads(bench: Bench, count: int, rng: random.Random) -> list[tuple[
     return [rng.choice(choices) for _ in range(count)]
 
 
+class _NotInSituation(Exception):
+    """The run stopped safely before the estop (a host stall tripped the watchdog or a limit):
+    the try does not measure its situation; its reason is kept."""
+
+
+def _reset(bench: Bench, keys: RigKeys) -> None:
+    """Put the arm back at the task's start by hand (it coasted), as an operator would, and
+    clear the fault or estop."""
+    bench.place_arm_at_start()
+    cleared = _command(bench.client, keys.command("clear-fault"))
+    if not cleared or not cleared["ok"]:
+        raise RuntimeError(f"clear-fault refused: {cleared}")
+
+
 def _one_try(bench: Bench, situation: str, rng: random.Random, keys: RigKeys) -> dict[str, Any]:
     service, client = bench.service, bench.client
     if situation != "idle":
-        payload = {"duration_s": 0.1} if situation == "holding" else None
+        # the duration every time: a start without one runs the previous start's trajectory
+        payload = {"duration_s": 0.1 if situation == "holding" else RUN_S}
         reply = _command(client, keys.command("start"), payload)
         if not reply or not reply["ok"]:
             raise RuntimeError(f"start refused: {reply}")
         if situation == "holding":
-            bench.wait("holding", lambda: service.holding)
+            bench.wait("holding", lambda: service.holding or service.mode == "fault")
         time.sleep(rng.uniform(0.05, 0.3))
+        if not (service.holding if situation == "holding" else service.mode == "running"):
+            reason = service.stop_reason
+            bench.wait(f"the safe stop (mode {service.mode}, holding {service.holding})",
+                       lambda: bench.drives_safe() and service.mode in ("fault", "idle"))
+            _reset(bench, keys)
+            raise _NotInSituation(str(reason))
     flood: list[Any] = []
     if situation == "flood":
         flood = [_query(client, keys.command(verb), payload)
@@ -147,10 +171,7 @@ def _one_try(bench: Bench, situation: str, rng: random.Random, keys: RigKeys) ->
         "flood_ok": sum(bool(r and r["ok"]) for r in replies),
     }
     bench.wait("estop", lambda: service.mode == "estop" and bench.drives_safe())
-    bench.place_arm_at_start()  # the arm coasted: put it back by hand, as an operator would
-    cleared = _command(client, keys.command("clear-fault"))
-    if not cleared or not cleared["ok"]:
-        raise RuntimeError(f"clear-fault refused: {cleared}")
+    _reset(bench, keys)
     return outcome
 
 
@@ -165,28 +186,37 @@ def benchmark_estop(tries: int = 100, seed: int = 1, rt_priority: int = 50) -> d
         ``period_us``, ``rtt_us`` (p50/p99/max of the loopback query round trip),
         ``target_us`` (two periods plus the rtt's p99), and in ``situations`` per situation ``zero_us`` and
         ``reply_us`` (p50/p99/max/n), with the flood's replies counted (``ok``, ``busy``,
-        ``unanswered``: must be 0).
+        ``unanswered``: must be 0); ``not_in_situation``: the tries repeated because the run had
+        stopped safely before the estop, with why.
     """
     rig = replace(load_rig("scara"), timing="realtime")
     rng = random.Random(seed)
-    results: dict[str, Any] = {"rig": rig.name, "period_us": rig.period_s * 1e6, "tries": tries, "flood": FLOOD}
+    results: dict[str, Any] = {"rig": rig.name, "period_us": rig.period_s * 1e6, "tries": tries, "flood": FLOOD,
+                               "load_1min_before": os.getloadavg()[0]}
     with Bench(rig, duration_s=20.0, record=False, tap=False, cohosted=True, rt_priority=rt_priority) as bench:
         keys = RigKeys(rig.name)
         results["service_realtime"] = bench.service_realtime_line
         results["rtt_us"] = loopback_rtt_us(bench.hub, bench.client, max(tries, 100))
         results["target_us"] = 2 * results["period_us"] + results["rtt_us"]["p99"]
         results["situations"] = {}
+        results["not_in_situation"] = []
         for situation in SITUATIONS:
-            outcomes = [_one_try(bench, situation, rng, keys) for _ in range(tries)]
-            entry: dict[str, Any] = {
-                "zero_us": _percentiles([o["zero_us"] for o in outcomes]),
-                "reply_us": _percentiles([o["reply_us"] for o in outcomes]),
-            }
+            outcomes: list[dict[str, Any]] = []
+            for _ in range(3 * tries):
+                try:
+                    outcomes.append(_one_try(bench, situation, rng, keys))
+                except _NotInSituation as stopped:
+                    results["not_in_situation"].append(f"{situation}: {stopped}")
+                if len(outcomes) == tries:
+                    break
+            entry: dict[str, Any] = {key: _percentiles([o[key] for o in outcomes])
+                                     for key in ("zero_us", "received_us", "reply_us")}
             if situation == "flood":
                 entry["flood_replies"] = {key: sum(o[f"flood_{key}"] for o in outcomes)
                                           for key in ("ok", "busy", "unanswered")}
             results["situations"][situation] = entry
         results["busy_replies"] = bench.endpoint.busy_replies
+    results["load_1min_after"] = os.getloadavg()[0]
     return results
 
 
@@ -194,18 +224,24 @@ def format_estop(results: dict[str, Any]) -> str:
     """The results as a Markdown table."""
     rtt = results["rtt_us"]
     lines = [
+        f"Load average (1 min) {results['load_1min_before']:.2f} before, {results['load_1min_after']:.2f} after.",
         f"Loopback query round trip: p50 {rtt['p50']:.0f} µs, p99 {rtt['p99']:.0f} µs, max {rtt['max']:.0f} µs; "
         f"target p99 ≤ 2 periods + rtt p99 = {results['target_us']:.0f} µs.",
         "",
-        "| situation | tries | estop → zero current p50 / p99 / max [µs] | reply p50 / p99 / max [µs] | p99 within target |",
-        "|---|---:|---|---|---|",
+        "| situation | tries | estop → zero current p50 / p99 / max [µs] | of which to the service's estop p50 / p99 [µs] "
+        "| reply p50 / p99 / max [µs] | p99 within target |",
+        "|---|---:|---|---|---|---|",
     ]
     for situation in SITUATIONS:
-        zero, reply = (results["situations"][situation][key] for key in ("zero_us", "reply_us"))
+        zero, received, reply = (results["situations"][situation][key] for key in ("zero_us", "received_us", "reply_us"))
         lines.append(f"| {situation} | {zero['n']} | {zero['p50']:.0f} / {zero['p99']:.0f} / {zero['max']:.0f} | "
+                     f"{received['p50']:.0f} / {received['p99']:.0f} | "
                      f"{reply['p50']:.0f} / {reply['p99']:.0f} / {reply['max']:.0f} | "
                      f"{'yes' if zero['p99'] <= results['target_us'] else 'no'} |")
     replies = results["situations"]["flood"]["flood_replies"]
     lines += ["", f"Flood: {FLOOD} commands sent at once before each estop; replies: ok {replies['ok']}, "
                   f"refused busy {replies['busy']}, none {replies['unanswered']}."]
+    repeated = results["not_in_situation"]
+    lines += ["", f"Tries repeated because the run had stopped safely before the estop: {len(repeated)}"
+                  + (" (" + "; ".join(repeated) + ")" if repeated else "") + "."]
     return "\n".join(lines)

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from drivers.protocol import DriveState, FaultCode, FunctionCode, NodeCodec
 from drivers.rig import load_rig
+from hil.cli.parent_watch import child_env
 from hil.faults.bench import Bench, free_tcp_port
 from hil.faults.scenarios import FAULT_CYCLE, Observation, _bench_rig, _clean_run_outcome
 from hil.recording.reader import RecordingError, read_recording
@@ -38,8 +39,9 @@ def _progress(started: float, what: str) -> None:
 
 
 def _popen(*args: str) -> subprocess.Popen[str]:
+    # child_env: an emulator or recorder started here ends by itself if this process is killed
     return subprocess.Popen([sys.executable, "-m", "hil", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, env=child_env())
 
 
 def _wait_line(process: subprocess.Popen[str], prefix: str, timeout_s: float) -> None:

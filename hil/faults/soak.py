@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from drivers.rig import load_rig
+from hil.cli.parent_watch import child_env
 from hil.bench.machine import rss_mb
 from hil.faults.bench import Bench
 from hil.recording.reader import read_recording
@@ -206,7 +207,7 @@ def run_soak(duration_s: float = 600.0, seed: int = 1, fault_every_s: tuple[floa
         bench.start()
         recorder = subprocess.Popen([sys.executable, "-m", "hil", "record", "--rig", rig.name, "--zenoh-endpoint",
                                      bench.endpoint_address, str(path)], stdout=subprocess.DEVNULL,
-                                    stderr=subprocess.PIPE, text=True)
+                                    stderr=subprocess.PIPE, text=True, env=child_env())  # no orphan if we die
         assert recorder.stderr is not None
         while not recorder.stderr.readline().startswith("hil record: ready"):
             if recorder.poll() is not None:

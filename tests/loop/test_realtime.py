@@ -3,6 +3,8 @@ one line that says what was taken, the thread it applies to, and a loop at SCHED
 sleeps rather than spins."""
 
 import os
+import subprocess
+import sys
 import threading
 import time
 
@@ -148,12 +150,26 @@ def test_only_the_calling_thread_takes_the_priority_and_threads_it_starts_do_not
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # put back after
 
 
+_LOCK_CHECK = """
+from hil.loop.realtime import choose_realtime, query_limits, realtime_thread
+def locked_kb():
+    with open("/proc/self/status", encoding="ascii") as status:
+        return next(int(line.split()[1]) for line in status if line.startswith("VmLck:"))
+before = locked_kb()  # a library may hold a few pages locked of its own
+with realtime_thread(choose_realtime(True, None, None, query_limits())) as taken:
+    inside = locked_kb()
+print(taken.memory_locked, before, inside, locked_kb())
+"""
+
+
 @pytest.mark.skipif(not FIFO_PERMITTED, reason="this process may not take SCHED_FIFO 50")
 def test_memory_is_locked_inside_and_unlocked_after():
-    before = _locked_kb()  # a library may hold a few pages locked of its own
-    with realtime_thread(choose_realtime(True, None, None, query_limits())) as taken:
-        assert taken.memory_locked and _locked_kb() > before + 1024
-    assert _locked_kb() == before
+    # In a fresh interpreter: an earlier test in this process (hil run --lock-memory in-process)
+    # may have left the whole process locked, and munlockall here would unlock that too.
+    done = subprocess.run([sys.executable, "-c", _LOCK_CHECK], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    locked, before, inside, after = done.stdout.split()
+    assert locked == "True" and int(inside) > int(before) + 1024 and int(after) == int(before), done.stdout
 
 
 @pytest.mark.skipif(not FIFO_PERMITTED, reason="this process may not take SCHED_FIFO 50")
@@ -169,8 +185,3 @@ def test_a_paced_thread_at_sched_fifo_sleeps_rather_than_spins():
             assert sleep_until(start + k * period_ns) >= start + k * period_ns
         cpu_per_cycle_ns = (time.thread_time_ns() - cpu) / cycles
     assert cpu_per_cycle_ns < SPIN_NS / 2
-
-
-def _locked_kb() -> int:
-    with open("/proc/self/status", encoding="ascii") as status:
-        return next(int(line.split()[1]) for line in status if line.startswith("VmLck:"))
