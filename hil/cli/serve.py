@@ -87,7 +87,7 @@ def _serve(args: argparse.Namespace) -> int:
     with on_stop_signals(lambda name: shutdown.set()), realtime_thread(choice) as taken:
         if taken.line:
             print(f"{PROG}: {taken.line}", file=sys.stderr, flush=True)
-        service = _serve_until(args, rig, [taken.line] if taken.line else [], shutdown)
+        service = _serve_until(args, rig, [taken.line] if taken.line else [], shutdown, taken.priority)
     for result in service.results:
         print(f"{PROG}: run {result['run']}: {result['controller']} on {result['trajectory']}, {result['cycles']} cycles"
               + (f", stopped: {result['stop_reason']}" if result["stop_reason"] else ""), file=sys.stderr)
@@ -102,8 +102,10 @@ def _start_first_run(service: ControllerService) -> None:
         print(f"{PROG}: --start refused: {reply.get('reason')}", file=sys.stderr, flush=True)
 
 
-def _serve_until(args: argparse.Namespace, rig: Rig, notes: list[str], shutdown: threading.Event) -> ControllerService:
-    """Open the bus and the session and serve until ``shutdown``; returns the service."""
+def _serve_until(args: argparse.Namespace, rig: Rig, notes: list[str], shutdown: threading.Event,
+                 priority: int = 0) -> ControllerService:
+    """Open the bus and the session and serve until ``shutdown`` (the loop at SCHED_FIFO
+    ``priority``, and the estop's thread too; 0: normal); returns the service."""
     emulator_bus: can.BusABC | None = None
     bus: can.BusABC
     if args.in_process:
@@ -121,7 +123,8 @@ def _serve_until(args: argparse.Namespace, rig: Rig, notes: list[str], shutdown:
                                     ideal_sensors=args.ideal_sensors)
         session = open_session(config_from_args(args, LISTEN), f"rig {rig.name}")
         try:
-            endpoint = ServiceEndpoint(service, session, json_state=args.state_encoding == "json")
+            endpoint = ServiceEndpoint(service, session, json_state=args.state_encoding == "json",
+                                       estop_priority=priority)
             endpoint.start()
             for note in notes:
                 endpoint.publisher.event("mode", note)

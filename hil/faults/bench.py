@@ -157,7 +157,7 @@ class Bench:
         self.events: list[dict[str, Any]] = []
         self._events_lock = threading.Lock()
         self._subscriber: Any = self.client.declare_subscriber(self.keys.events, self._on_event)
-        self.endpoint = ServiceEndpoint(self.service, self.hub)
+        self.endpoint = ServiceEndpoint(self.service, self.hub, estop_priority=rt_priority)
         self.recorder: Recorder | None = None
         self.recorder_summary: dict[str, Any] | None = None
         self._service_shutdown = threading.Event()

@@ -39,6 +39,7 @@ from typing import Any
 
 import zenoh
 
+from hil.loop.realtime import set_rt_priority
 from hil.service.commands import estop_reason
 from hil.service.controller_service import COMMAND_TIMEOUT_S, ControllerService
 from hil.telemetry import messages
@@ -73,10 +74,18 @@ class ServiceEndpoint:
         An open session (the caller closes it, after :meth:`close`).
     json_state
         Publish state samples in their JSON form.
+    estop_priority
+        SCHED_FIFO priority the estop's callback thread takes at its first estop (the loop's,
+        where the loop has one; 0: none): that thread waits for the interpreter lock behind the
+        loop, the emulator and the publisher, and at normal priority the host may also keep it
+        waiting for a processor.
     """
 
-    def __init__(self, service: ControllerService, session: zenoh.Session, json_state: bool = False) -> None:
+    def __init__(self, service: ControllerService, session: zenoh.Session, json_state: bool = False,
+                 estop_priority: int = 0) -> None:
         self.service = service
+        self.estop_priority = estop_priority
+        self._estop_thread_raised = False
         self.session = session
         self.keys = RigKeys(service.rig.name)
         client = service.client
@@ -131,6 +140,9 @@ class ServiceEndpoint:
 
     def _carry_out_estop(self, query: zenoh.Query) -> None:
         """The estop queryable's callback thread: the estop now, then its reply."""
+        if self.estop_priority and not self._estop_thread_raised:
+            self._estop_thread_raised = True  # once: this thread serves only the estop queryable
+            set_rt_priority(self.estop_priority)
         payload = query.payload.to_bytes() if query.payload is not None else b""
         try:
             reply = self.service.estop(estop_reason(payload))
