@@ -397,9 +397,12 @@ def babbling(rig: str) -> Observation:
         anomalies = bench.events_of("rate-anomaly")
         obs.check(f"babble counted as unknown ids ({client.rejected['unknown-id']})", client.rejected["unknown-id"] > 1000)
         obs.check("a rate-anomaly event", len(anomalies) >= 1)
-        busy_ms = float((bench.service.last_result or {}).get("busy_us_max", float("nan"))) / 1e3
+        busy_us = (bench.service.last_result or {}).get("busy_us_max")
+        busy_ms = math.nan if busy_us is None else float(busy_us) / 1e3
         bound_ms = bench.rig.loop.lockstep_deadline_s * 1e3 + 10.0  # the ENCODER wait, then at most 64 reads
-        obs.check(f"cycle time bounded (max {busy_ms:.1f} ms < {bound_ms:g} ms)", busy_ms < bound_ms)
+        if busy_us is not None or not starved:
+            obs.check(f"cycle time bounded (max {busy_ms:.1f} ms < {bound_ms:g} ms)", busy_ms < bound_ms)
+        # else: starved before the trajectory's first cycle (the approach's cycles are not timed)
         obs.observed = (f"{client.rejected['unknown-id']} babble frames rejected, {len(anomalies)} rate-anomaly events, "
                         f"max cycle {busy_ms:.2f} ms" + ("; starved after a stall: safe stop" if starved else "; completed"))
         recording = _finish(bench, obs)

@@ -35,6 +35,7 @@ import queue
 import threading
 import time
 from collections import OrderedDict, deque
+from contextlib import nullcontext
 from typing import Any
 
 import can
@@ -47,6 +48,7 @@ from hil.control import PairingError, load_controller
 from hil.control.base import Controller
 from hil.control.gains import GainError, gains_of, with_gains
 from hil.loop.controller_loop import ControllerLoop, LoopOutcome, LoopRequest, ServiceHooks
+from hil.loop.realtime import short_switch_interval
 from hil.loop.session import RunPlan, result_of
 from hil.service.commands import Command, CommandError, estop_reason, parse_command, printable
 from hil.service.supervisor import LATCHED, Supervisor, TransitionRefused
@@ -426,6 +428,12 @@ class ControllerService:
         a hold in progress when ``shutdown`` is set is stopped at its next cycle boundary.
         """
         threading.Thread(target=self._stop_on, args=(shutdown,), name="hil-shutdown", daemon=True).start()
+        # Realtime, between runs too: an estop's thread gets the interpreter lock within 0.5 ms
+        # rather than CPython's 5 ms (a run's loop takes the same interval while it is paced).
+        with short_switch_interval() if self.realtime else nullcontext():
+            self._serve(shutdown)
+
+    def _serve(self, shutdown: threading.Event) -> None:
         try:
             while not shutdown.is_set():
                 try:
