@@ -35,6 +35,7 @@ from hil.control import load_controller
 from hil.control.base import Controller
 from hil.faults.proxy import CoHostedProxy, FaultProxy, ProxyPump
 from hil.faults.spec import FaultSpec, parse_fault
+from hil.loop.realtime import RealtimeChoice, realtime_thread
 from hil.recording.reader import Recording, read_recording
 from hil.recording.recorder import Recorder, RecorderOptions
 from hil.service.controller_service import ControllerService
@@ -205,8 +206,6 @@ class Bench:
         time.sleep(0.3)  # Zenoh reaches a new subscriber about 0.3 s after it is declared
 
     def _serve(self) -> None:
-        from hil.loop.realtime import RealtimeChoice, realtime_thread
-
         with realtime_thread(RealtimeChoice(self.rt_priority, lock_memory=False)) as taken:
             self.service_realtime_line = taken.line
             self.service.serve(self._service_shutdown)

@@ -40,7 +40,6 @@ from typing import Any
 import zenoh
 
 from hil.loop.realtime import set_rt_priority
-from hil.service.commands import estop_reason
 from hil.service.controller_service import COMMAND_TIMEOUT_S, ControllerService
 from hil.telemetry import messages
 from hil.telemetry.keys import RigKeys, verb_of
@@ -144,10 +143,7 @@ class ServiceEndpoint:
             self._estop_thread_raised = True  # once: this thread serves only the estop queryable
             set_rt_priority(self.estop_priority)
         payload = query.payload.to_bytes() if query.payload is not None else b""
-        try:
-            reply = self.service.estop(estop_reason(payload))
-        except Exception as error:  # noqa: BLE001 - answer, whatever happened
-            reply = messages.reply_refused("estop", f"internal error: {error}")
+        reply = self.service.handle("estop", payload)  # never raises; an estop is never refused
         self._send(query, bool(reply["ok"]), messages.dumps(reply))
 
     def _sort_query(self, query: zenoh.Query) -> None:
