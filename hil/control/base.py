@@ -93,6 +93,10 @@ class Controller:
     maps
         The fuzzy maps the law reads (``pd-fm``), for reporting and for checking that a
         trajectory stays inside their workspace; empty for the other laws.
+    batch
+        The law's population-vectorised form (see ``hil.control.vectorised``), for a law that
+        declares one itself (a user law); ``None`` otherwise, and the built-in laws' forms are
+        found by law there.
     """
 
     name: str
@@ -102,6 +106,7 @@ class Controller:
     robot: str
     description: str
     maps: tuple[FuzzyMatrixMap, ...] = ()
+    batch: Any = None
 
     def initial_memory(self) -> Any:
         """Memory at the start of a run (``None`` for memoryless laws)."""

@@ -194,7 +194,16 @@ def load_controller(name_or_path: str | Path, robot: Robot) -> Controller:
         raise PairingError(
             f"no controller file {path}; controllers for robot {robot.name!r}: {known}"
         )
-    top = load_toml(path)
+    return controller_from_table(load_toml(path), robot)
+
+
+def controller_from_table(top: Table, robot: Robot) -> Controller:
+    """Bind a controller file's top-level table to ``robot`` (the file already read, or a
+    document built in memory, e.g. a tuner's candidate: ``Table(data, path)``).
+
+    Errors name ``top``'s path and the key, as for a file; see :func:`load_controller`.
+    """
+    path = top.path
     name = top.string("name")
     law_name = top.string("law", choices=sorted(LAWS))
     robot_name = top.string("robot")
