@@ -16,6 +16,7 @@ SUBCOMMANDS = {
     "emulate": ("hil.cli.emulate", "the plant-emulator process: emulated drives and arm on a CAN bus"),
     "bus-load": ("hil.cli.bus_load", "worst-case CAN bus load of a rig, from the DBC"),
     "simulate": ("hil.cli.simulate", "closed-loop simulation of a robot and controller, no bus"),
+    "tune": ("hil.cli.tune", "tune a controller file's parameters with a genetic algorithm (GA / NSGA-II), locally or on Dask"),
     "fit-maps": ("hil.cli.fit_maps", "fit or check fuzzy maps of J^T and B·J^-1 (ANFIS hybrid learning)"),
     "monitor": ("hil.cli.monitor", "live terminal view of a rig over Zenoh (or its telemetry as JSON lines)"),
     "cmd": ("hil.cli.cmd", "send a command (start, stop, estop, set-gains, ...) to a rig's controller service"),
