@@ -1,7 +1,8 @@
 """Controller files of ``configs/controllers/``: which law, for which robot, with which gains.
 
-A controller file names its ``law`` (one of :data:`LAWS`) and the ``robot`` its gains and maps
-were designed for. Pairing a controller with another robot is refused with a message saying
+A controller file names its ``law`` (one of :data:`LAWS`, or a user law: ``module:factory`` or
+an entry point of ``hil.laws``, see :mod:`hil.control.user_laws`) and the ``robot`` its gains
+and maps were designed for. Pairing a controller with another robot is refused with a message saying
 what is missing and how to make it: gains are per robot, and fuzzy maps are fitted to one
 arm's Jᵀ and B·J⁻¹ over one workspace.
 """
@@ -205,19 +206,30 @@ def controller_from_table(top: Table, robot: Robot) -> Controller:
     """
     path = top.path
     name = top.string("name")
-    law_name = top.string("law", choices=sorted(LAWS))
+    law_name = top.string("law")
     robot_name = top.string("robot")
     description = top.string("description", "")
+    if law_name not in LAWS:  # a user law: module:factory or an entry point (hil.control.user_laws)
+        from hil.control.user_laws import user_controller
+
+        _check_robot(top, name, law_name, robot_name, robot, "[params] as the law declares")
+        return user_controller(top, robot, law_name)
     law, space, read_params, needs = LAWS[law_name]
-    if robot_name != robot.name:
-        raise PairingError(
-            f"controller {name!r} ({path}) has gains for robot {robot_name!r}, not {robot.name!r}: "
-            f"write a controller file with law = {law_name!r}, robot = {robot.name!r} and "
-            f"{needs.format(robot=robot.name)}, "
-            f"then pass its path to --controller"
-        )
+    _check_robot(top, name, law_name, robot_name, robot, needs.format(robot=robot.name))
     params, maps = read_params(top, robot)
     top.finish()
     return Controller(
         name=name, law=law, params=params, space=space, robot=robot.name, description=description, maps=maps
     )
+
+
+def _check_robot(top: Table, name: str, law_name: str, robot_name: str, robot: Robot, needs: str) -> None:
+    """Refuse a controller file made for another robot (:class:`PairingError`)."""
+    path = top.path
+    if robot_name != robot.name:
+        raise PairingError(
+            f"controller {name!r} ({path}) has gains for robot {robot_name!r}, not {robot.name!r}: "
+            f"write a controller file with law = {law_name!r}, robot = {robot.name!r} and "
+            f"{needs}, "
+            f"then pass its path to --controller"
+        )

@@ -67,7 +67,9 @@ from drivers.registry import open_drives
 from drivers.rig import Rig
 from hil.bench.machine import rss_mb
 from hil.control.base import Controller, NonFiniteInputError, SingularConfigurationError
+from hil.control.user_laws import OVERRUN_CYCLES, budget_ns
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
+from hil.laws import LawError
 from hil.loop.estimator import VelocityEstimator
 from hil.loop.limits import CycleGuard, Violation
 from hil.loop.realtime import frozen_gc, short_switch_interval, sleep_until
@@ -88,6 +90,9 @@ SYNC_SLACK_PERIODS = 0.05
 
 #: How long the shut-down waits for the drives to confirm DISABLE [s].
 DISABLE_CONFIRM_S = 0.5
+
+#: What a law raises that stops the run as a ``law-error`` (a user law's failures are LawError).
+LAW_ERRORS = (NonFiniteInputError, SingularConfigurationError, FuzzyDomainError, LawError)
 
 
 class SafeStop(RuntimeError):
@@ -139,8 +144,9 @@ class LoopOutcome:
         is dealt with (the controller service: once its mode says so).
     stop_kind
         What stopped a safe-stopped run: a :class:`hil.loop.limits.Violation` kind, or
-        ``encoder-missing``, ``drive-fault``, ``law-error``, ``non-finite-torque``,
-        ``bus-error``, ``no-first-sample``; ``estop`` or ``stopped`` for a request.
+        ``encoder-missing``, ``drive-fault``, ``law-error``, ``law-overrun`` (a user law over
+        its time budget, :mod:`hil.control.user_laws`), ``non-finite-torque``, ``bus-error``,
+        ``no-first-sample``; ``estop`` or ``stopped`` for a request.
     time_to_safe
         For every stop: monotonic [ns] of the detection (``detected_ns``), of the zero
         currents going out (``zeroed_ns``) and of the last drive confirming in STATUS
@@ -306,7 +312,7 @@ class _RunState:
         "old_law", "old_params", "old_memory", "old_ref", "blend_left", "blend_cycles", "hold_ref", "ref",
         "position", "trajectory_cycles", "approach_sample", "sent_tau", "q_last", "k_last", "misses",
         "missed_total", "held_dq", "sampled_ns", "sampled_k", "slack_held", "violation", "closing", "handover",
-        "ended",
+        "ended", "budget_ns", "overruns", "law_name",
     )
 
     def __init__(self, controller: Controller, cycles: int, sample: Callable[[float], Reference]) -> None:
@@ -340,6 +346,11 @@ class _RunState:
         self.closing: LoopRequest | None = None  # answered after the drives are disabled
         self.handover: LoopRequest | None = None
         self.ended = "completed"
+        # a user law's time budget per evaluation [ns] (None: a built-in law, not timed) and
+        # its evaluations over it in a row
+        self.budget_ns: int | None = None
+        self.overruns = 0
+        self.law_name = controller.name
 
 
 class ControllerLoop:
@@ -408,6 +419,8 @@ class ControllerLoop:
         drives.configure(timeout)
         if self.rig.approach.policy == "refuse":
             self.refuse_if_far()  # before anything is enabled
+        if budget_ns(self.controller, self.rig.period_s) is not None:
+            self.check_law_at_start()  # a user law, once on the start state
         if self.hooks is not None:
             self.hooks.before_enable()  # the service's last word: raises DriveError to not enable
         drives.enable(timeout)
@@ -423,13 +436,8 @@ class ControllerLoop:
         DriveError
             When not every drive answered.
         """
-        drives, joints, settings = self.drives, self.rig.joints, self.rig.approach
-        drives.discard_pending()
-        reading = drives.read(time.monotonic() + self.rig.loop.lockstep_deadline_s)
-        if not all(reading.fresh):
-            missing = [j.name for j, seen in zip(joints, reading.fresh) if not seen]
-            raise DriveError(f"no {drives.sample_name} from {', '.join(missing)} to measure the start pose")
-        q = (reading.position_rad[0], reading.position_rad[1])
+        joints, settings = self.rig.joints, self.rig.approach
+        q = self._start_pose()
         target = approach_target(self.robot.arm, self.trajectory)
         distance = approach_distance_rad(q, target)
         beyond = settings.refuse_beyond_rad or (math.inf, math.inf)
@@ -439,6 +447,50 @@ class ControllerLoop:
                 f"{joints[1].name}) from the trajectory's first point ({target[0]:.4f}, {target[1]:.4f}) rad, "
                 f"beyond the rig's approach.refuse_beyond_rad {beyond[0]:g} / {beyond[1]:g} rad"
             )
+
+    def _start_pose(self) -> tuple[float, float]:
+        """The joint angles [rad] of one sample (the drives answer it, enabled or not; in
+        lockstep the sample advances the emulator by a period, the drives disabled).
+
+        Raises
+        ------
+        DriveError
+            When not every drive answered.
+        """
+        drives = self.drives
+        drives.discard_pending()
+        reading = drives.read(time.monotonic() + self.rig.loop.lockstep_deadline_s)
+        if not all(reading.fresh):
+            missing = [j.name for j, seen in zip(self.rig.joints, reading.fresh) if not seen]
+            raise DriveError(f"no {drives.sample_name} from {', '.join(missing)} to measure the start pose")
+        return (reading.position_rad[0], reading.position_rad[1])
+
+    def check_law_at_start(self) -> None:
+        """A user law, evaluated once before the drives are enabled: on the measured start pose
+        at rest and the reference its first cycle will have (the trajectory's first point, or
+        the approach's). Nothing is sent to the drives.
+
+        Raises
+        ------
+        StartRefused
+            When the law raises, or returns no torque or a non-finite one: the reason names
+            the controller and the law's error.
+        DriveError
+            When not every drive answered.
+        """
+        controller = self.controller
+        q = self._start_pose()
+        _, move = self._plan_approach(q)
+        self._approach = None  # decided again at the first cycle's sample
+        ref = move.sample(0.0) if move is not None else self.trajectory.sample(0.0)
+        try:
+            tau, _ = controller.law(q, (0.0, 0.0), ref, controller.params, controller.initial_memory())
+        except LAW_ERRORS as error:
+            raise StartRefused(f"start refused: controller {controller.name!r} on the start state "
+                               f"q = ({q[0]:.4f}, {q[1]:.4f}) rad: {error}") from None
+        if not math.isfinite(tau[0] + tau[1]):
+            raise StartRefused(f"start refused: controller {controller.name!r} returned torque {tau} on the start "
+                               f"state q = ({q[0]:.4f}, {q[1]:.4f}) rad")
 
     def _plan_approach(self, q: tuple[float, float]) -> tuple[int, JointApproach | OperationalApproach | None]:
         """At the first sample: the approach's cycles (0: start at once) and its reference."""
@@ -546,6 +598,7 @@ class ControllerLoop:
         """Every cycle of the run: take requests, measure, guard, law, blend, command, record."""
         self._setup()
         s = self._state = _RunState(self.controller, self.cycles, self.trajectory.sample)
+        s.budget_ns = budget_ns(self.controller, self._period_s)
         hooks, clock = self.hooks, time.monotonic_ns
         inbox: deque[LoopRequest] | tuple[()] = hooks.inbox if hooks else ()
         s.pace = self.realtime
@@ -638,6 +691,8 @@ class ControllerLoop:
             s.old_law, s.old_params, s.old_memory, s.old_ref = s.law, s.params, s.memory, None
             s.law, s.params = request.controller.law, request.controller.params
             s.memory = request.controller.initial_memory()
+            s.budget_ns, s.overruns = budget_ns(request.controller, self._period_s), 0
+            s.law_name = request.controller.name
             s.blend_cycles = s.blend_left = self._blend_steps
             request.answer(True, f"switched to {request.controller.name} at t = {t:.4f} s "
                                  f"(blended over {s.blend_cycles} cycles)")
@@ -784,14 +839,17 @@ class ControllerLoop:
         returns the torque to send and the law's demand [N·m]."""
         s = self._state
         try:
-            demand, s.memory = s.law(q, dq, ref, s.params, s.memory)
+            if s.budget_ns is None:
+                demand, s.memory = s.law(q, dq, ref, s.params, s.memory)
+            else:
+                demand = self._timed_law(q, dq, ref, s.budget_ns)
             if s.blend_left:
                 # bumpless transfer: both laws on the measured state, weight moving to the new
                 previous, s.old_memory = s.old_law(q, dq, s.old_ref or ref, s.old_params, s.old_memory)
                 s.blend_left -= 1
                 w = 1.0 - s.blend_left / s.blend_cycles
                 demand = (w * demand[0] + (1.0 - w) * previous[0], w * demand[1] + (1.0 - w) * previous[1])
-        except (NonFiniteInputError, SingularConfigurationError, FuzzyDomainError) as error:
+        except LAW_ERRORS as error:
             raise _Ended(f"control law stopped at t = {self._t():.4f} s (cycle {s.k}): {error}", "law-error") from None
         if not math.isfinite(demand[0] + demand[1]):
             raise _Ended(f"control law returned torque {demand} at t = {self._t():.4f} s (cycle {s.k})",
@@ -803,6 +861,23 @@ class ControllerLoop:
             s.violation = violation
             raise _Ended(None)  # the offending torque is never sent
         return tau, demand
+
+    def _timed_law(self, q: tuple[float, float], dq: tuple[float, float], ref: Reference,
+                   budget: int) -> tuple[float, float]:
+        """A user law, timed against its budget [ns]: :data:`OVERRUN_CYCLES` evaluations in a
+        row over it end the run (``law-overrun``) before its torque is sent."""
+        s, clock = self._state, time.perf_counter_ns
+        began = clock()
+        demand, s.memory = s.law(q, dq, ref, s.params, s.memory)
+        took = clock() - began
+        if took <= budget:
+            s.overruns = 0
+            return demand
+        s.overruns += 1
+        if s.overruns >= OVERRUN_CYCLES:
+            raise _Ended(f"control law {s.law_name!r} over its time budget at t = {self._t():.4f} s (cycle {s.k}): "
+                         f"{took / 1e3:.0f} µs > {budget / 1e3:.0f} µs, {s.overruns} evaluations in a row", "law-overrun")
+        return demand
 
     def _command(self, tau: tuple[float, float], demand: tuple[float, float]) -> tuple[tuple[float, ...], int]:
         """Send the torques; returns the motor currents they amount to and when they went out."""
