@@ -6,16 +6,15 @@ trajectory and controllers itself) and a list of candidates, each a list of para
 :func:`evaluate_chunk` is the one function a worker runs.
 
 Runs are the same closed loop as ``hil simulate`` (RK4 under zero-order hold, saturation at the
-robot file's limits, the robot file's plant with viscous and Coulomb friction). While
-``hil.sim.batch.simulate_population`` is not in the tree, members run one after another through
-the scalar :func:`hil.sim.simulate.simulate`; when it is, a chunk runs as one vectorised batch,
-unless an objective needs a figure only the scalar run gives (:data:`SCALAR_FIGURES`).
+robot file's limits, the robot file's plant with viscous and Coulomb friction). Members run one
+after another through the scalar :func:`hil.sim.simulate.simulate` (until the batch simulator
+``hil.sim.batch`` is committed; then a chunk becomes one vectorised batch, unless an objective
+needs a figure only the scalar run gives, :data:`SCALAR_FIGURES`).
 """
 
 from __future__ import annotations
 
 import functools
-import importlib.util
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -123,26 +122,10 @@ def evaluate_chunk(spec: EvalSpec, candidates: list[list[float]]) -> list[dict[s
         except (ConfigError, PairingError, ValueError) as error:
             results[i] = {"error": f"candidate refused: {error}"}
     controllers = [controller for _, controller in built]
-    if controllers and _batch_available() and not spec.scalar_figures:
-        runs = _batch_runs(spec, robot, trajectory, q0, dq0, controllers)
-    else:
-        runs = [scalar_run(spec, robot, trajectory, q0, dq0, c) for c in controllers]
+    runs = [scalar_run(spec, robot, trajectory, q0, dq0, c) for c in controllers]
     for (i, _), result in zip(built, runs, strict=True):
         results[i] = result
     return [r if r is not None else {"error": "not evaluated"} for r in results]
-
-
-def _batch_available() -> bool:
-    return importlib.util.find_spec("hil.sim.batch") is not None
-
-
-def _batch_runs(spec: EvalSpec, robot: Robot, trajectory: Trajectory, q0: tuple[float, float],
-                dq0: tuple[float, float], controllers: list[Controller]) -> list[dict[str, Any]]:
-    from hil.sim import batch  # type: ignore[attr-defined, unused-ignore]
-
-    results: list[dict[str, Any]] = batch.simulate_population(
-        robot, controllers, trajectory, q0, dq0, spec.duration_s, spec.period_s, spec.substeps)
-    return results
 
 
 def scalar_run(spec: EvalSpec, robot: Robot, trajectory: Trajectory, q0: tuple[float, float],

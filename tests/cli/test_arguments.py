@@ -61,6 +61,22 @@ ROWS = [
     P(["simulate", "--robot", "{tmp}"], ("{tmp}",), id="simulate-robot-dir"),
     P(["simulate", "--controller", "no-such-law"], ("no-such-law",), id="simulate-controller"),
     P(["simulate", "--trajectory", "no-such-path"], ("no-such-path.toml", "no such file"), id="simulate-trajectory"),
+    # -- hil tune --------------------------------------------------------------------------------
+    *(P(["tune", "--robot", "cicese", "--controller", "pd-ff", "--space", str(ROOT / "configs/tune/pd-ff-cicese.toml"),
+         option, v], (option, w), id=f"tune{option}-{v}")
+      for option, v, w in (("--population", "0", "2..10000"), ("--population", "-3", "2..10000"),
+                           ("--generations", "0", "1..10000"), ("--generations", "x", "1..10000"),
+                           ("--workers", "0", "1..256"), ("--seed", "-1", "0..4294967295"),
+                           ("--objective", "speed", "unknown objective 'speed'"),
+                           ("--dask", "localhost:8786", "tcp://HOST:PORT"), ("--duration", "0", DURATION),
+                           ("--resume", "{tmp}/none.pkl", "no such file"))),
+    P(["tune", "--robot", "cicese", "--controller", "pd-ff", "--space", "{tmp}/none.toml"], ("--space", "no such file"),
+      id="tune-space-missing"),
+    P(["tune", "--robot", "cicese", "--controller", "pd-ff", "--space", "{tmp}/file"], ("file", "invalid TOML"),
+      id="tune-space-not-toml"),
+    P(["tune", "--robot", "cicese", "--controller", "no-such-law", "--space", str(ROOT / "configs/tune/pd-ff-cicese.toml")],
+      ("no-such-law",), id="tune-controller"),
+    P(["tune", "--controller", "pd-ff"], ("required",), id="tune-required"),
     # -- hil run ---------------------------------------------------------------------------------
     *(P(["run", "--can", "virtual:x", "--duration", v], ("--duration", DURATION), id=f"run-duration-{v}")
       for v in ("inf", "nan", "-1", "0", "601")),
