@@ -10,6 +10,10 @@ over the control instants,
 Joint space (paper 001): per joint, ``rms_joint_error_deg`` = sqrt(mean q̃ᵢ²) in degrees over
 the whole run and ``rms_joint_error_ss_deg`` over t ≥ 5 s (Table 2 "ss").
 
+Both spaces: ``peak_torque_nm`` = max |τᵢ| and ``torque_variation_nm`` = Σₖ |τᵢ(k) − τᵢ(k−1)|,
+the total variation of the applied torque per joint [N·m] (torque chatter; an objective of
+``hil tune``).
+
 Keys that do not apply to a run's space are None. Keep these names stable: scripts use them.
 """
 
@@ -33,6 +37,7 @@ RESULT_KEYS = (
     "rms_joint_error_ss_deg",
     "saturated_fraction",
     "compute_us_median",
+    "torque_variation_nm",
 )
 
 #: Start of the "steady state" of paper 001's Table 2 [s].
@@ -75,6 +80,17 @@ def joint_errors(time_s: np.ndarray, error_q_rad: np.ndarray) -> dict[str, list[
     rms = np.sqrt(np.mean(error_deg**2, axis=0))
     rms_ss = [float(v) for v in np.sqrt(np.mean(steady**2, axis=0))] if len(steady) else None
     return {"rms_joint_error_deg": [float(v) for v in rms], "rms_joint_error_ss_deg": rms_ss}
+
+
+def torque_variation(torque_nm: np.ndarray) -> list[float]:
+    """Total variation Σₖ |τᵢ(k) − τᵢ(k−1)| of each joint's torque [N·m] (0 for one sample).
+
+    Parameters
+    ----------
+    torque_nm
+        (N, 2) applied torques [N·m] at the control instants.
+    """
+    return [float(v) for v in np.sum(np.abs(np.diff(torque_nm, axis=0)), axis=0)]
 
 
 def empty_result() -> dict[str, Any]:

@@ -186,5 +186,6 @@ def summarise(robot: Robot, controller: Controller, run: Run, period_s: float) -
         peak_torque_nm=[float(v) for v in np.max(np.abs(run.torque_nm), axis=0)],
         saturated_fraction=float(np.mean(run.saturated)),
         compute_us_median=float(np.median(run.compute_ns) / 1000.0),
+        torque_variation_nm=metrics.torque_variation(run.torque_nm),
     )
     return result
