@@ -12,11 +12,12 @@ import dataclasses
 import math
 import random
 import time
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from hil.bench.opcount import count_operations, counting
+from hil.cli.common import UsageError
 from hil.control import Controller, load_controller
 from hil.config import load_toml
 from hil.control.registry import PAPER_CONTROLLERS, controller_path
@@ -46,12 +47,13 @@ def sample_cases(robot_name: str, count: int, seed: int = 1) -> list[Case]:
 
 def _batch_timer(controller: Controller, cases: list[Case]) -> Callable[[], float]:
     law, params = controller.law, controller.params
+    memory = controller.initial_memory()  # None for the papers' laws; every case starts from it
     clock = time.perf_counter_ns
 
     def one_batch() -> float:
         started = clock()
         for q, dq, ref in cases:
-            law(q, dq, ref, params, None)
+            law(q, dq, ref, params, memory)
         return (clock() - started) / len(cases) / 1000.0
 
     return one_batch
@@ -67,7 +69,8 @@ def operation_counts(controller: Controller, case: Case) -> dict[str, int]:
     held = [v for v in vars(controller.params).values() if callable(v)]
     held += [f for v in vars(controller.params).values() if isinstance(v, tuple) for f in v if callable(f)]
     generated = [f.__globals__ for f in held if hasattr(f, "__globals__")]
-    return count_operations(lambda: controller.torque(counting(q), counting(dq), counted_ref), generated)
+    memory = controller.initial_memory()
+    return count_operations(lambda: controller.torque(counting(q), counting(dq), counted_ref, memory), generated)
 
 
 def exact_map_variant(controller: Controller) -> Controller:
@@ -79,11 +82,13 @@ def exact_map_variant(controller: Controller) -> Controller:
     return dataclasses.replace(controller, name=f"{controller.name} (exact maps)", params=params)
 
 
-def run_benchmark(batches: int = 300, cases_per_batch: int = 200) -> dict[str, Any]:
+def run_benchmark(batches: int = 300, cases_per_batch: int = 200, extra: Sequence[str] = ()) -> dict[str, Any]:
     """Time and count every paper law; return the results (µs per evaluation).
 
     ``pd-fm-accurate`` reads its B·J⁻¹ map from a precomputed table (its controller file says
     so); the same law with the fuzzy inference evaluated exactly is timed alongside.
+    ``extra``: more controller files (a user law), timed on the cases of their robot after the
+    papers' laws.
     """
     controllers: list[Controller] = []
     cases: dict[str, list[Case]] = {}
@@ -92,6 +97,13 @@ def run_benchmark(batches: int = 300, cases_per_batch: int = 200) -> dict[str, A
         cases[robot_name] = sample_cases(robot_name, cases_per_batch)
         controllers += [load_controller(name, robot) for name in names]
     controllers.append(exact_map_variant(next(c for c in controllers if c.name == "pd-fm-accurate")))
+    for name_or_path in extra:
+        robot_name = load_toml(controller_path(name_or_path)).string("robot")
+        if robot_name not in cases:
+            cases[robot_name] = sample_cases(robot_name, cases_per_batch)
+        controllers.append(load_controller(name_or_path, load_robot(robot_name)))
+    if len({c.name for c in controllers}) != len(controllers):
+        raise UsageError(f"two controllers are named alike: {', '.join(c.name for c in controllers)}")
     timers = {c.name: _batch_timer(c, cases[c.robot]) for c in controllers}
     for timer in timers.values():  # warm-up
         timer()

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from hil.cli.common import ArgumentParser, add_debug_flag, bounded_int, output_directory, run
+from hil.control.registry import PairingError
 
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
 
@@ -31,7 +32,7 @@ MAX_BATCHES, MAX_CASES, MAX_REPEATS, MAX_TRIES = 100_000, 10_000, 100, 10_000
 def _controllers(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     from hil.bench.controllers import format_results, run_benchmark
 
-    results = run_benchmark(args.batches, args.cases)
+    results = run_benchmark(args.batches, args.cases, args.controller)
     note = (f"{args.batches} batches × {args.cases} inputs per law, laws interleaved batch by batch; "
             "µs per evaluation, kinematics included.")
     return results, format_results(results), note
@@ -137,6 +138,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"inputs per batch (controllers), 1..{MAX_CASES} (default 200)")
     parser.add_argument("--repeats", type=bounded_int(1, MAX_REPEATS), default=3,
                         help=f"runs per pairing (simulate, lockstep, realtime, telemetry, safety), 1..{MAX_REPEATS} (default 3)")
+    parser.add_argument("--controller", action="append", default=[], metavar="NAME|FILE",
+                        help="controllers: time this controller file too (a user law), after the papers' laws; repeatable")
     parser.add_argument("--tries", type=bounded_int(1, MAX_TRIES), default=100,
                         help=f"estops per situation (estop), 1..{MAX_TRIES} (default 100)")
     parser.add_argument("--out", type=output_directory, default=DEFAULT_OUT,
@@ -152,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     given = sys.argv[2:] if argv is None else argv
     args = build_parser().parse_args(given)
     args.command = "hil bench " + " ".join(shlex.quote(a) for a in given)
-    return run(_bench, args, "hil bench")
+    return run(_bench, args, "hil bench", (PairingError,))
 
 
 def _bench(args: argparse.Namespace) -> int:

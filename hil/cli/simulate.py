@@ -18,6 +18,7 @@ from hil.cli.common import (
 )
 from hil.control import PairingError, available_controllers, load_controller
 from hil.control.registry import PAPER_CONTROLLERS
+from hil.laws import LawError
 from hil.service.commands import MAX_DURATION_S
 from hil.sim.paper_figures import PAPER
 from hil.sim.simulate import SimulationError, simulate, summarise
@@ -40,7 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="hil simulate", description=__doc__)
     parser.add_argument("--robot", default="scara", help="robot name or file (default: scara)")
     parser.add_argument("--controller", help="controller name or file (default: the paper's proposed law)")
-    parser.add_argument("--compare", action="store_true", help="run every controller available for the robot")
+    parser.add_argument("--compare", action="store_true",
+                        help="run every controller available for the robot (and --controller's, if given, after them)")
     parser.add_argument("--trajectory", help="trajectory name or file (default: the robot's paper task)")
     parser.add_argument("--duration", type=duration(), metavar="S",
                         help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the robot's)")
@@ -82,6 +84,8 @@ def _simulate(args: argparse.Namespace) -> int:
     start = args.start or robot.start
     if args.compare:
         names = available_controllers(robot.name)
+        if args.controller and args.controller not in names:  # e.g. a user law next to the papers'
+            names.append(args.controller)
     else:
         names = [args.controller or PAPER_CONTROLLERS.get(robot.name, ("pd",))[-1]]
     controllers = [load_controller(name, robot) for name in names]
@@ -96,7 +100,7 @@ def _simulate(args: argparse.Namespace) -> int:
         begun = time.perf_counter()
         try:
             series = simulate(robot, controller, trajectory, q0, dq0, duration, period, substeps)
-        except SimulationError as error:
+        except (SimulationError, LawError) as error:  # LawError: a user law raised or returned no torques
             print(f"hil simulate: {controller.name}: {error}", file=sys.stderr)
             return 1
         result = summarise(robot, controller, series, period)
@@ -115,8 +119,9 @@ def _simulate(args: argparse.Namespace) -> int:
     if args.plot:
         from hil.sim.plot import plot_runs
 
-        title = f"{robot.description}: {', '.join(names)} ({trajectory.name}, start {start})"
-        figure = plot_runs(runs, trajectory.space, plot_path(args.plot, robot.name, names, args.compare), title)
+        title = f"{robot.description}: {', '.join(c.name for c in controllers)} ({trajectory.name}, start {start})"
+        figure = plot_runs(runs, trajectory.space, plot_path(args.plot, robot.name, [c.name for c in controllers],
+                                                              args.compare), title)
     if args.json:
         payload: Any = results[0] if len(results) == 1 and not args.compare else {"runs": results}
         print(json.dumps(payload, indent=None))

@@ -92,6 +92,17 @@ def budget_ns(controller: Controller, period_s: float) -> int | None:
     return max(1, int(round(budget_s * 1e9)))
 
 
+def law_summary(controller: Controller) -> dict[str, Any]:
+    """What telemetry says of a user law (the service's ``run-start`` event and config reply):
+    ``law`` (the file's ``law``), ``law_origin`` (where it was found) and ``params`` (name →
+    value); empty for a built-in law, whose gains are in ``gains``."""
+    if not isinstance(controller, UserController):
+        return {}
+    values = controller.params.as_dict()
+    return {"law": controller.law_ref, "law_origin": controller.origin,
+            "params": {name: list(v) if isinstance(v, tuple) else v for name, v in values.items()}}
+
+
 # -- finding the law --------------------------------------------------------------------------
 
 
@@ -305,5 +316,5 @@ def user_controller(top: Table, robot: Robot, ref: str) -> UserController:
 
 __all__ = [
     "DEFAULT_BUDGET_FRACTION", "ENTRY_POINT_GROUP", "LawError", "OVERRUN_CYCLES", "UserController", "budget_ns",
-    "find_law", "guarded_step", "read_params", "user_controller",
+    "find_law", "guarded_step", "law_summary", "read_params", "user_controller",
 ]

@@ -48,6 +48,7 @@ from hil.config import ConfigError
 from hil.control import PairingError, load_controller
 from hil.control.base import Controller
 from hil.control.gains import GainError, gains_of, with_gains
+from hil.control.user_laws import law_summary
 from hil.loop.controller_loop import ControllerLoop, LoopOutcome, LoopRequest, ServiceHooks
 from hil.loop.realtime import short_switch_interval
 from hil.loop.session import RunPlan, result_of
@@ -199,6 +200,7 @@ class ControllerService:
             "controller_description": self.controller.description, "space": self.controller.space,
             "gains": gains_of(self.controller), "trajectory": self.trajectory.name,
             "duration_s": self.trajectory.duration_s, "period_s": self.rig.period_s, "timing": self.rig.timing,
+            **law_summary(self.controller),  # a user law: which, from where, its parameters
         }
 
     # -- commands (any thread) -----------------------------------------------------------
@@ -657,7 +659,7 @@ class ControllerService:
             "run": run, "rig": self.rig.name, "robot": self.robot.name, "controller": controller.name,
             "space": controller.space, "trajectory": trajectory.name, "duration_s": trajectory.duration_s,
             "period_s": self.rig.period_s, "timing": self.rig.timing, "gains": gains_of(controller),
-            "end_of_run": self.rig.service.end_of_run,
+            "end_of_run": self.rig.service.end_of_run, **law_summary(controller),
         }
 
     def _clear_fault(self, request: LoopRequest) -> None:
