@@ -174,13 +174,42 @@ def _nest(stacked: Array) -> Output:
     return tuple(_nest(part) for part in stacked)
 
 
+def _kind(function: ScalarEvaluator) -> Any:
+    """Members that can be evaluated together have the same kind: a generated function's source
+    (tables may differ and are stacked), or the function itself."""
+    source = getattr(function, "__fuzzy_source__", None)
+    return ("generated", source) if source is not None else ("function", id(function))
+
+
+def _one_kind(functions: Sequence[ScalarEvaluator]) -> Callable[..., Output]:
+    first = functions[0]
+    if all(f is first for f in functions):
+        shared = _tabulated(first)
+        if shared is not None:
+            return shared
+    generated = _generated(functions)
+    return generated if generated is not None else _scalar_loop(functions)
+
+
+def _scatter(parts: Sequence[tuple[NDArray[np.intp], Output]], size: int) -> Output:
+    """Outputs of member subsets (index, nested output) merged into one nested output."""
+    template = parts[0][1]
+    if isinstance(template, tuple):
+        return tuple(_scatter([(index, out[e]) for index, out in parts], size) for e in range(len(template)))
+    merged = np.empty(size)
+    for index, out in parts:
+        merged[index] = out
+    return merged
+
+
 def population_evaluator(functions: Sequence[ScalarEvaluator]) -> Callable[..., Output]:
     """One evaluator for N members' scalar fuzzy functions (same inputs, same output shape).
 
     Parameters
     ----------
     functions
-        Member k's compiled map or sectorial function; members may share one.
+        Member k's compiled map or sectorial function; members may share one, or hold maps of
+        different kinds (they are evaluated kind by kind).
 
     Returns
     -------
@@ -189,10 +218,15 @@ def population_evaluator(functions: Sequence[ScalarEvaluator]) -> Callable[..., 
         leaves; a member outside its map's rules gets a non-finite value.
     """
     functions = list(functions)
-    first = functions[0]
-    if all(f is first for f in functions):
-        shared = _tabulated(first)
-        if shared is not None:
-            return shared
-    generated = _generated(functions)
-    return generated if generated is not None else _scalar_loop(functions)
+    kinds: dict[Any, list[int]] = {}
+    for k, function in enumerate(functions):
+        kinds.setdefault(_kind(function), []).append(k)
+    if len(kinds) == 1:
+        return _one_kind(functions)
+    subsets = [(np.array(members), _one_kind([functions[k] for k in members])) for members in kinds.values()]
+
+    def evaluate(*arrays: Array) -> Output:
+        parts = [(index, f(*(a[index] for a in arrays))) for index, f in subsets]
+        return _scatter(parts, len(functions))
+
+    return evaluate
