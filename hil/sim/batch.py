@@ -30,7 +30,8 @@ import multiprocessing
 import re
 import time
 from dataclasses import dataclass
-from typing import Any, Sequence
+from functools import partial
+from typing import Any, Callable, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
@@ -344,12 +345,16 @@ class Population:
         return keep
 
 
-# -- scalar members, in worker processes ------------------------------------------------------
+# -- scalar members and population chunks, in worker processes ---------------------------------
 
 _SIMULATION_CYCLE = re.compile(r"stopped at t = [^ ]+ s \(cycle (\d+)\)")
 
-#: The scalar jobs of the running call, read by forked workers (they need not be pickled).
-_SCALAR_JOBS: list[tuple[Robot, Controller, Trajectory, tuple[Any, ...]]] = []
+#: Populations below twice this size are not split between worker processes.
+MIN_CHUNK = 32
+
+Job = Callable[[], dict[int, Result]]
+#: The jobs of the running call, read by forked workers (they need not be pickled).
+_JOBS: list[Job] = []
 
 
 def scalar_result(robot: Robot, controller: Controller, trajectory: Trajectory, run_args: tuple[Any, ...]) -> Result:
@@ -368,23 +373,38 @@ def scalar_result(robot: Robot, controller: Controller, trajectory: Trajectory, 
     return summarise(robot, controller, run, period_s)
 
 
-def _scalar_job(index: int) -> Result:
-    return scalar_result(*_SCALAR_JOBS[index])
+def _population_job(form: BatchLaw, controllers: list[Controller], indices: list[int], task: Task) -> dict[int, Result]:
+    return Population(form, controllers, indices, task).run()
 
 
-def run_scalar(jobs: list[tuple[Robot, Controller, Trajectory, tuple[Any, ...]]], workers: int) -> list[Result]:
-    """Scalar members, in order: in this process for one worker or one job, else in ``workers``
+def _scalar_job(index: int, robot: Robot, controller: Controller, trajectory: Trajectory,
+                run_args: tuple[Any, ...]) -> dict[int, Result]:
+    return {index: scalar_result(robot, controller, trajectory, run_args)}
+
+
+def _run_job(index: int) -> dict[int, Result]:
+    return _JOBS[index]()
+
+
+def run_jobs(jobs: list[Job], workers: int) -> list[dict[int, Result]]:
+    """Run ``jobs`` in order: in this process for one worker or one job, else in ``workers``
     processes forked from this one (Linux ``fork``: controllers, user laws included, are
-    inherited, not pickled; only results travel back)."""
-    global _SCALAR_JOBS
+    inherited, not pickled; only the results travel back)."""
+    global _JOBS
     if workers <= 1 or len(jobs) <= 1:
-        return [scalar_result(*job) for job in jobs]
-    _SCALAR_JOBS = jobs
+        return [job() for job in jobs]
+    _JOBS = jobs
     try:
         with multiprocessing.get_context("fork").Pool(min(workers, len(jobs))) as pool:
-            return pool.map(_scalar_job, range(len(jobs)), chunksize=1)
+            return pool.map(_run_job, range(len(jobs)), chunksize=1)
     finally:
-        _SCALAR_JOBS = []
+        _JOBS = []
+
+
+def _chunks(indices: list[int], workers: int) -> list[list[int]]:
+    """A population split into ``workers`` contiguous parts (one part when it is small)."""
+    parts = min(workers, max(1, len(indices) // MIN_CHUNK))
+    return [[int(i) for i in part] for part in np.array_split(np.array(indices), parts)]
 
 
 # -- the population -----------------------------------------------------------------------------
@@ -418,7 +438,9 @@ def simulate_population(
     duration_s, period_s, substeps
         Simulated time [s], control period [s] and RK4 substeps per period, as for ``simulate``.
     workers
-        Processes for the members without a population form (1: this process).
+        Processes to use (1: this process): a population of one law of at least
+        2 × :data:`MIN_CHUNK` members is split between them, and members without a population
+        form run one by one in them.
 
     Returns
     -------
@@ -448,10 +470,14 @@ def simulate_population(
             scalar.append(index)
         else:
             groups.setdefault(id(form), (form, []))[1].append(index)
-    results: dict[int, Result] = {}
     run_args = (task.q0, task.dq0, duration_s, period_s, substeps)
-    jobs = [(robot, controllers[i], trajectory, run_args) for i in scalar]
-    results.update(zip(scalar, run_scalar(jobs, workers)))
+    jobs: list[Job] = []
     for form, indices in groups.values():
-        results.update(Population(form, [controllers[i] for i in indices], indices, task).run())
+        for part in _chunks(indices, workers):
+            jobs.append(partial(_population_job, form, [controllers[i] for i in part], part, task))
+    for i in scalar:
+        jobs.append(partial(_scalar_job, i, robot, controllers[i], trajectory, run_args))
+    results: dict[int, Result] = {}
+    for done in run_jobs(jobs, workers):
+        results.update(done)
     return [results[i] for i in range(len(controllers))]

@@ -254,3 +254,16 @@ def test_bad_calls_are_refused():
         simulate_population(robot, [load_controller("pd", robot)], trajectory, q0, dq0, 0.1, 0.001, 2, workers=0)
     with pytest.raises(TypeError, match="stack"):
         batch_form(dataclasses.replace(load_controller("pd", robot), batch=object()))
+
+
+def test_a_large_population_split_between_workers_gives_the_same_results_in_order():
+    robot = load_robot("scara")
+    trajectory = load_trajectory(robot.trajectory)
+    q0, dq0 = start_state(robot.arm, trajectory, robot.start)
+    base = load_controller("pd-mbt", robot)
+    members = [_gains(base, kp_per_s=40.0 + 2.0 * k, kd_ns_per_m=200.0) for k in range(70)]  # > 2 x MIN_CHUNK
+    one = simulate_population(robot, members, trajectory, q0, dq0, 0.05, 0.001, 2)
+    two = simulate_population(robot, members, trajectory, q0, dq0, 0.05, 0.001, 2, workers=2)
+    strip = lambda rs: [{k: v for k, v in r.items() if k not in TIMINGS} for r in rs]  # noqa: E731
+    assert strip(one) == strip(two)
+    assert [r["controller"] for r in two] == [m.name for m in members]
