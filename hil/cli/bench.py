@@ -114,7 +114,18 @@ def _estop(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     return results, format_estop(results), note
 
 
+def _batch(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
+    from hil.bench.batch import POPULATION, benchmark_batch, format_batch
+
+    results = benchmark_batch(args.repeats)
+    note = (f"Each paper controller's whole task: a population of {POPULATION} candidates (parameters spread ±20 % "
+            f"around the file's) by `simulate_population` in 1 and in 2 processes, and the file's controller by "
+            f"scalar `simulate`, alternating, {args.repeats} repeats; medians. Runs/min = members × 60 / wall s.")
+    return results, format_batch(results), note
+
+
 SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]]] = {
+    "batch": _batch,
     "controllers": _controllers,
     "fuzzy": _fuzzy,
     "simulate": _simulate,
