@@ -63,3 +63,21 @@ def test_computed_torque_over_the_bus_with_the_rigs_encoders(capsys):
     for j in (0, 1):
         assert ct["rms_joint_error_ss_deg"][j] < sfc["rms_joint_error_ss_deg"][j]  # 0.11 / 0.03 vs 0.12 / 0.13 deg
     assert ct["rms_joint_error_ss_deg"][0] < 0.2 and ct["rms_joint_error_ss_deg"][1] < 0.1
+
+
+@pytest.mark.skipif(socketcan_available("vcan0"), reason="this host has vcan0: the demo runs two processes")
+def test_a_recorded_run_of_a_user_law_names_it_and_reports_the_controllers_figures(capsys, tmp_path):
+    from hil.recording.reader import read_recording
+    from hil.report.build import build_report
+
+    assert demo_main(["--rig", "scara", "--controller", str(IMPEDANCE), "--in-process", "--duration", "1.0",
+                      "--out", str(tmp_path), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out.splitlines()[-1])
+    (run,) = read_recording(result["recording"]).runs
+    assert run.start is not None
+    assert (run.start["controller"], run.start["law"]) == ("impedance", "impedance:impedance")
+    assert run.start["law_origin"] == str(EXAMPLES / "impedance.py")
+    assert run.start["params"] == {"stiffness_n_per_m": 10000.0, "damping_ns_per_m": 200.0, "mass_kg": 1.0}
+    (report,) = build_report([result["recording"]]).runs
+    assert report.controller == "impedance" and report.complete and not report.differences
+    assert report.result is not None and report.result["max_error_m"] == result["max_error_m"] < 1e-4
