@@ -9,7 +9,10 @@ Per cycle k (due at t_k = k·T):
    holds its last angle, and N misses in a row stop the run;
 4. estimate q̇ (finite difference, optional low-pass: :mod:`hil.loop.estimator`), or take
    the drives' VELOCITY frames where the rig says they send them;
-5. evaluate the control law on the measured state and the reference at t_k;
+5. evaluate the control law on the measured state and the reference at t_k (a user law of
+   :mod:`hil.laws` runs guarded: its failure is a safe stop, and so are three evaluations in a
+   row over its time budget; it is also evaluated once on the start pose before the drives are
+   enabled, and a start it fails on is refused);
 6. saturate at the lower of the robot's torque limit and the drive's current limit, and send
    one CURRENT_CMD per joint.
 
