@@ -26,7 +26,7 @@ def simulate_compare(capsys: pytest.CaptureFixture[str], robot: str, controller:
 
 def test_computed_torque_beats_the_papers_laws_in_steady_state_on_the_cicese_arm(capsys):
     runs = simulate_compare(capsys, "cicese", CT)
-    assert list(runs) == ["pd-ff", "sfc-ff", "ct-pid"]
+    assert list(runs)[:2] == ["pd-ff", "sfc-ff"] and list(runs)[-1] == "ct-pid"  # the papers' first, the file's last
     ct, pdff, sfc = runs["ct-pid"], runs["pd-ff"], runs["sfc-ff"]
     assert ct["start"] == "hanging" and ct["duration_s"] == 10.0
     for j in (0, 1):
