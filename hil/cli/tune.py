@@ -150,7 +150,7 @@ def _tune(args: argparse.Namespace) -> int:
 def prepare(args: argparse.Namespace) -> tuple[Any, tuple[str, ...], dict[str, Any]]:
     """Check every input and build the evaluation spec, the objectives and the run's setup (what a
     checkpoint must match). Raises the errors ``main`` reports with exit 2."""
-    from hil.tune.evaluate import EvalSpec, absolute
+    from hil.tune.evaluate import VECTORISE_FROM, EvalSpec, absolute
     from hil.tune.space import read_space
 
     robot = load_robot(args.robot)
@@ -183,6 +183,7 @@ def prepare(args: argparse.Namespace) -> tuple[Any, tuple[str, ...], dict[str, A
         space=space, trajectory=absolute(trajectory_name, "trajectories"), duration_s=length, period_s=period,
         substeps=substeps, start=start,
         scalar_figures=base.space == "joint" and any(name in SCALAR_ONLY_KEYS for name in objectives),
+        vectorise=args.population >= VECTORISE_FROM,
     )
     setup = {
         "robot": spec.robot, "controller": spec.controller_path, "controller_document": document,

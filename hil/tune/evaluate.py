@@ -6,10 +6,12 @@ trajectory and controllers itself) and a list of candidates, each a list of para
 :func:`evaluate_chunk` is the one function a worker runs.
 
 Runs are the same closed loop as ``hil simulate`` (RK4 under zero-order hold, saturation at the
-robot file's limits, the robot file's plant with viscous and Coulomb friction). Members run one
-after another through the scalar :func:`hil.sim.simulate.simulate` (until the batch simulator
-``hil.sim.batch`` is committed; then a chunk becomes one vectorised batch, unless an objective
-needs a figure only the scalar run gives, :data:`SCALAR_FIGURES`).
+robot file's limits, the robot file's plant with viscous and Coulomb friction). For a population
+of at least :data:`VECTORISE_FROM` members a chunk runs as one vectorised population of
+:func:`hil.sim.batch.simulate_population` (each member equal to its scalar run to 1e-9
+relative), unless an objective needs a figure only the scalar run gives (:data:`SCALAR_FIGURES`:
+``max_error`` in joint space); otherwise members run one after another through
+:func:`hil.sim.simulate.simulate`.
 """
 
 from __future__ import annotations
@@ -31,6 +33,11 @@ from plant_emulator.robots import Robot, load_robot
 
 #: Result keys only :func:`scalar_run` adds (the batch simulator's results have the others).
 SCALAR_FIGURES = ("max_joint_error_deg",)
+
+#: Smallest population evaluated vectorised. Measured side by side on this 2-core host under load
+#: (docs/tuning.md): CICESE, 24 members × 10 s: vectorised 0.7× the speed of scalar runs; 128 × 2 s:
+#: 2.5× (sfc-ff) and 4× (pd-ff). numpy's per-call overhead only pays off over many members.
+VECTORISE_FROM = 48
 
 
 @dataclass(frozen=True)
@@ -57,6 +64,9 @@ class EvalSpec:
         ``on-trajectory``, ``hanging`` or ``Q1,Q2`` [rad] (see :func:`hil.sim.start.start_state`).
     scalar_figures
         Whether the objectives need :data:`SCALAR_FIGURES` (then members run as scalar simulations).
+    vectorise
+        Whether a chunk runs as one population of ``simulate_population`` (see
+        :data:`VECTORISE_FROM`); decided once per tuning run, so every executor takes the same path.
     """
 
     robot: str
@@ -69,6 +79,7 @@ class EvalSpec:
     substeps: int
     start: str
     scalar_figures: bool = False
+    vectorise: bool = False
 
 
 @functools.lru_cache(maxsize=8)
@@ -122,10 +133,24 @@ def evaluate_chunk(spec: EvalSpec, candidates: list[list[float]]) -> list[dict[s
         except (ConfigError, PairingError, ValueError) as error:
             results[i] = {"error": f"candidate refused: {error}"}
     controllers = [controller for _, controller in built]
-    runs = [scalar_run(spec, robot, trajectory, q0, dq0, c) for c in controllers]
+    if spec.vectorise and not spec.scalar_figures and controllers:
+        runs = batch_runs(spec, robot, trajectory, q0, dq0, controllers)
+    else:
+        runs = [scalar_run(spec, robot, trajectory, q0, dq0, c) for c in controllers]
     for (i, _), result in zip(built, runs, strict=True):
         results[i] = result
     return [r if r is not None else {"error": "not evaluated"} for r in results]
+
+
+def batch_runs(spec: EvalSpec, robot: Robot, trajectory: Trajectory, q0: tuple[float, float],
+               dq0: tuple[float, float], controllers: list[Controller]) -> list[dict[str, Any]]:
+    """The members as one population of :func:`hil.sim.batch.simulate_population` (numpy over the
+    members; each equals its scalar run to 1e-9 relative); a stopped member keeps only its reason."""
+    from hil.sim.batch import simulate_population
+
+    results = simulate_population(robot, controllers, trajectory, q0, dq0, spec.duration_s, spec.period_s,
+                                  spec.substeps)
+    return [{"error": r["error"]} if r.get("error") else dict(r) for r in results]
 
 
 def scalar_run(spec: EvalSpec, robot: Robot, trajectory: Trajectory, q0: tuple[float, float],

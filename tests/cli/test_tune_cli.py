@@ -86,6 +86,16 @@ def test_a_dask_cluster_on_loopback_gives_the_local_result(tmp_path, capsys):
     assert _searched(remote) == _searched(local)
 
 
+def test_a_large_population_is_evaluated_vectorised_and_its_file_agrees(tmp_path, capsys):
+    from hil.tune.evaluate import VECTORISE_FROM
+
+    payload = _tune(tmp_path, capsys, "big", "--population", str(VECTORISE_FROM), "--generations", "1",
+                    "--duration", "0.1")
+    assert payload["evaluations"] == VECTORISE_FROM
+    # searched vectorised, the written file re-simulated by the scalar simulate: 1e-9 (hil.sim.batch)
+    assert payload["tuned"]["rerun_objectives"][0] == pytest.approx(payload["tuned"]["objectives"][0], rel=1e-9)
+
+
 def test_two_objectives_give_a_front_and_its_figure(tmp_path, capsys):
     payload = _tune(tmp_path, capsys, "front", "--objective", "rms_error", "--objective", "torque_variation")
     assert payload["algorithm"] == "NSGA-II" and len(payload["front"]) >= 1
