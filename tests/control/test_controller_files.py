@@ -62,4 +62,4 @@ def test_map_made_for_another_robot_is_refused(tmp_path):
 def test_available_controllers_are_the_papers_pairings():
     # The paper's four first, in its order; extras (named as such) after them.
     assert available_controllers("scara") == ["pd", "pd-mbt", "pd-fm-accurate", "pd-fm-lowcost", "slotine-li"]
-    assert available_controllers("cicese") == ["pd-ff", "sfc-ff"]
+    assert available_controllers("cicese") == ["pd-ff", "sfc-ff", "pd-ff-tuned", "sfc-ff-tuned"]  # tuned: hil tune
