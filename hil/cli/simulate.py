@@ -18,7 +18,6 @@ from hil.cli.common import (
 )
 from hil.control import PairingError, available_controllers, load_controller
 from hil.control.registry import PAPER_CONTROLLERS
-from hil.laws import LawError
 from hil.service.commands import MAX_DURATION_S
 from hil.sim.paper_figures import PAPER
 from hil.sim.simulate import SimulationError, simulate, summarise
@@ -100,7 +99,7 @@ def _simulate(args: argparse.Namespace) -> int:
         begun = time.perf_counter()
         try:
             series = simulate(robot, controller, trajectory, q0, dq0, duration, period, substeps)
-        except (SimulationError, LawError) as error:  # LawError: a user law raised or returned no torques
+        except SimulationError as error:  # a user law that raised is one too, with its cycle
             print(f"hil simulate: {controller.name}: {error}", file=sys.stderr)
             return 1
         result = summarise(robot, controller, series, period)

@@ -16,6 +16,7 @@ import numpy as np
 
 from hil.control.base import Controller, NonFiniteInputError, SingularConfigurationError
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
+from hil.laws import LawError
 from hil.sim import metrics
 from hil.sim.start import TrajectoryError
 from hil.trajectories.base import OPERATIONAL, Trajectory
@@ -118,7 +119,8 @@ def simulate(
         When the trajectory's space is not the controller's, or the run is shorter than a period.
     SimulationError
         When the law receives a non-finite state or reference, meets a singularity, a fuzzy
-        map is evaluated where none of its rules fires, or the law returns a non-finite torque;
+        map is evaluated where none of its rules fires, a user law fails (raises, returns no two
+        torques: :class:`hil.laws.LawError`), or the law returns a non-finite torque;
         the message gives the time and cycle.
     """
     if controller.space != trajectory.space:
@@ -144,7 +146,8 @@ def simulate(
         started = clock()
         try:
             demand, memory = law(q, dq, ref, params, memory)
-        except (NonFiniteInputError, SingularConfigurationError, FuzzyDomainError) as error:
+        except (NonFiniteInputError, SingularConfigurationError, FuzzyDomainError, LawError) as error:
+            # LawError: a user law raised, or returned something that is not two torques
             raise SimulationError(f"stopped at t = {t:.4f} s (cycle {k}): {error}") from None
         compute = clock() - started
         if not math.isfinite(demand[0] + demand[1]):

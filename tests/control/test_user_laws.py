@@ -300,3 +300,11 @@ def test_every_cli_with_a_controller_refuses_a_bad_user_law_in_one_line(tmp_path
     assert status == 2, err
     assert err[-1].startswith(f"hil {cli}: error: {path}: ") and key in err[-1], err
     assert "Traceback" not in "\n".join(err)
+
+
+def test_hil_simulate_names_the_cycle_where_a_user_law_raised(tmp_path, capsys):
+    path = controller_file(tmp_path, "user_law_samples:misbehaving", "kp_n_per_m = 20000.0\nfail_at_cycle = 100\nhow = 1")
+    status = _main("simulate")(["--robot", "scara", "--duration", "0.5", "--controller", str(path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 1 and len(err) == 1, err
+    assert "(cycle 100)" in err[0] and "raised ZeroDivisionError: gain schedule divided by zero" in err[0], err
