@@ -4,45 +4,14 @@ arguments without an error. Lines of shell code blocks and inline code spans ali
 
 from __future__ import annotations
 
-import argparse
-import importlib
-import re
 import shlex
 from pathlib import Path
 
 import pytest
 
-from hil.cli import SUBCOMMANDS
+from doc_pages import commands, parser_of
 
 PAGE = Path(__file__).resolve().parents[2] / "docs" / "bring-up.md"
-
-
-def commands(text: str) -> list[str]:
-    """The ``hil …`` lines of the page's code blocks and code spans, comments stripped."""
-    found = []
-    in_block = False
-    for line in text.splitlines():
-        if line.startswith("```"):
-            in_block = not in_block
-            continue
-        candidates = [line] if in_block else re.findall(r"`([^`]+)`", line)
-        for candidate in candidates:
-            words = shlex.split(candidate, comments=True)
-            if words[:1] == ["sudo"]:
-                words = words[1:]
-            if len(words) >= 2 and words[0] == "hil" and words[1] in SUBCOMMANDS:
-                found.append(shlex.join(words))
-    return found
-
-
-def parser_of(words: list[str]) -> tuple[argparse.ArgumentParser, list[str]]:
-    """The parser that takes ``words`` (after ``hil``) and the arguments left for it."""
-    module = importlib.import_module(SUBCOMMANDS[words[0]][0])
-    rest = words[1:]
-    if hasattr(module, "action_parser"):  # a group: hil drives ACTION
-        assert rest and rest[0] in module.ACTIONS, f"no action {rest[:1]} of hil {words[0]}"
-        return module.action_parser(rest[0]), rest[1:]
-    return module.build_parser(), rest
 
 
 COMMANDS = commands(PAGE.read_text())

@@ -5,35 +5,16 @@ numbers the page prints."""
 
 from __future__ import annotations
 
-import re
 import shlex
 from pathlib import Path
 
 import pytest
 
-from hil.cli import SUBCOMMANDS
+from doc_pages import commands, parser_of
 from hil.cli.simulate import main as simulate_main
 
 PAGE = Path(__file__).resolve().parents[2] / "docs" / "laws.md"
 TEXT = PAGE.read_text()
-
-
-def commands(text: str) -> list[str]:
-    """The ``hil …`` lines of the page's code blocks and code spans, comments stripped."""
-    found = []
-    in_block = False
-    for line in text.splitlines():
-        if line.startswith("```"):
-            in_block = not in_block
-            continue
-        for candidate in [line] if in_block else re.findall(r"`([^`]+)`", line):
-            try:
-                words = shlex.split(candidate, comments=True)
-            except ValueError:  # prose or output with an odd quote: not a command
-                continue
-            if len(words) >= 2 and words[0] == "hil" and words[1] in SUBCOMMANDS:
-                found.append(shlex.join(words))
-    return found
 
 
 COMMANDS = commands(TEXT)
@@ -48,13 +29,9 @@ def test_the_page_walks_from_simulate_to_a_recorded_run_and_a_comparison():
 
 @pytest.mark.parametrize("command", COMMANDS)
 def test_every_command_parses(command: str) -> None:
-    import importlib
-
-    words = shlex.split(command)[1:]
-    parser = importlib.import_module(SUBCOMMANDS[words[0]][0]).build_parser()
-    rest = words[1:]
+    parser, args = parser_of(shlex.split(command)[1:])
     try:
-        parser.parse_args(rest)
+        parser.parse_args(args)
     except SystemExit as stop:
         pytest.fail(f"{command!r} does not parse (exit {stop.code})")
 
