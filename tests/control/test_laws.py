@@ -16,16 +16,6 @@ from plant_emulator.robots import load_robot
 RNG = np.random.default_rng(7)
 
 
-@pytest.fixture(scope="module")
-def scara():
-    return load_robot("scara")
-
-
-@pytest.fixture(scope="module")
-def cicese():
-    return load_robot("cicese")
-
-
 def _random_operational_case(robot):
     """A state near the paper's workspace and a reference close to it."""
     angle = RNG.uniform(0.1, 1.4)

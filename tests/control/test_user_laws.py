@@ -31,16 +31,6 @@ def samples_on_path(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.syspath_prepend(str(HERE))
 
 
-@pytest.fixture(scope="module")
-def scara():
-    return load_robot("scara")
-
-
-@pytest.fixture(scope="module")
-def cicese():
-    return load_robot("cicese")
-
-
 def controller_file(directory: Path, law: str, params: str = "kp_n_per_m = 20000.0", robot: str = "scara",
                     extra: str = "", name: str = "mine") -> Path:
     path = directory / f"{name}.toml"
