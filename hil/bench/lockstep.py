@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import statistics
 import time
-from typing import Any
+from typing import Any, Sequence
 
 from hil.control import available_controllers
 from hil.loop.session import plan_run, resolve_rig, run_in_process
@@ -77,11 +77,13 @@ def relative_differences(reference: dict[str, Any], other: dict[str, Any], figur
     return differences
 
 
-def fidelity(rig_name: str) -> list[dict[str, Any]]:
-    """For every controller of the rig's robot: simulate, lockstep ideal, lockstep rig sensors."""
+def fidelity(rig_name: str, controllers: Sequence[str] | None = None) -> list[dict[str, Any]]:
+    """For each of ``controllers`` (default: every controller file of the rig's robot, the
+    papers' first, then tuned and other files): simulate, lockstep ideal, lockstep rig sensors."""
     rows = []
     rig = resolve_rig(rig_name, realtime=False)
-    for name in available_controllers(load_robot(rig.robot).name):
+    names = available_controllers(load_robot(rig.robot).name) if controllers is None else controllers
+    for name in names:
         plan = plan_run(rig, name)
         q0, dq0 = start_state(plan.robot.arm, plan.trajectory, plan.start)
         series = simulate(plan.robot, plan.controller, plan.trajectory, q0, dq0, plan.duration_s,

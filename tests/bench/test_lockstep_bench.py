@@ -5,6 +5,7 @@ import math
 
 import pytest
 
+from hil.control import available_controllers
 from hil.bench.lockstep import fidelity, format_lockstep, relative_differences
 
 
@@ -17,7 +18,8 @@ def test_relative_differences_per_figure_and_joint():
 
 
 def test_cicese_fidelity_rows_and_table():
-    rows = fidelity("cicese")
+    assert available_controllers("cicese")[:2] == ["pd-ff", "sfc-ff"]  # the papers' first, then tuned files
+    rows = fidelity("cicese", ["pd-ff", "sfc-ff"])
     assert [r["controller"] for r in rows] == ["pd-ff", "sfc-ff"]
     for row in rows:
         assert row["stop_reasons"] == [None, None]
