@@ -3,8 +3,8 @@
 Where there is no vcan0, ``hil demo`` and the lockstep benchmark put the emulator and the
 controller on python-can's virtual bus in one process. A thread per node would make them take
 turns on the GIL at the interpreter's switch interval (5 ms), so instead the controller's bus
-hands the emulator its turn: before every receive and after every send, the emulator handles
-whatever frames are waiting for it. The frames still cross a python-can bus, encoded and
+hands the emulator its turn: before every receive, and every :data:`WAIT_SLICE_S` while a
+receive waits, the emulator handles whatever frames are waiting for it. The frames still cross a python-can bus, encoded and
 checked at both ends, exactly as on vcan0.
 """
 
@@ -16,6 +16,10 @@ from typing import Any, Callable
 
 import can
 from can.interfaces.virtual import VirtualBus
+
+
+#: While a receive waits for a frame, the co-hosted node gets its turn at least this often [s].
+WAIT_SLICE_S = 0.0005
 
 
 class CoHostedBus(can.BusABC):
@@ -54,8 +58,16 @@ class CoHostedBus(can.BusABC):
         self._service()
         msg, _ = self._bus._recv_internal(0.0)
         if msg is None and timeout:
-            self._service()
-            msg, _ = self._bus._recv_internal(timeout)
+            # Nothing yet: wait in slices, the co-hosted node's turn before each. A frame that
+            # another thread sends it meanwhile (canopen's SDO client, while its Notifier
+            # thread waits here) is then answered within a slice, not after the whole wait.
+            deadline = time.monotonic() + timeout
+            while True:
+                self._service()
+                remaining = deadline - time.monotonic()
+                msg, _ = self._bus._recv_internal(min(remaining, WAIT_SLICE_S) if remaining > 0 else 0.0)
+                if msg is not None or remaining <= WAIT_SLICE_S:
+                    break
         return msg, False
 
     def shutdown(self) -> None:
