@@ -49,9 +49,24 @@ class CoHostedBus(can.BusABC):
         """The co-hosted node's turn, then the next frame that passes the filters (the lean
         path of ``BusABC.recv``: one filter pass, no per-frame logging)."""
         msg, _ = self._recv_internal(timeout)
-        if msg is None or self._matches_filters(msg):
+        if msg is None or self._passes(msg):
             return msg
         return super().recv(timeout)  # a filtered-out frame: the general loop with its deadline
+
+    def _apply_filters(self, filters: can.typechecking.CanFilters | None) -> None:
+        # BusABC.set_filters' hook (also run by BusABC.__init__): the filters as a table for _passes.
+        self._filter_table = filter_table(filters)
+
+    def _passes(self, msg: can.Message) -> bool:
+        """``BusABC._matches_filters``, one set look-up per distinct mask."""
+        table = self._filter_table
+        if table is None:
+            return True
+        key_id, extended = msg.arbitration_id, msg.is_extended_id
+        for mask, keys in table:
+            if (key_id & mask, extended) in keys:
+                return True
+        return False
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         # The wrapped bus's own _recv_internal: this bus's recv() applies the filters once.
@@ -74,6 +89,25 @@ class CoHostedBus(can.BusABC):
         """Shut the wrapped bus down too."""
         super().shutdown()
         self._bus.shutdown()
+
+
+def filter_table(filters: can.typechecking.CanFilters | None) -> list[tuple[int, frozenset[tuple[int, bool]]]] | None:
+    """python-can receive filters as (mask, {(can_id & mask, extended)}) per distinct mask;
+    None for no filters (every frame passes).
+
+    A filter passes a frame when ``frame id & can_mask == can_id & can_mask`` and, if it has an
+    ``extended`` key, the frame's is_extended_id equals it (``BusABC.set_filters``): a frame
+    passes the table when (id & mask, is_extended_id) is in the set of some mask. A filter
+    without ``extended`` is in its set with both."""
+    if not filters:
+        return None
+    table: dict[int, set[tuple[int, bool]]] = {}
+    for entry in filters:
+        mask = entry["can_mask"]
+        keys = table.setdefault(mask, set())
+        for extended in ((entry["extended"],) if "extended" in entry else (False, True)):
+            keys.add((entry["can_id"] & mask, extended))
+    return [(mask, frozenset(keys)) for mask, keys in table.items()]
 
 
 def emulator_turn(emulator: Any, bus: "LeanVirtualBus", housekeeping_s: float,
@@ -115,23 +149,12 @@ class LeanVirtualBus(VirtualBus):
         (a frame a co-hosted proxy forwards keeps the time it reached the proxy)."""
         self._check_if_open()
         stamp = msg.timestamp or time.time()
+        own, channel_id = self.queue, self.channel_id
         for bus_queue in self.channel:
-            if bus_queue is self.queue and not self.receive_own_messages:
+            if bus_queue is own and not self.receive_own_messages:
                 continue
-            copy = can.Message(
-                timestamp=stamp,
-                arbitration_id=msg.arbitration_id,
-                is_extended_id=msg.is_extended_id,
-                is_remote_frame=msg.is_remote_frame,
-                is_error_frame=msg.is_error_frame,
-                dlc=msg.dlc,
-                data=bytes(msg.data),
-                channel=self.channel_id,
-                is_rx=bus_queue is not self.queue,
-                check=False,
-            )
             try:
-                bus_queue.put(copy, block=True, timeout=timeout)
+                bus_queue.put(copy_message(msg, stamp, channel_id, bus_queue is not own), True, timeout)
             except queue.Full:
                 raise can.CanOperationError("Could not send message to one or more recipients") from None
 
@@ -143,8 +166,35 @@ class LeanVirtualBus(VirtualBus):
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         self._check_if_open()
+        frames = self.queue
         try:
-            msg = self.queue.get_nowait() if not timeout else self.queue.get(block=True, timeout=timeout)
-        except queue.Empty:
+            if not timeout:
+                # A poll mostly finds the queue empty: a look is cheaper than queue.Empty's raise.
+                return (None if frames.empty() else frames.get_nowait()), False
+            return frames.get(block=True, timeout=timeout), False
+        except queue.Empty:  # waited in vain, or another thread took it after the look
             return None, False
-        return msg, False
+
+
+def copy_message(msg: can.Message, stamp: float, channel: Any, is_rx: bool) -> can.Message:
+    """What ``can.Message(timestamp=stamp, arbitration_id=msg.arbitration_id, ...,
+    data=bytes(msg.data), channel=channel, is_rx=is_rx)`` makes of ``msg``, a third of the
+    cost: every slot set directly (``tests/plant_emulator/test_cohosted.py`` checks that none
+    is left out). FD, bit-rate-switch and error-state flags are not carried over, as python-can's
+    constructor called so would not."""
+    copy = can.Message.__new__(can.Message)  # no __init__: the slots are set below
+    copy.timestamp = stamp
+    copy.arbitration_id = msg.arbitration_id
+    copy.is_extended_id = msg.is_extended_id
+    copy.is_remote_frame = remote = msg.is_remote_frame
+    copy.is_error_frame = msg.is_error_frame
+    copy.channel = channel
+    data = msg.data
+    copy.data = bytearray() if data is None or remote else bytearray(data)
+    copy.dlc = len(copy.data) if msg.dlc is None else msg.dlc
+    copy.is_fd = False
+    copy.is_rx = is_rx
+    copy.bitrate_switch = False
+    copy.error_state_indicator = False
+    return copy
+
