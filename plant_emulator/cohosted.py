@@ -113,15 +113,23 @@ def filter_table(filters: can.typechecking.CanFilters | None) -> list[tuple[int,
 def emulator_turn(emulator: Any, bus: "LeanVirtualBus", housekeeping_s: float,
                   clock: Callable[[], float] = time.monotonic) -> Callable[[], None]:
     """The co-hosted emulator's turn for :class:`CoHostedBus`: handle the frames waiting on
-    its ``bus``, and do its housekeeping (watchdogs, periodic STATUS, realtime advance) at
-    least every ``housekeeping_s`` [s]; a turn with nothing to do costs one queue check."""
+    its ``bus``, and do its housekeeping (watchdogs, periodic STATUS, realtime advance) every
+    ``housekeeping_s`` [s] of ``clock`` (its monotonic clock); a turn with nothing to do
+    costs one queue check and one clock reading.
+
+    The housekeeping is on the wall clock, and a lockstep cycle takes a fraction of a period:
+    doing it at every turn that has frames (twice a cycle where the controller's read drains
+    the bus before its SYNC) gives the same frames, only at more instants."""
     waiting = bus.queue
     due = [0.0]
 
     def turn() -> None:
-        if not waiting.empty() or clock() >= due[0]:
-            emulator.poll(0.0)
-            due[0] = clock() + housekeeping_s
+        if not waiting.empty():
+            emulator.take_frames()
+        now = clock()
+        if now >= due[0]:
+            emulator.housekeeping(now)
+            due[0] = now + housekeeping_s
 
     return turn
 

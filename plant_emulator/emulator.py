@@ -356,14 +356,21 @@ class Emulator(PlantPort):
         int
             Frames handled.
         """
+        msg = self.bus.recv(timeout_s)
+        handled = 0 if msg is None else self.take_frames(msg)
+        self.housekeeping(self._clock())
+        return handled
+
+    def take_frames(self, first: can.Message | None = None) -> int:
+        """Handle ``first`` (a frame already received, if any) and every frame queued, without
+        waiting and without the housekeeping; returns how many."""
         bus, clock, handle = self.bus, self._clock, self.drive_set.handle
         handled = 0
-        msg = bus.recv(timeout_s)
+        msg = bus.recv(0.0) if first is None else first
         while msg is not None:
             handle(msg, clock())
             handled += 1
             msg = bus.recv(0.0)
-        self.housekeeping(clock())
         return handled
 
     def handle(self, msg: can.Message, now_s: float) -> None:
