@@ -229,8 +229,8 @@ class NodeCodec:
     @staticmethod
     def _crc(register: int, data: bytes | bytearray, length: int) -> int:
         table = CRC8_TABLE
-        for i in range(length):
-            register = table[register ^ data[i]]
+        for byte in data[:length]:  # a slice's iterator beats indexing by a range's
+            register = table[register ^ byte]
         return register ^ CRC8_XOR_OUT
 
     def _check(self, name: str, data: bytes | bytearray, length: int, register: int) -> None:
@@ -288,7 +288,9 @@ class NodeCodec:
             raise ValueError(f"ENCODER of node {self.node}: status bits 0x{status:X} outside 0x0F")
         count %= ENCODER_MODULUS
         body = _ENCODER.pack(count & 0xFFFF, count >> 16, sync_counter % SYNC_MODULUS, status)
-        return body + bytes((self._crc(self._encoder_crc, body, 5),))
+        table = CRC8_TABLE  # _crc over the 5 bytes, unrolled: one ENCODER per drive and SYNC
+        register = table[table[table[table[table[self._encoder_crc ^ body[0]] ^ body[1]] ^ body[2]] ^ body[3]] ^ body[4]]
+        return body + bytes((register ^ CRC8_XOR_OUT,))
 
     def decode_encoder(self, data: bytes | bytearray) -> EncoderFrame:
         """Count, SYNC counter and status bits of an ENCODER payload.
