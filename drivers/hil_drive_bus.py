@@ -152,8 +152,7 @@ class HilDriveBus(DriveBus):
     def write(self, torques_nm: Sequence[float]) -> tuple[float, ...]:
         """One CURRENT_CMD per joint: current = direction · τ / (kt · gear), clipped at the
         drive's current limit (the loop saturates the torque first)."""
-        joints = self.rig.joints
-        currents = tuple(joint.current_a(tau) for joint, tau in zip(joints, torques_nm))
+        currents = tuple([joint.current_a(tau) for joint, tau in zip(self.rig.joints, torques_nm)])
         self.client.send_currents(currents)
         return currents
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -77,12 +78,13 @@ class JointDrive:
     #: by the protocol's settings reader); None for a protocol without any.
     protocol_settings: Any = None
 
-    @property
+    # Cached: the drives and the loop scale by these per joint and cycle (the fields are frozen).
+    @cached_property
     def counts_per_rad(self) -> float:
         """Encoder counts per joint radian: the encoder sits on the motor, before the gear."""
         return self.counts_per_motor_rev * self.gear_ratio / (2.0 * math.pi)
 
-    @property
+    @cached_property
     def torque_per_amp_nm(self) -> float:
         """Joint torque per ampere of motor current [N·m/A] (gear losses neglected)."""
         return self.torque_constant_nm_per_a * self.gear_ratio

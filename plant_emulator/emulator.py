@@ -418,8 +418,10 @@ class Emulator(PlantPort):
         latched.append((self._q, self._dq))
         q, dq = latched[0]
         std, noise = self._noise_std, self._noise
-        for index in range(len(noise)):
-            noise[index] = self._rng.gauss(0.0, std) if std > 0.0 else 0.0
+        if std > 0.0:  # an ideal encoder draws nothing, and its noise stays 0
+            gauss = self._rng.gauss
+            for index in range(len(noise)):
+                noise[index] = gauss(0.0, std)
         return q, dq, noise
 
     def state_changed(self, index: int, now_s: float) -> None:
