@@ -155,7 +155,8 @@ class LeanVirtualBus(VirtualBus):
         """Queue an independent copy of ``msg`` for every other bus on the channel, stamped with
         the time of sending (wall clock, as python-can's) unless it carries a stamp of its own
         (a frame a co-hosted proxy forwards keeps the time it reached the proxy)."""
-        self._check_if_open()
+        if not self._open:  # VirtualBus._check_if_open, without its call on the way through
+            self._check_if_open()
         stamp = msg.timestamp or time.time()
         own, channel_id = self.queue, self.channel_id
         for bus_queue in self.channel:
@@ -173,7 +174,8 @@ class LeanVirtualBus(VirtualBus):
         return super().recv(timeout)
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
-        self._check_if_open()
+        if not self._open:
+            self._check_if_open()
         frames = self.queue
         try:
             if not timeout:
