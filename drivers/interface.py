@@ -437,7 +437,7 @@ class EmulatedDrives(abc.ABC):
     ----------
     drives
         Per joint, an object with ``joint`` (:class:`drivers.rig.JointDrive`), ``enabled``,
-        ``in_fault``, ``torque_nm`` (applied joint torque [N·m]), ``watchdog_deadline_s``
+        ``in_fault``, ``watchdog_tripped`` (in fault by its own watchdog), ``torque_nm`` (applied joint torque [N·m]), ``watchdog_deadline_s``
         (None when not armed), ``check_watchdog(now_s, plant_s=None) -> bool`` (True when it
         tripped), ``trip_internal() -> bool`` (its own protection; True when it changed),
         ``freeze_encoder()``, ``release_encoder()``, ``shift_encoder(counts)``, and

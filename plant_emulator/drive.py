@@ -306,6 +306,11 @@ class EmulatedDrive:
         """Whether it is in FAULT."""
         return self.state is _FAULT
 
+    @property
+    def watchdog_tripped(self) -> bool:
+        """Whether it is in FAULT by its own watchdog (``FaultCode.WATCHDOG``)."""
+        return self.state is _FAULT and self.fault is FaultCode.WATCHDOG
+
     def summary(self) -> dict[str, object]:
         """Its joint, node, state, fault, current [A], rejected frames and refused commands."""
         return {

@@ -292,10 +292,13 @@ class Emulator(PlantPort):
         dict
             ``timing``, ``protocol``, ``syncs``, ``plant_time_s``, ``q_rad``, ``dq_rad_s``;
             ``drives``: per drive its protocol's summary (joint, node, state, fault,
-            ``rejected_frames`` per kind, ``refused_commands``, ...); ``bus_rejected_frames``
+            ``rejected_frames`` per kind, ``refused_commands``, ...) and, the same on every
+            protocol, ``enabled``, ``in_fault`` and ``torque_nm`` (the applied joint torque
+            [N·m], where the protocol's summary lacks it); ``bus_rejected_frames``
             per kind (unknown ids, error frames, remote frames, bad sample requests);
             ``refused_commands`` in total; ``faults``: each fault entered with its joint, node,
-            fault name, ``plant_time_s`` and ``monotonic_s`` (the injected clock);
+            fault name, ``watchdog`` (True: the drive's own watchdog tripped), ``plant_time_s``
+            and ``monotonic_s`` (the injected clock);
             ``send_errors``; ``injected_faults``: each scheduled fault with its ``kind``,
             ``joint`` (numbered from 1), ``joint_name``, ``node``, ``at_s``, ``duration_s``
             (None: to the end), ``counts`` (encoder-jump), ``source``, when it fired and ended
@@ -309,6 +312,9 @@ class Emulator(PlantPort):
         for fault, before in self._lost_at_start.items():  # silences still going on
             injected[fault]["lost_frames"] = lost[self._fault_schedule.faults[fault].index] - before
         drives = [drive.summary() for drive in self.drives]
+        for drive, entry in zip(self.drives, drives):  # the same words on every protocol
+            entry.update(enabled=bool(drive.enabled), in_fault=bool(drive.in_fault))
+            entry.setdefault("torque_nm", float(drive.torque_nm))
         return {
             "rig": self.rig.name,
             "protocol": self.rig.drive.protocol,
@@ -434,6 +440,7 @@ class Emulator(PlantPort):
                 "joint": drive.joint.name,
                 "node": drive.joint.node_id,
                 "fault": summary.get("fault", "fault"),
+                "watchdog": bool(getattr(drive, "watchdog_tripped", False)),
                 "plant_time_s": self._plant_time_s,
                 "monotonic_s": now_s,
             })

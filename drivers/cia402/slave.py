@@ -211,6 +211,12 @@ class Cia402Slave:
         return self.state in FAULT_STATES
 
     @property
+    def watchdog_tripped(self) -> bool:
+        """Whether it is in FAULT by its heartbeat consumer (EMCY 0x8130: the controller's
+        heartbeat lost)."""
+        return self.state in FAULT_STATES and self.error_code == EmcyCode.HEARTBEAT
+
+    @property
     def torque_nm(self) -> float:
         """The joint torque applied [N·m]."""
         return self._torque_nm

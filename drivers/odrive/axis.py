@@ -136,6 +136,11 @@ class EmulatedAxis:
         return (self.active_errors | self.disarm_reason) != 0
 
     @property
+    def watchdog_tripped(self) -> bool:
+        """Whether its axis watchdog disarmed it (WATCHDOG_TIMER_EXPIRED in Axis_Error)."""
+        return bool(self.axis_error & AxisError.WATCHDOG_TIMER_EXPIRED)
+
+    @property
     def axis_error(self) -> int:
         """The Heartbeat's Axis_Error: ``active_errors | disarm_reason``."""
         return self.active_errors | self.disarm_reason

@@ -6,7 +6,8 @@ Prints a table (scenario, expected, observed, time to safe, pass/fail), or JSON 
 fail), 1 otherwise, 2 for bad arguments.
 
 The scenarios that kill or freeze the controller process need a CAN channel two processes
-share: ``--can socketcan:vcan0``; without one they are skipped, saying so.
+share: ``--can socketcan:vcan0``; without one they are skipped, saying so. They run on the
+rig's protocol as the others do (``hil faults run --rig scara-cia402 --can socketcan:vcan0 1 3``).
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ def build_parser() -> argparse.ArgumentParser:
     run_parser.add_argument("--list", action="store_true", help="list the scenarios and exit")
     run_parser.add_argument("--json", action="store_true", help="one JSON object per scenario on stdout")
     run_parser.add_argument("--rig", default="scara",
-                            help="rig of the in-process scenarios: a SCARA or CICESE rig with [safety] (default scara)")
+                            help="rig of the scenarios, on its protocol (the process scenarios start `hil emulate` "
+                                 "and `hil run` on it): a SCARA or CICESE rig with [safety] (default scara)")
     run_parser.add_argument("--can", metavar="socketcan:CHANNEL", type=can_channel,
                             help="kernel CAN channel for the process scenarios (socketcan:vcan0); it must exist")
     add_debug_flag(run_parser)

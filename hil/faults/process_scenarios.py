@@ -3,14 +3,19 @@ the Zenoh router the service depends on, the recorder.
 
 The controller scenarios need a CAN channel that two processes share (SocketCAN: vcan0 on a
 bench; this project's CI runs them in its VM, ``tests/test_vcan_faults.py``): the controller
-(``hil run``) and the emulator (``hil emulate``) are separate processes there, and a listener
-on the same channel watches the drives' STATUS. They run in lockstep, where the drives'
-watchdog runs on the wall clock against ``lockstep_wall_watchdog_s`` (a stalled VM is not a
-dead controller); the realtime bound, ``watchdog_s`` + one period, is scenario 2's.
+(``hil run``) and the emulator (``hil emulate``) are separate processes there, on the rig's
+protocol. A listener on the same channel counts the loop's sample frames and a woken
+controller's commands by their roles (:mod:`drivers.frame_roles`); the drives are judged by the
+emulator's own ``--json`` summary (its faults, stamped on the system-wide monotonic clock, and
+each drive's ``in_fault``/``enabled``/``torque_nm``), so nothing here decodes a protocol. They
+run in lockstep, where the drives' watchdog runs on the wall clock against
+``lockstep_wall_watchdog_s`` (a stalled VM is not a dead controller); the realtime bound,
+``watchdog_s`` + one period, is scenario 2's.
 """
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -19,9 +24,10 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
-from drivers.protocol import DriveState, FaultCode, FunctionCode, NodeCodec
-from drivers.rig import load_rig
+from drivers.frame_roles import FrameRoles, frame_roles
+from drivers.rig import Rig, load_rig
 from hil.cli.parent_watch import child_env
 from hil.faults.bench import Bench, free_tcp_port
 from hil.faults.scenarios import Observation, _bench_rig, _clean_run_outcome, cycles_of, fault_cycle
@@ -67,65 +73,134 @@ def _end(process: subprocess.Popen[str]) -> None:
 
 # -- 1 and 3: the controller process killed or frozen ----------------------------------------
 
-def _controller_silenced(can_spec: str, how: signal.Signals) -> Observation:
-    """Run ``hil run`` against ``hil emulate`` on ``can_spec``; once the loop runs, send ``how``
-    to the controller and time the drives' watchdog from the listener's STATUS frames."""
+#: After SIGCONT, how long the woken controller is watched for resuming [s].
+RESUME_WATCH_S = 2.0
+#: Samples the loop must have been answered before the controller is silenced (mid-move).
+SAMPLES_BEFORE = 50
+
+
+def watchdog_limit_s(rig: Rig) -> float:
+    """The drives' watchdog in a two-process lockstep run [s]: on the wall clock against
+    ``lockstep_wall_watchdog_s`` (never shorter than ``watchdog_s``), as the emulator arms it."""
+    return max(rig.watchdog_s, rig.emulator.lockstep_wall_watchdog_s)
+
+
+def emulator_summary(stdout: str) -> dict[str, Any]:
+    """The summary ``hil emulate --json`` printed at exit: its last line that is a JSON object.
+
+    Raises
+    ------
+    ValueError
+        When there is none.
+    """
+    for line in reversed(stdout.splitlines()):
+        line = line.strip()
+        if line.startswith("{"):
+            try:
+                summary = json.loads(line)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(summary, dict) and "drives" in summary and "faults" in summary:
+                return summary
+    raise ValueError(f"hil emulate printed no JSON summary ({len(stdout)} characters on stdout)")
+
+
+def judge_silenced(obs: Observation, summary: dict[str, Any], rig: Rig, silenced_s: float, how: str,
+                   slack_s: float) -> None:
+    """Check from the emulator's own summary that every drive of ``rig`` faulted on its own
+    watchdog once the controller was silenced at ``silenced_s`` (``time.monotonic()``; the
+    summary's ``monotonic_s`` is the same system-wide clock), within the watchdog limit + one
+    period + ``slack_s``, with zero torque, and that no fault came before nor a second one after
+    (a fault cleared and entered again is a controller that resumed).
+
+    The words are the emulator's and the same on every protocol: ``faults`` entries (``node``,
+    ``watchdog``, ``monotonic_s``), per drive ``in_fault``, ``enabled``, ``torque_nm``.
+    """
+    nodes = [joint.node_id for joint in rig.joints]
+    faults = [fault for fault in summary["faults"] if fault["node"] in nodes]
+    before = [fault for fault in faults if fault["monotonic_s"] < silenced_s]
+    obs.check("no drive faulted before the controller was silenced", not before)
+    after = [fault for fault in faults if fault["monotonic_s"] >= silenced_s]
+    first = {fault["node"]: fault for fault in reversed(after)}  # each node's first fault after
+    obs.check(f"every drive faulted ({len(first)} of {len(nodes)})", sorted(first) == sorted(nodes))
+    obs.check("each on its own watchdog", bool(first) and all(fault["watchdog"] for fault in first.values()))
+    obs.check("once (no fault cleared and entered again)", len(after) == len(first))
+    drives = {drive["node"]: drive for drive in summary["drives"]}
+    # in fault, or disabled by the controller's own stop: either way not enabled, no torque
+    obs.check("at the end no drive enabled, zero torque",
+              all(node in drives and not drives[node]["enabled"] and drives[node]["torque_nm"] == 0.0
+                  for node in nodes))
+    limit_s = watchdog_limit_s(rig)
+    tripped = max((fault["monotonic_s"] - silenced_s for fault in first.values()), default=float("nan"))
+    obs.check(f"within the watchdog limit ({limit_s:g} s) + one period + {slack_s:g} s of slack",
+              tripped <= limit_s + rig.period_s + slack_s)
+    names = sorted({str(fault["fault"]) for fault in first.values()})
+    obs.time_to_safe_ms = tripped * 1e3
+    obs.time_to_safe = f"{tripped * 1e3:.0f} ms wall after {how} (limit {limit_s * 1e3:g} ms + one period)"
+    obs.observed = (f"{len(first)} drives in fault ({', '.join(names) or 'none'}; watchdog: "
+                    f"{all(f['watchdog'] for f in first.values()) if first else False}), "
+                    f"zero torque, {tripped:.3f} s after {how}")
+    obs.details["emulator_faults"] = summary["faults"]
+
+
+def _controller_silenced(rig_name: str, can_spec: str, how: signal.Signals) -> Observation:
+    """Run ``hil run`` against ``hil emulate`` on ``can_spec`` with ``rig_name``; once the loop
+    runs, send ``how`` to the controller, and judge the drives from the emulator's summary.
+
+    The faults layer knows no protocol here: the loop's progress is counted in the rig's
+    ``sample`` frames and a woken controller's in its ``command`` frames
+    (:class:`drivers.frame_roles.FrameRoles`); the drives' state is the emulator's word.
+    """
     import can
 
     obs = Observation()
     interface, _, channel = can_spec.partition(":")
-    rig = load_rig("scara")
-    limit_s = rig.emulator.lockstep_wall_watchdog_s
+    rig = load_rig(rig_name)
+    roles = frame_roles(rig)
+    nodes = [joint.node_id for joint in rig.joints]
+    samples = frozenset().union(*(roles.ids("sample", node) or frozenset() for node in nodes))
+    sample_remote = roles.role_remote("sample")
+    commands = frozenset().union(*(roles.ids("command", node) or frozenset() for node in nodes))
+    # the limit, one period, and what a VM under software emulation adds to both processes
+    slack_s = 10.0 if os.environ.get("HIL_IN_VM") else 0.5
+    bound_s = watchdog_limit_s(rig) + rig.period_s + slack_s
     began = time.monotonic()
-    emulator = _popen("emulate", "--rig", "scara", "--can", can_spec, "--lockstep", "--no-zenoh", "--json")
+    emulator = _popen("emulate", "--rig", rig_name, "--can", can_spec, "--lockstep", "--no-zenoh", "--json")
     listener = can.Bus(interface=interface, channel=channel)
     controller = None
+    summary: dict[str, Any] | None = None
     try:
         _wait_line(emulator, "hil emulate: ready", PROCESS_READY_S)
-        _progress(began, "emulator ready")
-        controller = _popen("run", "--rig", "scara", "--controller", "pd", "--can", can_spec, "--lockstep",
-                            "--duration", "60")
-        encoders, deadline = 0, time.monotonic() + PROCESS_READY_S
-        while encoders < 50 and time.monotonic() < deadline:  # the loop is running: mid-move
+        _progress(began, f"emulator ready ({rig.name}, {rig.drive.protocol})")
+        controller = _popen("run", "--rig", rig_name, "--can", can_spec, "--lockstep", "--duration", "60")
+        answered, deadline = 0, time.monotonic() + PROCESS_READY_S
+        while answered < SAMPLES_BEFORE and time.monotonic() < deadline:  # the loop is running: mid-move
             msg = listener.recv(1.0)
-            encoders += msg is not None and msg.arbitration_id in (0x181, 0x182)
-        if not obs.check("the controller's loop ran", encoders >= 50):
+            answered += (msg is not None and msg.arbitration_id in samples
+                         and (sample_remote is None or msg.is_remote_frame == sample_remote))
+        if not obs.check(f"the controller's loop ran ({answered} sample frames)", answered >= SAMPLES_BEFORE):
             return obs
         _progress(began, f"controller running: {how.name}")
         os.kill(controller.pid, how)
-        sent = time.monotonic()
-        codecs = {FunctionCode.STATUS + j.node_id: NodeCodec(j.node_id) for j in rig.joints}
-        faults: dict[int, tuple[float, object]] = {}
-        while len(faults) < 2 and time.monotonic() < sent + 30:
-            msg = listener.recv(1.0)
-            if msg is not None and msg.arbitration_id in codecs:
-                status = codecs[msg.arbitration_id].decode_status(msg.data)
-                if status.state == DriveState.FAULT and msg.arbitration_id not in faults:
-                    faults[msg.arbitration_id] = (time.monotonic() - sent, status)
-        obs.check("both drives faulted", len(faults) == 2)
-        obs.check("with fault watchdog and zero current",
-                  all(s.fault == FaultCode.WATCHDOG and s.current_a == 0.0 for _, s in faults.values()))  # type: ignore[attr-defined]
-        tripped = max((t for t, _ in faults.values()), default=float("nan"))
-        _progress(began, f"{len(faults)} drives in fault, {tripped:.3f} s after {how.name}")
-        # the limit, one period, and what a VM under software emulation adds to both processes
-        slack_s = 10.0 if os.environ.get("HIL_IN_VM") else 0.5
-        obs.check(f"within lockstep_wall_watchdog_s + one period + {slack_s:g} s of slack",
-                  tripped <= limit_s + rig.period_s + slack_s)
-        obs.time_to_safe_ms = tripped * 1e3
-        obs.time_to_safe = f"{tripped * 1e3:.0f} ms wall after {how.name} (limit {limit_s * 1e3:g} ms + one period)"
-        obs.observed = f"both drives fault/watchdog, zero current, {tripped:.3f} s after {how.name}"
+        silenced = time.monotonic()
+        # the emulator is the judge; give its watchdogs their bound (early when both reported)
+        _await_reports(listener, roles, nodes, silenced + watchdog_limit_s(rig) + rig.period_s, silenced + bound_s,
+                       max(0.2, slack_s / 10))
         if how == signal.SIGSTOP:  # a frozen controller that wakes up must not drive on
             os.kill(controller.pid, signal.SIGCONT)
-            time.sleep(2.0)
-            statuses: list[DriveState] = []
-            end = time.monotonic() + 2.0
+            woke, torque = 0, 0
+            end = time.monotonic() + RESUME_WATCH_S
             while time.monotonic() < end:
-                msg = listener.recv(0.2)
-                if msg is not None and msg.arbitration_id in codecs:
-                    statuses.append(codecs[msg.arbitration_id].decode_status(msg.data).state)
-            obs.check("after SIGCONT the drives stay out of enabled (no resume)",
-                      bool(statuses) and DriveState.ENABLED not in statuses)
-            _progress(began, f"after SIGCONT: {len(statuses)} STATUS frames, none enabled")
+                msg = listener.recv(0.1)
+                if msg is not None and msg.arbitration_id in commands:
+                    decoded = roles.decode_command(msg)
+                    woke += 1
+                    torque += decoded is not None and decoded[1] != 0.0
+            # the command the frozen cycle had computed may still go out, one per drive; a loop
+            # that drove on would send one per drive and cycle
+            obs.check(f"after SIGCONT the loop does not drive on ({torque} of {woke} commands with current)",
+                      torque <= len(nodes))
+            _progress(began, f"after SIGCONT: {woke} commands, {torque} with current")
     finally:
         if controller is not None:
             if how == signal.SIGSTOP and controller.poll() is None:
@@ -133,19 +208,45 @@ def _controller_silenced(can_spec: str, how: signal.Signals) -> Observation:
             _end(controller)
         listener.shutdown()
         emulator.terminate()
-        emulator.communicate(timeout=60)
+        stdout, _ = emulator.communicate(timeout=60)
+        try:
+            summary = emulator_summary(stdout)
+        except ValueError as error:
+            obs.check(str(error), False)
         _progress(began, "processes ended")
+    if summary is not None:
+        judge_silenced(obs, summary, rig, silenced, how.name, slack_s)
     return obs
 
 
-def controller_killed(can_spec: str) -> Observation:
+def _await_reports(listener: Any, roles: FrameRoles, nodes: list[int], due_s: float, latest_s: float,
+                   margin_s: float) -> None:
+    """Wait until ``due_s`` and then until every node sent a ``status`` frame (with the
+    protocol's ``fault_report_s`` and ``margin_s`` on top), at the latest until ``latest_s``
+    (monotonic). Only a shorter wait: the emulator's summary is the judge."""
+    statuses = {node: roles.ids("status", node) or frozenset() for node in nodes}
+    waiting = set(nodes)
+    report_by: float | None = None
+    while time.monotonic() < latest_s:
+        now = time.monotonic()
+        if report_by is not None and now >= report_by:
+            return
+        msg = listener.recv(0.05)
+        if msg is None or time.monotonic() < due_s:
+            continue
+        waiting -= {node for node, ids in statuses.items() if msg.arbitration_id in ids}
+        if not waiting and report_by is None:
+            report_by = time.monotonic() + roles.fault_report_s + margin_s
+
+
+def controller_killed(rig: str, can_spec: str) -> Observation:
     """1: the controller process is SIGKILLed mid-move."""
-    return _controller_silenced(can_spec, signal.SIGKILL)
+    return _controller_silenced(rig, can_spec, signal.SIGKILL)
 
 
-def controller_frozen(can_spec: str) -> Observation:
+def controller_frozen(rig: str, can_spec: str) -> Observation:
     """3: the controller process is frozen with SIGSTOP mid-move."""
-    return _controller_silenced(can_spec, signal.SIGSTOP)
+    return _controller_silenced(rig, can_spec, signal.SIGSTOP)
 
 
 # -- 17: the Zenoh router lost ----------------------------------------------------------------

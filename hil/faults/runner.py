@@ -6,12 +6,12 @@ from __future__ import annotations
 import time
 import traceback
 from dataclasses import dataclass
-from typing import Any, Iterable
+from typing import Any, Iterable, cast
 
 from drivers.rig import Rig
 from drivers.transport import socketcan_available
 from hil.faults.catalogue import SCENARIOS
-from hil.faults.scenarios import FAULT_AT_S, Observation, Scenario
+from hil.faults.scenarios import FAULT_AT_S, BenchBody, Observation, ProcessBody, Scenario
 
 
 @dataclass
@@ -86,11 +86,11 @@ def run_one(scenario: Scenario, rig: str, can_spec: str | None) -> Outcome:
             why = (f"needs a kernel CAN channel shared by two processes (--can socketcan:vcan0); "
                    f"{can_spec or 'none given'} is not one here (CI runs it in the VM)")
             return Outcome(scenario, Observation(observed=why), "skip", 0.0)
-        argument = can_spec or ""
-    else:
-        argument = rig
     try:
-        observation = scenario.body(argument)
+        if scenario.needs == "kernel-can":  # the rig's two processes on the shared channel
+            observation = cast(ProcessBody, scenario.body)(rig, can_spec or "")
+        else:
+            observation = cast(BenchBody, scenario.body)(rig)
         status = "n/a" if observation.not_applicable else "pass" if observation.passed else "FAIL"
     except Exception as error:  # noqa: BLE001 - one row says what broke; the suite goes on
         observation = Observation(observed=f"{type(error).__name__}: {error}",

@@ -99,6 +99,12 @@ class Observation:
         return [name for name, ok in self.checks if not ok]
 
 
+#: A scenario run in this process on a rig: ``body(rig_name)``.
+BenchBody = Callable[[str], "Observation"]
+#: A process scenario: ``body(rig_name, can_spec)`` (a kernel CAN channel two processes share).
+ProcessBody = Callable[[str, str], "Observation"]
+
+
 @dataclass(frozen=True)
 class Scenario:
     """One fault and the safe behaviour it must lead to.
@@ -112,7 +118,8 @@ class Scenario:
     expected
         The safe behaviour, one line.
     body
-        Runs it: ``body(rig_name) -> Observation``.
+        Runs it: ``body(rig_name) -> Observation``; a ``kernel-can`` one
+        ``body(rig_name, can_spec) -> Observation``.
     needs
         ``kernel-can`` for the process scenarios (a CAN channel shared between processes).
     """
@@ -121,7 +128,7 @@ class Scenario:
     name: str
     fault: str
     expected: str
-    body: Callable[[str], Observation]
+    body: BenchBody | ProcessBody
     needs: str = ""
 
 

@@ -180,7 +180,7 @@ def test_state_changes_and_refused_enable_send_status_at_once(bench):
     summary = b.emulator.summary()
     assert summary["refused_commands"] == 1 and summary["drives"][0]["refused_commands"] == 1
     assert summary["faults"] == [
-        {"joint": "joint1", "node": 1, "fault": "quick_stop", "plant_time_s": 0.0, "monotonic_s": T0_S}
+        {"joint": "joint1", "node": 1, "fault": "quick_stop", "watchdog": False, "plant_time_s": 0.0, "monotonic_s": T0_S}
     ]
 
 

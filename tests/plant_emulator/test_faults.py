@@ -265,7 +265,7 @@ def test_drive_fault_trips_at_its_plant_time_and_clear_fault_then_enable_recover
     assert b.encoder(frames, 1).status & EncoderStatus.FAULT
     assert b.emulator.drives[1].torque_nm == 0.0 and b.emulator.drives[0].state is DriveState.ENABLED
     assert b.emulator.summary()["faults"] == [
-        {"joint": "joint2", "node": 2, "fault": "internal", "plant_time_s": pytest.approx(0.005),
+        {"joint": "joint2", "node": 2, "fault": "internal", "watchdog": False, "plant_time_s": pytest.approx(0.005),
          "monotonic_s": pytest.approx(T0_S + 0.006)}
     ]
     b.command((1.0, 1.0))
