@@ -185,7 +185,7 @@ def _controller_silenced(rig_name: str, can_spec: str, how: signal.Signals) -> O
         silenced = time.monotonic()
         # the emulator is the judge; give its watchdogs their bound (early when both reported)
         _await_reports(listener, roles, nodes, silenced + watchdog_limit_s(rig) + rig.period_s, silenced + bound_s,
-                       max(0.2, slack_s / 10))
+                       max(0.2, 0.3 * slack_s))  # a VM may run the emulator seconds behind
         if how == signal.SIGSTOP:  # a frozen controller that wakes up must not drive on
             os.kill(controller.pid, signal.SIGCONT)
             woke, torque = 0, 0
