@@ -38,7 +38,7 @@ ZENOH_RUN_S = 4.0
 #: The recorder scenario's run [s]: long enough to be killed in the middle of it.
 RECORDED_S = 20.0
 #: How long a process may take to come up (a VM under software emulation is slow) [s].
-PROCESS_READY_S = 120.0
+PROCESS_READY_S = 300.0
 
 
 def _progress(started: float, what: str) -> None:
@@ -63,6 +63,15 @@ def _wait_line(process: subprocess.Popen[str], prefix: str, timeout_s: float) ->
         if not line and process.poll() is not None:
             raise RuntimeError(f"{prefix.split(':')[0]} exited with {process.returncode} before it was ready")
     raise TimeoutError(f"no {prefix!r} line within {timeout_s:g} s")
+
+
+def _ended_how(process: subprocess.Popen[str]) -> str:
+    """', hil run exited with N: <its last line>' for a process that ended, else ''."""
+    if process.poll() is None:
+        return ""
+    _, stderr = process.communicate(timeout=30)
+    last = (stderr or "").strip().splitlines()[-1:] or ["nothing on stderr"]
+    return f", hil run exited with {process.returncode}: {last[0]}"
 
 
 def _end(process: subprocess.Popen[str]) -> None:
@@ -174,11 +183,12 @@ def _controller_silenced(rig_name: str, can_spec: str, how: signal.Signals) -> O
         _progress(began, f"emulator ready ({rig.name}, {rig.drive.protocol})")
         controller = _popen("run", "--rig", rig_name, "--can", can_spec, "--lockstep", "--duration", "60")
         answered, deadline = 0, time.monotonic() + PROCESS_READY_S
-        while answered < SAMPLES_BEFORE and time.monotonic() < deadline:  # the loop is running: mid-move
-            msg = listener.recv(1.0)
+        while answered < SAMPLES_BEFORE and time.monotonic() < deadline and controller.poll() is None:
+            msg = listener.recv(1.0)  # the loop is running: mid-move
             answered += (msg is not None and msg.arbitration_id in samples
                          and (sample_remote is None or msg.is_remote_frame == sample_remote))
-        if not obs.check(f"the controller's loop ran ({answered} sample frames)", answered >= SAMPLES_BEFORE):
+        if not obs.check(f"the controller's loop ran ({answered} sample frames{_ended_how(controller)})",
+                         answered >= SAMPLES_BEFORE):
             return obs
         _progress(began, f"controller running: {how.name}")
         os.kill(controller.pid, how)
