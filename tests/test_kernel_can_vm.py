@@ -38,13 +38,13 @@ def _why_not() -> str | None:
 
 @pytest.mark.skipif(_why_not() is not None, reason=_why_not() or "")
 def test_vcan_tests_pass_in_a_vm():
-    # The VM's own limit: about 4 minutes of tests on an idle host (the two process fault
-    # scenarios start four processes under software emulation), plus the three protocols' two-
-    # process runs and the kernel-SYNC run of test_vcan_protocols.py (about 11 minutes more on a
-    # host at load 4 on 2 cores), with room for a busy host.
-    env = dict(os.environ, PATH=f"{VENV_BIN}:{os.environ.get('PATH', '')}", VCAN_VM_TIMEOUT="2400")
+    # The VM's own limit: the closed-loop runs, the three protocols' two-process runs and the
+    # kernel-SYNC run, and the process fault scenarios 1 and 3 on each protocol's rig (six runs of
+    # four processes under software emulation, 12 minutes alone on this host's 2 cores): about
+    # 25 minutes on an idle host, 40 at load 4, with room for a busier one.
+    env = dict(os.environ, PATH=f"{VENV_BIN}:{os.environ.get('PATH', '')}", VCAN_VM_TIMEOUT="3600")
     done = subprocess.run(
-        ["bash", str(REPO / "tests" / "vcan_vm.sh")], cwd=REPO, env=env, capture_output=True, text=True, timeout=2700
+        ["bash", str(REPO / "tests" / "vcan_vm.sh")], cwd=REPO, env=env, capture_output=True, text=True, timeout=3900
     )
     tail = "\n".join((done.stdout + done.stderr).splitlines()[-40:])
     print(tail)
