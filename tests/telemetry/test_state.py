@@ -1,4 +1,4 @@
-"""The state sample's layout: zenoh.ext compatible, the README's table, strict decoding (its
+"""The state sample's layout: zenoh.ext compatible, the table of docs/zenoh.md, strict decoding (its
 properties over arbitrary payloads are in test_state_properties.py)."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from zenoh.ext import Int64, UInt8, UInt32, UInt64, z_deserialize, z_serialize
 
 from hil.telemetry import state
 
-README = Path(__file__).resolve().parents[2] / "README.md"
+PAGE = Path(__file__).resolve().parents[2] / "docs" / "zenoh.md"
 
 SAMPLE = dict(
     run=3, cycle=2**40 + 5, phase=1, t_s=12.345, stamp_ns=-7, lateness_ns=123_456, compute_ns=17_000, latency_ns=61_000,
@@ -51,8 +51,8 @@ def test_zenoh_ext_deserializes_the_payload_and_serializes_the_same_bytes():
     assert again.to_bytes() == payload
 
 
-def test_the_readme_gives_the_layout_table_of_the_code():
-    assert state.layout_table() in README.read_text(encoding="utf-8")
+def test_the_zenoh_page_gives_the_layout_table_of_the_code():
+    assert state.layout_table() in PAGE.read_text(encoding="utf-8")
 
 
 def test_json_form_round_trips_with_nan_as_null():
