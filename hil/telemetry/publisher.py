@@ -4,7 +4,8 @@ The loop never touches Zenoh. Once per cycle it appends one tuple of plain numbe
 (:data:`RAW_FIELDS`) to :attr:`TelemetryPublisher.samples`, a bounded deque; everything else
 (forward kinematics for x, the error, encoding, ``put``) happens here, on a thread that wakes
 every millisecond. Measured on this host, a direct ``put`` from a 1 kHz loop costs 19–41 µs
-per cycle (waking Zenoh's TX thread), the append 1.9 µs.
+per cycle (waking Zenoh's TX thread), the hand-off (building the tuple, appending it) about
+1 µs (docs/zenoh.md, "Cost in the loop").
 
 State samples are dropped, never waited for, in realtime: the deque keeps the newest
 :data:`REALTIME_BACKLOG` samples and the publisher uses congestion control DROP. In lockstep
