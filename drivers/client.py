@@ -1,4 +1,5 @@
-"""The controller's side of the drive protocol: SYNC out, ENCODER and STATUS in, commands out.
+"""The controller's side of the hil-drive protocol: SYNC out, ENCODER, VELOCITY (where the rig's drives
+send it) and STATUS in, commands out.
 
 :class:`DriveClient` owns nothing but a ``can.BusABC`` and the rig's node table, so the same
 object talks to the plant emulator on vcan0, to python-can's virtual bus, or to the real drives.
@@ -54,7 +55,8 @@ class DriveClient:
     Parameters
     ----------
     bus
-        Any python-can bus; receive filters for ENCODER and STATUS are the caller's choice.
+        Any python-can bus; its receive filters are the caller's choice (:data:`CONTROLLER_FILTERS`:
+        ENCODER, VELOCITY and STATUS).
     rig
         The rig: node ids, and the configuration CRC each drive must report.
     clock

@@ -1,1 +1,3 @@
-"""Arm models, integrator and (later) the emulated drives of the plant emulator process."""
+"""The plant emulator: the arm models and their integrator, the emulated drives (hil-drive here; each
+protocol's emulated side is found through ``drivers.registry``), the injected faults, and the emulator
+service that serves them on a bus, as its own process or co-hosted with the controller."""

@@ -4,7 +4,7 @@ peer's ``connect``); with an ``access_control`` section in its config file it de
 command and who may only read. Runs until SIGINT or SIGTERM; prints ``hil router: ready`` on
 stderr once it listens.
 
-An authenticated bench (TLS, user/password, access control; README "Authenticated bench"):
+An authenticated bench (TLS, user/password, access control; docs/deployment.md, "An authenticated bench"):
 
     hil router --make-deployment bench/ --listen tls/10.0.0.5:7447   # certificates, passwords, configs
     hil router --zenoh-config bench/router.json5

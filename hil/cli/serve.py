@@ -2,7 +2,7 @@
 disabled, runs a trajectory on ``start`` (``hil cmd start``), returns to idle at its end or
 on ``stop`` (holding the last point or disabling, per the rig's ``[service] end_of_run``),
 and waits for the next command, until SIGINT or SIGTERM. Telemetry and commands are on Zenoh
-under ``hil/<rig>/`` (README "Zenoh interface").
+under ``hil/<rig>/`` (docs/zenoh.md).
 
 Once the bus and the Zenoh session are open it prints one line to stderr that starts with
 ``hil serve: ready``. Exit status: 0 after a signal, 2 for bad input, 1 when it cannot run.

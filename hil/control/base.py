@@ -4,7 +4,8 @@ A law maps the measured joint state (q [rad], q̇ [rad/s]) and the reference of 
 ẋ_d, ẍ_d in operational space or q_d, q̇_d, q̈_d in joint space) to joint torques τ [N·m]. It
 does no I/O, reads no clock and keeps no hidden state: anything it must remember between cycles
 is the ``memory`` it receives and returns (``None`` for the six laws of the papers).
-Saturation is not the law's business: the plant (and later the drives) limit torque.
+Saturation is not the law's business: the loop saturates at the lower of the robot's and the
+drive's limit (the simulator at the robot's), and the drives clip their current.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The Zenoh key expressions of a rig: the service's public interface (README "Zenoh interface").
+"""The Zenoh key expressions of a rig: the service's public interface (docs/zenoh.md, "The public interface").
 
 Everything a rig publishes or answers lives under ``hil/<rig>/``, where ``<rig>`` is the rig
 file's ``name`` (``scara``, ``cicese``).

@@ -1,7 +1,7 @@
 """The JSON messages of ``hil/<rig>/status``, ``stats``, ``events`` and of command replies.
 
 All are UTF-8 JSON objects (Zenoh encoding ``application/json``). Their fields are listed in
-the README's "Zenoh interface"; the builders here are the one place they are made, and the
+docs/zenoh.md's "The public interface"; the builders here are the one place they are made, and the
 schemas here are what the recorder registers so that Foxglove can plot them.
 
 Events carry the fields of Foxglove's ``foxglove.Log`` (``timestamp``, ``level``, ``message``,

@@ -3,7 +3,7 @@
 The layout is declared once, in :data:`FIELDS`, and everything else is derived from it: the
 ``struct`` format, the decoder, the JSON form and the JSON schema the recorder registers. It
 is the zenoh.ext serialization of the tuple of the fields, so a client in any language decodes
-it from this table alone (README "Zenoh interface"):
+it from this table alone (docs/zenoh.md, "The public interface"):
 
 - little endian; ``u8``/``u32``/``u64``/``i64`` are unsigned/signed integers of that width,
   ``f64`` an IEEE 754 double, ``bool`` one byte (0 or 1);
@@ -54,7 +54,7 @@ class Field:
     unit
         SI unit, or ``""``.
     description
-        One line for the README and the JSON schema.
+        One line for docs/zenoh.md and the JSON schema.
     """
 
     name: str
@@ -248,7 +248,7 @@ def json_schema() -> dict[str, Any]:
 
 
 def layout_table() -> str:
-    """The layout as a Markdown table with byte offsets (the README's copy is checked against it)."""
+    """The layout as a Markdown table with byte offsets (docs/zenoh.md's copy is checked against it)."""
     lines = ["| offset | field | type | unit | meaning |", "|---|---|---|---|---|"]
     offset = 0
     sizes = {"u8": 1, "u32": 4, "u64": 8, "i64": 8, "f64": 8, "2×f64": 17, "2×bool": 3}

@@ -3,7 +3,7 @@ on TLS with user/password authentication and access control, ``hil serve --in-pr
 client. A read-only user watches the telemetry but its ``start`` and ``clear-fault`` (and its
 attempts to publish status or answer commands) are dropped by the router, which logs them; sessions without the right password, without TLS or without
 trusting the bench's CA never open; the operator's ``start`` runs, and the recorder records it.
-(README "Authenticated bench".)
+(docs/deployment.md, "An authenticated bench".)
 """
 
 from __future__ import annotations
