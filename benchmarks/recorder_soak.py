@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hil.bench.machine import rss_mb
+from hil.host.machine import rss_mb
 
 RIG = "soak"
 PERIOD_S = 0.001

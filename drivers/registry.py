@@ -19,7 +19,7 @@ if TYPE_CHECKING:
     from drivers.interface import DriveBus, EmulatedDrives
     from drivers.rig import Rig
     from drivers.scan import FoundDrive
-    from hil.config import Table
+    from hil_common.config import Table
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,7 @@ class Protocol:
     settings
         ``module:function`` reading the rig's ``[drive]`` table (the ``protocol`` key already
         read) and each joint's ``[joints.<name>]`` sub-table: ``read(drive_table,
-        joint_tables) -> settings`` (validated; a :class:`hil.config.ConfigError` names the
+        joint_tables) -> settings`` (validated; a :class:`hil_common.config.ConfigError` names the
         key). None: the protocol takes no settings.
     node_ids
         The node ids its frames can address (CANopen 1..127; ODrive's 6-bit ids 0..63).
@@ -49,7 +49,7 @@ class Protocol:
         (:class:`drivers.scan.FoundDrive`). None: the protocol cannot be scanned.
     rig_check
         ``module:function`` checking the whole rig once it is read (``check(rig)``, raising
-        :class:`hil.config.ConfigError` naming the key), for what spans tables; None: nothing.
+        :class:`hil_common.config.ConfigError` naming the key), for what spans tables; None: nothing.
     """
 
     name: str

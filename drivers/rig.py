@@ -21,7 +21,7 @@ from drivers.crc import crc16_ccitt
 from drivers.protocol import CURRENT_RAW_MAX, CURRENT_A_PER_BIT, ENCODER_MODULUS
 from drivers.registry import DEFAULT_PROTOCOL, PROTOCOLS
 from drivers.registry import protocol as protocol_of
-from hil.config import ConfigError, Table, config_file, load_toml
+from hil_common.config import ConfigError, Table, config_file, load_toml
 
 #: Velocity estimators of the controller (see ``hil.loop.estimator``).
 VELOCITY_ESTIMATORS = ("backward-difference", "bdf2")
@@ -343,7 +343,7 @@ class Rig:
     description
         One line for humans.
     robot
-        Robot name or file (``plant_emulator.robots.load_robot``).
+        Robot name or file (``hil_common.robots.load_robot``).
     controller
         Default controller name or file.
     period_s

@@ -52,7 +52,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Iterator, Sequence
 
 from hil.trajectories.base import JOINT, OPERATIONAL, Reference, Vec2
-from plant_emulator.models.two_link import Mat2, TwoLinkArm
+from hil_common.models.two_link import Mat2, TwoLinkArm
 
 __all__ = [
     "JOINT",
@@ -322,7 +322,7 @@ class RobotModel:
 
     @classmethod
     def of(cls, robot: Any) -> "RobotModel":
-        """The model of a loaded robot file (:class:`plant_emulator.robots.Robot`)."""
+        """The model of a loaded robot file (:class:`hil_common.robots.Robot`)."""
         return cls(robot.name, robot.arm, robot.torque_limit_nm, robot.control_period_s)
 
     # -- what the robot file says ----------------------------------------------------------

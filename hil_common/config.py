@@ -48,7 +48,7 @@ def one_line(text: str) -> str:
 def config_file(kind: str, name_or_path: str | Path) -> Path:
     """Resolve a config name to ``configs/<kind>/<name>.toml`` (``$HIL_CONFIG_DIR`` or the
     repository's); a path (ending in ``.toml``, or an existing file) passes through."""
-    from hil import CONFIG_DIR
+    from hil_common import CONFIG_DIR
 
     candidate = Path(name_or_path)
     if candidate.suffix == ".toml" or exists(candidate):

@@ -1,6 +1,6 @@
 """Robot files of ``configs/robots/``: which model, its parameters, limits and paper defaults.
 
-The models themselves (``plant_emulator.models``) are pure dataclasses and dynamics; reading
+The models themselves (``hil_common.models``) are pure dataclasses and dynamics; reading
 and validating their files happens here, at the edge.
 """
 
@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from hil.config import ConfigError, Table, config_file, exists, load_toml
-from plant_emulator.models import cicese, scara
-from plant_emulator.models.two_link import TwoLinkArm
+from hil_common.config import ConfigError, Table, config_file, exists, load_toml
+from hil_common.models import cicese, scara
+from hil_common.models.two_link import TwoLinkArm
 
 ELBOW_SIGNS = {"right": -1, "left": 1}
 

@@ -1,1 +1,2 @@
-"""Arm models, integrator and (later) the emulated drives of the plant emulator process."""
+"""The plant-emulator process: the emulated drives of every protocol and the integrated arm
+(whose models live in :mod:`hil_common.models`, shared with the controller side)."""

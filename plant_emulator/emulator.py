@@ -83,11 +83,11 @@ import can
 from drivers.interface import EmulatedDrives, PlantPort
 from drivers.registry import protocol
 from drivers.rig import TIMINGS, Rig
-from hil.faults.spec import FaultSpec
+from hil_common.fault_spec import FaultSpec
 from plant_emulator.faults import EVENT_SLACK_S, EmulatorFaults, FaultEvent
-from plant_emulator.models.integrator import Rk4Integrator
-from plant_emulator.models.two_link import Vec2
-from plant_emulator.robots import Robot
+from hil_common.models.integrator import Rk4Integrator
+from hil_common.models.two_link import Vec2
+from hil_common.robots import Robot
 
 #: Realtime: a frame's timestamp is trusted as its arrival on the bus up to this age [s]; an
 #: older stamp (another clock, a clock step) counts as this old.
@@ -121,7 +121,7 @@ class Emulator(PlantPort):
         one (frames then arrive when handled).
     faults
         Faults to inject on a schedule of plant time, validated (a list of
-        :class:`~hil.faults.spec.FaultSpec` is validated here); ``None`` or empty: none.
+        :class:`~hil_common.fault_spec.FaultSpec` is validated here); ``None`` or empty: none.
 
     Attributes
     ----------

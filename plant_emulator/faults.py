@@ -1,6 +1,6 @@
 """Faults the plant emulator injects on a schedule of plant time: pure data, no bus, no clock.
 
-A fault is written once, as a :class:`hil.faults.spec.FaultSpec` (``--fault
+A fault is written once, as a :class:`hil_common.fault_spec.FaultSpec` (``--fault
 encoder-freeze:joint=1,at_s=2.0,duration_s=0.5`` or a ``[[fault]]`` table of a scenario file),
 and validated here in full at construction, so a typo fails before the emulator serves a frame.
 Joints are numbered from 1 in the rig's ``[[joints]]`` order. Every fault starts at plant time
@@ -36,7 +36,7 @@ import math
 from dataclasses import dataclass
 from typing import Iterable, Iterator, Literal, get_args
 
-from hil.faults.spec import FaultSpec, FaultSpecError
+from hil_common.fault_spec import FaultSpec, FaultSpecError
 
 FaultKind = Literal["encoder-freeze", "encoder-jump", "drive-fault", "drive-silent"]
 
@@ -144,8 +144,8 @@ class EmulatorFaults:
     Parameters
     ----------
     specs
-        The faults as written (:func:`hil.faults.spec.parse_fault`,
-        :func:`hil.faults.spec.load_fault_file`), in order.
+        The faults as written (:func:`hil_common.fault_spec.parse_fault`,
+        :func:`hil_common.fault_spec.load_fault_file`), in order.
     joints
         The arm's joint count: ``joint`` must be 1..joints.
 

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from hil.cli.parent_watch import child_env
+from hil.host.parent_watch import child_env
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -35,12 +35,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from drivers.rig import load_rig
-from hil import CONFIG_DIR
-from hil.config import ConfigError, Table, config_file, load_toml
+from hil_common import CONFIG_DIR
+from hil_common.config import ConfigError, Table, config_file, load_toml
 from hil.control import PairingError, load_controller
 from hil.fuzzy.maps import load_map
 from hil.trajectories import load_trajectory
-from plant_emulator.robots import Robot, load_robot
+from hil_common.robots import Robot, load_robot
 
 #: The directories of ``configs/`` whose files are mutated (each read as :func:`loader` says).
 KINDS = ("rigs", "robots", "controllers", "trajectories", "fuzzy")

@@ -6,7 +6,7 @@ import itertools
 
 import pytest
 
-from hil.service.supervisor import LATCHED, MODES, TRANSITIONS, Supervisor, TransitionRefused
+from hil.supervisor import LATCHED, MODES, TRANSITIONS, Supervisor, TransitionRefused
 
 
 def test_the_normal_cycle_is_idle_enabling_running_stopping_idle():

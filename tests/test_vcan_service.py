@@ -20,7 +20,7 @@ import pytest
 import zenoh
 
 from drivers.transport import socketcan_available
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.cli.demo import READY_TIMEOUT_S, wait_ready
 from hil.loop.session import plan_run, resolve_rig, run_in_process
 from hil.telemetry import state

@@ -9,7 +9,7 @@ from __future__ import annotations
 from drivers.cia402.configure import max_torque_permille
 from drivers.cia402.settings import Cia402Settings
 from drivers.rig import Rig
-from hil.config import ConfigError
+from hil_common.config import ConfigError
 
 
 def check_rig(rig: Rig) -> None:

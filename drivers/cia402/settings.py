@@ -43,7 +43,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from drivers.cia402.objects import GENERIC_SERVO_EDS, load_eds
-from hil.config import Table
+from hil_common.config import Table
 
 #: ``sync_source`` values: who sends SYNC in a realtime run.
 SYNC_SOURCES = ("loop", "kernel")
@@ -148,7 +148,7 @@ def read_settings(drive_table: Table, joint_tables: list[Table]) -> Cia402Settin
 
     Raises
     ------
-    hil.config.ConfigError
+    hil_common.config.ConfigError
         Naming the file and key.
     """
     eds = eds_file(drive_table)

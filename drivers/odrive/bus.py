@@ -91,7 +91,7 @@ class OdriveBus(DriveBus):
 
     Raises
     ------
-    hil.config.ConfigError
+    hil_common.config.ConfigError
         A node id outside ODrive's 0..63.
     """
 

@@ -85,7 +85,7 @@ class EmulatedOdriveAxes(EmulatedDrives):
 
     Raises
     ------
-    hil.config.ConfigError
+    hil_common.config.ConfigError
         A node id outside ODrive's 0..63.
     """
 

@@ -15,7 +15,7 @@ from drivers.odrive.codec import NODE_ID_MAX
 
 if TYPE_CHECKING:
     from drivers.rig import Rig
-    from hil.config import Table
+    from hil_common.config import Table
 
 #: How the controller gets the encoder estimates in realtime (lockstep always polls: the
 #: emulator advances one period per request). ``polled``: an RTR of Get_Encoder_Estimates per
@@ -84,7 +84,7 @@ def read_settings(drive_table: "Table", joint_tables: list["Table"]) -> OdriveSe
 
     Raises
     ------
-    hil.config.ConfigError
+    hil_common.config.ConfigError
         Naming the file and key: a version that is not ``major.minor.revision``, a firmware
         other than 0.6 (this protocol speaks 0.6 only), a heartbeat timeout shorter than two
         heartbeat periods, an encoder period that is no whole number of milliseconds.
@@ -143,10 +143,10 @@ def check_rig(rig: "Rig") -> OdriveSettings:
 
     Raises
     ------
-    hil.config.ConfigError
+    hil_common.config.ConfigError
         Naming the rig file and the joint's ``node_id``.
     """
-    from hil.config import ConfigError
+    from hil_common.config import ConfigError
 
     for index, joint in enumerate(rig.joints):
         if not 0 <= joint.node_id <= NODE_ID_MAX:

@@ -19,16 +19,17 @@ from typing import Any
 
 import numpy as np
 
-from hil.config import load_toml
+from hil_common.config import load_toml
 from hil.control import Controller, load_controller
 from hil.control.joint import SfcFeedforwardParams
 from hil.control.registry import PAPER_CONTROLLERS, controller_path
 from hil.fuzzy.sectorial import load_sectorial
 from hil.sim.batch import simulate_population
-from hil.sim.simulate import simulate, summarise
-from hil.sim.start import start_state
+from hil.run.record import summarise
+from hil.sim.simulate import simulate
+from hil.run.start import start_state
 from hil.trajectories import load_trajectory
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 #: Members of each benchmarked population.
 POPULATION = 1024

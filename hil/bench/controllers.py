@@ -17,12 +17,16 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from hil.bench.opcount import count_operations, counting
-from hil.cli.common import UsageError
 from hil.control import Controller, load_controller
-from hil.config import load_toml
+from hil_common.config import load_toml
 from hil.control.registry import PAPER_CONTROLLERS, controller_path
 from hil.trajectories import OPERATIONAL, Reference, load_trajectory
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
+
+
+class DuplicateNameError(ValueError):
+    """Two of the laws to time carry the same name (the CLI reports it as a usage error)."""
+
 
 Case = tuple[tuple[float, float], tuple[float, float], Reference]
 
@@ -103,7 +107,7 @@ def run_benchmark(batches: int = 300, cases_per_batch: int = 200, extra: Sequenc
             cases[robot_name] = sample_cases(robot_name, cases_per_batch)
         controllers.append(load_controller(name_or_path, load_robot(robot_name)))
     if len({c.name for c in controllers}) != len(controllers):
-        raise UsageError(f"two controllers are named alike: {', '.join(c.name for c in controllers)}")
+        raise DuplicateNameError(f"two controllers are named alike: {', '.join(c.name for c in controllers)}")
     timers = {c.name: _batch_timer(c, cases[c.robot]) for c in controllers}
     for timer in timers.values():  # warm-up
         timer()

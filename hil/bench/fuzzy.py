@@ -13,8 +13,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from hil import CONFIG_DIR
-from hil.config import load_toml
+from hil_common import CONFIG_DIR
+from hil_common.config import load_toml
 from hil.fuzzy.maps import load_map
 from hil.fuzzy.sectorial import load_sectorial
 from hil.fuzzy.tabulated import tabulate

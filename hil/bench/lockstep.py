@@ -19,9 +19,10 @@ from typing import Any, Sequence
 
 from hil.control import available_controllers
 from hil.loop.session import plan_run, resolve_rig, run_in_process
-from hil.sim.simulate import simulate, summarise
-from hil.sim.start import start_state
-from plant_emulator.robots import load_robot
+from hil.run.record import summarise
+from hil.sim.simulate import simulate
+from hil.run.start import start_state
+from hil_common.robots import load_robot
 
 #: Figures compared between simulation and lockstep, per space.
 FIGURES = {

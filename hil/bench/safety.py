@@ -19,7 +19,7 @@ from typing import Any
 
 from drivers.rig import load_rig
 from hil.loop.limits import CycleGuard
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 CALLS = 1000
 

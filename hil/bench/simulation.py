@@ -9,9 +9,9 @@ from typing import Any
 from hil.control import load_controller
 from hil.control.registry import PAPER_CONTROLLERS
 from hil.sim.simulate import simulate
-from hil.sim.start import start_state
+from hil.run.start import start_state
 from hil.trajectories import load_trajectory
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 
 def benchmark_simulation(repeats: int = 3) -> dict[str, Any]:

@@ -212,7 +212,7 @@ def run_with(duration_s: float) -> dict[str, Any]:
     from hil.service.endpoint import ServiceEndpoint
     from hil.telemetry.zenoh_session import LISTEN, close_session, default_config, open_session
     from hil.trajectories import load_trajectory
-    from plant_emulator.robots import load_robot
+    from hil_common.robots import load_robot
 
     rig = _rig()
     robot = load_robot(rig.robot)

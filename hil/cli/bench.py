@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 from typing import Any, Callable
 
-from hil.cli.common import ArgumentParser, add_debug_flag, bounded_int, output_directory, run
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, bounded_int, output_directory, run
 from hil.control.registry import PairingError
 
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
@@ -30,9 +30,12 @@ MAX_BATCHES, MAX_CASES, MAX_REPEATS, MAX_TRIES = 100_000, 10_000, 100, 10_000
 
 
 def _controllers(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.controllers import format_results, run_benchmark
+    from hil.bench.controllers import DuplicateNameError, format_results, run_benchmark
 
-    results = run_benchmark(args.batches, args.cases, args.controller)
+    try:
+        results = run_benchmark(args.batches, args.cases, args.controller)
+    except DuplicateNameError as error:
+        raise UsageError(str(error)) from None
     note = (f"{args.batches} batches × {args.cases} inputs per law, laws interleaved batch by batch; "
             "µs per evaluation, kinematics included.")
     return results, format_results(results), note
@@ -170,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from hil.bench.machine import machine_info
+    from hil.host.machine import machine_info
 
     results, table, note = SUITES[args.suite](args)
     record = {

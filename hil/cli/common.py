@@ -21,7 +21,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Callable, Iterator, NoReturn
 
-from hil.config import ConfigError
+from hil_common.config import ConfigError
 from hil.service.commands import MAX_DURATION_S
 
 class UsageError(ValueError):

@@ -21,7 +21,7 @@ demo's alone: when another demo took the name (the same second, another process)
 
 SIGINT, SIGTERM and SIGHUP end the run the same way: the recorder and the emulator stop,
 the recording is closed (it reads back), ``hil demo: interrupted``, exit status 130. The
-children also end by themselves when the demo is killed outright (:mod:`hil.cli.parent_watch`).
+children also end by themselves when the demo is killed outright (:mod:`hil.host.parent_watch`).
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ import can
 from drivers.interface import DriveError
 from drivers.transport import CREATE_VCAN0, socketcan_available
 from hil.cli.common import ArgumentParser, UsageError, input_file, on_stop_signals, output_directory, run, zenoh_endpoint
-from hil.cli.parent_watch import child_env
+from hil.host.parent_watch import child_env
 from hil.cli.run import RUN_INPUT_ERRORS, add_run_arguments, checked_can_spec, plan_from_args, realtime_setup, report
 from hil.loop.controller_loop import LoopRequest
 from hil.loop.session import RunPlan, cohosted_bus, open_controller_bus

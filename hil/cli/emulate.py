@@ -6,7 +6,7 @@ Once the bus is open and the drives' first periodic frames (hil-drive's STATUS, 
 and heartbeats, ODrive's heartbeats) are out it prints one line to stderr that
 starts with ``hil emulate: ready`` (``hil demo`` and the tests wait for it). SIGHUP stops it
 as SIGTERM does; started with ``HIL_PARENT_PID`` in its environment (as ``hil demo`` starts
-it), so does that parent's end, even a SIGKILL (:mod:`hil.cli.parent_watch`).
+it), so does that parent's end, even a SIGKILL (:mod:`hil.host.parent_watch`).
 
 ``--fault KIND:key=value,…`` (repeatable) and ``--faults FILE`` (a scenario file of
 ``[[fault]]`` tables) schedule faults on plant time (:mod:`plant_emulator.faults`): they are
@@ -23,20 +23,20 @@ from typing import Any
 
 from drivers.rig import load_rig
 from drivers.transport import BusOpenError, open_bus, parse_can_spec
-from hil.bench.machine import rss_mb
+from hil.host.machine import rss_mb
 from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, on_stop_signals, run
-from hil.cli.parent_watch import watch_parent
-from hil.config import ConfigError
-from hil.faults.spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
+from hil.host.parent_watch import watch_parent
+from hil_common.config import ConfigError
+from hil_common.fault_spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
 from hil.telemetry.keys import RigKeys
 from hil.telemetry.zenoh_session import (
     CONNECT, ZenohSetupError, add_zenoh_arguments, close_session, config_from_args, open_session,
 )
-from hil.sim.start import StartError, TrajectoryError, start_state
+from hil.run.start import StartError, TrajectoryError, start_state
 from hil.trajectories import load_trajectory
 from plant_emulator.faults import KINDS, EmulatorFaults
-from plant_emulator.models.two_link import KinematicsError
-from plant_emulator.robots import load_robot
+from hil_common.models.two_link import KinematicsError
+from hil_common.robots import load_robot
 
 PROG = "hil emulate"
 

@@ -19,7 +19,7 @@ from typing import Any
 
 from drivers.transport import BusOpenError, open_bus, parse_can_spec
 from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, on_stop_signals, run, seed
-from hil.faults.spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
+from hil_common.fault_spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
 
 PROG = "hil fault-proxy"
 

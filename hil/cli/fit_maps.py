@@ -33,15 +33,15 @@ import numpy as np
 from hil.cli.common import (
     ArgumentParser, UsageError, add_debug_flag, bounded_float, bounded_int, input_file, output_file, run, seed,
 )
-from hil.config import ConfigError
+from hil_common.config import ConfigError
 from hil.fitting import fit_matrix, to_fuzzy_map
 from hil.fitting.anfis import MF_TYPES, AnfisOptions, ElementSpec, FitResult, TSModel
 from hil.fitting.quality import PAPER_ERRORS, MapQuality, PaperReference, assess, match_paper
 from hil.fitting.workspace import exact_matrices, polar_grid, random_points
 from hil.fuzzy.maps import ELEMENT_NAMES, MATRIX_KINDS, FuzzyMatrixMap, Workspace, load_map, to_polar, write_map
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
-from plant_emulator.models import KinematicsError
-from plant_emulator.robots import Robot, load_robot
+from hil_common.models import KinematicsError
+from hil_common.robots import Robot, load_robot
 
 PROG = "hil fit-maps"
 #: The robot fitted on unless ``--robot`` says otherwise: paper 000's SCARA.

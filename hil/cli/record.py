@@ -30,7 +30,7 @@ from hil.cli.common import (
     MAX_WALL_DURATION_S, ArgumentParser, UsageError, add_debug_flag, bounded_float, duration, on_stop_signals, output_file,
     run,
 )
-from hil.cli.parent_watch import watch_parent
+from hil.host.parent_watch import watch_parent
 from hil.recording.recorder import GRACE_S, Recorder, RecorderOptions
 from hil.recording.writer import RecordingExistsError, RecordingWriteError
 from hil.telemetry.zenoh_session import CONNECT, ZenohSetupError, add_zenoh_arguments, config_from_args

@@ -21,7 +21,7 @@ from hil.control import PairingError
 from hil.loop.realtime import RealtimeChoice, choose_realtime, lock_memory, query_limits, realtime_thread, set_rt_priority
 from hil.loop.session import RunPlan, open_controller_bus, plan_run, resolve_rig, run_plan
 from hil.service.commands import MAX_DURATION_S
-from hil.sim.start import StartError, TrajectoryError
+from hil.run.start import StartError, TrajectoryError
 
 #: Errors that mean the input was wrong (exit 2).
 RUN_INPUT_ERRORS: tuple[type[BaseException], ...] = (

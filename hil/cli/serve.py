@@ -73,9 +73,9 @@ def _serve(args: argparse.Namespace) -> int:
     if args.duration is not None and args.duration < rig.period_s:
         raise UsageError(f"--duration {args.duration:g} s is shorter than rig {rig.name}'s control period ({rig.period_s:g} s)")
     if args.ideal_sensors:
-        from hil.sim.start import start_state
+        from hil.run.start import start_state
         from hil.trajectories import load_trajectory
-        from plant_emulator.robots import load_robot
+        from hil_common.robots import load_robot
 
         robot = load_robot(rig.robot)
         q0, _ = start_state(robot.arm, load_trajectory(args.trajectory or robot.trajectory), robot.start)
@@ -111,7 +111,7 @@ def _serve_until(args: argparse.Namespace, rig: Rig, notes: list[str], shutdown:
     if args.in_process:
         from hil.loop.session import cohosted_bus
         from hil.trajectories import load_trajectory
-        from plant_emulator.robots import load_robot
+        from hil_common.robots import load_robot
 
         robot = load_robot(rig.robot)
         trajectory = load_trajectory(args.trajectory or robot.trajectory, args.duration)

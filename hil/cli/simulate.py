@@ -20,10 +20,11 @@ from hil.control import PairingError, available_controllers, load_controller
 from hil.control.registry import PAPER_CONTROLLERS
 from hil.service.commands import MAX_DURATION_S
 from hil.sim.paper_figures import PAPER
-from hil.sim.simulate import SimulationError, simulate, summarise
-from hil.sim.start import StartError, TrajectoryError, check_reachable, check_start, start_state
+from hil.run.record import summarise
+from hil.sim.simulate import SimulationError, simulate
+from hil.run.start import StartError, TrajectoryError, check_reachable, check_start, start_state
 from hil.trajectories import OPERATIONAL, load_trajectory
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 #: Control periods ``--period`` accepts [s]: 100 µs (10 kHz, a rig file's shortest) to 100 ms.
 PERIOD_RANGE_S = (1e-4, 0.1)

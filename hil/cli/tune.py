@@ -31,13 +31,13 @@ from hil.cli.common import (
     run, seed,
 )
 from hil.cli.simulate import MAX_CYCLES, MAX_SUBSTEPS, PERIOD_RANGE_S
-from hil.config import ConfigError, load_toml
+from hil_common.config import ConfigError, load_toml
 from hil.control import PairingError, load_controller
 from hil.control.registry import controller_path
-from hil.sim.start import StartError, TrajectoryError, check_reachable, check_start, start_state
+from hil.run.start import StartError, TrajectoryError, check_reachable, check_start, start_state
 from hil.trajectories import load_trajectory
 from hil.tune.objectives import DEFAULT_OBJECTIVES, OBJECTIVES, SCALAR_ONLY_KEYS, check_objectives
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 #: Most generations and members per generation the command accepts.
 MAX_GENERATIONS = 10_000

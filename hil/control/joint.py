@@ -17,7 +17,7 @@ from typing import Any, Callable
 
 from hil.control.base import check_finite
 from hil.trajectories.base import Reference, Vec2
-from plant_emulator.models.two_link import TwoLinkArm
+from hil_common.models.two_link import TwoLinkArm
 
 DEG_PER_RAD = 180.0 / math.pi
 

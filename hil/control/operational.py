@@ -27,7 +27,7 @@ from typing import Any, Callable
 
 from hil.control.base import SINGULAR_DET_M2, SingularConfigurationError, check_finite
 from hil.trajectories.base import Reference, Vec2
-from plant_emulator.models.two_link import TwoLinkArm
+from hil_common.models.two_link import TwoLinkArm
 
 #: A mapped 2×2 matrix as a function of (angle [rad], radius [m]).
 MatrixMap = Callable[[float, float], tuple[tuple[float, float], tuple[float, float]]]

@@ -12,15 +12,15 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable
 
-from hil import CONFIG_DIR
-from hil.config import ConfigError, Table, config_file, exists, load_toml
+from hil_common import CONFIG_DIR
+from hil_common.config import ConfigError, Table, config_file, exists, load_toml
 from hil.control import joint, operational
 from hil.control.base import Controller, LawFunction
 from hil.fuzzy.maps import FuzzyMatrixMap, load_map
 from hil.fuzzy.tabulated import tabulate
 from hil.fuzzy.takagi_sugeno import GenerationError
 from hil.trajectories.base import JOINT, OPERATIONAL
-from plant_emulator.robots import Robot
+from hil_common.robots import Robot
 
 #: The controller names of the papers, in the order of their tables.
 PAPER_CONTROLLERS = {

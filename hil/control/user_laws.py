@@ -14,7 +14,7 @@ parameters from the file, and bind it like a built-in law.
 
 The parameters come from the file's ``[params]`` table and are checked against the
 declaration: an unknown key, a missing key without a default, a number outside the bounds, a
-wrong count of per-joint values — each a :class:`hil.config.ConfigError` naming the file and
+wrong count of per-joint values — each a :class:`hil_common.config.ConfigError` naming the file and
 the key. The optional top-level ``budget_s`` is the law's time budget per evaluation on the
 loop (default: half the rig's period); see :func:`budget_ns`.
 
@@ -34,11 +34,11 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from hil.config import Table, one_line
+from hil_common.config import Table, one_line
 from hil.control.base import Controller, LawFunction, check_finite
 from hil.laws import Law, LawError, Parameter, Params, RobotModel, Step, Value
 from hil.trajectories.base import Reference, Vec2
-from plant_emulator.robots import Robot
+from hil_common.robots import Robot
 
 #: The entry-point group of installed laws.
 ENTRY_POINT_GROUP = "hil.laws"

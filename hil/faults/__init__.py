@@ -1,6 +1,6 @@
 """Fault injection and the fault-scenario suite (issue [safety]).
 
-- :mod:`hil.faults.spec`: one textual form of a fault (``--fault KIND:key=value,…`` or a
+- :mod:`hil_common.fault_spec`: one textual form of a fault (``--fault KIND:key=value,…`` or a
   ``[[fault]]`` table of a scenario file), shared by the emulator and the bus proxy.
 - :mod:`hil.faults.proxy`: a bus-level fault proxy between two CAN channels; its fault kinds
   are in :mod:`hil.faults.bus_faults`.

@@ -34,19 +34,19 @@ from drivers.rig import Rig, load_rig
 from hil.control import load_controller
 from hil.control.base import Controller
 from hil.faults.proxy import CoHostedProxy, FaultProxy, ProxyPump
-from hil.faults.spec import FaultSpec, parse_fault
+from hil_common.fault_spec import FaultSpec, parse_fault
 from hil.loop.realtime import RealtimeChoice, realtime_thread
 from hil.recording.reader import Recording, read_recording
 from hil.recording.recorder import Recorder, RecorderOptions
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
-from hil.sim.start import start_state
+from hil.run.start import start_state
 from hil.telemetry.keys import RigKeys
 from hil.telemetry.zenoh_session import CONNECT, LISTEN, close_session, default_config, open_session
 from hil.trajectories import load_trajectory
 from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
 from plant_emulator.emulator import Emulator
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 #: The longest any wait of a scenario may take [s]; each normally ends in milliseconds.
 WAIT_S = 15.0

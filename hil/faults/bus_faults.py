@@ -25,7 +25,7 @@ import can
 
 from drivers.frame_roles import ALIASES, ROLES, FrameRoles
 from drivers.hil_drive_roles import ROLES as HIL_DRIVE_ROLES
-from hil.faults.spec import FaultSpec, FaultSpecError
+from hil_common.fault_spec import FaultSpec, FaultSpecError
 
 #: Frames travelling from the controller's channel to the drives' channel, and back.
 TO_DRIVES = "to-drives"

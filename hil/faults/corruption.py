@@ -108,6 +108,6 @@ def census(rig: str | Rig, bits: int = 1, frames: int = 10_000, seed: int = 1,
 def _reach_m(robot_name: str) -> float:
     """The arm's reach [m] (sum of its link lengths): the most a joint-1 angle error of 1 rad
     moves the tip."""
-    from plant_emulator.robots import load_robot
+    from hil_common.robots import load_robot
 
     return float(sum(load_robot(robot_name).arm.link_length_m))

@@ -28,7 +28,7 @@ from typing import Any
 
 from drivers.frame_roles import FrameRoles, frame_roles
 from drivers.rig import Rig, load_rig
-from hil.cli.parent_watch import child_env
+from hil.host.parent_watch import child_env
 from hil.faults.bench import Bench, free_tcp_port
 from hil.faults.scenarios import Observation, _bench_rig, _clean_run_outcome, cycles_of, fault_cycle
 from hil.recording.reader import RecordingError, read_recording

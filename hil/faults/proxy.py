@@ -44,7 +44,7 @@ from hil.faults.bus_faults import (
     copy_frame,
     is_sync,
 )
-from hil.faults.spec import FaultSpec
+from hil_common.fault_spec import FaultSpec
 
 __all__ = ["DIRECTIONS", "TO_CONTROLLER", "TO_DRIVES", "CoHostedProxy", "Emission", "FaultProxy", "ProxyPump"]
 

@@ -43,7 +43,7 @@ def refusal(rig: Rig) -> str | None:
     """Why the scenarios cannot run on ``rig`` (None: they can). They derive their cycle numbers
     from its period, their thresholds from its ``[safety]`` limits, and their task from its
     robot's (:data:`ROBOTS`)."""
-    from plant_emulator.robots import load_robot
+    from hil_common.robots import load_robot
 
     robot = load_robot(rig.robot).name
     if robot not in ROBOTS:

@@ -45,9 +45,9 @@ from hil.control.base import Controller
 from hil.faults.bench import Bench
 from hil.loop.controller_loop import LoopOutcome
 from hil.recording.reader import Recording
-from hil.sim.start import start_state
+from hil.run.start import start_state
 from hil.trajectories import load_trajectory
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 #: When faults start, into the task [s]: cycle 500 of the SCARA's 1 kHz, 200 of the CICESE's
 #: 400 Hz (:func:`fault_cycle`).
@@ -324,7 +324,7 @@ def switch_target(rig: str) -> str:
     LookupError
         When the robot has no second law.
     """
-    from hil import CONFIG_DIR
+    from hil_common import CONFIG_DIR
     from hil.control.registry import PairingError
 
     base = _bench_rig(rig)

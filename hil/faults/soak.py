@@ -36,8 +36,8 @@ from pathlib import Path
 from typing import Any
 
 from drivers.rig import load_rig
-from hil.cli.parent_watch import child_env
-from hil.bench.machine import rss_mb
+from hil.host.parent_watch import child_env
+from hil.host.machine import rss_mb
 from hil.faults.bench import Bench
 from hil.recording.reader import read_recording
 from hil.control.gains import gains_of

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 from hil.fitting.anfis import ElementSpec
 from hil.fitting.workspace import exact_matrices
 from hil.fuzzy.maps import ELEMENT_NAMES, MATRIX_KINDS, FuzzyMatrixMap, to_polar
-from plant_emulator.models import TwoLinkArm
+from hil_common.models import TwoLinkArm
 
 __all__ = [
     "PAPER_ERRORS",

@@ -22,7 +22,7 @@ The workspace itself is :class:`hil.fuzzy.maps.Workspace`, the ``[workspace]`` t
 file, so a fitted map carries the region it was fitted on; the names of the matrices, their
 elements and the map inputs are those of :mod:`hil.fuzzy.maps` too.
 
-Robot kinematics and dynamics come from ``plant_emulator.models`` (scalar per point; a few
+Robot kinematics and dynamics come from ``hil_common.models`` (scalar per point; a few
 thousand points take a few tens of milliseconds).
 """
 
@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from hil.fuzzy.maps import MAP_INPUTS, Workspace, to_polar
-from plant_emulator.models import KinematicsError, TwoLinkArm
+from hil_common.models import KinematicsError, TwoLinkArm
 
 __all__ = [
     "PAPER_WORKSPACE",
@@ -144,7 +144,7 @@ def exact_matrices(arm: TwoLinkArm, x: FloatArray, y: FloatArray) -> dict[str, F
 
     Raises
     ------
-    plant_emulator.models.KinematicsError
+    hil_common.models.KinematicsError
         When a point is out of reach or at a singularity (stretched or folded arm).
     """
     x = np.asarray(x, dtype=float)

@@ -1,7 +1,7 @@
 """Fuzzy inference for the controllers: membership functions, Takagi–Sugeno systems, the fuzzy
 matrix maps of paper 000 and the sectorial fuzzy controller of paper 001.
 
-Pure numpy/stdlib; configuration is read through :mod:`hil.config`.
+Pure numpy/stdlib; configuration is read through :mod:`hil_common.config`.
 """
 
 from hil.fuzzy.maps import FuzzyMatrixMap, Workspace, dumps_map, load_map, to_polar, write_map

@@ -25,7 +25,7 @@ coordinates of the **measured** end-effector position, ``angle = atan2(y, x)`` [
 
 :func:`load_map` validates every key (unknown, missing, wrong type, MF parameters out of order
 or too extreme for the generated evaluator, wrong number or width of consequent rows) and raises
-:class:`~hil.config.ConfigError` naming the file and the dotted key. :func:`write_map` writes the
+:class:`~hil_common.config.ConfigError` naming the file and the dotted key. :func:`write_map` writes the
 same format (round trip exact). A map is only valid for the arm it was fitted on: whoever pairs
 it with a robot checks :attr:`FuzzyMatrixMap.robot`.
 """
@@ -41,7 +41,7 @@ import numpy as np
 import tomli_w
 from numpy.typing import ArrayLike, NDArray
 
-from hil.config import ConfigError, Table, load_toml
+from hil_common.config import ConfigError, Table, load_toml
 from hil.fuzzy.membership import KINDS, MembershipParamError, validate_params
 from hil.fuzzy.takagi_sugeno import FuzzyInput, GenerationError, MembershipFunction, TakagiSugeno, compile_systems
 

@@ -57,7 +57,7 @@ from typing import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hil.config import Table
+from hil_common.config import Table
 from hil.fuzzy.takagi_sugeno import FuzzyInput, MembershipFunction, TakagiSugeno
 
 __all__ = ["LABELS", "LEVELS", "SectorialFuzzy", "load_sectorial", "sectorial_mfs", "validate_rule_table"]

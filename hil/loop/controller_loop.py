@@ -68,7 +68,7 @@ import numpy as np
 from drivers.interface import DriveBus, DriveError, JointReading
 from drivers.registry import open_drives
 from drivers.rig import Rig
-from hil.bench.machine import rss_mb
+from hil.host.machine import rss_mb
 from hil.control.base import Controller, NonFiniteInputError, SingularConfigurationError
 from hil.control.user_laws import OVERRUN_CYCLES, budget_ns
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
@@ -77,11 +77,11 @@ from hil.loop.estimator import VelocityEstimator
 from hil.loop.limits import CycleGuard, Violation
 from hil.loop.realtime import frozen_gc, short_switch_interval, sleep_until
 from hil.loop.timing import CycleTimes
-from hil.sim.simulate import Run
+from hil.run.record import Run
 from hil.telemetry.state import PHASE_APPROACH
 from hil.trajectories.approach import JointApproach, OperationalApproach, approach_target, plan_approach
 from hil.trajectories.base import OPERATIONAL, Reference, Trajectory
-from plant_emulator.robots import Robot
+from hil_common.robots import Robot
 
 #: A stop's record gives the largest lateness of this many cycles before it.
 RECENT_CYCLES = 100

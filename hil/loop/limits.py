@@ -25,7 +25,7 @@ import math
 from typing import NamedTuple, Sequence
 
 from drivers.rig import Rig, SafetySettings
-from plant_emulator.models.two_link import TwoLinkArm
+from hil_common.models.two_link import TwoLinkArm
 
 class Violation(NamedTuple):
     """A limit the run broke.

@@ -20,16 +20,16 @@ from hil.control import load_controller
 from hil.fitting.quality import assess_map
 from hil.control.base import Controller
 from hil.loop.controller_loop import ControllerLoop, LoopOutcome
-from hil.sim import metrics
-from hil.sim.simulate import summarise
-from hil.sim.start import check_reachable, check_start, start_state
+from hil.run import metrics
+from hil.run.record import summarise
+from hil.run.start import check_reachable, check_start, start_state
 from hil.trajectories import load_trajectory
 from hil.trajectories.base import Trajectory
 from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
-from plant_emulator.robots import Robot, load_robot
+from hil_common.robots import Robot, load_robot
 
 if TYPE_CHECKING:
-    from hil.faults.spec import FaultSpec
+    from hil_common.fault_spec import FaultSpec
     from plant_emulator.faults import EmulatorFaults
 
 

@@ -30,7 +30,7 @@ from typing import Any, Callable
 import zenoh
 
 from drivers.transport import open_bus, parse_can_spec
-from hil.bench.machine import rss_mb
+from hil.host.machine import rss_mb
 from hil.recording.can_tap import CanTap, frame_json
 from hil.recording.writer import LIBRARY, RecordingWriter
 from hil.telemetry.keys import RigKeys, check_rig_name

@@ -1,8 +1,8 @@
 """The figures of one recorded run, computed by the code that computes the controller's own.
 
-The trajectory-phase state samples become a :class:`hil.sim.simulate.Run` (the same rows the
+The trajectory-phase state samples become a :class:`hil.run.record.Run` (the same rows the
 controller loop keeps: t, q, q̇, reference, position, τ, saturated, compute time) and go
-through :func:`hil.sim.simulate.summarise`; the per-cycle lateness, compute time and latency go
+through :func:`hil.run.record.summarise`; the per-cycle lateness, compute time and latency go
 into a :class:`hil.loop.timing.CycleTimes` and come out of its ``summary``. So a run recorded
 without loss gives exactly the figures of the controller's run-end result, and any that
 differs is flagged.
@@ -22,7 +22,7 @@ import numpy as np
 
 from hil.loop.timing import TIMING_KEYS, CycleTimes
 from hil.recording.reader import Recording, RunRecording, StateSeries
-from hil.sim.simulate import Run, summarise
+from hil.run.record import Run, summarise
 from hil.trajectories.base import OPERATIONAL
 
 JOINT = "joint"
@@ -226,7 +226,7 @@ def _summarise(robot_name: str | None, controller_name: str | None, space: str, 
     """:func:`summarise` with the robot and controller loaded by name, or stand-ins that
     carry only the names when they cannot be loaded."""
     from hil.control import load_controller
-    from plant_emulator.robots import load_robot
+    from hil_common.robots import load_robot
 
     try:
         if robot_name is None or controller_name is None:

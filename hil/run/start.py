@@ -8,7 +8,7 @@ from typing import Sequence
 
 from hil.fuzzy.maps import FuzzyMatrixMap
 from hil.trajectories.base import OPERATIONAL, Trajectory, Vec2
-from plant_emulator.models.two_link import KinematicsError, TwoLinkArm
+from hil_common.models.two_link import KinematicsError, TwoLinkArm
 
 #: How often the trajectory is checked before a run [s].
 CHECK_STEP_S = 0.001

@@ -1,7 +1,7 @@
 """The controller service: a long-lived controller for one rig, steered by mode commands.
 
 Modes (``status.mode``) are those of the supervisor's one state machine
-(:mod:`hil.service.supervisor`): idle → enabling → running → stopping → idle, with fault and
+(:mod:`hil.supervisor`): idle → enabling → running → stopping → idle, with fault and
 estop reachable from every mode and left only by ``clear-fault``. ``enabling`` is the time
 between a start and the drives confirming ENABLE; ``stopping`` the time between a stop or
 estop and the drives confirming DISABLE. Any limit of the rig's ``[safety]`` the loop sees
@@ -44,7 +44,7 @@ import can
 from drivers.interface import DriveError
 from drivers.registry import open_drives
 from drivers.rig import Rig
-from hil.config import ConfigError
+from hil_common.config import ConfigError
 from hil.control import PairingError, load_controller
 from hil.control.base import Controller
 from hil.control.gains import GainError, gains_of, with_gains
@@ -53,13 +53,13 @@ from hil.loop.controller_loop import ControllerLoop, LoopOutcome, LoopRequest, S
 from hil.loop.realtime import short_switch_interval
 from hil.loop.session import RunPlan, result_of
 from hil.service.commands import Command, CommandError, estop_reason, parse_command, printable
-from hil.service.supervisor import LATCHED, Supervisor, TransitionRefused
-from hil.sim.start import StartError, TrajectoryError, check_reachable
+from hil.supervisor import LATCHED, Supervisor, TransitionRefused
+from hil.run.start import StartError, TrajectoryError, check_reachable
 from hil.telemetry import messages
 from hil.telemetry.publisher import LOCKSTEP_BACKLOG, TelemetryPublisher
 from hil.trajectories import load_trajectory
 from hil.trajectories.base import Trajectory
-from plant_emulator.robots import Robot, load_robot
+from hil_common.robots import Robot, load_robot
 
 #: A command's deadline when its sender gives none: this long after it arrived [s].
 COMMAND_TIMEOUT_S = 10.0
@@ -158,7 +158,7 @@ class ControllerService:
 
     @property
     def mode(self) -> str:
-        """The supervisor's mode (:data:`hil.service.supervisor.MODES`)."""
+        """The supervisor's mode (:data:`hil.supervisor.MODES`)."""
         return self.supervisor.mode
 
     @property
@@ -366,7 +366,7 @@ class ControllerService:
         return controller, trajectory
 
     def _check_reachable(self, controller: Controller, trajectory: Trajectory) -> None:
-        """:func:`hil.sim.start.check_reachable`, once per trajectory and map workspaces: a
+        """:func:`hil.run.start.check_reachable`, once per trajectory and map workspaces: a
         10-minute trajectory has 600 000 points to check at 1 ms, which took 6–17 s here."""
         key: Any = (trajectory, trajectory.duration_s, tuple(m.workspace for m in controller.maps))
         try:

@@ -6,7 +6,7 @@ reference (here once for all cycles and members), evaluate the law on the exact 
 members of a law at once, through its population form, :mod:`hil.control.vectorised`),
 saturate at the robot's torque limits, hold the torque over the period and integrate the arm
 with RK4 substeps (numpy over the population, the scalar model's arithmetic). The figures of
-:func:`hil.sim.simulate.summarise` are accumulated as the run goes (no per-cycle series is
+:func:`hil.run.record.summarise` are accumulated as the run goes (no per-cycle series is
 kept, so a population's memory does not grow with its length):
 
 - maxima, sums and counts exactly as ``summarise`` forms them, the sums in time order rather
@@ -40,11 +40,12 @@ from hil.control.base import Controller, NonFiniteInputError, SingularConfigurat
 from hil.control.vectorised import BatchLaw, batch_form
 from hil.control.vectorised.arm import PopulationArm, rk4_step
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
-from hil.sim import metrics
-from hil.sim.simulate import SimulationError, simulate, summarise
-from hil.sim.start import TrajectoryError
+from hil.run import metrics
+from hil.run.record import summarise
+from hil.sim.simulate import SimulationError, simulate
+from hil.run.start import TrajectoryError
 from hil.trajectories.base import OPERATIONAL, Reference, Trajectory
-from plant_emulator.robots import Robot
+from hil_common.robots import Robot
 
 Array = NDArray[np.float64]
 Result = dict[str, Any]

@@ -10,7 +10,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hil.sim.simulate import Run
+from hil.run.record import Run
 from hil.trajectories.base import OPERATIONAL
 
 

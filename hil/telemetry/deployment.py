@@ -35,7 +35,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 
 #: The templates filled in by :func:`make_deployment`.
 TEMPLATE_DIR = CONFIG_DIR / "zenoh" / "deploy"

@@ -17,7 +17,7 @@ import json
 import math
 from typing import Any
 
-from hil.service.supervisor import MODES as SUPERVISOR_MODES
+from hil.supervisor import MODES as SUPERVISOR_MODES
 
 #: Modes of the controller service (``status.mode``).
 MODES = SUPERVISOR_MODES

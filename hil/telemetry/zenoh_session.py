@@ -26,7 +26,7 @@ from pathlib import Path
 
 import zenoh
 
-from hil.config import ConfigError
+from hil_common.config import ConfigError
 
 #: The controller service's listening endpoint unless told otherwise.
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"

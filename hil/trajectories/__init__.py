@@ -11,7 +11,7 @@ import dataclasses
 from pathlib import Path
 from typing import Callable
 
-from hil.config import Table, config_file, load_toml
+from hil_common.config import Table, config_file, load_toml
 from hil.trajectories.base import JOINT, OPERATIONAL, Reference, Trajectory
 from hil.trajectories.bertol_wave import BertolWave
 from hil.trajectories.kelly_joint import KellyJoint

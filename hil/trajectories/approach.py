@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from typing import Sequence
 
 from hil.trajectories.base import OPERATIONAL, Reference, Trajectory, Vec2
-from plant_emulator.models.two_link import TwoLinkArm
+from hil_common.models.two_link import TwoLinkArm
 
 
 class ApproachError(ValueError):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hil.config import Table
+from hil_common.config import Table
 from hil.trajectories.base import JOINT, Reference
 
 

@@ -23,13 +23,13 @@ from typing import Any
 
 import numpy as np
 
-from hil.config import ConfigError, Table
+from hil_common.config import ConfigError, Table
 from hil.control.base import Controller
 from hil.control.registry import PairingError, controller_from_table
 from hil.tune.space import SearchSpace, apply
 from hil.trajectories import load_trajectory
 from hil.trajectories.base import JOINT, Trajectory
-from plant_emulator.robots import Robot, load_robot
+from hil_common.robots import Robot, load_robot
 
 #: Result keys only :func:`scalar_run` adds (the batch simulator's results have the others).
 SCALAR_FIGURES = ("max_joint_error_deg",)
@@ -61,7 +61,7 @@ class EvalSpec:
     substeps
         RK4 substeps per period.
     start
-        ``on-trajectory``, ``hanging`` or ``Q1,Q2`` [rad] (see :func:`hil.sim.start.start_state`).
+        ``on-trajectory``, ``hanging`` or ``Q1,Q2`` [rad] (see :func:`hil.run.start.start_state`).
     scalar_figures
         Whether the objectives need :data:`SCALAR_FIGURES` (then members run as scalar simulations).
     vectorise
@@ -86,7 +86,7 @@ class EvalSpec:
 def setting(robot_name: str, trajectory_name: str, duration_s: float, start: str) -> tuple[
         Robot, Trajectory, tuple[float, float], tuple[float, float]]:
     """Robot, trajectory and start state, loaded once per process (workers see many chunks)."""
-    from hil.sim.start import start_state
+    from hil.run.start import start_state
 
     robot = load_robot(robot_name)
     trajectory = load_trajectory(trajectory_name, duration_s)
@@ -156,7 +156,8 @@ def batch_runs(spec: EvalSpec, robot: Robot, trajectory: Trajectory, q0: tuple[f
 def scalar_run(spec: EvalSpec, robot: Robot, trajectory: Trajectory, q0: tuple[float, float],
                 dq0: tuple[float, float], controller: Controller) -> dict[str, Any]:
     """One member through ``simulate`` + ``summarise``, with the tuner's extra figures."""
-    from hil.sim.simulate import SimulationError, simulate, summarise
+    from hil.run.record import summarise
+    from hil.sim.simulate import SimulationError, simulate
 
     try:
         run = simulate(robot, controller, trajectory, q0, dq0, spec.duration_s, spec.period_s, spec.substeps)
@@ -186,7 +187,7 @@ def torque_figures(torque_nm: np.ndarray) -> dict[str, list[float]]:
 def absolute(name_or_path: str, kind: str) -> str:
     """A config given as a path made absolute (a worker's working directory may differ); a
     name passes through (every worker resolves it in its own ``configs/``)."""
-    from hil.config import config_file
+    from hil_common.config import config_file
 
     path = config_file(kind, name_or_path)
     return str(Path(path).resolve())

@@ -1,6 +1,6 @@
 """What ``hil tune`` minimises: one number per objective from a run's result dict.
 
-The result dict is :func:`hil.sim.simulate.summarise`'s (the papers' figures, SEED_NOTES 000-7 and
+The result dict is :func:`hil.run.record.summarise`'s (the papers' figures, SEED_NOTES 000-7 and
 001-8) plus ``torque_variation_nm`` (total variation Σ|Δτ| per joint [N·m], the torque chatter)
 and, for joint-space runs, ``max_joint_error_deg`` (max |q̃| per joint [deg]).
 
@@ -92,7 +92,7 @@ def check_objectives(names: tuple[str, ...], space: str, duration_s: float) -> s
     duration_s
         Simulated time per run [s].
     """
-    from hil.sim.metrics import STEADY_STATE_FROM_S
+    from hil.run.metrics import STEADY_STATE_FROM_S
 
     if not names:
         return "no objective"

@@ -21,7 +21,7 @@ import re
 from dataclasses import dataclass
 from typing import Any
 
-from hil.config import ConfigError, Table
+from hil_common.config import ConfigError, Table
 
 #: ``a.b.c`` or ``a.b.c[3]``: table names and a key, optionally an element of its array.
 _KEY = re.compile(r"^(?P<path>[A-Za-z0-9_-]+(?:\.[A-Za-z0-9_-]+)*)(?:\[(?P<index>\d+)\])?$")

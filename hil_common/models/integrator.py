@@ -7,7 +7,7 @@ loop does the same), so one control period is integrated as an ODE with constant
 
 from __future__ import annotations
 
-from plant_emulator.models.two_link import TwoLinkArm, Vec2
+from hil_common.models.two_link import TwoLinkArm, Vec2
 
 ArmState = tuple[Vec2, Vec2]
 

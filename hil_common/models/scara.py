@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from plant_emulator.models.two_link import TwoLinkArm, TwoLinkCoefficients
+from hil_common.models.two_link import TwoLinkArm, TwoLinkCoefficients
 
 
 @dataclass(frozen=True)

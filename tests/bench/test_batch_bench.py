@@ -8,7 +8,7 @@ from hil.bench.batch import benchmark_batch, candidates, format_batch
 from hil.cli.bench import SUITES
 from hil.control import load_controller
 from hil.control.registry import PAPER_CONTROLLERS
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 
 def test_the_suite_covers_every_paper_controller_with_three_rates() -> None:

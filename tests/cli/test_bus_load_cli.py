@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.cli.bus_load import main
 
 

@@ -14,7 +14,7 @@ from hil.cli.demo import emulator_command, main
 from hil.cli.emulate import build_parser as emulate_parser
 from hil.loop.session import plan_run, resolve_rig
 from hil.loop.timing import TIMING_KEYS
-from hil.sim.metrics import RESULT_KEYS
+from hil.run.metrics import RESULT_KEYS
 
 pytestmark = pytest.mark.skipif(socketcan_available("vcan0"), reason="this host has vcan0: the demo runs two processes")
 

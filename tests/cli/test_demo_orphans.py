@@ -17,7 +17,7 @@ import pytest
 from mcap.reader import make_reader
 
 from drivers.transport import CREATE_VCAN0, socketcan_available
-from hil.cli.parent_watch import PARENT_PID_ENV, child_env, parent_pid_from_env, watch_parent
+from hil.host.parent_watch import PARENT_PID_ENV, child_env, parent_pid_from_env, watch_parent
 from hil.recording.reader import read_recording
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads the process tree from /proc")
@@ -161,7 +161,7 @@ def test_a_killed_demo_leaves_no_child_and_a_recording_that_reads_back(tmp_path)
 
 PARENT = """
 import subprocess, sys
-from hil.cli.parent_watch import child_env
+from hil.host.parent_watch import child_env
 child = subprocess.Popen(sys.argv[1:], env=child_env(), stdout=subprocess.DEVNULL, stderr=open(sys.argv[0] + ".err", "w"))
 print(child.pid, flush=True)
 child.wait()

@@ -17,7 +17,7 @@ from drivers.rig import Rig, load_rig
 from hil.cli import main
 from plant_emulator.cohosted import LeanVirtualBus
 from plant_emulator.emulator import Emulator
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 _channels = itertools.count()
 Q0_RAD = (1.0, -1.0)

@@ -17,7 +17,7 @@ import pytest
 from drivers.protocol import ControlCommand, DriveState, FunctionCode, NodeCodec, encode_sync
 from drivers.rig import load_rig
 from drivers.transport import CREATE_VCAN0
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.cli.emulate import READY, format_summary, main
 
 #: python-can alone takes ~12 s to import in an emulated VM.

@@ -13,7 +13,7 @@ import can
 import pytest
 
 from drivers.protocol import FunctionCode, NodeCodec, encode_sync
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.cli.fault_proxy import READY, format_summary, main
 
 N1 = NodeCodec(1)

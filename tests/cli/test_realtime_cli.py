@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.cli import run as run_cli
 from hil.cli.run import main
 from hil.loop.realtime import DEFAULT_PRIORITY, RealtimeLimits, query_limits

@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from drivers.transport import CREATE_VCAN0, socketcan_available
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.cli.run import main
 
 SCARA_RIG = CONFIG_DIR / "rigs" / "scara.toml"

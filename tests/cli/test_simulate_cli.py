@@ -8,9 +8,9 @@ import sys
 
 import pytest
 
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.cli import main
-from hil.sim.metrics import RESULT_KEYS
+from hil.run.metrics import RESULT_KEYS
 
 
 def test_json_has_the_stable_keys(capsys):

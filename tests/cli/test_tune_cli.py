@@ -10,13 +10,14 @@ from pathlib import Path
 
 import pytest
 
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.cli import main
 from hil.control import load_controller
-from hil.sim.simulate import simulate, summarise
-from hil.sim.start import start_state
+from hil.run.record import summarise
+from hil.sim.simulate import simulate
+from hil.run.start import start_state
 from hil.trajectories import load_trajectory
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 PD_SPACE = str(CONFIG_DIR / "tune" / "pd-ff-cicese.toml")
 PNG = b"\x89PNG\r\n\x1a\n"

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from plant_emulator.robots import Robot, load_robot
+from hil_common.robots import Robot, load_robot
 
 
 @pytest.fixture(scope="module")

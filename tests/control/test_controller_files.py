@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import pytest
 
-from hil import CONFIG_DIR
-from hil.config import ConfigError
+from hil_common import CONFIG_DIR
+from hil_common.config import ConfigError
 from hil.control import available_controllers, load_controller
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 
 def _copy(tmp_path, name: str, old: str, new: str):

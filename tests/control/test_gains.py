@@ -14,7 +14,7 @@ from hil.control import load_controller
 from hil.control.base import Controller
 from hil.control.gains import GainError, gains_of, tunable_gains, with_gains
 from hil.trajectories.base import Reference
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 ROBOT_OF = {"pd": "scara", "pd-mbt": "scara", "pd-fm-lowcost": "scara", "pd-ff": "cicese", "sfc-ff": "cicese"}
 

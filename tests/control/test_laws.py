@@ -11,7 +11,7 @@ from hil.control import NonFiniteInputError, PairingError, load_controller
 from hil.control.base import SingularConfigurationError
 from hil.control.joint import DEG_PER_RAD
 from hil.trajectories import Reference
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 RNG = np.random.default_rng(7)
 

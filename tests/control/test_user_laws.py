@@ -11,16 +11,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil.config import ConfigError
+from hil_common.config import ConfigError
 from hil.control import load_controller
 from hil.control.base import Controller, NonFiniteInputError
 from hil.control.operational import PdParams, pd_law
 from hil.control.user_laws import UserController, budget_ns, law_summary
 from hil.laws import LawError, Parameter, Params, RobotModel
-from hil.sim.simulate import simulate, summarise
-from hil.sim.start import start_state
+from hil.run.record import summarise
+from hil.sim.simulate import simulate
+from hil.run.start import start_state
 from hil.trajectories import Reference, load_trajectory
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 HERE = Path(__file__).resolve().parent
 

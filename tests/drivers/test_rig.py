@@ -15,9 +15,9 @@ import pytest
 import tomli_w
 
 from drivers.rig import IDEAL_COUNTS_PER_RAD, JointDrive, Rig, load_rig, rig_path
-from hil import CONFIG_DIR
-from hil.config import ConfigError
-from plant_emulator.robots import load_robot
+from hil_common import CONFIG_DIR
+from hil_common.config import ConfigError
+from hil_common.robots import load_robot
 
 SCARA_FILE = CONFIG_DIR / "rigs" / "scara.toml"
 

@@ -10,8 +10,8 @@ import pytest
 
 from drivers.registry import PROTOCOLS
 from drivers.rig import load_rig
-from hil import CONFIG_DIR
-from hil.config import ConfigError
+from hil_common import CONFIG_DIR
+from hil_common.config import ConfigError
 
 RIGS = CONFIG_DIR / "rigs"
 

@@ -17,7 +17,7 @@ from drivers.rig import Rig, load_rig
 from drivers.scan import FoundDrive
 from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
 from plant_emulator.emulator import Emulator
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 RIGS = {"hil-drive": "scara", "cia402": "scara-cia402", "odrive": "scara-odrive"}
 LISTEN_S = 0.25

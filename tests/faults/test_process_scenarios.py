@@ -19,7 +19,7 @@ from hil.faults.runner import run_one
 from hil.faults.scenarios import Observation
 from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
 from plant_emulator.emulator import Emulator
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 RIGS = ("scara", "scara-cia402", "scara-odrive")
 _channels = itertools.count()

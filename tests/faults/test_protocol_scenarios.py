@@ -16,7 +16,7 @@ from hil.faults.catalogue import SCENARIOS
 from hil.faults.corruption import census
 from hil.faults.proxy import FaultProxy
 from hil.faults.runner import format_table, run_one
-from hil.faults.spec import FaultSpecError, parse_fault
+from hil_common.fault_spec import FaultSpecError, parse_fault
 
 
 def roles(rig: str):  # type: ignore[no-untyped-def]

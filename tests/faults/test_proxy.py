@@ -15,10 +15,10 @@ import can
 import pytest
 
 from drivers.protocol import ENCODER_MODULUS, FrameError, FunctionCode, NodeCodec, encode_sync
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.faults.bus_faults import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, ERROR_CLASSES, KINDS
 from hil.faults.proxy import TO_CONTROLLER, TO_DRIVES, Emission, FaultProxy, ProxyPump
-from hil.faults.spec import FaultSpecError, load_fault_file, parse_fault
+from hil_common.fault_spec import FaultSpecError, load_fault_file, parse_fault
 
 N1, N2 = NodeCodec(1), NodeCodec(2)
 

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.cli.fit_maps import main
 from hil.fuzzy.maps import load_map
 

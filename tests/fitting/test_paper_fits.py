@@ -12,7 +12,7 @@ from hil.fitting.anfis import AnfisOptions
 from hil.fitting.quality import PAPER_ERRORS, element_rms
 from hil.fitting.workspace import PAPER_WORKSPACE, exact_matrices, to_polar
 from hil.fuzzy.maps import load_map, write_map
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 
 @pytest.fixture(scope="module")

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.fitting.quality import PAPER_ERRORS, assess, element_rms, match_paper, psi, psi_norm
 from hil.fitting.workspace import PAPER_WORKSPACE, exact_matrices, to_polar
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 TRANSCRIBED = {
     "paper-jt": CONFIG_DIR / "fuzzy" / "jt_table6.toml",

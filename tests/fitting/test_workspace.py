@@ -17,8 +17,8 @@ from hil.fitting.workspace import (
     random_points,
     range_of,
 )
-from plant_emulator.models import KinematicsError
-from plant_emulator.robots import load_robot
+from hil_common.models import KinematicsError
+from hil_common.robots import load_robot
 
 
 @pytest.fixture(scope="module")

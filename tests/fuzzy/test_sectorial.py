@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 import tomli_w
 
-from hil.config import ConfigError, load_toml
+from hil_common.config import ConfigError, load_toml
 from hil.fuzzy.sectorial import LABELS, SectorialFuzzy, load_sectorial, sectorial_mfs
 from hil.fuzzy.takagi_sugeno import FuzzyInput, MembershipFunction, TakagiSugeno
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.fuzzy.maps import load_map
 from hil.fuzzy.tabulated import max_table_error, tabulate
 

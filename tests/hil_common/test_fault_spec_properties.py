@@ -1,4 +1,4 @@
-"""Properties of the fault specs from outside (``hil.faults.spec``): any ``--fault`` text gives a
+"""Properties of the fault specs from outside (``hil_common.fault_spec``): any ``--fault`` text gives a
 :class:`FaultSpec` or a one-line :class:`FaultSpecError`, any scenario file's contents give a
 list of specs or a :class:`ConfigError` naming the file, and reading any spec's values through
 ``number``/``integer``/``choice``/``finish`` gives a value or a FaultSpecError, nothing else.
@@ -19,9 +19,9 @@ import tomli_w
 from hypothesis import given
 from hypothesis import strategies as st
 
-from hil import CONFIG_DIR
-from hil.config import ConfigError
-from hil.faults.spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
+from hil_common import CONFIG_DIR
+from hil_common.config import ConfigError
+from hil_common.fault_spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
 
 _KIND = re.compile(r"[a-z][a-z0-9-]*")
 _KEY = re.compile(r"[a-z][a-z0-9_]*")

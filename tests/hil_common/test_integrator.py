@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from plant_emulator.models import Rk4Integrator, TwoLinkArm
-from plant_emulator.robots import Robot, load_robot
+from hil_common.models import Rk4Integrator, TwoLinkArm
+from hil_common.robots import Robot, load_robot
 
 # Both arms meet the 1e-8 rad target with their configured substeps. The CICESE arm is the
 # harder one: every zero crossing of a joint velocity runs through the Coulomb smoothing

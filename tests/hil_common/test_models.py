@@ -13,9 +13,9 @@ import tomllib
 import numpy as np
 import pytest
 
-from plant_emulator.models import KinematicsError, Rk4Integrator, TwoLinkArm
-from plant_emulator.robots import Robot, load_robot
-from plant_emulator.models import cicese, scara
+from hil_common.models import KinematicsError, Rk4Integrator, TwoLinkArm
+from hil_common.robots import Robot, load_robot
+from hil_common.models import cicese, scara
 
 
 def raw_parameters(robot: Robot) -> dict[str, float]:

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from hil import CONFIG_DIR
-from hil.config import ConfigError
-from plant_emulator.robots import Robot, load_robot
-from plant_emulator.models.cicese import CiceseParams
-from plant_emulator.models.scara import ScaraParams
+from hil_common import CONFIG_DIR
+from hil_common.config import ConfigError
+from hil_common.robots import Robot, load_robot
+from hil_common.models.cicese import CiceseParams
+from hil_common.models.scara import ScaraParams
 
 ROBOT_NAMES = ("scara", "cicese")
 

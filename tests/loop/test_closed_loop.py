@@ -14,9 +14,10 @@ from hil.control.base import Controller
 from hil.loop.controller_loop import ControllerLoop
 from hil.loop.session import plan_run, resolve_rig, run_in_process, run_plan
 from hil.loop.timing import TIMING_KEYS
-from hil.sim.metrics import RESULT_KEYS
-from hil.sim.simulate import simulate, summarise
-from hil.sim.start import start_state
+from hil.run.metrics import RESULT_KEYS
+from hil.run.record import summarise
+from hil.sim.simulate import simulate
+from hil.run.start import start_state
 from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus
 from plant_emulator.emulator import Emulator
 

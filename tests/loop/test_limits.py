@@ -8,7 +8,7 @@ import pytest
 
 from drivers.rig import load_rig
 from hil.loop.limits import CycleGuard
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 SCARA = load_rig("scara")
 CICESE = load_rig("cicese")

@@ -28,8 +28,8 @@ from drivers.protocol import (
 )
 from drivers.rig import Rig, load_rig
 from plant_emulator.emulator import Emulator
-from plant_emulator.models.integrator import Rk4Integrator
-from plant_emulator.robots import Robot, load_robot
+from hil_common.models.integrator import Rk4Integrator
+from hil_common.robots import Robot, load_robot
 
 _CHANNELS = itertools.count()
 Q0 = (0.5, -1.0)
@@ -598,7 +598,7 @@ def test_lockstep_with_exact_state_feedback_reproduces_the_offline_simulation(be
 
     from hil.control import load_controller
     from hil.sim.simulate import simulate
-    from hil.sim.start import start_state
+    from hil.run.start import start_state
     from hil.trajectories import load_trajectory
 
     rig, robot = scara

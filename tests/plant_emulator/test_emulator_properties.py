@@ -24,7 +24,7 @@ from drivers.crc import crc8
 from drivers.protocol import FRAME_ERROR_KINDS, ControlCommand, DriveState, FunctionCode, NodeCodec, frame_id
 from drivers.rig import Rig, load_rig
 from plant_emulator.emulator import Emulator
-from plant_emulator.robots import Robot, load_robot
+from hil_common.robots import Robot, load_robot
 
 _channels = itertools.count()
 Q0 = (0.5, -1.0)

@@ -32,11 +32,11 @@ from drivers.protocol import (
 )
 from drivers.rig import Rig, load_rig
 from hil.cli.emulate import build_parser, fault_schedule, format_summary, main
-from hil.faults.spec import FaultSpec, FaultSpecError, parse_fault
+from hil_common.fault_spec import FaultSpec, FaultSpecError, parse_fault
 from plant_emulator.drive import EmulatedDrive
 from plant_emulator.emulator import Emulator
 from plant_emulator.faults import KINDS, EmulatorFaults, InjectedFault
-from plant_emulator.robots import Robot, load_robot
+from hil_common.robots import Robot, load_robot
 
 _CHANNELS = itertools.count()
 Q0 = (0.5, -1.0)
@@ -420,7 +420,7 @@ def test_a_bad_spec_raises_naming_the_fault_and_the_key(text, key, words):
 
 
 def test_a_bad_table_names_the_file_and_the_fault(tmp_path):
-    from hil.faults.spec import load_fault_file
+    from hil_common.fault_spec import load_fault_file
 
     path = tmp_path / "x.toml"
     path.write_text('[[fault]]\nkind = "encoder-freeze"\njoint = 1\n\n[[fault]]\nkind = "drive-silent"\njoint = 2\nduraton_s = 1\n')
@@ -441,8 +441,8 @@ def test_the_emulator_validates_specs_against_the_rig(scara):
 
 
 def test_the_example_scenario_file_loads():
-    from hil import CONFIG_DIR
-    from hil.faults.spec import load_fault_file
+    from hil_common import CONFIG_DIR
+    from hil_common.fault_spec import load_fault_file
 
     faults = EmulatorFaults(load_fault_file(CONFIG_DIR / "faults" / "encoder-freeze.toml"))
     assert [f.kind for f in faults] == ["encoder-freeze", "encoder-freeze"]

@@ -21,7 +21,7 @@ from hil.control import Controller, load_controller
 from hil.control.gains import GainError, gains_of, tunable_gains, with_gains
 from hil.service.commands import MAX_DURATION_S, MAX_PAYLOAD, Command, CommandError, parse_command
 from hil.telemetry.keys import VERBS
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 _VERBS = st.one_of(st.sampled_from(VERBS), st.text(max_size=20), st.sampled_from([v.upper() for v in VERBS]))
 _KEYS = st.sampled_from(["trajectory", "controller", "duration_s", "reason", "kp_per_s", "kp_nm_per_rad", "x", ""])

@@ -38,12 +38,12 @@ from hil.loop.controller_loop import torque_limits
 from hil.loop.session import cohosted_bus, resolve_rig
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
-from hil.sim.start import start_state
+from hil.run.start import start_state
 from hil.telemetry import messages, state
 from hil.telemetry.keys import RigKeys
 from hil.trajectories import load_trajectory
 from plant_emulator.cohosted import LeanVirtualBus
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 STATS_NAMES = [name for name, _, _ in messages.STATS_KEYS]
 LONG_S = 30.0  # the trajectory of runs that a command must reach mid-run [s]

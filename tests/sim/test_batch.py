@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hil.config import load_toml
+from hil_common.config import load_toml
 from hil.control import load_controller, operational
 from hil.control.base import Controller
 from hil.control.joint import SfcFeedforwardParams
@@ -20,12 +20,13 @@ from hil.control.vectorised import BUILTIN_FORMS, batch_form
 from hil.control.vectorised.fuzzy import population_evaluator
 from hil.fuzzy.sectorial import load_sectorial
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError, FuzzyInput, MembershipFunction, TakagiSugeno
-from hil.sim import metrics
+from hil.run import metrics
 from hil.sim.batch import simulate_population
-from hil.sim.simulate import SimulationError, simulate, summarise
-from hil.sim.start import TrajectoryError, start_state
+from hil.run.record import summarise
+from hil.sim.simulate import SimulationError, simulate
+from hil.run.start import TrajectoryError, start_state
 from hil.trajectories import load_trajectory
-from plant_emulator.robots import Robot, load_robot
+from hil_common.robots import Robot, load_robot
 
 #: Relative agreement of every figure (issue 14).
 REL_TOL = 1e-9

@@ -8,10 +8,11 @@ import math
 import pytest
 
 from hil.control import load_controller
-from hil.sim.simulate import SimulationError, simulate, summarise
-from hil.sim.start import TrajectoryError, check_reachable, check_start, start_state
+from hil.run.record import summarise
+from hil.sim.simulate import SimulationError, simulate
+from hil.run.start import TrajectoryError, check_reachable, check_start, start_state
 from hil.trajectories import BertolWave, load_trajectory
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 
 def run_paper_task(robot_name: str, controller_name: str, duration_s: float | None = None):
@@ -65,7 +66,7 @@ def test_cicese_sfc_beats_pd_ff_in_steady_state_on_both_joints():
 
 def test_result_keys_are_the_documented_ones():
     result = run_paper_task("scara", "pd", duration_s=0.5)
-    from hil.sim.metrics import RESULT_KEYS
+    from hil.run.metrics import RESULT_KEYS
 
     assert list(result)[: len(RESULT_KEYS)] == list(RESULT_KEYS)
     assert result["rms_joint_error_deg"] is None and result["max_error_m"] > 0

@@ -12,7 +12,7 @@ import time
 import pytest
 import zenoh
 
-from hil.config import ConfigError
+from hil_common.config import ConfigError
 from hil.telemetry.zenoh_session import (
     CONNECT, LISTEN, ZenohSetupError, default_config, load_config, open_session,
 )

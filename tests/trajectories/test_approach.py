@@ -20,7 +20,7 @@ from hil.trajectories.approach import (
     plan_approach,
     plan_joint_approach,
 )
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 SPEED, ACCEL = (1.0, 1.5), (2.0, 4.0)
 

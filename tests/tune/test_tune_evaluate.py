@@ -6,16 +6,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil import CONFIG_DIR
-from hil.config import Table, load_toml
+from hil_common import CONFIG_DIR
+from hil_common.config import Table, load_toml
 from hil.control import load_controller
-from hil.sim.simulate import simulate, summarise
-from hil.sim.start import start_state
+from hil.run.record import summarise
+from hil.sim.simulate import simulate
+from hil.run.start import start_state
 from hil.trajectories import load_trajectory
 from hil.tune.evaluate import EvalSpec, evaluate_chunk, torque_figures
 from hil.tune.executors import InProcess, chunks
 from hil.tune.space import read_space
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 DURATION_S = 0.5
 

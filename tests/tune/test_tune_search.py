@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil import CONFIG_DIR
-from hil.config import Table, load_toml
+from hil_common import CONFIG_DIR
+from hil_common.config import Table, load_toml
 from hil.tune import search
 from hil.tune.evaluate import EvalSpec
 from hil.tune.objectives import PENALTY

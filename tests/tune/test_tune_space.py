@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from hil import CONFIG_DIR
-from hil.config import ConfigError, Table, load_toml
+from hil_common import CONFIG_DIR
+from hil_common.config import ConfigError, Table, load_toml
 from hil.tune.space import apply, base_values, read_space
 
 SFC = CONFIG_DIR / "controllers" / "sfc-ff.toml"

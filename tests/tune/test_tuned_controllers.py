@@ -8,12 +8,13 @@ import re
 
 import pytest
 
-from hil import CONFIG_DIR
+from hil_common import CONFIG_DIR
 from hil.control import load_controller
-from hil.sim.simulate import simulate, summarise
-from hil.sim.start import start_state
+from hil.run.record import summarise
+from hil.sim.simulate import simulate
+from hil.run.start import start_state
 from hil.trajectories import load_trajectory
-from plant_emulator.robots import load_robot
+from hil_common.robots import load_robot
 
 
 @pytest.mark.parametrize("name", ["sfc-ff-tuned", "pd-ff-tuned"])

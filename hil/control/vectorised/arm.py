@@ -1,4 +1,4 @@
-"""The two-link arm of :mod:`plant_emulator.models.two_link` over a population: every function
+"""The two-link arm of :mod:`hil_common.models.two_link` over a population: every function
 takes arrays of shape (N,) (one entry per member) and returns arrays of the same shape.
 
 Each formula is the scalar method's, written in the same order of operations, so that a member's
@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from plant_emulator.models.two_link import TwoLinkArm
+from hil_common.models.two_link import TwoLinkArm
 
 Array = NDArray[np.float64]
 #: A 2×2 matrix of (N,) arrays, row-major.
@@ -137,7 +137,7 @@ class PopulationArm:
 
 def rk4_step(arm: PopulationArm, y: Array, tau: Array, dt_s: float, substeps: int) -> Array:
     """Integrate ``dt_s`` under constant τ with ``substeps`` RK4 steps, as
-    :meth:`plant_emulator.models.integrator.Rk4Integrator.step` does for one member.
+    :meth:`hil_common.models.integrator.Rk4Integrator.step` does for one member.
 
     Parameters
     ----------

@@ -21,7 +21,7 @@ from hil.control.vectorised.arm import Array
 from hil.control.vectorised.fuzzy import population_evaluator
 from hil.control.vectorised.operational import population_arm
 from hil.trajectories.base import Reference, Vec2
-from plant_emulator.models.two_link import TwoLinkArm
+from hil_common.models.two_link import TwoLinkArm
 
 Index = NDArray[np.intp]
 

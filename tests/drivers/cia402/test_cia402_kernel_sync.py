@@ -23,7 +23,7 @@ from cia402_helpers import ServedDrives, cia402_rig, new_channel
 from drivers.cia402.bus import Cia402Bus, kernel_sync
 from drivers.interface import DriveError
 from drivers.rig import Rig, load_rig
-from hil.config import ConfigError
+from hil_common.config import ConfigError
 
 PERIOD_S = 0.02
 

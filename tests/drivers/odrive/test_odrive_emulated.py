@@ -15,7 +15,7 @@ from drivers.odrive.axis import TRANSITIONS
 from drivers.odrive.codec import AxisError, AxisState, CmdId, ControlMode, InputMode, ProcedureResult
 from drivers.odrive.emulated import EmulatedOdriveAxes
 from drivers.rig import Rig, load_rig
-from hil.config import ConfigError
+from hil_common.config import ConfigError
 from odrive_standins import StandInPlant
 
 
