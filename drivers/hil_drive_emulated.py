@@ -1,5 +1,5 @@
 """hil-drive's emulated drives (:class:`drivers.interface.EmulatedDrives`): the frames of
-``drivers/hil_drive.dbc`` in and out of one :class:`plant_emulator.drive.EmulatedDrive` per joint.
+``drivers/hil_drive.dbc`` in and out of one :class:`drivers.hil_drive_device.EmulatedDrive` per joint.
 
 SYNC (0x080)
     A valid SYNC whose counter differs from the last one's is a sample request: the plant
@@ -40,7 +40,7 @@ from drivers.protocol import (
     frame_id,
 )
 from drivers.rig import Rig
-from plant_emulator.drive import EmulatedDrive
+from drivers.hil_drive_device import EmulatedDrive
 
 # Route codes of the frame table (id → (code, drive index)).
 _SYNC, _CURRENT_CMD, _DRIVE_CONTROL = 0, 1, 2
@@ -50,7 +50,7 @@ VELOCITY_LIMIT_RAD_S = VELOCITY_RAW_MAX * VELOCITY_RAD_S_PER_BIT
 
 
 class HilDriveDrives(EmulatedDrives):
-    """One :class:`~plant_emulator.drive.EmulatedDrive` per joint of the rig, on hil-drive frames.
+    """One :class:`~drivers.hil_drive_device.EmulatedDrive` per joint of the rig, on hil-drive frames.
 
     Parameters
     ----------

@@ -90,7 +90,7 @@ class Protocol:
 #: Every protocol, by name.
 PROTOCOLS: dict[str, Protocol] = {
     "hil-drive": Protocol("hil-drive", "the reference protocol of drivers/hil_drive.dbc (CRC, alive counters)",
-                          "drivers.hil_drive_bus:HilDriveBus", "plant_emulator.hil_drive:HilDriveDrives",
+                          "drivers.hil_drive_bus:HilDriveBus", "drivers.hil_drive_emulated:HilDriveDrives",
                           roles="drivers.hil_drive_roles:frame_roles", scan="drivers.hil_drive_scan:scan"),
     "cia402": Protocol("cia402", "CiA 402 drives over CANopen, cyclic synchronous torque (SYNC, PDOs, SDO set-up)",
                        "drivers.cia402.bus:Cia402Bus", "drivers.cia402.emulated:EmulatedCia402Drives",

@@ -1,2 +1,3 @@
-"""The plant-emulator process: the emulated drives of every protocol and the integrated arm
-(whose models live in :mod:`hil_common.models`, shared with the controller side)."""
+"""The plant-emulator process: it hosts each joint's emulated drive (the protocol's emulated side,
+from :mod:`drivers`) on the arm it integrates (models in :mod:`hil_common.models`), and injects
+the emulator's faults."""

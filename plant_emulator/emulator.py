@@ -8,7 +8,7 @@ watchdog deadlines on both clocks and the fault schedule. The protocol's emulate
 (:class:`drivers.interface.EmulatedDrives`, found in :mod:`drivers.registry`) handle the
 frames and ask this module, through :class:`drivers.interface.PlantPort`, for samples.
 
-The description below is of hil-drive's frames (:mod:`plant_emulator.hil_drive`); a protocol
+The description below is of hil-drive's frames (:mod:`drivers.hil_drive_emulated`); a protocol
 names its sample request (SYNC, an encoder request) and its periodic frames (STATUS,
 heartbeats) in its own module.
 

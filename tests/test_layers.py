@@ -109,3 +109,16 @@ def test_every_hil_subpackage_is_in_a_layer():
     named = {name.strip() for layer in layers for name in layer.split("|")}
     children = {m.name for m in pkgutil.iter_modules(hil.__path__)} - {"__main__"}
     assert children == named
+
+
+def test_the_protocol_registry_names_only_drivers_modules():
+    # drivers.registry imports each protocol's modules by name, out of import-linter's sight: the
+    # names must stay inside drivers (hil-drive's emulated side was plant_emulator.hil_drive).
+    import dataclasses
+
+    from drivers.registry import PROTOCOLS
+
+    named = [value for protocol in PROTOCOLS.values() for value in dataclasses.asdict(protocol).values()
+             if isinstance(value, str) and ":" in value]
+    assert len(named) >= 3 * len(PROTOCOLS)
+    assert [name for name in named if not name.startswith("drivers.")] == []

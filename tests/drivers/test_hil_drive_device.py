@@ -19,7 +19,7 @@ from drivers.protocol import (
     NodeCodec,
 )
 from drivers.rig import JointDrive, Rig, load_rig
-from plant_emulator.drive import EmulatedDrive
+from drivers.hil_drive_device import EmulatedDrive
 
 ENABLE, DISABLE, CLEAR, QUICK = (
     ControlCommand.ENABLE, ControlCommand.DISABLE, ControlCommand.CLEAR_FAULT, ControlCommand.QUICK_STOP,

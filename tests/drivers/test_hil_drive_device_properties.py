@@ -1,7 +1,7 @@
 """Properties of the emulated drive's receive path (``EmulatedDrive.on_current_cmd`` and
 ``on_drive_control``): any payload at any time, interleaved with watchdog checks and SYNCs,
 never raises; a bad frame is counted once under its kind and changes nothing else; and the
-drive follows its documented state machine (``plant_emulator/drive.py``), which a small
+drive follows its documented state machine (``drivers/hil_drive_device.py``), which a small
 reference model here restates.
 
 A few hundred examples by default, 10 000 with ``pytest -m long`` (``property_settings``).
@@ -27,7 +27,7 @@ from drivers.protocol import (
     alive_accepted,
 )
 from drivers.rig import JointDrive, load_rig
-from plant_emulator.drive import WATCHDOG_SLACK_S, EmulatedDrive
+from drivers.hil_drive_device import WATCHDOG_SLACK_S, EmulatedDrive
 
 WATCHDOG_S = 0.020
 

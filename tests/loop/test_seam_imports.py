@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: The protocol modules: hil-drive's flat modules and the packages of the others.
 PROTOCOL_MODULES = ("drivers.protocol", "drivers.client", "drivers.crc", "drivers.hil_drive_bus", "drivers.busload",
-                    "drivers.cia402", "drivers.odrive", "plant_emulator.hil_drive", "plant_emulator.drive")
+                    "drivers.cia402", "drivers.odrive", "drivers.hil_drive_emulated", "drivers.hil_drive_device")
 
 
 def imports_of(path: Path) -> set[str]:

@@ -33,7 +33,7 @@ from drivers.protocol import (
 from drivers.rig import Rig, load_rig
 from hil.cli.emulate import build_parser, fault_schedule, format_summary, main
 from hil_common.fault_spec import FaultSpec, FaultSpecError, parse_fault
-from plant_emulator.drive import EmulatedDrive
+from drivers.hil_drive_device import EmulatedDrive
 from plant_emulator.emulator import Emulator
 from plant_emulator.faults import KINDS, EmulatorFaults, InjectedFault
 from hil_common.robots import Robot, load_robot
