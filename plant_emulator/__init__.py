@@ -1,3 +1,3 @@
-"""The plant emulator: the arm models and their integrator, the emulated drives (hil-drive here; each
-protocol's emulated side is found through ``drivers.registry``), the injected faults, and the emulator
-service that serves them on a bus, as its own process or co-hosted with the controller."""
+"""The plant-emulator process: it hosts each joint's emulated drive (the protocol's emulated side,
+from :mod:`drivers`) on the arm it integrates (models in :mod:`hil_common.models`), and injects
+the emulator's faults."""
