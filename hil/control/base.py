@@ -14,6 +14,8 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from hil.fuzzy.maps import FuzzyMatrixMap
+from hil.fuzzy.takagi_sugeno import FuzzyDomainError
+from hil.laws import LawError
 from hil.trajectories.base import Reference, Vec2
 
 #: law(q, dq, ref, params, memory) -> (tau, memory)
@@ -54,6 +56,11 @@ class SingularConfigurationError(ValueError):
         self.q = q
         super().__init__(f"arm at a kinematic singularity (det J = 0): q = ({q[0]:.6g}, {q[1]:.6g}) rad")
 
+
+#: What a law raises when it gives no torque for its inputs: the papers' laws (a non-finite
+#: input, a singularity, a fuzzy map where no rule fires) and a user law's :class:`LawError`.
+#: The loop, the simulator and the batch simulator each stop on them with the time and cycle.
+LAW_ERRORS = (NonFiniteInputError, SingularConfigurationError, FuzzyDomainError, LawError)
 
 #: |det J| [m²] below which an operational-space law refuses to invert the Jacobian.
 SINGULAR_DET_M2 = 1e-9

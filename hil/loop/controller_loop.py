@@ -69,10 +69,8 @@ from drivers.interface import DriveBus, DriveError, JointReading
 from drivers.registry import open_drives
 from drivers.rig import Rig
 from hil.bench.machine import rss_mb
-from hil.control.base import Controller, NonFiniteInputError, SingularConfigurationError
+from hil.control.base import LAW_ERRORS, Controller
 from hil.control.user_laws import OVERRUN_CYCLES, budget_ns
-from hil.fuzzy.takagi_sugeno import FuzzyDomainError
-from hil.laws import LawError
 from hil.loop.estimator import VelocityEstimator
 from hil.loop.limits import CycleGuard, Violation
 from hil.loop.realtime import frozen_gc, short_switch_interval, sleep_until
@@ -93,10 +91,6 @@ SYNC_SLACK_PERIODS = 0.05
 
 #: How long the shut-down waits for the drives to confirm DISABLE [s].
 DISABLE_CONFIRM_S = 0.5
-
-#: What a law raises that stops the run as a ``law-error`` (a user law's failures are LawError).
-LAW_ERRORS = (NonFiniteInputError, SingularConfigurationError, FuzzyDomainError, LawError)
-
 
 class SafeStop(RuntimeError):
     """The loop stopped early and brought the drives to zero current, disabled; says why."""

@@ -36,10 +36,9 @@ from typing import Any, Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from hil.control.base import Controller, NonFiniteInputError, SingularConfigurationError
+from hil.control.base import LAW_ERRORS, Controller, NonFiniteInputError
 from hil.control.vectorised import BatchLaw, batch_form
 from hil.control.vectorised.arm import PopulationArm, rk4_step
-from hil.fuzzy.takagi_sugeno import FuzzyDomainError
 from hil.sim import metrics
 from hil.sim.simulate import SimulationError, simulate, summarise
 from hil.sim.start import TrajectoryError
@@ -48,10 +47,6 @@ from plant_emulator.robots import Robot
 
 Array = NDArray[np.float64]
 Result = dict[str, Any]
-
-#: The law errors ``simulate`` turns into a SimulationError.
-LAW_ERRORS = (NonFiniteInputError, SingularConfigurationError, FuzzyDomainError)
-
 
 @dataclass(frozen=True)
 class Task:

@@ -14,9 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from hil.control.base import Controller, NonFiniteInputError, SingularConfigurationError
-from hil.fuzzy.takagi_sugeno import FuzzyDomainError
-from hil.laws import LawError
+from hil.control.base import LAW_ERRORS, Controller
 from hil.sim import metrics
 from hil.sim.start import TrajectoryError
 from hil.trajectories.base import OPERATIONAL, Trajectory
@@ -146,8 +144,7 @@ def simulate(
         started = clock()
         try:
             demand, memory = law(q, dq, ref, params, memory)
-        except (NonFiniteInputError, SingularConfigurationError, FuzzyDomainError, LawError) as error:
-            # LawError: a user law raised, or returned something that is not two torques
+        except LAW_ERRORS as error:  # a user law's LawError too: it raised, or gave no two torques
             raise SimulationError(f"stopped at t = {t:.4f} s (cycle {k}): {error}") from None
         compute = clock() - started
         if not math.isfinite(demand[0] + demand[1]):
