@@ -51,10 +51,13 @@ def publish(endpoint: str, duration_s: float, wait_s: float) -> None:
     keys = RigKeys(RIG)
     session = zenoh.open(default_config(endpoint, LISTEN))
     try:
-        pub = session.declare_publisher(keys.state, encoding=zenoh.Encoding(state.BINARY_ENCODING),
-                                        congestion_control=zenoh.CongestionControl.BLOCK)
-        side = {k: session.declare_publisher(k, encoding=zenoh.Encoding(messages.JSON_ENCODING))
-                for k in (keys.status, keys.stats)}
+        pub = session.declare_publisher(
+            keys.state, encoding=zenoh.Encoding(state.BINARY_ENCODING), congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        side = {
+            k: session.declare_publisher(k, encoding=zenoh.Encoding(messages.JSON_ENCODING))
+            for k in (keys.status, keys.stats)
+        }
         deadline = time.monotonic() + wait_s
         while not pub.matching_status.matching and time.monotonic() < deadline:
             time.sleep(0.01)
@@ -84,10 +87,17 @@ def soak(duration_s: float, out: Path, checkpoints: list[float]) -> dict[str, An
     """Run publisher and recorder; return the numbers."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     here = Path(__file__).resolve()
-    publisher = subprocess.Popen([sys.executable, str(here), "--publish", "--endpoint", endpoint,
-                                  "--duration", str(duration_s)], stdout=subprocess.PIPE, text=True)
-    recorder = subprocess.Popen([sys.executable, "-m", "hil", "record", str(out), "--rig", RIG, "--zenoh-endpoint",
-                                 endpoint, "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    publisher = subprocess.Popen(
+        [sys.executable, str(here), "--publish", "--endpoint", endpoint, "--duration", str(duration_s)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    recorder = subprocess.Popen(
+        [sys.executable, "-m", "hil", "record", str(out), "--rig", RIG, "--zenoh-endpoint", endpoint, "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert recorder.stderr is not None and publisher.stdout is not None
         line = recorder.stderr.readline()

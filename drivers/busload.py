@@ -16,8 +16,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from drivers.protocol import DBC_PATH, FunctionCode, frame_id
 from drivers.interface import FrameRate
+from drivers.protocol import DBC_PATH, FunctionCode, frame_id
 from drivers.registry import protocol
 from drivers.rig import Rig
 
@@ -181,18 +181,22 @@ def bus_load(rig: Rig, dbc_path: Path = DBC_PATH) -> BusLoad:
         ids = (frame_id(code, 0),) if code == FunctionCode.SYNC else tuple(frame_id(code, n) for n in nodes)
         bits = worst_case_frame_bits(message.dlc)
         per_s = rates_hz[code] * len(ids)
-        frames.append(FrameLoad(message.name, ids, message.dlc, bits, per_s, bits * per_s,
-                                bits * per_s / rig.bus.bitrate_bit_s))
+        frames.append(
+            FrameLoad(message.name, ids, message.dlc, bits, per_s, bits * per_s, bits * per_s / rig.bus.bitrate_bit_s)
+        )
     total = sum(frame.bits_per_s for frame in frames)
-    return BusLoad(rig.name, rig.bus.bitrate_bit_s, rig.period_s, tuple(frames), total,
-                   total / rig.bus.bitrate_bit_s)
+    return BusLoad(rig.name, rig.bus.bitrate_bit_s, rig.period_s, tuple(frames), total, total / rig.bus.bitrate_bit_s)
 
 
 def hil_drive_frame_rates(rig: Rig, dbc_path: Path = DBC_PATH) -> list[FrameRate]:
     """hil-drive's frames on ``rig``'s bus, from the DBC (see :func:`bus_load`)."""
     senders = {"SYNC": "controller", "CURRENT_CMD": "controller", "DRIVE_CONTROL": "controller"}
-    return [FrameRate(frame.name, senders.get(frame.name, "drive"), frame.dlc, frame.frames_per_s,
-                      frame_ids=frame.frame_ids) for frame in bus_load(rig, dbc_path).frames]
+    return [
+        FrameRate(
+            frame.name, senders.get(frame.name, "drive"), frame.dlc, frame.frames_per_s, frame_ids=frame.frame_ids
+        )
+        for frame in bus_load(rig, dbc_path).frames
+    ]
 
 
 def rig_bus_load(rig: Rig) -> BusLoad:
@@ -201,8 +205,16 @@ def rig_bus_load(rig: Rig) -> BusLoad:
     frames = []
     for rate in protocol(rig.drive.protocol).controller_class().frame_rates(rig):
         bits = worst_case_frame_bits(0 if rate.remote else rate.dlc, rate.extended)
-        frames.append(FrameLoad(rate.name, rate.frame_ids, rate.dlc, bits, rate.per_second, bits * rate.per_second,
-                                bits * rate.per_second / rig.bus.bitrate_bit_s))
+        frames.append(
+            FrameLoad(
+                rate.name,
+                rate.frame_ids,
+                rate.dlc,
+                bits,
+                rate.per_second,
+                bits * rate.per_second,
+                bits * rate.per_second / rig.bus.bitrate_bit_s,
+            )
+        )
     total = sum(frame.bits_per_s for frame in frames)
-    return BusLoad(rig.name, rig.bus.bitrate_bit_s, rig.period_s, tuple(frames), total,
-                   total / rig.bus.bitrate_bit_s)
+    return BusLoad(rig.name, rig.bus.bitrate_bit_s, rig.period_s, tuple(frames), total, total / rig.bus.bitrate_bit_s)

@@ -14,8 +14,10 @@ from typing import Callable, Sequence
 
 import can
 
+from drivers.interface import CAN_ERR_BUSOFF, BusHealth, DriveError, RigMismatchError
 from drivers.protocol import (
     FRAME_ERROR_KINDS,
+    SYNC_MODULUS,
     ControlCommand,
     DriveState,
     EncoderStatus,
@@ -24,10 +26,8 @@ from drivers.protocol import (
     NodeCodec,
     StatusFrame,
     encode_sync,
-    SYNC_MODULUS,
     split_id,
 )
-from drivers.interface import CAN_ERR_BUSOFF, BusHealth, DriveError, RigMismatchError
 from drivers.rig import Rig
 
 __all__ = ["CAN_ERR_BUSOFF", "CONTROLLER_FILTERS", "CORRUPTION_KINDS", "DriveClient", "DriveError", "RigMismatchError"]

@@ -40,8 +40,9 @@ class HilDriveBus(DriveBus):
     protocol: ClassVar[str] = "hil-drive"
     sample_name: ClassVar[str] = "ENCODER frames"
 
-    def __init__(self, bus: can.BusABC, rig: Rig, clock: Callable[[], float] = time.monotonic,
-                 client: DriveClient | None = None) -> None:
+    def __init__(
+        self, bus: can.BusABC, rig: Rig, clock: Callable[[], float] = time.monotonic, client: DriveClient | None = None
+    ) -> None:
         super().__init__(bus, rig, clock)
         self.client = client or DriveClient(bus, rig, clock)
         self.health = self.client.health
@@ -177,9 +178,19 @@ class HilDriveBus(DriveBus):
             if frame is None:
                 statuses.append(DriveStatus(joint.node_id, joint.name, False, "unknown", False, False, "unknown"))
             else:
-                statuses.append(DriveStatus(
-                    joint.node_id, joint.name, True, frame.state.name.lower(), frame.state == DriveState.ENABLED,
-                    frame.state == DriveState.FAULT, frame.fault.name.lower(), int(frame.fault), frame.current_a))
+                statuses.append(
+                    DriveStatus(
+                        joint.node_id,
+                        joint.name,
+                        True,
+                        frame.state.name.lower(),
+                        frame.state == DriveState.ENABLED,
+                        frame.state == DriveState.FAULT,
+                        frame.fault.name.lower(),
+                        int(frame.fault),
+                        frame.current_a,
+                    )
+                )
         return statuses
 
     def drive_faults(self) -> list[str]:

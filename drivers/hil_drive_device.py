@@ -98,7 +98,9 @@ class EmulatedDrive:
         DRIVE_CONTROL commands the state machine refused (enable while in FAULT).
     """
 
-    def __init__(self, joint: JointDrive, config_crc: int, watchdog_s: float, wall_watchdog_s: float | None = None) -> None:
+    def __init__(
+        self, joint: JointDrive, config_crc: int, watchdog_s: float, wall_watchdog_s: float | None = None
+    ) -> None:
         if not watchdog_s > 0.0:
             raise ValueError(f"watchdog_s must be positive, got {watchdog_s}")
         self.wall_watchdog_s = watchdog_s if wall_watchdog_s is None else wall_watchdog_s

@@ -29,6 +29,7 @@ from typing import Callable
 
 import can
 
+from drivers.hil_drive_device import EmulatedDrive
 from drivers.interface import EmulatedDrives, PlantPort
 from drivers.protocol import (
     FRAME_ERROR_KINDS,
@@ -40,7 +41,6 @@ from drivers.protocol import (
     frame_id,
 )
 from drivers.rig import Rig
-from drivers.hil_drive_device import EmulatedDrive
 
 # Route codes of the frame table (id → (code, drive index)).
 _SYNC, _CURRENT_CMD, _DRIVE_CONTROL = 0, 1, 2
@@ -58,8 +58,9 @@ class HilDriveDrives(EmulatedDrives):
         As :class:`drivers.interface.EmulatedDrives`.
     """
 
-    def __init__(self, rig: Rig, plant: PlantPort, send: Callable[[can.Message], None],
-                 wall_watchdog_s: float | None = None) -> None:
+    def __init__(
+        self, rig: Rig, plant: PlantPort, send: Callable[[can.Message], None], wall_watchdog_s: float | None = None
+    ) -> None:
         super().__init__(rig, plant, send, wall_watchdog_s)
         self.drives: tuple[EmulatedDrive, ...] = tuple(
             EmulatedDrive(joint, rig.config_crc(joint), rig.watchdog_s, wall_watchdog_s) for joint in rig.joints
@@ -124,13 +125,25 @@ class HilDriveDrives(EmulatedDrives):
                 continue  # a dead transceiver: the SYNC never reaches the drive, nothing answers
             drive = drives[index]
             codec = drive.codec
-            send(can.Message(arbitration_id=codec.encoder_id, is_extended_id=False,
-                             data=drive.on_sync(q[index], counter, noise[index])))
+            send(
+                can.Message(
+                    arbitration_id=codec.encoder_id,
+                    is_extended_id=False,
+                    data=drive.on_sync(q[index], counter, noise[index]),
+                )
+            )
             if self._reports_velocity:  # the drive's own velocity measurement, at the same instant
                 # the field saturates, as a drive's measurement does (±2147 rad/s on the motor)
-                motor = max(-VELOCITY_LIMIT_RAD_S, min(VELOCITY_LIMIT_RAD_S, drive.joint.motor_velocity_rad_s(dq[index])))
-                send(can.Message(arbitration_id=codec.velocity_id, is_extended_id=False,
-                                 data=codec.encode_velocity(motor, counter)))
+                motor = max(
+                    -VELOCITY_LIMIT_RAD_S, min(VELOCITY_LIMIT_RAD_S, drive.joint.motor_velocity_rad_s(dq[index]))
+                )
+                send(
+                    can.Message(
+                        arbitration_id=codec.velocity_id,
+                        is_extended_id=False,
+                        data=codec.encode_velocity(motor, counter),
+                    )
+                )
 
     def housekeeping(self, now_s: float) -> None:
         """Every drive's periodic STATUS, when due."""
@@ -138,7 +151,9 @@ class HilDriveDrives(EmulatedDrives):
             for index in range(len(self.drives)):
                 self.announce(index, now_s)
             first = self._next_status_s == -float("inf")
-            self._next_status_s = now_s + self._status_period_s if first else self._next_status_s + self._status_period_s
+            self._next_status_s = (
+                now_s + self._status_period_s if first else self._next_status_s + self._status_period_s
+            )
             if self._next_status_s <= now_s:  # fell behind (a stall): restart the schedule
                 self._next_status_s = now_s + self._status_period_s
 

@@ -48,12 +48,17 @@ class EncoderCount(PositionField):
 def _ids(code: FunctionCode) -> Callable[[int], frozenset[int]]:
     def ids(node: int) -> frozenset[int]:
         return frozenset((int(code) + node,))
+
     return ids
 
 
 def _is_sync(msg: can.Message) -> bool:
-    return (msg.arbitration_id == FunctionCode.SYNC and not msg.is_extended_id
-            and not msg.is_remote_frame and not msg.is_error_frame)
+    return (
+        msg.arbitration_id == FunctionCode.SYNC
+        and not msg.is_extended_id
+        and not msg.is_remote_frame
+        and not msg.is_error_frame
+    )
 
 
 def _decode_command(msg: can.Message) -> tuple[int, float] | None:
@@ -73,18 +78,32 @@ def _node_ids(node: int) -> frozenset[int]:
 
 def frame_roles(rig: Rig | None = None) -> FrameRoles:
     """hil-drive's roles (the same on every rig: ``rig`` is not needed)."""
-    per_node = {role: _ids(code) for role, code in (
-        ("sample", FunctionCode.ENCODER), ("command", FunctionCode.CURRENT_CMD), ("status", FunctionCode.STATUS),
-        ("control", FunctionCode.DRIVE_CONTROL), ("velocity", FunctionCode.VELOCITY),
-        ("watchdog-feed", FunctionCode.CURRENT_CMD))}
+    per_node = {
+        role: _ids(code)
+        for role, code in (
+            ("sample", FunctionCode.ENCODER),
+            ("command", FunctionCode.CURRENT_CMD),
+            ("status", FunctionCode.STATUS),
+            ("control", FunctionCode.DRIVE_CONTROL),
+            ("velocity", FunctionCode.VELOCITY),
+            ("watchdog-feed", FunctionCode.CURRENT_CMD),
+        )
+    }
     return FrameRoles(
-        protocol="hil-drive", nodes=NODE_ID_RANGE,
+        protocol="hil-drive",
+        nodes=NODE_ID_RANGE,
         shared={"sample-request": frozenset((int(FunctionCode.SYNC),))},
         per_node=per_node,
-        any_of_node=_node_ids, cycle_start=_is_sync, position=EncoderCount(), decode_command=_decode_command,
-        position_modulus=ENCODER_MODULUS, detects=frozenset(("crc", "counter", "length", "range")),
-        fault_report_s=0.0, babble_id=0x180,
-        notes={"wrap": "24-bit count modulo 2**24"})
+        any_of_node=_node_ids,
+        cycle_start=_is_sync,
+        position=EncoderCount(),
+        decode_command=_decode_command,
+        position_modulus=ENCODER_MODULUS,
+        detects=frozenset(("crc", "counter", "length", "range")),
+        fault_report_s=0.0,
+        babble_id=0x180,
+        notes={"wrap": "24-bit count modulo 2**24"},
+    )
 
 
 #: hil-drive's roles: the fault proxy's default (``hil fault-proxy`` without a rig).

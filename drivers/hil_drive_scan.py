@@ -24,13 +24,24 @@ PROTOCOL = "hil-drive"
 
 
 def _seen(status: StatusFrame, bad_frames: int) -> Seen:
-    details = {"state": status.state.name.lower(), "fault": status.fault.name.lower(), "current_a": status.current_a,
-               "config_crc": status.config_crc, "rejected_frames": status.rejected_frames, "bad_status_frames": bad_frames}
+    details = {
+        "state": status.state.name.lower(),
+        "fault": status.fault.name.lower(),
+        "current_a": status.current_a,
+        "config_crc": status.config_crc,
+        "rejected_frames": status.rejected_frames,
+        "bad_status_frames": bad_frames,
+    }
     return Seen(status.state.name.lower(), f"config CRC 0x{status.config_crc:04X}", status.fault.name.lower(), details)
 
 
-def scan(bus: can.BusABC, rig: "Rig | None", listen_s: float, probe: bool = False,
-         clock: Callable[[], float] = time.monotonic) -> list[FoundDrive]:
+def scan(
+    bus: can.BusABC,
+    rig: "Rig | None",
+    listen_s: float,
+    probe: bool = False,
+    clock: Callable[[], float] = time.monotonic,
+) -> list[FoundDrive]:
     """The hil-drive drives that send STATUS on ``bus`` within ``listen_s`` [s], next to ``rig``'s.
 
     Parameters
@@ -77,7 +88,9 @@ def scan(bus: can.BusABC, rig: "Rig | None", listen_s: float, probe: bool = Fals
         got = what.details["config_crc"]
         if got == expected:
             return []
-        return [f"configuration CRC 0x{got:04X}, the rig's {rig.name} gives 0x{expected:04X} (node id, counts, gear, "
-                "torque constant, current limit, direction, home, period, watchdog or velocity source differ)"]
+        return [
+            f"configuration CRC 0x{got:04X}, the rig's {rig.name} gives 0x{expected:04X} (node id, counts, gear, "
+            "torque constant, current limit, direction, home, period, watchdog or velocity source differ)"
+        ]
 
     return compare_with_rig(PROTOCOL, rig, seen, differences)

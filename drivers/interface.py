@@ -77,8 +77,7 @@ class JointReading:
     @classmethod
     def empty(cls, joints: int, velocity: bool) -> "JointReading":
         """A reading with nothing received yet."""
-        return cls([0.0] * joints, [0.0] * joints if velocity else None, [False] * joints,
-                   [float("inf")] * joints)
+        return cls([0.0] * joints, [0.0] * joints if velocity else None, [False] * joints, [float("inf")] * joints)
 
 
 @dataclass
@@ -369,8 +368,11 @@ class DriveBus(abc.ABC):
 
     def drive_faults(self) -> list[str]:
         """One line per drive in fault, naming its node and joint and the fault."""
-        return [f"drive node {status.node} ({status.joint}) fault: {status.fault}"
-                for status in self.drive_status() if status.in_fault]
+        return [
+            f"drive node {status.node} ({status.joint}) fault: {status.fault}"
+            for status in self.drive_status()
+            if status.in_fault
+        ]
 
     #: The reading's ``sampled_ns`` is the sample request's own instant as the bus stamped it
     #: (cia402's kernel-sent SYNC), not the time the loop sent it: the loop need not guess it.
@@ -449,8 +451,9 @@ class EmulatedDrives(abc.ABC):
 
     drives: Sequence[Any]
 
-    def __init__(self, rig: "Rig", plant: PlantPort, send: Callable[[can.Message], None],
-                 wall_watchdog_s: float | None = None) -> None:
+    def __init__(
+        self, rig: "Rig", plant: PlantPort, send: Callable[[can.Message], None], wall_watchdog_s: float | None = None
+    ) -> None:
         self.rig = rig
         self.plant = plant
         self.send = send

@@ -289,7 +289,9 @@ class NodeCodec:
         count %= ENCODER_MODULUS
         body = _ENCODER.pack(count & 0xFFFF, count >> 16, sync_counter % SYNC_MODULUS, status)
         table = CRC8_TABLE  # _crc over the 5 bytes, unrolled: one ENCODER per drive and SYNC
-        register = table[table[table[table[table[self._encoder_crc ^ body[0]] ^ body[1]] ^ body[2]] ^ body[3]] ^ body[4]]
+        register = table[
+            table[table[table[table[self._encoder_crc ^ body[0]] ^ body[1]] ^ body[2]] ^ body[3]] ^ body[4]
+        ]
         return body + bytes((register ^ CRC8_XOR_OUT,))
 
     def decode_encoder(self, data: bytes | bytearray) -> EncoderFrame:

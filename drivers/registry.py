@@ -89,17 +89,34 @@ class Protocol:
 
 #: Every protocol, by name.
 PROTOCOLS: dict[str, Protocol] = {
-    "hil-drive": Protocol("hil-drive", "the reference protocol of drivers/hil_drive.dbc (CRC, alive counters)",
-                          "drivers.hil_drive_bus:HilDriveBus", "drivers.hil_drive_emulated:HilDriveDrives",
-                          roles="drivers.hil_drive_roles:frame_roles", scan="drivers.hil_drive_scan:scan"),
-    "cia402": Protocol("cia402", "CiA 402 drives over CANopen, cyclic synchronous torque (SYNC, PDOs, SDO set-up)",
-                       "drivers.cia402.bus:Cia402Bus", "drivers.cia402.emulated:EmulatedCia402Drives",
-                       "drivers.cia402.settings:read_settings", rig_check="drivers.cia402.rig_check:check_rig",
-                       roles="drivers.cia402.roles:frame_roles", scan="drivers.cia402.scan:scan"),
-    "odrive": Protocol("odrive", "ODrive CANSimple axes in torque control (polled encoder estimates)",
-                       "drivers.odrive.bus:OdriveBus", "drivers.odrive.emulated:EmulatedOdriveAxes",
-                       "drivers.odrive.settings:read_settings", range(0, 64), roles="drivers.odrive.roles:frame_roles",
-                       scan="drivers.odrive.scan:scan"),
+    "hil-drive": Protocol(
+        "hil-drive",
+        "the reference protocol of drivers/hil_drive.dbc (CRC, alive counters)",
+        "drivers.hil_drive_bus:HilDriveBus",
+        "drivers.hil_drive_emulated:HilDriveDrives",
+        roles="drivers.hil_drive_roles:frame_roles",
+        scan="drivers.hil_drive_scan:scan",
+    ),
+    "cia402": Protocol(
+        "cia402",
+        "CiA 402 drives over CANopen, cyclic synchronous torque (SYNC, PDOs, SDO set-up)",
+        "drivers.cia402.bus:Cia402Bus",
+        "drivers.cia402.emulated:EmulatedCia402Drives",
+        "drivers.cia402.settings:read_settings",
+        rig_check="drivers.cia402.rig_check:check_rig",
+        roles="drivers.cia402.roles:frame_roles",
+        scan="drivers.cia402.scan:scan",
+    ),
+    "odrive": Protocol(
+        "odrive",
+        "ODrive CANSimple axes in torque control (polled encoder estimates)",
+        "drivers.odrive.bus:OdriveBus",
+        "drivers.odrive.emulated:EmulatedOdriveAxes",
+        "drivers.odrive.settings:read_settings",
+        range(0, 64),
+        roles="drivers.odrive.roles:frame_roles",
+        scan="drivers.odrive.scan:scan",
+    ),
 }
 
 #: The default protocol of a rig without a ``[drive]`` table.

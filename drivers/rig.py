@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 from drivers.crc import crc16_ccitt
-from drivers.protocol import CURRENT_RAW_MAX, CURRENT_A_PER_BIT, ENCODER_MODULUS
+from drivers.protocol import CURRENT_A_PER_BIT, CURRENT_RAW_MAX, ENCODER_MODULUS
 from drivers.registry import DEFAULT_PROTOCOL, PROTOCOLS
 from drivers.registry import protocol as protocol_of
 from hil_common.config import ConfigError, Table, config_file, load_toml
@@ -545,8 +545,11 @@ def load_rig(name_or_path: str | Path) -> Rig:
     )
     emulator_table.finish()
     if emulator.encoder_latency_cycles > MAX_LATENCY_CYCLES:
-        raise ConfigError(path, "emulator.encoder_latency_cycles",
-                          f"at most {MAX_LATENCY_CYCLES} SYNCs, got {emulator.encoder_latency_cycles}")
+        raise ConfigError(
+            path,
+            "emulator.encoder_latency_cycles",
+            f"at most {MAX_LATENCY_CYCLES} SYNCs, got {emulator.encoder_latency_cycles}",
+        )
     service_table = top.table("service", optional=True)
     service = ServiceSettings(
         end_of_run=service_table.string("end_of_run", "hold", choices=END_OF_RUN),
@@ -632,7 +635,7 @@ def _read_approach(table: Table, safety: SafetySettings | None) -> ApproachSetti
     accel = _pair(table, "max_accel_rad_s2", default=None if moves else default.max_accel_rad_s2)
     refuse = _pair(table, "refuse_beyond_rad") if policy == "refuse" else None
     if policy != "refuse" and table.has("refuse_beyond_rad"):
-        raise table.error("refuse_beyond_rad", f"applies to policy \"refuse\" only (policy is {policy!r})")
+        raise table.error("refuse_beyond_rad", f'applies to policy "refuse" only (policy is {policy!r})')
     settings = ApproachSettings(
         policy=policy,
         tolerance_rad=_pair(table, "tolerance_rad", default=default.tolerance_rad),
@@ -646,9 +649,14 @@ def _read_approach(table: Table, safety: SafetySettings | None) -> ApproachSetti
         raise table.error("settle_s", f"at most 60 s, got {settings.settle_s}")
     for j in (0, 1):
         if refuse is not None and not refuse[j] > settings.tolerance_rad[j]:
-            raise table.error("refuse_beyond_rad", f"joint {j + 1}: must exceed tolerance_rad "
-                                                   f"({refuse[j]} ≤ {settings.tolerance_rad[j]})")
+            raise table.error(
+                "refuse_beyond_rad",
+                f"joint {j + 1}: must exceed tolerance_rad ({refuse[j]} ≤ {settings.tolerance_rad[j]})",
+            )
         if moves and safety is not None and not speed[j] < safety.velocity_limit_rad_s[j]:
-            raise table.error("max_speed_rad_s", f"joint {j + 1}: must be below the supervisor's "
-                                                 f"safety.velocity_limit_rad_s ({speed[j]} ≥ {safety.velocity_limit_rad_s[j]})")
+            raise table.error(
+                "max_speed_rad_s",
+                f"joint {j + 1}: must be below the supervisor's "
+                f"safety.velocity_limit_rad_s ({speed[j]} ≥ {safety.velocity_limit_rad_s[j]})",
+            )
     return settings

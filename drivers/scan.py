@@ -95,13 +95,27 @@ class FoundDrive:
 
     def as_dict(self) -> dict[str, Any]:
         """The fields as JSON-ready values."""
-        return {"node": self.node, "protocol": self.protocol, "seen": self.seen, "state": self.state,
-                "identity": self.identity, "fault": self.fault, "expected": self.expected, "joint": self.joint,
-                "differences": list(self.differences), "details": dict(self.details)}
+        return {
+            "node": self.node,
+            "protocol": self.protocol,
+            "seen": self.seen,
+            "state": self.state,
+            "identity": self.identity,
+            "fault": self.fault,
+            "expected": self.expected,
+            "joint": self.joint,
+            "differences": list(self.differences),
+            "details": dict(self.details),
+        }
 
 
-def listen(bus: can.BusABC, listen_s: float, take: Callable[[can.Message], None],
-           clock: Callable[[], float] = time.monotonic, until: Callable[[], bool] | None = None) -> None:
+def listen(
+    bus: can.BusABC,
+    listen_s: float,
+    take: Callable[[can.Message], None],
+    clock: Callable[[], float] = time.monotonic,
+    until: Callable[[], bool] | None = None,
+) -> None:
     """Hand every frame received for ``listen_s`` [s] to ``take`` (remote and error frames
     included); stop early once ``until()`` is true (checked after each frame)."""
     deadline = clock() + listen_s
@@ -146,15 +160,39 @@ def compare_with_rig(
     for index, joint in enumerate(joints):
         what = seen.get(joint.node_id)
         if what is None:
-            found.append(FoundDrive(joint.node_id, protocol, False, "-", "-", "-", "missing", joint.name,
-                                    (f"no answer from node {joint.node_id} ({joint.name})",)))
+            found.append(
+                FoundDrive(
+                    joint.node_id,
+                    protocol,
+                    False,
+                    "-",
+                    "-",
+                    "-",
+                    "missing",
+                    joint.name,
+                    (f"no answer from node {joint.node_id} ({joint.name})",),
+                )
+            )
             continue
         wrong = tuple(differences(index, joint, what))
-        found.append(FoundDrive(joint.node_id, protocol, True, what.state, what.identity, what.fault,
-                                "mismatch" if wrong else "yes", joint.name, wrong, what.details))
+        found.append(
+            FoundDrive(
+                joint.node_id,
+                protocol,
+                True,
+                what.state,
+                what.identity,
+                what.fault,
+                "mismatch" if wrong else "yes",
+                joint.name,
+                wrong,
+                what.details,
+            )
+        )
     rig_nodes = {joint.node_id for joint in joints}
     for node in sorted(set(seen) - rig_nodes):
         what = seen[node]
-        found.append(FoundDrive(node, protocol, True, what.state, what.identity, what.fault, "no", None, (),
-                                what.details))
+        found.append(
+            FoundDrive(node, protocol, True, what.state, what.identity, what.fault, "no", None, (), what.details)
+        )
     return found

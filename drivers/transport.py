@@ -16,6 +16,7 @@ import can
 #: What to run on a Linux host that has no vcan0 yet.
 CREATE_VCAN0 = "modprobe vcan; ip link add dev vcan0 type vcan; ip link set up vcan0"
 
+
 class BusOpenError(RuntimeError):
     """The named interface or channel cannot be opened; the message says which and what to do."""
 

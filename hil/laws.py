@@ -130,10 +130,16 @@ class Parameter:
     description: str = ""
 
     def __post_init__(self) -> None:
-        if not self.name.isidentifier() or keyword.iskeyword(self.name) or self.name in RESERVED_NAMES \
-                or self.name.startswith("_"):
-            raise ValueError(f"parameter name {self.name!r} is not usable (a Python identifier, not "
-                             f"{', '.join(sorted(RESERVED_NAMES))}, not starting with _)")
+        if (
+            not self.name.isidentifier()
+            or keyword.iskeyword(self.name)
+            or self.name in RESERVED_NAMES
+            or self.name.startswith("_")
+        ):
+            raise ValueError(
+                f"parameter name {self.name!r} is not usable (a Python identifier, not "
+                f"{', '.join(sorted(RESERVED_NAMES))}, not starting with _)"
+            )
         for j, (lo, hi) in enumerate(zip(self.lows, self.highs)):
             if math.isnan(lo) or math.isnan(hi) or lo > hi:
                 raise ValueError(f"parameter {self.name}: bounds [{lo}, {hi}] (joint {j + 1}) are not an interval")
@@ -231,8 +237,9 @@ class Law:
             raise ValueError(f"step must be callable, got {self.step!r}")
 
 
-def law(*, space: str, parameters: Sequence[Parameter], initial_memory: Any = None, batch: Any = None,
-        description: str = "") -> Callable[[Step], Law]:
+def law(
+    *, space: str, parameters: Sequence[Parameter], initial_memory: Any = None, batch: Any = None, description: str = ""
+) -> Callable[[Step], Law]:
     """Decorate a step function into a :class:`Law` (see the module docstring's example).
 
     Parameters
@@ -240,9 +247,16 @@ def law(*, space: str, parameters: Sequence[Parameter], initial_memory: Any = No
     space, parameters, initial_memory, batch, description
         As the attributes of :class:`Law`.
     """
+
     def wrap(step: Step) -> Law:
-        return Law(space=space, parameters=tuple(parameters), step=step, initial_memory=initial_memory,
-                   batch=batch, description=description or (step.__doc__ or "").strip().split("\n")[0])
+        return Law(
+            space=space,
+            parameters=tuple(parameters),
+            step=step,
+            initial_memory=initial_memory,
+            batch=batch,
+            description=description or (step.__doc__ or "").strip().split("\n")[0],
+        )
 
     return wrap
 
@@ -402,4 +416,3 @@ class RobotModel:
 
     def __repr__(self) -> str:
         return f"RobotModel({self._name!r})"
-

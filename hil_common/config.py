@@ -89,7 +89,9 @@ def load_toml(path: str | Path) -> "Table":
     except tomllib.TOMLDecodeError as error:
         raise ConfigError(path, "", f"invalid TOML: {error}") from None
     except ValueError:  # an integer of more digits than int() converts
-        raise ConfigError(path, "", f"invalid TOML: an integer of more than {sys.get_int_max_str_digits()} digits") from None
+        raise ConfigError(
+            path, "", f"invalid TOML: an integer of more than {sys.get_int_max_str_digits()} digits"
+        ) from None
     except RecursionError:
         raise ConfigError(path, "", "invalid TOML: arrays or tables nested too deeply") from None
     return Table(data, path)
@@ -217,9 +219,7 @@ class Table:
             raise self.error(key, f"expected a list of numbers, got {type(value).__name__} {value!r}")
         if length is not None and len(value) != length:
             raise self.error(key, f"expected {length} numbers, got {len(value)}")
-        return tuple(
-            self._check_number(key, item, positive, non_negative, index) for index, item in enumerate(value)
-        )
+        return tuple(self._check_number(key, item, positive, non_negative, index) for index, item in enumerate(value))
 
     def number_rows(self, key: str, width: int | None = None) -> tuple[tuple[float, ...], ...]:
         """A list of equally long lists of finite numbers (a matrix, row by row)."""

@@ -48,8 +48,9 @@ class FaultSpec:
     def _error(self, key: str, message: str) -> FaultSpecError:
         return FaultSpecError(one_line(f"{self.source}: {key}: {message}" if key else f"{self.source}: {message}"))
 
-    def number(self, key: str, default: float | None = None, minimum: float | None = None,
-               maximum: float | None = None) -> float:
+    def number(
+        self, key: str, default: float | None = None, minimum: float | None = None, maximum: float | None = None
+    ) -> float:
         """The float value of ``key`` (``default`` when absent; required when that is None),
         checked against ``minimum`` and ``maximum`` (inclusive)."""
         self._read.add(key)
@@ -61,7 +62,9 @@ class FaultSpec:
         try:
             value = float(value)
         except OverflowError:  # an integer beyond the float range
-            raise self._error(key, f"expected a finite number, got an integer of {int(value).bit_length()} bits") from None
+            raise self._error(
+                key, f"expected a finite number, got an integer of {int(value).bit_length()} bits"
+            ) from None
         if value != value or value in (float("inf"), float("-inf")):
             raise self._error(key, f"expected a finite number, got {value}")
         if minimum is not None and value < minimum:
@@ -70,8 +73,9 @@ class FaultSpec:
             raise self._error(key, f"must be at most {maximum:g}, got {value:g}")
         return value
 
-    def integer(self, key: str, default: int | None = None, minimum: int | None = None,
-                maximum: int | None = None) -> int:
+    def integer(
+        self, key: str, default: int | None = None, minimum: int | None = None, maximum: int | None = None
+    ) -> int:
         """The integer value of ``key``, as :meth:`number`."""
         self._read.add(key)
         value = self.params.get(key, default)
@@ -100,8 +104,11 @@ class FaultSpec:
         """Refuse keys nobody read (a typo must not silently inject a different fault)."""
         unknown = sorted(set(self.params) - self._read)
         if unknown:
-            raise self._error(unknown[0], f"unknown key for fault {self.kind}"
-                                          + (f" (known: {', '.join(sorted(self._read))})" if self._read else ""))
+            raise self._error(
+                unknown[0],
+                f"unknown key for fault {self.kind}"
+                + (f" (known: {', '.join(sorted(self._read))})" if self._read else ""),
+            )
 
     def unknown_kind(self, kinds: Iterable[str]) -> FaultSpecError:
         """The error for a kind this consumer does not inject."""

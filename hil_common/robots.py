@@ -22,8 +22,18 @@ ELBOW_SIGNS = {"right": -1, "left": 1}
 def read_scara_params(table: Table) -> scara.ScaraParams:
     """Read the ``[parameters]`` table of a SCARA robot file (every key required)."""
     positive = [
-        "l1_m", "l2_m", "lc1_m", "lc2_m", "m1_kg", "m2_kg", "i1_kgm2", "i2_kgm2",
-        "j1_kgm2", "j2_kgm2", "kr", "coulomb_velocity_scale_rad_s",
+        "l1_m",
+        "l2_m",
+        "lc1_m",
+        "lc2_m",
+        "m1_kg",
+        "m2_kg",
+        "i1_kgm2",
+        "i2_kgm2",
+        "j1_kgm2",
+        "j2_kgm2",
+        "kr",
+        "coulomb_velocity_scale_rad_s",
     ]
     non_negative = ["m3_kg", "m4_kg", "i3_kgm2", "i4_kgm2", "mu1_nms_per_rad", "mu2_nms_per_rad"]
     values: dict[str, Any] = {key: table.number(key, positive=True) for key in positive}
@@ -35,8 +45,17 @@ def read_scara_params(table: Table) -> scara.ScaraParams:
 
 def read_cicese_params(table: Table) -> cicese.CiceseParams:
     """Read the ``[parameters]`` table of a CICESE robot file (every key required)."""
-    positive = ["l1_m", "l2_m", "lc1_m", "lc2_m", "m1_kg", "m2_kg", "i1_kgm2", "i2_kgm2",
-                "coulomb_velocity_scale_rad_s"]
+    positive = [
+        "l1_m",
+        "l2_m",
+        "lc1_m",
+        "lc2_m",
+        "m1_kg",
+        "m2_kg",
+        "i1_kgm2",
+        "i2_kgm2",
+        "coulomb_velocity_scale_rad_s",
+    ]
     non_negative = ["fv1_nms_per_rad", "fv2_nms_per_rad", "fc1_nm", "fc2_nm", "g_m_s2"]
     values = {key: table.number(key, positive=True) for key in positive}
     values.update({key: table.number(key, non_negative=True) for key in non_negative})
@@ -153,7 +172,9 @@ def load_robot(name_or_path: str | Path) -> Robot:
     except OverflowError:  # a parameter so large that its square is beyond the float range
         arm = None
     if arm is None or not _all_finite(dataclasses.astuple(arm.coefficients)):
-        raise ConfigError(path, "parameters", "the model's lumped coefficients are not finite: a parameter is far too large")
+        raise ConfigError(
+            path, "parameters", "the model's lumped coefficients are not finite: a parameter is far too large"
+        )
     return Robot(
         name=name,
         description=description,

@@ -17,7 +17,6 @@ from typing import Any, Callable
 import can
 from can.interfaces.virtual import VirtualBus
 
-
 #: While a receive waits for a frame, the co-hosted node gets its turn at least this often [s].
 WAIT_SLICE_S = 0.0005
 
@@ -105,13 +104,14 @@ def filter_table(filters: can.typechecking.CanFilters | None) -> list[tuple[int,
     for entry in filters:
         mask = entry["can_mask"]
         keys = table.setdefault(mask, set())
-        for extended in ((entry["extended"],) if "extended" in entry else (False, True)):
+        for extended in (entry["extended"],) if "extended" in entry else (False, True):
             keys.add((entry["can_id"] & mask, extended))
     return [(mask, frozenset(keys)) for mask, keys in table.items()]
 
 
-def emulator_turn(emulator: Any, bus: "LeanVirtualBus", housekeeping_s: float,
-                  clock: Callable[[], float] = time.monotonic) -> Callable[[], None]:
+def emulator_turn(
+    emulator: Any, bus: "LeanVirtualBus", housekeeping_s: float, clock: Callable[[], float] = time.monotonic
+) -> Callable[[], None]:
     """The co-hosted emulator's turn for :class:`CoHostedBus`: handle the frames waiting on
     its ``bus``, and do its housekeeping (watchdogs, periodic STATUS, realtime advance) every
     ``housekeeping_s`` [s] of ``clock`` (its monotonic clock); a turn with nothing to do
@@ -207,4 +207,3 @@ def copy_message(msg: can.Message, stamp: float, channel: Any, is_rx: bool) -> c
     copy.bitrate_switch = False
     copy.error_state_indicator = False
     return copy
-

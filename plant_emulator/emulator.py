@@ -84,10 +84,10 @@ from drivers.interface import EmulatedDrives, PlantPort
 from drivers.registry import protocol
 from drivers.rig import TIMINGS, Rig
 from hil_common.fault_spec import FaultSpec
-from plant_emulator.faults import EVENT_SLACK_S, EmulatorFaults, FaultEvent
 from hil_common.models.integrator import Rk4Integrator
 from hil_common.models.two_link import Vec2
 from hil_common.robots import Robot
+from plant_emulator.faults import EVENT_SLACK_S, EmulatorFaults, FaultEvent
 
 #: Realtime: a frame's timestamp is trusted as its arrival on the bus up to this age [s]; an
 #: older stamp (another clock, a clock step) counts as this old.
@@ -170,7 +170,8 @@ class Emulator(PlantPort):
         # watchdog is not a fault (plant time stands still meanwhile); a dead controller is.
         wall_watchdog_s = max(rig.watchdog_s, rig.emulator.lockstep_wall_watchdog_s) if self._lockstep else None
         self.drive_set: EmulatedDrives = protocol(rig.drive.protocol).emulated_class()(
-            rig, self, self._send, wall_watchdog_s)
+            rig, self, self._send, wall_watchdog_s
+        )
         self.drives: Sequence[Any] = self.drive_set.drives
         self._in_fault = [drive.in_fault for drive in self.drives]  # to notice entering a fault
 
@@ -180,8 +181,9 @@ class Emulator(PlantPort):
         self._noise = [0.0] * len(self.drives)
         # The encoder reports the state of `latency` samples ago: a queue of latched (q, q̇),
         # prefilled with the start state (the arm rested there before the start).
-        self._latched: deque[tuple[Vec2, Vec2]] = deque([(self._q, self._dq)] * (settings.encoder_latency_cycles + 1),
-                                                        maxlen=settings.encoder_latency_cycles + 1)
+        self._latched: deque[tuple[Vec2, Vec2]] = deque(
+            [(self._q, self._dq)] * (settings.encoder_latency_cycles + 1), maxlen=settings.encoder_latency_cycles + 1
+        )
 
         self._syncs = 0
         self._placement: tuple[Vec2, Vec2] | None = None  # place_arm's request, for the serving thread
@@ -225,8 +227,13 @@ class Emulator(PlantPort):
             }
             if fault.kind == "encoder-jump":
                 record["counts"] = fault.counts
-            record.update(source=fault.source, fired_plant_time_s=None, fired_monotonic_s=None,
-                          ended_plant_time_s=None, ended_monotonic_s=None)
+            record.update(
+                source=fault.source,
+                fired_plant_time_s=None,
+                fired_monotonic_s=None,
+                ended_plant_time_s=None,
+                ended_monotonic_s=None,
+            )
             if fault.kind == "drive-silent":
                 record["lost_frames"] = 0
             self._injected.append(record)
@@ -436,14 +443,16 @@ class Emulator(PlantPort):
         in_fault = drive.in_fault
         if in_fault and not self._in_fault[index]:
             summary = drive.summary()
-            self._faults.append({
-                "joint": drive.joint.name,
-                "node": drive.joint.node_id,
-                "fault": summary.get("fault", "fault"),
-                "watchdog": bool(getattr(drive, "watchdog_tripped", False)),
-                "plant_time_s": self._plant_time_s,
-                "monotonic_s": now_s,
-            })
+            self._faults.append(
+                {
+                    "joint": drive.joint.name,
+                    "node": drive.joint.node_id,
+                    "fault": summary.get("fault", "fault"),
+                    "watchdog": bool(getattr(drive, "watchdog_tripped", False)),
+                    "plant_time_s": self._plant_time_s,
+                    "monotonic_s": now_s,
+                }
+            )
         self._in_fault[index] = in_fault
 
     # -- internals ---------------------------------------------------------------------------
@@ -530,8 +539,9 @@ class Emulator(PlantPort):
             event = events[self._next_event]
             self._next_event += 1
             self._apply_fault_event(event, now_s)
-        self._next_fault_s = (events[self._next_event].time_s - EVENT_SLACK_S
-                              if self._next_event < len(events) else math.inf)
+        self._next_fault_s = (
+            events[self._next_event].time_s - EVENT_SLACK_S if self._next_event < len(events) else math.inf
+        )
 
     def _apply_fault_event(self, event: FaultEvent, now_s: float) -> None:
         """Start or end one fault at the current plant time and ``now_s`` [s] (monotonic)."""

@@ -167,8 +167,9 @@ class EmulatorFaults:
         self.joints = joints
         self.faults: tuple[InjectedFault, ...] = tuple(InjectedFault.from_spec(spec, joints) for spec in specs)
         events = [FaultEvent(fault.at_s, True, i) for i, fault in enumerate(self.faults)]
-        events += [FaultEvent(fault.end_s, False, i) for i, fault in enumerate(self.faults)
-                   if fault.duration_s is not None]
+        events += [
+            FaultEvent(fault.end_s, False, i) for i, fault in enumerate(self.faults) if fault.duration_s is not None
+        ]
         self.events: tuple[FaultEvent, ...] = tuple(sorted(events, key=lambda e: (e.time_s, e.starts, e.fault)))
 
     def __len__(self) -> int:

@@ -28,8 +28,14 @@ class HilProcess:
     """
 
     def __init__(self, *args: str, stdout: Any = subprocess.DEVNULL) -> None:
-        self.process = subprocess.Popen([sys.executable, "-m", "hil", *args], cwd=ROOT, stdout=stdout,
-                                        stderr=subprocess.PIPE, text=True, env=child_env())
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "hil", *args],
+            cwd=ROOT,
+            stdout=stdout,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=child_env(),
+        )
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()

@@ -35,11 +35,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from drivers.rig import load_rig
-from hil_common import CONFIG_DIR
-from hil_common.config import ConfigError, Table, config_file, load_toml
 from hil.control import PairingError, load_controller
 from hil.fuzzy.maps import load_map
 from hil.trajectories import load_trajectory
+from hil_common import CONFIG_DIR
+from hil_common.config import ConfigError, Table, config_file, load_toml
 from hil_common.robots import Robot, load_robot
 
 #: The directories of ``configs/`` whose files are mutated (each read as :func:`loader` says).
@@ -86,14 +86,35 @@ _TEXT = st.text(alphabet=st.characters(exclude_categories=["Cs"]), max_size=12)
 #: Values of every TOML type, the awkward ones most of all.
 SCALARS = st.one_of(
     _TEXT,
-    st.sampled_from(["", " ", "a" * 300, "x\x00y", "line\nbreak", "../", "/", "scara", "cicese", "pd", "lockstep",
-                     "exact", "table", "trimf", "JT", "right", "../trajectories/kelly-joint.toml"]),
+    st.sampled_from(
+        [
+            "",
+            " ",
+            "a" * 300,
+            "x\x00y",
+            "line\nbreak",
+            "../",
+            "/",
+            "scara",
+            "cicese",
+            "pd",
+            "lockstep",
+            "exact",
+            "table",
+            "trimf",
+            "JT",
+            "right",
+            "../trajectories/kelly-joint.toml",
+        ]
+    ),
     st.booleans(),
     st.integers(),
     st.sampled_from([0, -1, 1, 2, 3, 127, 128, 2**24, 2**63 - 1, -(2**63), 10**400, -(10**400)]),
     st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([math.nan, math.inf, -math.inf, -0.0, 5e-324, 1e308, -1e308, -1.0, 1e-300]),
-    st.datetimes(), st.dates(), st.times(),
+    st.datetimes(),
+    st.dates(),
+    st.times(),
 )
 VALUES = st.recursive(
     SCALARS,
@@ -101,11 +122,40 @@ VALUES = st.recursive(
     max_leaves=8,
 )
 #: Numbers a loader must refuse or survive, and values of the other types in their place.
-AWKWARD = st.sampled_from([
-    10**400, -(10**400), 2**63, -(2**63) - 1, 2**31, math.nan, math.inf, -math.inf, -1, -1.0, 0, 0.0, -0.0, 5e-324,
-    1e-300, 1e308, -1e308, True, False, "1.0", "", "line\nbreak", [], {}, [1.0], [math.nan, 1.0], [[1.0]],
-    [10**400, 1.0], {"a": 1}, datetime.date(2020, 1, 1),
-])
+AWKWARD = st.sampled_from(
+    [
+        10**400,
+        -(10**400),
+        2**63,
+        -(2**63) - 1,
+        2**31,
+        math.nan,
+        math.inf,
+        -math.inf,
+        -1,
+        -1.0,
+        0,
+        0.0,
+        -0.0,
+        5e-324,
+        1e-300,
+        1e308,
+        -1e308,
+        True,
+        False,
+        "1.0",
+        "",
+        "line\nbreak",
+        [],
+        {},
+        [1.0],
+        [math.nan, 1.0],
+        [[1.0]],
+        [10**400, 1.0],
+        {"a": 1},
+        datetime.date(2020, 1, 1),
+    ]
+)
 
 
 def _slots(node: Any) -> list[tuple[Any, Any]]:
@@ -132,11 +182,11 @@ def mutants(draw: st.DrawFn, text: str) -> bytes:
         return raw[: draw(st.integers(0, len(raw)))]
     if how == "splice":
         at = draw(st.integers(0, len(raw)))
-        return raw[:at] + draw(st.binary(min_size=1, max_size=8)) + raw[at + draw(st.integers(0, 4)):]
+        return raw[:at] + draw(st.binary(min_size=1, max_size=8)) + raw[at + draw(st.integers(0, 4)) :]
     if how in ("drop-line", "repeat-line"):
         lines = text.splitlines(keepends=True)
         at = draw(st.integers(0, len(lines) - 1))
-        lines[at:at + 1] = [] if how == "drop-line" else [lines[at], lines[at]]
+        lines[at : at + 1] = [] if how == "drop-line" else [lines[at], lines[at]]
         return "".join(lines).encode()
     if how == "bytes":
         return draw(st.binary(max_size=300))
@@ -214,15 +264,19 @@ def test_a_mutated_map_under_a_controller_loads_or_is_refused_with_a_config_erro
     from hil.fuzzy import tabulated
 
     monkeypatch.setattr(registry, "tabulate", lambda fmap: tabulated.tabulate(fmap, 0.05, 0.005))
-    controllers = {name: (CONFIG_DIR / "controllers" / f"{name}.toml").read_text()
-                   for name in ("pd-fm-accurate", "pd-fm-lowcost")}
+    controllers = {
+        name: (CONFIG_DIR / "controllers" / f"{name}.toml").read_text() for name in ("pd-fm-accurate", "pd-fm-lowcost")
+    }
     outcomes: set[str] = set()
 
     @property_settings
     @given(data=st.data())
     def check(data: st.DataObject) -> None:
         text = controllers[data.draw(st.sampled_from(sorted(controllers)))]
-        key, representation = data.draw(st.sampled_from(["jt", "bjinv"])), data.draw(st.sampled_from(["exact", "table"]))
+        key, representation = (
+            data.draw(st.sampled_from(["jt", "bjinv"])),
+            data.draw(st.sampled_from(["exact", "table"])),
+        )
         original = re.search(rf'^{key} = "(.+?)"', text, re.M)[1]  # type: ignore[index]
         number = next(_mutants)
         map_path = tree / "fuzzy" / f"mutant-{number}.toml"
@@ -242,10 +296,14 @@ def test_a_mutated_map_under_a_controller_loads_or_is_refused_with_a_config_erro
     assert outcomes == {"loaded", "refused"}
 
 
-@pytest.mark.parametrize(("old", "new"), [
-    ("angle_max_rad = 1.5707963267948966", "angle_max_rad = 1e300"),
-    ("radius_max_m = 0.495", "radius_max_m = 1e6"),
-], ids=["angle-span-overflows", "radius-span-too-large"])
+@pytest.mark.parametrize(
+    ("old", "new"),
+    [
+        ("angle_max_rad = 1.5707963267948966", "angle_max_rad = 1e300"),
+        ("radius_max_m = 0.495", "radius_max_m = 1e6"),
+    ],
+    ids=["angle-span-overflows", "radius-span-too-large"],
+)
 def test_a_map_too_large_to_tabulate_is_a_config_error(tmp_path, robots, old, new):
     # Used to try to allocate the whole table (MemoryError, or the host's memory gone).
     shutil.copytree(CONFIG_DIR / "fuzzy", tmp_path / "fuzzy")
@@ -276,12 +334,25 @@ def test_a_sectorial_controller_that_cannot_be_compiled_is_a_config_error(tmp_pa
 def test_every_accessor_gives_a_value_or_a_config_error(property_settings, tmp_path):
     path = tmp_path / "any.toml"
     accessors: list[Callable[[Table], Any]] = [
-        lambda t: t.number("k"), lambda t: t.number("k", positive=True), lambda t: t.number("k", 1.0, non_negative=True),
-        lambda t: t.integer("k"), lambda t: t.integer("k", 3, minimum=1), lambda t: t.string("k"),
-        lambda t: t.string("k", choices=["a", "b"]), lambda t: t.boolean("k"), lambda t: t.numbers("k"),
-        lambda t: t.numbers("k", 2, positive=True), lambda t: t.number_rows("k"), lambda t: t.number_rows("k", 3),
-        lambda t: t.strings("k"), lambda t: t.string_rows("k"), lambda t: t.table("k"), lambda t: t.table("k", optional=True),
-        lambda t: t.tables("k"), lambda t: t.path_relative("k"), lambda t: t.finish(),
+        lambda t: t.number("k"),
+        lambda t: t.number("k", positive=True),
+        lambda t: t.number("k", 1.0, non_negative=True),
+        lambda t: t.integer("k"),
+        lambda t: t.integer("k", 3, minimum=1),
+        lambda t: t.string("k"),
+        lambda t: t.string("k", choices=["a", "b"]),
+        lambda t: t.boolean("k"),
+        lambda t: t.numbers("k"),
+        lambda t: t.numbers("k", 2, positive=True),
+        lambda t: t.number_rows("k"),
+        lambda t: t.number_rows("k", 3),
+        lambda t: t.strings("k"),
+        lambda t: t.string_rows("k"),
+        lambda t: t.table("k"),
+        lambda t: t.table("k", optional=True),
+        lambda t: t.tables("k"),
+        lambda t: t.path_relative("k"),
+        lambda t: t.finish(),
     ]
 
     @property_settings
@@ -300,8 +371,13 @@ def test_every_accessor_gives_a_value_or_a_config_error(property_settings, tmp_p
 
 def test_load_toml_reads_any_bytes_or_raises_a_config_error(property_settings, tmp_path):
     @property_settings
-    @given(contents=st.binary(max_size=200) | _TEXT.map(str.encode)
-           | st.sampled_from([b"a = " + b"9" * 5000, b"a = " + b"[" * 5000, b"a = " + b"{b = " * 3000, b"\xef\xbb\xbfa = 1"]))
+    @given(
+        contents=st.binary(max_size=200)
+        | _TEXT.map(str.encode)
+        | st.sampled_from(
+            [b"a = " + b"9" * 5000, b"a = " + b"[" * 5000, b"a = " + b"{b = " * 3000, b"\xef\xbb\xbfa = 1"]
+        )
+    )
     def check(contents: bytes) -> None:
         path = tmp_path / f"any-{next(_mutants)}.toml"
         path.write_bytes(contents)
@@ -387,10 +463,14 @@ def test_a_too_long_name_in_a_file_is_a_config_error(tmp_path, field):
 BREAKS: dict[str, Callable[[str], bytes]] = {
     "not-utf8": lambda text: b"\xff" + text.encode(),
     "not-toml": lambda text: text.encode()[: len(text) // 2] + b"\n[[[",
-    "huge-integer": lambda text: re.sub(r"(?m)^(\w+ *= *)-?\d[\d._eE+-]*", lambda m: m[1] + "9" * 400, text, 1).encode(),
+    "huge-integer": lambda text: re.sub(
+        r"(?m)^(\w+ *= *)-?\d[\d._eE+-]*", lambda m: m[1] + "9" * 400, text, 1
+    ).encode(),
     "nested-too-deep": lambda text: text.encode() + b"\nzz = " + b"[" * 3000 + b"]" * 3000,
     "odd-key": lambda text: text.encode() + b'\n"line\\nbreak" = 1\n',
-    "wrong-type": lambda text: tomli_w.dumps({**tomllib.loads(text), "name": [1, {"a": datetime.date(2020, 1, 1)}]}).encode(),
+    "wrong-type": lambda text: tomli_w.dumps(
+        {**tomllib.loads(text), "name": [1, {"a": datetime.date(2020, 1, 1)}]}
+    ).encode(),
 }
 
 
@@ -422,11 +502,14 @@ def test_hil_run_and_emulate_with_a_bad_rig_exit_2_in_one_line(tmp_path, capsys,
 
 
 @pytest.mark.parametrize("breaking", sorted(BREAKS))
-@pytest.mark.parametrize(("option", "kind", "seed"), [
-    ("--robot", "robots", "scara.toml"),
-    ("--trajectory", "trajectories", "bertol-wave.toml"),
-    ("--controller", "controllers", "pd.toml"),
-])
+@pytest.mark.parametrize(
+    ("option", "kind", "seed"),
+    [
+        ("--robot", "robots", "scara.toml"),
+        ("--trajectory", "trajectories", "bertol-wave.toml"),
+        ("--controller", "controllers", "pd.toml"),
+    ],
+)
 def test_hil_simulate_with_a_bad_file_exits_2_in_one_line(tmp_path, capsys, option, kind, seed, breaking):
     from hil.cli import simulate
 
@@ -437,8 +520,12 @@ def test_hil_simulate_with_a_bad_file_exits_2_in_one_line(tmp_path, capsys, opti
 
 def test_hil_emulate_as_a_process_with_a_bad_rig_exits_2_in_one_line(tmp_path):
     path = bad_file(tmp_path, "rigs", "scara.toml", "huge-integer")
-    done = subprocess.run([sys.executable, "-m", "hil", "emulate", "--rig", str(path), "--no-zenoh"],
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-m", "hil", "emulate", "--rig", str(path), "--no-zenoh"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr, done.stderr
     assert done.stderr.startswith(f"hil emulate: error: {path}: ")

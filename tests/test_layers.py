@@ -118,7 +118,11 @@ def test_the_protocol_registry_names_only_drivers_modules():
 
     from drivers.registry import PROTOCOLS
 
-    named = [value for protocol in PROTOCOLS.values() for value in dataclasses.asdict(protocol).values()
-             if isinstance(value, str) and ":" in value]
+    named = [
+        value
+        for protocol in PROTOCOLS.values()
+        for value in dataclasses.asdict(protocol).values()
+        if isinstance(value, str) and ":" in value
+    ]
     assert len(named) >= 3 * len(PROTOCOLS)
     assert [name for name in named if not name.startswith("drivers.")] == []

@@ -16,9 +16,8 @@ from dataclasses import replace
 import can
 import pytest
 
-from drivers.client import DriveClient
+from drivers.client import CONTROLLER_FILTERS, DriveClient
 from drivers.protocol import DriveState, FaultCode, FunctionCode, NodeCodec
-from drivers.client import CONTROLLER_FILTERS
 from drivers.transport import open_bus, socketcan_available
 from hil.cli.demo import EMULATOR_READY_S, wait_ready
 from hil.loop.session import plan_run, resolve_rig, run_in_process, run_plan
@@ -41,7 +40,9 @@ MACHINE_KEYS = ("wall_s", "compute_us_median", "rss_mb_start", "rss_mb_end", "ca
 def start_emulator(*extra: str) -> subprocess.Popen[str]:
     process = subprocess.Popen(
         [sys.executable, "-m", "plant_emulator", "--rig", "scara", "--can", CAN_SPEC, "--json", *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     wait_ready(process, EMULATOR_READY_S)
     return process
@@ -77,9 +78,24 @@ def test_the_watchdog_trips_when_the_controller_is_killed():
     emulator = start_emulator("--lockstep")
     listener = can.Bus(interface="socketcan", channel=CHANNEL)
     controller = subprocess.Popen(
-        [sys.executable, "-m", "hil", "run", "--rig", "scara", "--controller", "pd", "--can", CAN_SPEC, "--lockstep",
-         "--duration", "20"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "hil",
+            "run",
+            "--rig",
+            "scara",
+            "--controller",
+            "pd",
+            "--can",
+            CAN_SPEC,
+            "--lockstep",
+            "--duration",
+            "20",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     codecs = {FunctionCode.STATUS + n: NodeCodec(n) for n in (1, 2)}
     try:
@@ -140,7 +156,9 @@ def test_demo_runs_two_processes_where_vcan0_exists(tmp_path):
 
     done = subprocess.run(
         [sys.executable, "-m", "hil", "demo", "--can", CAN_SPEC, "--duration", "0.2", "--json", "--out", str(tmp_path)],
-        capture_output=True, text=True, timeout=600,
+        capture_output=True,
+        text=True,
+        timeout=600,
     )
     assert done.returncode == 0, done.stderr
     assert f"hil demo: emulator and controller as two processes over {CAN_SPEC}" in done.stderr
@@ -152,9 +170,13 @@ def test_demo_runs_two_processes_where_vcan0_exists(tmp_path):
     from hil.recording.reader import read_recording
 
     (run,) = read_recording(result["recording"]).runs  # the recorder, a third process, got every cycle
-    assert list(run.state.trajectory["cycle"]) == list(range(200)) and run.result["max_error_m"] == result["max_error_m"]
-    print(f"RSS controller process {result['rss_mb_start']:.1f} → {result['rss_mb_end']:.1f} MB, "
-          f"emulator process {emulator['rss_mb_start']:.1f} → {emulator['rss_mb_end']:.1f} MB")
+    assert (
+        list(run.state.trajectory["cycle"]) == list(range(200)) and run.result["max_error_m"] == result["max_error_m"]
+    )
+    print(
+        f"RSS controller process {result['rss_mb_start']:.1f} → {result['rss_mb_end']:.1f} MB, "
+        f"emulator process {emulator['rss_mb_start']:.1f} → {emulator['rss_mb_end']:.1f} MB"
+    )
 
 
 @pytest.mark.slow
@@ -163,16 +185,28 @@ def test_the_paper_task_over_vcan_keeps_memory_flat():
     measurement behind ``benchmarks/results/vcan_vm.md``. Not in the default VM stage."""
     import json
 
-    done = subprocess.run([sys.executable, "-m", "hil", "demo", "--can", CAN_SPEC, "--json", "--no-record"],
-                          capture_output=True, text=True, timeout=3000)
+    done = subprocess.run(
+        [sys.executable, "-m", "hil", "demo", "--can", CAN_SPEC, "--json", "--no-record"],
+        capture_output=True,
+        text=True,
+        timeout=3000,
+    )
     assert done.returncode == 0, done.stderr
     result = json.loads(done.stdout)
     emulator = result["emulator"]
     assert result["cycles"] == 20000 and result["stop_reason"] is None and emulator["syncs"] == 20000
     assert result["rss_mb_end"] - result["rss_mb_start"] < 5 and emulator["rss_mb_end"] - emulator["rss_mb_start"] < 5
-    print("MEASURED", json.dumps({
-        "max_error_m": result["max_error_m"], "rms_error_m": result["rms_error_m"], "wall_s": result["wall_s"],
-        "controller_rss_mb": [result["rss_mb_start"], result["rss_mb_end"]],
-        "emulator_rss_mb": [emulator["rss_mb_start"], emulator["rss_mb_end"]],
-        "encoder_misses": result["encoder_misses"], "rejected": sum(result["rejected_frames"].values()),
-    }))
+    print(
+        "MEASURED",
+        json.dumps(
+            {
+                "max_error_m": result["max_error_m"],
+                "rms_error_m": result["rms_error_m"],
+                "wall_s": result["wall_s"],
+                "controller_rss_mb": [result["rss_mb_start"], result["rss_mb_end"]],
+                "emulator_rss_mb": [emulator["rss_mb_start"], emulator["rss_mb_end"]],
+                "encoder_misses": result["encoder_misses"],
+                "rejected": sum(result["rejected_frames"].values()),
+            }
+        ),
+    )

@@ -17,8 +17,10 @@ CHANNEL = os.environ.get("HIL_VCAN", "vcan0")
 
 pytestmark = [
     pytest.mark.vcan,
-    pytest.mark.skipif(not socketcan_available(CHANNEL),
-                       reason=f"no SocketCAN interface {CHANNEL} ($HIL_VCAN) here; run `bash tests/vcan_vm.sh`"),
+    pytest.mark.skipif(
+        not socketcan_available(CHANNEL),
+        reason=f"no SocketCAN interface {CHANNEL} ($HIL_VCAN) here; run `bash tests/vcan_vm.sh`",
+    ),
 ]
 
 
@@ -27,5 +29,8 @@ pytestmark = [
 def test_the_drives_go_safe_when_the_controller_process_dies_or_freezes(number, rig):
     outcome = run_one(SCENARIOS[number - 1], rig, f"socketcan:{CHANNEL}")
     print(format_table([outcome]))
-    assert outcome.status == "pass", (outcome.observation.failed_checks, outcome.observation.observed,
-                                      outcome.observation.details.get("traceback"))
+    assert outcome.status == "pass", (
+        outcome.observation.failed_checks,
+        outcome.observation.observed,
+        outcome.observation.details.get("traceback"),
+    )

@@ -45,16 +45,26 @@ pytestmark = [
 #: Of the task, per protocol [s]: 300 cycles of the SCARA at 1 kHz.
 DURATION_S = 0.3
 #: The result keys that measure the run (not the machine).
-FIGURES = ("cycles", "stop_reason", "max_error_m", "rms_error_m", "var_error_m2", "peak_torque_nm",
-           "saturated_fraction", "rms_joint_error_deg", "encoder_misses", "rejected_frames")
+FIGURES = (
+    "cycles",
+    "stop_reason",
+    "max_error_m",
+    "rms_error_m",
+    "var_error_m2",
+    "peak_torque_nm",
+    "saturated_fraction",
+    "rms_joint_error_deg",
+    "encoder_misses",
+    "rejected_frames",
+)
 #: Timeouts of the rigs raised for a VM under software emulation: key → value [s]. A key a rig
 #: does not have is left out.
 VM_TIMEOUTS_S = {
-    "lockstep_deadline_s": 5.0,        # the TPDOs / ENCODERs / estimates of one SYNC
-    "startup_timeout_s": 30.0,         # the drives' first frames
-    "sdo_timeout_s": 5.0,              # cia402: one SDO transfer of the set-up
+    "lockstep_deadline_s": 5.0,  # the TPDOs / ENCODERs / estimates of one SYNC
+    "startup_timeout_s": 30.0,  # the drives' first frames
+    "sdo_timeout_s": 5.0,  # cia402: one SDO transfer of the set-up
     "drive_heartbeat_timeout_s": 10.0,  # cia402: a drive's heartbeat, on the monotonic clock
-    "heartbeat_timeout_s": 10.0,       # odrive: an axis's heartbeat
+    "heartbeat_timeout_s": 10.0,  # odrive: an axis's heartbeat
     "lockstep_wall_watchdog_s": 10.0,  # the emulator: a controller silent this long on the wall clock
 }
 
@@ -65,7 +75,9 @@ def vm_rig(name: str, directory: Path, **changes: object) -> Path:
     text = (REPO / "configs" / "rigs" / f"{name}.toml").read_text()
     for key, value in {**VM_TIMEOUTS_S, **changes}.items():
         new = json.dumps(value) if isinstance(value, str) else repr(value)
-        text, n = re.subn(rf"^({key}\s*=\s*)(\"[^\"]*\"|[0-9.e_x]+)", lambda m: m.group(1) + new, text, flags=re.MULTILINE)
+        text, n = re.subn(
+            rf"^({key}\s*=\s*)(\"[^\"]*\"|[0-9.e_x]+)", lambda m: m.group(1) + new, text, flags=re.MULTILINE
+        )
         assert n == 1 or key in VM_TIMEOUTS_S, key
     assert "lockstep_deadline_s = 5.0" in text
     path = directory / f"{name}.toml"
@@ -75,9 +87,10 @@ def vm_rig(name: str, directory: Path, **changes: object) -> Path:
 
 def start_emulator(rig: Path, timing: str = "--lockstep") -> subprocess.Popen[str]:
     process = subprocess.Popen(
-        [sys.executable, "-m", "hil", "emulate", "--rig", str(rig), "--can", CAN_SPEC, timing, "--json",
-         "--no-zenoh"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [sys.executable, "-m", "hil", "emulate", "--rig", str(rig), "--can", CAN_SPEC, timing, "--json", "--no-zenoh"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     wait_ready(process, EMULATOR_READY_S)
     return process
@@ -94,9 +107,23 @@ def stop(process: subprocess.Popen[str]) -> dict[str, object]:
 def hil_run(rig: Path, *args: str) -> dict[str, object]:
     """``hil run`` over the interface, lockstep for DURATION_S unless ``args`` say otherwise."""
     done = subprocess.run(
-        [sys.executable, "-m", "hil", "run", "--rig", str(rig), "--can", CAN_SPEC, *(args or ("--lockstep",)),
-         "--duration", str(DURATION_S), "--json"],
-        capture_output=True, text=True, timeout=900,
+        [
+            sys.executable,
+            "-m",
+            "hil",
+            "run",
+            "--rig",
+            str(rig),
+            "--can",
+            CAN_SPEC,
+            *(args or ("--lockstep",)),
+            "--duration",
+            str(DURATION_S),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=900,
     )
     assert done.returncode == 0, done.stderr
     result: dict[str, object] = json.loads(done.stdout)
@@ -145,7 +172,9 @@ def test_each_protocol_over_vcan_as_two_processes_matches_the_in_process_run(nam
     assert {key: over_vcan[key] for key in FIGURES} == {key: in_process[key] for key in FIGURES}
     assert summary["q_rad"] == in_process_emulator["q_rad"] and summary["syncs"] == in_process_emulator["syncs"]
     assert summary["faults"] == [] and not any(summary["bus_rejected_frames"].values())  # type: ignore[attr-defined]
-    print(f"{name}: over {CAN_SPEC} max error {over_vcan['max_error_m']!r} m = in-process; wall {over_vcan['wall_s']:.1f} s")
+    print(
+        f"{name}: over {CAN_SPEC} max error {over_vcan['max_error_m']!r} m = in-process; wall {over_vcan['wall_s']:.1f} s"
+    )
     if candump is not None:
         check_candump(rig, frames, outcome, summary, tmp_path)
 
@@ -155,18 +184,32 @@ def check_candump(rig, frames, outcome, summary, tmp_path):  # type: ignore[no-u
     import cantools
 
     dbc = tmp_path / "rig.dbc"
-    done = subprocess.run([sys.executable, "-m", "hil", "drives", "dbc", "--rig", rig.path.as_posix(), "--out", str(dbc)],
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-m", "hil", "drives", "dbc", "--rig", rig.path.as_posix(), "--out", str(dbc)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     if done.returncode != 0:  # `hil drives dbc` not hooked into `hil drives` yet: the module itself
         from drivers.cia402.dbc import rig_dbc
 
         dbc.write_text(rig_dbc(rig))
     db = cantools.database.load_file(str(dbc), strict=True)
-    decoded = [(m.arbitration_id, db.decode_message(m.arbitration_id, m.data, scaling=False, decode_choices=False))
-               for m in frames]  # every frame is in the DBC, of its length: none raises
+    decoded = [
+        (m.arbitration_id, db.decode_message(m.arbitration_id, m.data, scaling=False, decode_choices=False))
+        for m in frames
+    ]  # every frame is in the DBC, of its length: none raises
     names = {db.get_message_by_frame_id(i).name for i, _ in decoded}
-    assert {"NMT", "SYNC", "SDO_RX_joint1", "SDO_TX_joint1", "HEARTBEAT_Controller", "HEARTBEAT_joint2",
-            "RPDO1_joint1", "TPDO1_joint2"} <= names, names
+    assert {
+        "NMT",
+        "SYNC",
+        "SDO_RX_joint1",
+        "SDO_TX_joint1",
+        "HEARTBEAT_Controller",
+        "HEARTBEAT_joint2",
+        "RPDO1_joint1",
+        "TPDO1_joint2",
+    } <= names, names
     syncs = sum(i == rig.drive.settings.sync_cob_id for i, _ in decoded)
     cycles = len(outcome.run.time_s)
     for j, joint in enumerate(rig.joints):
@@ -189,17 +232,26 @@ def check_candump(rig, frames, outcome, summary, tmp_path):  # type: ignore[no-u
 #: soft PD that is stable at that rate, 2 s of the task.
 KERNEL_PERIOD_S = 0.1
 KERNEL_DURATION_S = 2.0
-SOFT_PD = 'name = "pd-soft"\nlaw = "pd"\nrobot = "scara"\ndescription = "soft PD, stable at 10 Hz"\n' \
-          '[gains]\nkp_n_per_m = 500.0\nkd_ns_per_m = 5.0\n'
+SOFT_PD = (
+    'name = "pd-soft"\nlaw = "pd"\nrobot = "scara"\ndescription = "soft PD, stable at 10 Hz"\n'
+    "[gains]\nkp_n_per_m = 500.0\nkd_ns_per_m = 5.0\n"
+)
 
 
 def test_sync_from_the_kernels_broadcast_manager_runs_the_loop_and_stops_with_it(tmp_path):
     """Realtime over vcan0 with ``sync_source = "kernel"``: the SYNCs come one per period from
     the broadcast manager, the loop completes on their TPDOs, and the periodic task is gone
     before the drives are disabled (no SYNC after zero()'s own)."""
-    rig_path = vm_rig("scara-cia402", tmp_path, timing="realtime", period_s=KERNEL_PERIOD_S, watchdog_s=2.0,
-                      controller_heartbeat_s=0.1, encoder_deadline_s=0.8 * KERNEL_PERIOD_S,
-                      frozen_window_s=2 * KERNEL_PERIOD_S)
+    rig_path = vm_rig(
+        "scara-cia402",
+        tmp_path,
+        timing="realtime",
+        period_s=KERNEL_PERIOD_S,
+        watchdog_s=2.0,
+        controller_heartbeat_s=0.1,
+        encoder_deadline_s=0.8 * KERNEL_PERIOD_S,
+        frozen_window_s=2 * KERNEL_PERIOD_S,
+    )
     text = rig_path.read_text().replace("sync_cob_id = 0x80", 'sync_cob_id = 0x80\nsync_source = "kernel"')
     # the supervisor's per-period jump limit (50 rad/s at 1 kHz) is 0.5 rad/s at 10 Hz: keep it at 10 rad/s
     text = re.sub(r"^encoder_jump_rad = .*$", "encoder_jump_rad = [1.0, 1.0]", text, flags=re.MULTILINE)
@@ -211,9 +263,28 @@ def test_sync_from_the_kernels_broadcast_manager_runs_the_loop_and_stops_with_it
         emulator = start_emulator(rig_path, "--realtime")
         try:
             done = subprocess.run(
-                [sys.executable, "-m", "hil", "run", "--rig", str(rig_path), "--controller", str(law), "--can", CAN_SPEC,
-                 "--realtime", "--rt-priority", "0", "--duration", str(KERNEL_DURATION_S), "--json"],
-                capture_output=True, text=True, timeout=900)
+                [
+                    sys.executable,
+                    "-m",
+                    "hil",
+                    "run",
+                    "--rig",
+                    str(rig_path),
+                    "--controller",
+                    str(law),
+                    "--can",
+                    CAN_SPEC,
+                    "--realtime",
+                    "--rt-priority",
+                    "0",
+                    "--duration",
+                    str(KERNEL_DURATION_S),
+                    "--json",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=900,
+            )
             ended = time.time()
             time.sleep(20 * KERNEL_PERIOD_S)  # a periodic task left running would show now
         finally:
@@ -224,8 +295,17 @@ def test_sync_from_the_kernels_broadcast_manager_runs_the_loop_and_stops_with_it
     stamps = [m.timestamp for m in frames]  # type: ignore[attr-defined]
     cyclic = [(f"{t - stamps[0]:.3f}", hex(i)) for i, t in zip(ids, stamps) if i in (0x080, 0x181, 0x182, 0x201)]
     result = json.loads(done.stdout) if done.stdout.strip() else {}
-    loop = {key: result.get(key) for key in ("cycles", "encoder_misses", "rejected_frames", "deadline_misses",
-                                              "lateness_us_max", "latency_us_max")}
+    loop = {
+        key: result.get(key)
+        for key in (
+            "cycles",
+            "encoder_misses",
+            "rejected_frames",
+            "deadline_misses",
+            "lateness_us_max",
+            "latency_us_max",
+        )
+    }
     assert done.returncode == 0, f"{done.stderr}; {loop}; SYNC/TPDO1/RPDO1 on the bus [s, id]: {cyclic[:60]}"
     cycles = round(KERNEL_DURATION_S / KERNEL_PERIOD_S)
     assert result["cycles"] == cycles and result["stop_reason"] is None, result["stop_reason"]
@@ -241,6 +321,8 @@ def test_sync_from_the_kernels_broadcast_manager_runs_the_loop_and_stops_with_it
     assert not [t for i, t in zip(ids, stamps) if i == 0x080 and t > ended]  # none after the process ended
     tpdos = sum(i == 0x181 for i in ids[:last_rpdo])
     assert tpdos >= len(kernel) - 1  # the drives answered the kernel's SYNCs
-    print(f"kernel SYNC: {len(kernel)} SYNCs for {cycles} cycles, median spacing {1e3 * spacing:.2f} ms "
-          f"(period {1e3 * KERNEL_PERIOD_S:g} ms), {tpdos} TPDO1s of node 1, encoder misses {result['encoder_misses']}, "
-          f"{stamps[-1] - stamps[disable]:.2f} s of bus after the disable without a SYNC; loop {loop}")
+    print(
+        f"kernel SYNC: {len(kernel)} SYNCs for {cycles} cycles, median spacing {1e3 * spacing:.2f} ms "
+        f"(period {1e3 * KERNEL_PERIOD_S:g} ms), {tpdos} TPDO1s of node 1, encoder misses {result['encoder_misses']}, "
+        f"{stamps[-1] - stamps[disable]:.2f} s of bus after the disable without a SYNC; loop {loop}"
+    )

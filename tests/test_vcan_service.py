@@ -20,12 +20,12 @@ import pytest
 import zenoh
 
 from drivers.transport import socketcan_available
-from hil_common import CONFIG_DIR
 from hil.cli.demo import READY_TIMEOUT_S, wait_ready
 from hil.loop.session import plan_run, resolve_rig, run_in_process
 from hil.telemetry import state
 from hil.telemetry.keys import RigKeys
 from hil.telemetry.zenoh_session import CONNECT, default_config, open_session
+from hil_common import CONFIG_DIR
 
 CHANNEL = os.environ.get("HIL_VCAN", "vcan0")
 CAN_SPEC = f"socketcan:{CHANNEL}"
@@ -56,8 +56,11 @@ def slow_host_rig(tmp_path: Path) -> Path:
     text = (CONFIG_DIR / "rigs" / "scara.toml").read_text()
     assert "lockstep_deadline_s = 0.25" in text and "lockstep_wall_watchdog_s = 1.0" in text
     path = tmp_path / "scara.toml"
-    path.write_text(text.replace("lockstep_deadline_s = 0.25", "lockstep_deadline_s = 2.0")
-                    .replace("lockstep_wall_watchdog_s = 1.0", "lockstep_wall_watchdog_s = 10.0"))
+    path.write_text(
+        text.replace("lockstep_deadline_s = 0.25", "lockstep_deadline_s = 2.0").replace(
+            "lockstep_wall_watchdog_s = 1.0", "lockstep_wall_watchdog_s = 10.0"
+        )
+    )
     return path
 
 
@@ -65,14 +68,43 @@ def test_serve_over_vcan_runs_on_start_and_reports_what_the_in_process_run_gives
     keys = RigKeys("scara")
     rig_file = str(slow_host_rig(tmp_path))
     emulator = subprocess.Popen(
-        [sys.executable, "-m", "plant_emulator", "--rig", rig_file, "--can", CAN_SPEC, "--lockstep",
-         "--zenoh-endpoint", zenoh_endpoint],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "plant_emulator",
+            "--rig",
+            rig_file,
+            "--can",
+            CAN_SPEC,
+            "--lockstep",
+            "--zenoh-endpoint",
+            zenoh_endpoint,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     service = subprocess.Popen(
-        [sys.executable, "-m", "hil", "serve", "--rig", rig_file, "--can", CAN_SPEC, "--lockstep", "--duration", "0.3",
-         "--controller", "pd-fm-lowcost", "--zenoh-endpoint", zenoh_endpoint],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "hil",
+            "serve",
+            "--rig",
+            rig_file,
+            "--can",
+            CAN_SPEC,
+            "--lockstep",
+            "--duration",
+            "0.3",
+            "--controller",
+            "pd-fm-lowcost",
+            "--zenoh-endpoint",
+            zenoh_endpoint,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     session = None
     try:
@@ -92,9 +124,11 @@ def test_serve_over_vcan_runs_on_start_and_reports_what_the_in_process_run_gives
         except AssertionError:
             for process in (service, emulator):
                 process.send_signal(signal.SIGTERM)
-            raise AssertionError(f"tokens seen: {seen}; peers {len(session.info.peers_zid())}; service stderr: "
-                                 f"{service.communicate(timeout=60)[1][-1500:]}; emulator stderr: "
-                                 f"{emulator.communicate(timeout=60)[1][-1500:]}") from None
+            raise AssertionError(
+                f"tokens seen: {seen}; peers {len(session.info.peers_zid())}; service stderr: "
+                f"{service.communicate(timeout=60)[1][-1500:]}; emulator stderr: "
+                f"{emulator.communicate(timeout=60)[1][-1500:]}"
+            ) from None
         time.sleep(0.5)  # the subscribers' declarations reach the service
         replies = list(session.get(keys.command("start"), payload=b"{}", timeout=120.0))
         assert len(replies) == 1 and replies[0].ok is not None, [r.err.payload.to_string() for r in replies if r.err]

@@ -22,10 +22,7 @@ def _vcan_missing_reason() -> str | None:
     try:
         socket.if_nametoindex(CHANNEL)
     except OSError:
-        return (
-            f"CAN interface {CHANNEL!r} ($HIL_VCAN) is absent; "
-            "run these tests in a VM with `bash tests/vcan_vm.sh`"
-        )
+        return f"CAN interface {CHANNEL!r} ($HIL_VCAN) is absent; run these tests in a VM with `bash tests/vcan_vm.sh`"
     try:
         with open(f"/sys/class/net/{CHANNEL}/operstate") as f:
             state = f.read().strip()
@@ -92,9 +89,7 @@ def test_error_frame_passes_through_vcan() -> None:
 
     # CAN_ERR_BUSOFF (0x40) as the error class. The class bits of the id are matched against
     # the receiver's CAN_RAW_ERR_FILTER mask, so an error frame with class 0 reaches no one.
-    err = can.Message(
-        arbitration_id=0x40, is_error_frame=True, is_extended_id=False, dlc=8, data=bytes(8)
-    )
+    err = can.Message(arbitration_id=0x40, is_error_frame=True, is_extended_id=False, dlc=8, data=bytes(8))
     # python-can's socketcan bus sets CAN_RAW_ERR_FILTER = CAN_ERR_MASK (all classes) unless
     # ignore_rx_error_frames=True, which leaves the kernel default (no error frames).
     with _bus() as tx, _bus() as rx, _bus(ignore_rx_error_frames=True) as deaf:

@@ -133,10 +133,14 @@ class Cia402Bus(DriveBus):
         self.settings = settings
         joints = rig.joints
         if settings.controller_node_id in {j.node_id for j in joints}:
-            raise DriveError(f"rig {rig.path}: drive.controller_node_id {settings.controller_node_id} is a drive's node id")
+            raise DriveError(
+                f"rig {rig.path}: drive.controller_node_id {settings.controller_node_id} is a drive's node id"
+            )
         if settings.controller_heartbeat_s >= rig.watchdog_s:
-            raise DriveError(f"rig {rig.path}: drive.controller_heartbeat_s ({settings.controller_heartbeat_s} s) must be "
-                             f"shorter than watchdog_s ({rig.watchdog_s} s), the drives' consumer heartbeat time")
+            raise DriveError(
+                f"rig {rig.path}: drive.controller_heartbeat_s ({settings.controller_heartbeat_s} s) must be "
+                f"shorter than watchdog_s ({rig.watchdog_s} s), the drives' consumer heartbeat time"
+            )
         try:
             self._limit_permille = [max_torque_permille(j, s) for j, s in zip(joints, settings.joints)]
         except ValueError as error:
@@ -199,19 +203,26 @@ class Cia402Bus(DriveBus):
         if self._kernel_sync:
             if type(bus)._send_periodic_internal is can.BusABC._send_periodic_internal:
                 raise DriveError(
-                    f"rig {rig.path}: drive.sync_source = \"kernel\" needs an interface that sends periodic frames "
-                    f"itself (socketcan's broadcast manager); {type(bus).__name__} would send them from a Python thread")
+                    f'rig {rig.path}: drive.sync_source = "kernel" needs an interface that sends periodic frames '
+                    f"itself (socketcan's broadcast manager); {type(bus).__name__} would send them from a Python thread"
+                )
             self._routes[settings.sync_cob_id] = (_SYNC, -1)
-        self._heartbeat = can.Message(arbitration_id=FunctionCode.HEARTBEAT + settings.controller_node_id,
-                                      is_extended_id=False, data=bytes((NmtState.OPERATIONAL,)))
+        self._heartbeat = can.Message(
+            arbitration_id=FunctionCode.HEARTBEAT + settings.controller_node_id,
+            is_extended_id=False,
+            data=bytes((NmtState.OPERATIONAL,)),
+        )
         self._heartbeat_cycles = max(1, math.ceil(settings.controller_heartbeat_s / rig.period_s - 1e-9))
         self._cycles_since_heartbeat = 0
         self._next_heartbeat_s = float("-inf")
         self._commands = [can.Message(arbitration_id=c.cob_id, is_extended_id=False, dlc=c.dlc) for c in self._rpdo]
         # write()'s per-drive constants, resolved once: (index, joint, direction, ‰ limit, ‰ per N·m, encode, frame)
-        self._write_plan = tuple((i, j, j.direction, limit, per_nm, codec.encode, msg) for i, (j, limit, per_nm, codec, msg)
-                                 in enumerate(zip(joints, self._limit_permille, self._permille_per_nm,
-                                                  self._rpdo, self._commands)))
+        self._write_plan = tuple(
+            (i, j, j.direction, limit, per_nm, codec.encode, msg)
+            for i, (j, limit, per_nm, codec, msg) in enumerate(
+                zip(joints, self._limit_permille, self._permille_per_nm, self._rpdo, self._commands)
+            )
+        )
 
     # -- the protocol's frames ------------------------------------------------------------
 
@@ -225,9 +236,17 @@ class Cia402Bus(DriveBus):
         rates = [FrameRate("SYNC", "controller", 1 if settings.sync_counter_overflow else 0, rate)]
         rates += [FrameRate(layout.name, "controller", layout.dlc, rate * drives) for layout in mapping.rpdos]
         rates += [FrameRate(layout.name, "drive", layout.dlc, rate * drives) for layout in mapping.tpdos]
-        rates.append(FrameRate("HEARTBEAT (controller)", "controller", 1,
-                               max(1.0 / settings.controller_heartbeat_s,
-                                   rate / max(1, math.ceil(settings.controller_heartbeat_s * rate - 1e-9)))))
+        rates.append(
+            FrameRate(
+                "HEARTBEAT (controller)",
+                "controller",
+                1,
+                max(
+                    1.0 / settings.controller_heartbeat_s,
+                    rate / max(1, math.ceil(settings.controller_heartbeat_s * rate - 1e-9)),
+                ),
+            )
+        )
         rates.append(FrameRate("HEARTBEAT (drives)", "drive", 1, drives / settings.drive_heartbeat_s))
         rates.append(FrameRate("EMCY", "drive", 8, 0.0))
         return rates
@@ -238,8 +257,13 @@ class Cia402Bus(DriveBus):
         ids = []
         for joint in rig.joints:
             n = joint.node_id
-            ids += [FunctionCode.EMCY + n, FunctionCode.TPDO1 + n, FunctionCode.TPDO2 + n,
-                    FunctionCode.SDO_TX + n, FunctionCode.HEARTBEAT + n]
+            ids += [
+                FunctionCode.EMCY + n,
+                FunctionCode.TPDO1 + n,
+                FunctionCode.TPDO2 + n,
+                FunctionCode.SDO_TX + n,
+                FunctionCode.HEARTBEAT + n,
+            ]
         if kernel_sync(rig):  # the kernel's SYNCs, received back: each starts a cycle's answers
             ids.append(rig.drive.settings.sync_cob_id)
         return [{"can_id": int(i), "can_mask": 0x7FF, "extended": False} for i in ids]
@@ -285,7 +309,7 @@ class Cia402Bus(DriveBus):
                 continue
             if state is None or state not in ENABLE_PATH:
                 state = self._step(i, State.SWITCH_ON_DISABLED, CW_DISABLE_VOLTAGE, deadline)
-            for target in ENABLE_PATH[ENABLE_PATH.index(state) + 1:]:
+            for target in ENABLE_PATH[ENABLE_PATH.index(state) + 1 :]:
                 state = self._step(i, target, TRANSITIONS[state, target], deadline)
         self._running = True
         self._cycles_since_heartbeat = self._heartbeat_cycles  # one at the first read
@@ -300,8 +324,10 @@ class Cia402Bus(DriveBus):
             if state in FAULT_STATES:
                 raise DriveError(f"{self._name(i)} went to fault ({self._fault_text(i)}) on controlword 0x{word:04X}")
             if self.clock() >= deadline_s:
-                raise DriveError(f"{self._name(i)} did not reach {target.value} on controlword 0x{word:04X} "
-                                 f"(statusword says {state.value if state else 'nothing'})")
+                raise DriveError(
+                    f"{self._name(i)} did not reach {target.value} on controlword 0x{word:04X} "
+                    f"(statusword says {state.value if state else 'nothing'})"
+                )
             self._wait(POLL_S)
 
     def zero(self) -> None:
@@ -343,8 +369,9 @@ class Cia402Bus(DriveBus):
             self._sdo_write(i, Obj.CONTROLWORD, CW_FAULT_RESET, _U16.pack(CW_FAULT_RESET), deadline)
             while (state := self._read_state(i, max(0.0, deadline - self.clock()))) in FAULT_STATES:
                 if self.clock() >= deadline:
-                    raise DriveError(f"{self._name(i)} still in {state.value} after a fault reset "
-                                     f"({self._fault_text(i)})")
+                    raise DriveError(
+                        f"{self._name(i)} still in {state.value} after a fault reset ({self._fault_text(i)})"
+                    )
                 self._wait(POLL_S)
             self._sdo_write(i, Obj.CONTROLWORD, CW_DISABLE_VOLTAGE, _U16.pack(CW_DISABLE_VOLTAGE), deadline)
             self._emcy[i] = None
@@ -459,9 +486,14 @@ class Cia402Bus(DriveBus):
         socket, whose first set-up took 0.5 s under TCG, too long inside a cycle). With a
         counter, the frames carry 1..overflow in turn."""
         overflow = self._sync_overflow
-        frames: can.Message | list[can.Message] = self._sync if not overflow else [
-            can.Message(arbitration_id=self._sync.arbitration_id, is_extended_id=False, data=encode_sync(c))
-            for c in range(1, overflow + 1)]
+        frames: can.Message | list[can.Message] = (
+            self._sync
+            if not overflow
+            else [
+                can.Message(arbitration_id=self._sync.arbitration_id, is_extended_id=False, data=encode_sync(c))
+                for c in range(1, overflow + 1)
+            ]
+        )
         self._sync_task = self.bus.send_periodic(frames, self.rig.period_s, autostart=False)
 
     def _start_kernel_sync(self) -> None:
@@ -672,8 +704,9 @@ class Cia402Bus(DriveBus):
             if now >= self._next_heartbeat_s:
                 self._send_heartbeat(now)
             if now >= end:
-                raise DriveError(f"{self._name(i)}: no SDO answer for {object_name(index, subindex)} "
-                                 f"within {timeout:g} s")
+                raise DriveError(
+                    f"{self._name(i)}: no SDO answer for {object_name(index, subindex)} within {timeout:g} s"
+                )
             msg = self.bus.recv(min(end - now, POLL_S))
             if msg is not None:
                 self._handle(msg)
@@ -682,8 +715,9 @@ class Cia402Bus(DriveBus):
         try:
             return sdo_client.parse_response(response, index, subindex)
         except sdo_client.SdoAborted as error:
-            raise DriveError(f"{self._name(i)}: SDO access to {object_name(index, subindex)} refused, "
-                             f"abort {abort_text(error.code)}") from None
+            raise DriveError(
+                f"{self._name(i)}: SDO access to {object_name(index, subindex)} refused, abort {abort_text(error.code)}"
+            ) from None
         except FrameError as error:
             raise DriveError(f"{self._name(i)}: bad SDO answer for {object_name(index, subindex)}: {error}") from None
 
@@ -692,8 +726,9 @@ class Cia402Bus(DriveBus):
 
     def _read_state(self, i: int, timeout_s: float) -> State | None:
         """The statusword over SDO, taken as the drive's state."""
-        data = self._transfer(i, sdo_client.upload_request(Obj.STATUSWORD, 0), Obj.STATUSWORD, 0,
-                              self.clock() + max(timeout_s, POLL_S))
+        data = self._transfer(
+            i, sdo_client.upload_request(Obj.STATUSWORD, 0), Obj.STATUSWORD, 0, self.clock() + max(timeout_s, POLL_S)
+        )
         if len(data) != 2:
             raise DriveError(f"{self._name(i)}: statusword of {len(data)} bytes")
         word = _U16.unpack(data)[0]
@@ -761,8 +796,13 @@ class Cia402Bus(DriveBus):
         return "; ".join(reasons) if reasons else "none"
 
     def _in_fault(self, i: int) -> bool:
-        return (self._state[i] in FAULT_STATES or self._emcy[i] is not None or self._lost[i]
-                or self._rebooted[i] or self._left[i])
+        return (
+            self._state[i] in FAULT_STATES
+            or self._emcy[i] is not None
+            or self._lost[i]
+            or self._rebooted[i]
+            or self._left[i]
+        )
 
     def drive_status(self) -> list[DriveStatus]:
         """Every drive as last seen (statusword, EMCY, heartbeat)."""
@@ -775,13 +815,23 @@ class Cia402Bus(DriveBus):
             if self._torque_actual and state is not None:
                 rated = self.settings.joints[i].rated_torque_nm
                 current = self._torque_raw[i] * 1e-3 * rated / joint.torque_constant_nm_per_a
-            statuses.append(DriveStatus(
-                joint.node_id, joint.name, seen, state.value if state is not None else "unknown",
-                state is State.OPERATION_ENABLED, self._in_fault(i), self._fault_text(i),
-                emcy.code if emcy is not None else 0, current))
+            statuses.append(
+                DriveStatus(
+                    joint.node_id,
+                    joint.name,
+                    seen,
+                    state.value if state is not None else "unknown",
+                    state is State.OPERATION_ENABLED,
+                    self._in_fault(i),
+                    self._fault_text(i),
+                    emcy.code if emcy is not None else 0,
+                    current,
+                )
+            )
         return statuses
 
     def drive_faults(self) -> list[str]:
         """One line per drive in fault, naming node, joint and why (EMCY named from CiA 301/402)."""
-        return [f"{self._name(i)} fault: {self._fault_text(i)}"
-                for i in range(len(self.rig.joints)) if self._in_fault(i)]
+        return [
+            f"{self._name(i)} fault: {self._fault_text(i)}" for i in range(len(self.rig.joints)) if self._in_fault(i)
+        ]

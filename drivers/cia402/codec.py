@@ -33,14 +33,34 @@ if TYPE_CHECKING:
     from drivers.rig import Rig
 
 __all__ = [
-    "FrameError", "MappedObject", "PdoLayout", "PdoCodec", "DriveMapping", "cyclic_mapping",
-    "encode_sync", "decode_sync", "encode_heartbeat", "decode_heartbeat", "encode_nmt", "decode_nmt",
-    "codec_cases", "wrap_int32",
+    "FrameError",
+    "MappedObject",
+    "PdoLayout",
+    "PdoCodec",
+    "DriveMapping",
+    "cyclic_mapping",
+    "encode_sync",
+    "decode_sync",
+    "encode_heartbeat",
+    "decode_heartbeat",
+    "encode_nmt",
+    "decode_nmt",
+    "codec_cases",
+    "wrap_int32",
 ]
 
 #: Rejected-frame kinds of the cia402 protocol (``BusHealth.rejected``).
-FRAME_ERROR_KINDS = ("error-frame", "unknown-id", "remote", "extended", "dlc", "value", "stale", "repeated",
-                     "unsolicited")
+FRAME_ERROR_KINDS = (
+    "error-frame",
+    "unknown-id",
+    "remote",
+    "extended",
+    "dlc",
+    "value",
+    "stale",
+    "repeated",
+    "unsolicited",
+)
 #: Of those, the kinds that mean a frame was damaged (``BusHealth.corrupted``).
 CORRUPTION_KINDS = frozenset(("dlc", "value"))
 
@@ -179,8 +199,9 @@ def cyclic_mapping(node: int, velocity: bool, torque_actual: bool) -> DriveMappi
     tpdos = [PdoLayout("TPDO1", FunctionCode.TPDO1 + node, tpdo1)]
     if velocity:
         tpdos.append(PdoLayout("TPDO2", FunctionCode.TPDO2 + node, (VELOCITY_ACTUAL,)))
-    return DriveMapping(node, (PdoLayout("RPDO1", FunctionCode.RPDO1 + node, (CONTROLWORD, TARGET_TORQUE)),),
-                        tuple(tpdos))
+    return DriveMapping(
+        node, (PdoLayout("RPDO1", FunctionCode.RPDO1 + node, (CONTROLWORD, TARGET_TORQUE)),), tuple(tpdos)
+    )
 
 
 def rig_mappings(rig: "Rig") -> tuple[DriveMapping, ...]:
@@ -273,7 +294,9 @@ def decode_nmt(data: bytes | bytearray) -> tuple[int, int]:
 # -- hil bench codec ------------------------------------------------------------------------
 
 
-def codec_cases(rig_or_mapping: "Rig | DriveMapping") -> dict[tuple[str, str], tuple[Callable[..., Any], tuple[Any, ...]]]:
+def codec_cases(
+    rig_or_mapping: "Rig | DriveMapping",
+) -> dict[tuple[str, str], tuple[Callable[..., Any], tuple[Any, ...]]]:
     """(frame, ``encode`` | ``decode``) → (function, arguments) for every cyclic frame, in the
     shape of :func:`hil.bench.codec.codec_cases` (for ``hil bench codec``).
 
@@ -297,8 +320,14 @@ def codec_cases(rig_or_mapping: "Rig | DriveMapping") -> dict[tuple[str, str], t
         ("EMCY", "decode"): (decode_emcy, (encode_emcy(0x8130, 0x11),)),
         ("statusword", "decode"): (state_of, (0x1237,)),
     }
-    samples: dict[int, int] = {Obj.CONTROLWORD: 0x000F, Obj.TARGET_TORQUE: -1234, Obj.STATUSWORD: 0x1237,
-               Obj.POSITION_ACTUAL: -123456789, Obj.VELOCITY_ACTUAL: 98765, Obj.TORQUE_ACTUAL: 321}
+    samples: dict[int, int] = {
+        Obj.CONTROLWORD: 0x000F,
+        Obj.TARGET_TORQUE: -1234,
+        Obj.STATUSWORD: 0x1237,
+        Obj.POSITION_ACTUAL: -123456789,
+        Obj.VELOCITY_ACTUAL: 98765,
+        Obj.TORQUE_ACTUAL: 321,
+    }
     for layout in mapping.rpdos + mapping.tpdos:
         codec = PdoCodec(layout)
         values = tuple(samples.get(o.index, 0) for o in layout.objects)

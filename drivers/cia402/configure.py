@@ -87,8 +87,10 @@ def max_torque_permille(joint: JointDrive, identity: JointCia402) -> int:
     """
     permille = round(joint.current_limit_a * joint.torque_constant_nm_per_a / identity.rated_torque_nm * 1000)
     if not 1 <= permille <= 32767:
-        raise ValueError(f"{joint.name}: a torque limit of {permille} ‰ of rated torque "
-                         f"({identity.rated_torque_mnm} mN·m) does not fit 1..32767 ‰")
+        raise ValueError(
+            f"{joint.name}: a torque limit of {permille} ‰ of rated torque "
+            f"({identity.rated_torque_mnm} mN·m) does not fit 1..32767 ‰"
+        )
     return permille
 
 
@@ -124,8 +126,9 @@ class _Node:
         try:
             return self._variable(index, subindex).raw
         except canopen.SdoAbortedError as error:
-            raise DriveError(f"{self.name}: SDO upload of {object_name(index, subindex)} refused, "
-                             f"abort {abort_text(error.code)}") from None
+            raise DriveError(
+                f"{self.name}: SDO upload of {object_name(index, subindex)} refused, abort {abort_text(error.code)}"
+            ) from None
         except canopen.SdoCommunicationError as error:
             raise DriveError(f"{self.name}: no SDO answer reading {object_name(index, subindex)} ({error})") from None
 
@@ -136,8 +139,10 @@ class _Node:
         try:
             self._variable(index, subindex).raw = value
         except canopen.SdoAbortedError as error:
-            raise DriveError(f"{self.name}: SDO download of {value} to {object_name(index, subindex)} refused, "
-                             f"abort {abort_text(error.code)}") from None
+            raise DriveError(
+                f"{self.name}: SDO download of {value} to {object_name(index, subindex)} refused, "
+                f"abort {abort_text(error.code)}"
+            ) from None
         except canopen.SdoCommunicationError as error:
             raise DriveError(f"{self.name}: no SDO answer writing {object_name(index, subindex)} ({error})") from None
 
@@ -179,28 +184,38 @@ def _reset(network: Any, node: _Node, timeout_s: float) -> None:
     node.booted.clear()
     node.node.nmt.send_command(NmtCommand.RESET_NODE)
     if not node.booted.wait(timeout_s):
-        raise DriveError(f"{node.name}: no boot-up within {timeout_s:g} s of NMT reset node: "
-                         "is the drive (or the emulator) on the bus?")
+        raise DriveError(
+            f"{node.name}: no boot-up within {timeout_s:g} s of NMT reset node: "
+            "is the drive (or the emulator) on the bus?"
+        )
 
 
 def _check(node: _Node, identity: JointCia402) -> None:
     device_type = node.read(Obj.DEVICE_TYPE)
     if device_type & 0xFFFF != PROFILE_402:
-        raise RigMismatchError(f"{node.name}: device type {object_name(Obj.DEVICE_TYPE)} is 0x{device_type:08X} "
-                               f"(profile {device_type & 0xFFFF}), not a CiA 402 drive")
+        raise RigMismatchError(
+            f"{node.name}: device type {object_name(Obj.DEVICE_TYPE)} is 0x{device_type:08X} "
+            f"(profile {device_type & 0xFFFF}), not a CiA 402 drive"
+        )
     for sub, (name, expected) in enumerate(zip(_IDENTITY_NAMES, identity.identity), 1):
         got = node.read(Obj.IDENTITY, sub)
         if got != expected:
-            raise RigMismatchError(f"{node.name}: {name} {object_name(Obj.IDENTITY, sub)} is 0x{got:08X}, "
-                                   f"the rig gives 0x{expected:08X}: not the drive the rig describes")
+            raise RigMismatchError(
+                f"{node.name}: {name} {object_name(Obj.IDENTITY, sub)} is 0x{got:08X}, "
+                f"the rig gives 0x{expected:08X}: not the drive the rig describes"
+            )
     modes = node.read(Obj.SUPPORTED_MODES)
     if not modes & SUPPORTED_MODE_CST_BIT:
-        raise RigMismatchError(f"{node.name}: supported drive modes {object_name(Obj.SUPPORTED_MODES)} "
-                               f"0x{modes:08X} lack cyclic synchronous torque (bit 9)")
+        raise RigMismatchError(
+            f"{node.name}: supported drive modes {object_name(Obj.SUPPORTED_MODES)} "
+            f"0x{modes:08X} lack cyclic synchronous torque (bit 9)"
+        )
     rated = node.read(Obj.RATED_TORQUE)
     if rated != identity.rated_torque_mnm:
-        raise RigMismatchError(f"{node.name}: rated torque {object_name(Obj.RATED_TORQUE)} is {rated} mN·m, "
-                               f"the rig gives {identity.rated_torque_mnm} mN·m")
+        raise RigMismatchError(
+            f"{node.name}: rated torque {object_name(Obj.RATED_TORQUE)} is {rated} mN·m, "
+            f"the rig gives {identity.rated_torque_mnm} mN·m"
+        )
 
 
 def _write_parameters(node: _Node, identity: JointCia402, rig: Rig, settings: Cia402Settings) -> None:
@@ -222,8 +237,10 @@ def _write_parameters(node: _Node, identity: JointCia402, rig: Rig, settings: Ci
 def _map_pdos(node: _Node, mapping: Any) -> None:
     import canopen
 
-    for maps, layouts, base in ((node.node.rpdo, mapping.rpdos, (FunctionCode.RPDO1, FunctionCode.RPDO2)),
-                                (node.node.tpdo, mapping.tpdos, (FunctionCode.TPDO1, FunctionCode.TPDO2))):
+    for maps, layouts, base in (
+        (node.node.rpdo, mapping.rpdos, (FunctionCode.RPDO1, FunctionCode.RPDO2)),
+        (node.node.tpdo, mapping.tpdos, (FunctionCode.TPDO1, FunctionCode.TPDO2)),
+    ):
         for number in (1, 2):
             pdo = maps[number]
             pdo.clear()
@@ -247,11 +264,14 @@ def _select_cst(node: _Node) -> None:
     node.write(Obj.MODES_OF_OPERATION, MODE_CST)
     shown = node.read(Obj.MODES_DISPLAY)
     if shown != MODE_CST:
-        raise DriveError(f"{node.name}: modes of operation display {object_name(Obj.MODES_DISPLAY)} shows "
-                         f"{shown} after 0x6060 = {MODE_CST} (cyclic synchronous torque)")
+        raise DriveError(
+            f"{node.name}: modes of operation display {object_name(Obj.MODES_DISPLAY)} shows "
+            f"{shown} after 0x6060 = {MODE_CST} (cyclic synchronous torque)"
+        )
     node.write(Obj.TARGET_TORQUE, 0)
     state = state_of(node.read(Obj.STATUSWORD))
     if state in FAULT_STATES:
         code = node.read(Obj.ERROR_CODE)
-        raise DriveError(f"{node.name} is in fault ({error_name(code)}, 0x603F = 0x{code:04X}); "
-                         "clear the fault before starting")
+        raise DriveError(
+            f"{node.name} is in fault ({error_name(code)}, 0x603F = 0x{code:04X}); clear the fault before starting"
+        )

@@ -72,8 +72,12 @@ CONTROLLER_NODE = "Controller"
 
 #: Controlword values the controller writes (CiA 402 Table 28), as a value table.
 CONTROLWORD_CHOICES: dict[int, str] = {
-    CW_DISABLE_VOLTAGE: "disable_voltage", CW_QUICK_STOP: "quick_stop", CW_SHUTDOWN: "shutdown",
-    CW_SWITCH_ON: "switch_on", CW_ENABLE_OPERATION: "enable_operation", CW_FAULT_RESET: "fault_reset",
+    CW_DISABLE_VOLTAGE: "disable_voltage",
+    CW_QUICK_STOP: "quick_stop",
+    CW_SHUTDOWN: "shutdown",
+    CW_SWITCH_ON: "switch_on",
+    CW_ENABLE_OPERATION: "enable_operation",
+    CW_FAULT_RESET: "fault_reset",
 }
 NMT_STATE_CHOICES: dict[int, str] = {int(s): s.name.lower() for s in NmtState}
 NMT_COMMAND_CHOICES: dict[int, str] = {int(c): c.name.lower() for c in NmtCommand}
@@ -167,16 +171,40 @@ def _pdo_signals(layout: PdoLayout, joint: "JointDrive", rated_torque_nm: float)
     known: dict[MappedObject, tuple[str, float, float, str, str, dict[int, str]]] = {
         CONTROLWORD: ("controlword", 1.0, 0.0, "", "0x6040", CONTROLWORD_CHOICES),
         STATUSWORD: ("statusword", 1.0, 0.0, "", "0x6041 (the CiA 402 state is in bits 0-3, 5, 6)", {}),
-        TARGET_TORQUE: ("target_torque", nm_per_permille, 0.0, "Nm",
-                        f"0x6071, raw in per mille of rated torque 0x6076 ({rated_torque_nm * 1000:g} mNm, motor side); "
-                        f"physical: joint torque", {}),
-        TORQUE_ACTUAL: ("torque_actual", nm_per_permille, 0.0, "Nm",
-                        "0x6077, raw in per mille of rated torque; physical: joint torque", {}),
-        POSITION_ACTUAL: ("position_actual", rad_per_count, joint.home_rad - joint.home_count * rad_per_count, "rad",
-                          f"0x6064, raw in motor increments ({joint.counts_per_rad:.6g} per joint rad, home count "
-                          f"{joint.home_count}); physical: joint angle before 32-bit unwrapping", {}),
-        VELOCITY_ACTUAL: ("velocity_actual", rad_per_count, 0.0, "rad/s",
-                          "0x606C, raw in motor increments/s; physical: joint velocity", {}),
+        TARGET_TORQUE: (
+            "target_torque",
+            nm_per_permille,
+            0.0,
+            "Nm",
+            f"0x6071, raw in per mille of rated torque 0x6076 ({rated_torque_nm * 1000:g} mNm, motor side); "
+            f"physical: joint torque",
+            {},
+        ),
+        TORQUE_ACTUAL: (
+            "torque_actual",
+            nm_per_permille,
+            0.0,
+            "Nm",
+            "0x6077, raw in per mille of rated torque; physical: joint torque",
+            {},
+        ),
+        POSITION_ACTUAL: (
+            "position_actual",
+            rad_per_count,
+            joint.home_rad - joint.home_count * rad_per_count,
+            "rad",
+            f"0x6064, raw in motor increments ({joint.counts_per_rad:.6g} per joint rad, home count "
+            f"{joint.home_count}); physical: joint angle before 32-bit unwrapping",
+            {},
+        ),
+        VELOCITY_ACTUAL: (
+            "velocity_actual",
+            rad_per_count,
+            0.0,
+            "rad/s",
+            "0x606C, raw in motor increments/s; physical: joint velocity",
+            {},
+        ),
     }
     signals = []
     start = 0
@@ -197,51 +225,119 @@ def rig_frames(rig: "Rig") -> tuple[DbcFrame, ...]:
     """
     settings = rig.drive.settings
     if not isinstance(settings, Cia402Settings):
-        raise ValueError(f"rig {rig.name} ({rig.path}): drive protocol {rig.drive.protocol!r}, not cia402: no CiA 402 DBC")
+        raise ValueError(
+            f"rig {rig.name} ({rig.path}): drive protocol {rig.drive.protocol!r}, not cia402: no CiA 402 DBC"
+        )
     drives = tuple(_identifier(joint.name) for joint in rig.joints)
     c = CONTROLLER_NODE
     counter = settings.sync_counter_overflow
     sync_signals = (DbcSignal("counter", 0, 8, comment=f"1..{counter}, 0x1019"),) if counter else ()
     frames = [
-        DbcFrame("NMT", FunctionCode.NMT, 2, c, drives, (
-            DbcSignal("command", 0, 8, comment="NMT command specifier", choices=NMT_COMMAND_CHOICES),
-            DbcSignal("node", 8, 8, comment="addressed node id, 0: every node"),
-        ), "NMT module control"),
-        DbcFrame("SYNC", settings.sync_cob_id, 1 if counter else 0, c, drives, sync_signals,
-                 "SYNC: every drive latches its TPDOs and applies the RPDOs received since the last one"),
-        DbcFrame(f"HEARTBEAT_{c}", FunctionCode.HEARTBEAT + settings.controller_node_id, 1, c, drives, (
-            DbcSignal("nmt_state", 0, 8, choices=NMT_STATE_CHOICES),
-        ), "the controller's heartbeat, consumed by the drives (0x1016) as their watchdog"),
+        DbcFrame(
+            "NMT",
+            FunctionCode.NMT,
+            2,
+            c,
+            drives,
+            (
+                DbcSignal("command", 0, 8, comment="NMT command specifier", choices=NMT_COMMAND_CHOICES),
+                DbcSignal("node", 8, 8, comment="addressed node id, 0: every node"),
+            ),
+            "NMT module control",
+        ),
+        DbcFrame(
+            "SYNC",
+            settings.sync_cob_id,
+            1 if counter else 0,
+            c,
+            drives,
+            sync_signals,
+            "SYNC: every drive latches its TPDOs and applies the RPDOs received since the last one",
+        ),
+        DbcFrame(
+            f"HEARTBEAT_{c}",
+            FunctionCode.HEARTBEAT + settings.controller_node_id,
+            1,
+            c,
+            drives,
+            (DbcSignal("nmt_state", 0, 8, choices=NMT_STATE_CHOICES),),
+            "the controller's heartbeat, consumed by the drives (0x1016) as their watchdog",
+        ),
     ]
     for joint, drive, mapping, own in zip(rig.joints, drives, rig_mappings(rig), settings.joints):
         n = joint.node_id
         for layout in mapping.rpdos:
-            frames.append(DbcFrame(f"{layout.name}_{drive}", layout.cob_id, layout.dlc, c, (drive,),
-                                   _pdo_signals(layout, joint, own.rated_torque_nm),
-                                   f"{layout.name} of node {n}, synchronous: acts at the next SYNC"))
+            frames.append(
+                DbcFrame(
+                    f"{layout.name}_{drive}",
+                    layout.cob_id,
+                    layout.dlc,
+                    c,
+                    (drive,),
+                    _pdo_signals(layout, joint, own.rated_torque_nm),
+                    f"{layout.name} of node {n}, synchronous: acts at the next SYNC",
+                )
+            )
         for layout in mapping.tpdos:
-            frames.append(DbcFrame(f"{layout.name}_{drive}", layout.cob_id, layout.dlc, drive, (c,),
-                                   _pdo_signals(layout, joint, own.rated_torque_nm),
-                                   f"{layout.name} of node {n}, answers every SYNC"))
-        frames.append(DbcFrame(f"EMCY_{drive}", FunctionCode.EMCY + n, EMCY_DLC, drive, (c,), (
-            DbcSignal("error_code", 0, 16, comment="CiA 301 / 402 error code (0x603F); 0: error reset",
-                      choices={code: _identifier(text) for code, text in ERROR_CODES.items()}),
-            DbcSignal("error_register", 16, 8, comment="0x1001"),
-            DbcSignal("manufacturer", 24, 40, comment="manufacturer-specific error field"),
-        ), f"emergency of node {n}"))
+            frames.append(
+                DbcFrame(
+                    f"{layout.name}_{drive}",
+                    layout.cob_id,
+                    layout.dlc,
+                    drive,
+                    (c,),
+                    _pdo_signals(layout, joint, own.rated_torque_nm),
+                    f"{layout.name} of node {n}, answers every SYNC",
+                )
+            )
+        frames.append(
+            DbcFrame(
+                f"EMCY_{drive}",
+                FunctionCode.EMCY + n,
+                EMCY_DLC,
+                drive,
+                (c,),
+                (
+                    DbcSignal(
+                        "error_code",
+                        0,
+                        16,
+                        comment="CiA 301 / 402 error code (0x603F); 0: error reset",
+                        choices={code: _identifier(text) for code, text in ERROR_CODES.items()},
+                    ),
+                    DbcSignal("error_register", 16, 8, comment="0x1001"),
+                    DbcSignal("manufacturer", 24, 40, comment="manufacturer-specific error field"),
+                ),
+                f"emergency of node {n}",
+            )
+        )
         sdo = (
             DbcSignal("command", 0, 8, comment="SDO command specifier"),
             DbcSignal("index", 8, 16, comment="object index (initiate and expedited frames)"),
             DbcSignal("subindex", 24, 8),
             DbcSignal("data", 32, 32, comment="expedited data, size or abort code"),
         )
-        frames.append(DbcFrame(f"SDO_TX_{drive}", FunctionCode.SDO_TX + n, 8, drive, (c,), sdo,
-                               f"SDO server to client of node {n}"))
-        frames.append(DbcFrame(f"SDO_RX_{drive}", FunctionCode.SDO_RX + n, 8, c, (drive,), sdo,
-                               f"SDO client to server of node {n}"))
-        frames.append(DbcFrame(f"HEARTBEAT_{drive}", FunctionCode.HEARTBEAT + n, 1, drive, (c,), (
-            DbcSignal("nmt_state", 0, 8, choices=NMT_STATE_CHOICES),
-        ), f"heartbeat (0x1017) or boot-up of node {n}"))
+        frames.append(
+            DbcFrame(
+                f"SDO_TX_{drive}", FunctionCode.SDO_TX + n, 8, drive, (c,), sdo, f"SDO server to client of node {n}"
+            )
+        )
+        frames.append(
+            DbcFrame(
+                f"SDO_RX_{drive}", FunctionCode.SDO_RX + n, 8, c, (drive,), sdo, f"SDO client to server of node {n}"
+            )
+        )
+        frames.append(
+            DbcFrame(
+                f"HEARTBEAT_{drive}",
+                FunctionCode.HEARTBEAT + n,
+                1,
+                drive,
+                (c,),
+                (DbcSignal("nmt_state", 0, 8, choices=NMT_STATE_CHOICES),),
+                f"heartbeat (0x1017) or boot-up of node {n}",
+            )
+        )
     return tuple(sorted(frames, key=lambda f: f.frame_id))
 
 
@@ -256,8 +352,20 @@ def _quoted(text: str) -> str:
 
 def format_dbc(frames: tuple[DbcFrame, ...], nodes: tuple[str, ...], version: str = "") -> str:
     """DBC text of ``frames`` between ``nodes``."""
-    lines = [f"VERSION {_quoted(version)}", "", "", "NS_ :", "\tCM_", "\tVAL_", "", "BS_:", "",
-             f"BU_: {' '.join(nodes)}", "", ""]
+    lines = [
+        f"VERSION {_quoted(version)}",
+        "",
+        "",
+        "NS_ :",
+        "\tCM_",
+        "\tVAL_",
+        "",
+        "BS_:",
+        "",
+        f"BU_: {' '.join(nodes)}",
+        "",
+        "",
+    ]
     comments: list[str] = []
     values: list[str] = []
     for frame in frames:

@@ -100,7 +100,9 @@ class ErrorRegister(IntFlag):
 
 #: The error register bits each group of codes sets (besides GENERIC).
 REGISTER_OF_GROUP: dict[int, ErrorRegister] = {
-    0x2: ErrorRegister.CURRENT, 0x3: ErrorRegister.VOLTAGE, 0x4: ErrorRegister.TEMPERATURE,
+    0x2: ErrorRegister.CURRENT,
+    0x3: ErrorRegister.VOLTAGE,
+    0x4: ErrorRegister.TEMPERATURE,
     0x8: ErrorRegister.COMMUNICATION,
 }
 

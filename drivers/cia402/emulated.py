@@ -47,15 +47,18 @@ class EmulatedCia402Drives(EmulatedDrives):
 
     drives: tuple[Cia402Slave, ...]
 
-    def __init__(self, rig: Rig, plant: PlantPort, send: Callable[[can.Message], None],
-                 wall_watchdog_s: float | None = None) -> None:
+    def __init__(
+        self, rig: Rig, plant: PlantPort, send: Callable[[can.Message], None], wall_watchdog_s: float | None = None
+    ) -> None:
         super().__init__(rig, plant, send, wall_watchdog_s)
         settings = rig.drive.settings
         if not isinstance(settings, Cia402Settings):
             raise ValueError(f"rig {rig.name} has no cia402 settings (protocol {rig.drive.protocol!r})")
         self.settings = settings
-        self.drives = tuple(Cia402Slave(joint, identity, settings.eds_path, wall_watchdog_s)
-                            for joint, identity in zip(rig.joints, settings.joints))
+        self.drives = tuple(
+            Cia402Slave(joint, identity, settings.eds_path, wall_watchdog_s)
+            for joint, identity in zip(rig.joints, settings.joints)
+        )
         self.bus_rejected = dict.fromkeys(FRAME_ERROR_KINDS, 0)
         self._sdo = {FunctionCode.SDO_RX + d.node: i for i, d in enumerate(self.drives)}
         self._nodes = {d.node: i for i, d in enumerate(self.drives)}
@@ -134,7 +137,7 @@ class EmulatedCia402Drives(EmulatedDrives):
                         self._send(index, frames, now_s)
             elif cob_id == FunctionCode.NMT:
                 command, node = decode_nmt(data)
-                for index in (range(len(self.drives)) if node == 0 else [self._nodes.get(node, -1)]):
+                for index in range(len(self.drives)) if node == 0 else [self._nodes.get(node, -1)]:
                     if index >= 0 and not self._lost(index):
                         self._rpdo_routes = None  # a reset rebuilds its PDOs
                         self._send(index, self.drives[index].on_nmt(command, now_s), now_s)
@@ -159,8 +162,11 @@ class EmulatedCia402Drives(EmulatedDrives):
         routes: dict[int, int] = {}
         for index, drive in enumerate(self.drives):
             for cob_id in drive.rpdo_cob_ids:
-                if cob_id in (self._sync_cob_id, FunctionCode.NMT) or cob_id in self._sdo \
-                        or FunctionCode.HEARTBEAT < cob_id <= FunctionCode.HEARTBEAT + 127:
+                if (
+                    cob_id in (self._sync_cob_id, FunctionCode.NMT)
+                    or cob_id in self._sdo
+                    or FunctionCode.HEARTBEAT < cob_id <= FunctionCode.HEARTBEAT + 127
+                ):
                     continue  # those ids mean that first
                 routes.setdefault(cob_id, index)
         return routes
@@ -223,5 +229,9 @@ class EmulatedCia402Drives(EmulatedDrives):
     def summary(self) -> dict[str, Any]:
         """Every drive's :meth:`~drivers.cia402.slave.Cia402Slave.summary`, the bus's rejected
         frames and the frames lost to silent drives."""
-        return {"drives": [d.summary() for d in self.drives], "bus_rejected_frames": dict(self.bus_rejected),
-                "lost_frames": list(self.lost_frames), "syncs": self.syncs}
+        return {
+            "drives": [d.summary() for d in self.drives],
+            "bus_rejected_frames": dict(self.bus_rejected),
+            "lost_frames": list(self.lost_frames),
+            "syncs": self.syncs,
+        }

@@ -25,12 +25,18 @@ def check_rig(rig: Rig) -> None:
         raise ConfigError(rig.path, "drive", f"no cia402 settings (protocol {rig.drive.protocol!r})")
     nodes = [joint.node_id for joint in rig.joints]
     if settings.controller_node_id in nodes:
-        raise ConfigError(rig.path, "drive.controller_node_id",
-                          f"{settings.controller_node_id} is a drive's node id (drives: {nodes})")
+        raise ConfigError(
+            rig.path,
+            "drive.controller_node_id",
+            f"{settings.controller_node_id} is a drive's node id (drives: {nodes})",
+        )
     if settings.controller_heartbeat_s >= rig.watchdog_s:
-        raise ConfigError(rig.path, "drive.controller_heartbeat_s",
-                          f"{settings.controller_heartbeat_s} s must be shorter than watchdog_s ({rig.watchdog_s} s), "
-                          "the drives' consumer heartbeat time")
+        raise ConfigError(
+            rig.path,
+            "drive.controller_heartbeat_s",
+            f"{settings.controller_heartbeat_s} s must be shorter than watchdog_s ({rig.watchdog_s} s), "
+            "the drives' consumer heartbeat time",
+        )
     for index, (joint, own) in enumerate(zip(rig.joints, settings.joints)):
         try:
             max_torque_permille(joint, own)

@@ -29,8 +29,16 @@ _TPDO1_HEAD = struct.Struct("<Hi")
 #: RPDO1: controlword (UINT16), target torque (INT16, ‰ of rated torque).
 _RPDO1 = struct.Struct("<Hh")
 #: Function codes that carry a node id.
-_NODE_CODES = (FunctionCode.EMCY, FunctionCode.TPDO1, FunctionCode.RPDO1, FunctionCode.TPDO2, FunctionCode.RPDO2,
-               FunctionCode.SDO_TX, FunctionCode.SDO_RX, FunctionCode.HEARTBEAT)
+_NODE_CODES = (
+    FunctionCode.EMCY,
+    FunctionCode.TPDO1,
+    FunctionCode.RPDO1,
+    FunctionCode.TPDO2,
+    FunctionCode.RPDO2,
+    FunctionCode.SDO_TX,
+    FunctionCode.SDO_RX,
+    FunctionCode.HEARTBEAT,
+)
 NODES = range(1, 128)
 
 
@@ -61,8 +69,9 @@ class PositionActual(PositionField):
         return range(16, 48)
 
     def template(self, node: int) -> bytes:
-        return _TPDO1_HEAD.pack(STATE_BITS[State.OPERATION_ENABLED] | SW_REMOTE | SW_FOLLOWS_COMMAND, 0) \
-            + bytes(self.length - _TPDO1_HEAD.size)
+        return _TPDO1_HEAD.pack(STATE_BITS[State.OPERATION_ENABLED] | SW_REMOTE | SW_FOLLOWS_COMMAND, 0) + bytes(
+            self.length - _TPDO1_HEAD.size
+        )
 
 
 def frame_roles(rig: Rig) -> FrameRoles:
@@ -72,15 +81,20 @@ def frame_roles(rig: Rig) -> FrameRoles:
         raise ValueError(f"rig {rig.name} has no cia402 settings (protocol {rig.drive.protocol!r})")
     sync_cob_id = settings.sync_cob_id
     # motor current [A] per ‰ of target torque, per node: rated torque / 1000 / kt
-    amps_per_permille = {j.node_id: s.rated_torque_nm / 1000.0 / j.torque_constant_nm_per_a
-                         for j, s in zip(rig.joints, settings.joints)}
+    amps_per_permille = {
+        j.node_id: s.rated_torque_nm / 1000.0 / j.torque_constant_nm_per_a for j, s in zip(rig.joints, settings.joints)
+    }
 
     def one(code: FunctionCode) -> Callable[[int], frozenset[int]]:
         return lambda node: frozenset((int(code) + node,))
 
     def cycle_start(msg: can.Message) -> bool:
-        return (msg.arbitration_id == sync_cob_id and not msg.is_extended_id
-                and not msg.is_remote_frame and not msg.is_error_frame)
+        return (
+            msg.arbitration_id == sync_cob_id
+            and not msg.is_extended_id
+            and not msg.is_remote_frame
+            and not msg.is_error_frame
+        )
 
     def decode_command(msg: can.Message) -> tuple[int, float] | None:
         node = msg.arbitration_id - int(FunctionCode.RPDO1)
@@ -91,17 +105,32 @@ def frame_roles(rig: Rig) -> FrameRoles:
 
     torque_actual = bool(getattr(settings, "torque_actual", False))
     return FrameRoles(
-        protocol="cia402", nodes=NODES,
-        shared={"sample-request": frozenset((sync_cob_id,)),
-                "watchdog-feed": frozenset((int(FunctionCode.HEARTBEAT) + settings.controller_node_id,)),
-                "control": frozenset((int(FunctionCode.NMT),))},
-        per_node={"sample": one(FunctionCode.TPDO1), "velocity": one(FunctionCode.TPDO2),
-                  "command": one(FunctionCode.RPDO1),
-                  "status": lambda node: frozenset((int(FunctionCode.HEARTBEAT) + node, int(FunctionCode.EMCY) + node)),
-                  "control": one(FunctionCode.SDO_RX)},
+        protocol="cia402",
+        nodes=NODES,
+        shared={
+            "sample-request": frozenset((sync_cob_id,)),
+            "watchdog-feed": frozenset((int(FunctionCode.HEARTBEAT) + settings.controller_node_id,)),
+            "control": frozenset((int(FunctionCode.NMT),)),
+        },
+        per_node={
+            "sample": one(FunctionCode.TPDO1),
+            "velocity": one(FunctionCode.TPDO2),
+            "command": one(FunctionCode.RPDO1),
+            "status": lambda node: frozenset((int(FunctionCode.HEARTBEAT) + node, int(FunctionCode.EMCY) + node)),
+            "control": one(FunctionCode.SDO_RX),
+        },
         any_of_node=lambda node: frozenset(int(code) + node for code in _NODE_CODES),
-        cycle_start=cycle_start, position=PositionActual(8 if torque_actual else 6), decode_command=decode_command,
-        position_modulus=1 << 32, position_signed=True, detects=frozenset(("length", "state")), fault_report_s=0.0, babble_id=0x180,
-        notes={"wrap": "INT32 position actual modulo 2**32",
-               "watchdog": "the drives' consumer heartbeat of the controller (0x1016); an RPDO stream that stops "
-                           "under live heartbeats is not a drive fault in CiA 301/402"})
+        cycle_start=cycle_start,
+        position=PositionActual(8 if torque_actual else 6),
+        decode_command=decode_command,
+        position_modulus=1 << 32,
+        position_signed=True,
+        detects=frozenset(("length", "state")),
+        fault_report_s=0.0,
+        babble_id=0x180,
+        notes={
+            "wrap": "INT32 position actual modulo 2**32",
+            "watchdog": "the drives' consumer heartbeat of the controller (0x1016); an RPDO stream that stops "
+            "under live heartbeats is not a drive fault in CiA 301/402",
+        },
+    )

@@ -54,8 +54,12 @@ _IDENTITY = (("vendor id", 1), ("product code", 2), ("revision", 3), ("serial nu
 #: The CiA 402 objects read of a device whose type says profile 402.
 _PROFILE_OBJECTS = ((Obj.SUPPORTED_MODES, 0), (Obj.RATED_TORQUE, 0), (Obj.STATUSWORD, 0), (Obj.ERROR_CODE, 0))
 
-_NMT_NAMES = {int(NmtState.BOOT_UP): "boot-up", int(NmtState.STOPPED): "stopped",
-              int(NmtState.OPERATIONAL): "operational", int(NmtState.PRE_OPERATIONAL): "pre-operational"}
+_NMT_NAMES = {
+    int(NmtState.BOOT_UP): "boot-up",
+    int(NmtState.STOPPED): "stopped",
+    int(NmtState.OPERATIONAL): "operational",
+    int(NmtState.PRE_OPERATIONAL): "pre-operational",
+}
 
 
 class _Listener:
@@ -88,12 +92,24 @@ class _Listener:
 
 
 def _request(bus: can.BusABC, node: int, index: int, subindex: int) -> None:
-    bus.send(can.Message(arbitration_id=FunctionCode.SDO_RX + node, is_extended_id=False,
-                         data=sdo_client.upload_request(index, subindex)))
+    bus.send(
+        can.Message(
+            arbitration_id=FunctionCode.SDO_RX + node,
+            is_extended_id=False,
+            data=sdo_client.upload_request(index, subindex),
+        )
+    )
 
 
-def _upload(bus: can.BusABC, heard: _Listener, node: int, index: int, subindex: int, timeout_s: float,
-            clock: Callable[[], float]) -> int | str:
+def _upload(
+    bus: can.BusABC,
+    heard: _Listener,
+    node: int,
+    index: int,
+    subindex: int,
+    timeout_s: float,
+    clock: Callable[[], float],
+) -> int | str:
     """The unsigned value of (index, sub) of ``node``, or why there is none (one line)."""
     heard.answers.pop(node, None)
     _request(bus, node, index, subindex)
@@ -113,11 +129,18 @@ def _upload(bus: can.BusABC, heard: _Listener, node: int, index: int, subindex: 
     return f"no SDO answer within {timeout_s:g} s"
 
 
-def _read_node(bus: can.BusABC, heard: _Listener, node: int, timeout_s: float, clock: Callable[[], float],
-               device_type: int | str | None = None) -> dict[str, int | str]:
+def _read_node(
+    bus: can.BusABC,
+    heard: _Listener,
+    node: int,
+    timeout_s: float,
+    clock: Callable[[], float],
+    device_type: int | str | None = None,
+) -> dict[str, int | str]:
     values: dict[str, int | str] = {}
-    values["device_type"] = device_type if device_type is not None else _upload(
-        bus, heard, node, Obj.DEVICE_TYPE, 0, timeout_s, clock)
+    values["device_type"] = (
+        device_type if device_type is not None else _upload(bus, heard, node, Obj.DEVICE_TYPE, 0, timeout_s, clock)
+    )
     if isinstance(values["device_type"], str) and values["device_type"].startswith("no SDO answer"):
         return values  # no SDO server there (a controller's heartbeat, a dead node): ask no more
     for name, sub in _IDENTITY:
@@ -144,25 +167,37 @@ def _seen(node: int, heard: _Listener, values: dict[str, int | str]) -> Seen:
     if isinstance(device, str):
         identity = device
     else:
-        identity = (f"type {_hex(device)}, vendor {_hex(values.get('vendor id'))}, product "
-                    f"{_hex(values.get('product code'))}, revision {_hex(values.get('revision'))}, serial "
-                    f"{values.get('serial number') if isinstance(values.get('serial number'), int) else '?'}")
+        identity = (
+            f"type {_hex(device)}, vendor {_hex(values.get('vendor id'))}, product "
+            f"{_hex(values.get('product code'))}, revision {_hex(values.get('revision'))}, serial "
+            f"{values.get('serial number') if isinstance(values.get('serial number'), int) else '?'}"
+        )
     faults = []
     if power in FAULT_STATES:
         code = values.get("error_code")
-        faults.append(f"{power.value}" + (f", error code 0x{code:04X} {error_name(code)}" if isinstance(code, int) else ""))
+        faults.append(
+            f"{power.value}" + (f", error code 0x{code:04X} {error_name(code)}" if isinstance(code, int) else "")
+        )
     emcy = heard.emcy.get(node)
     if emcy is not None and not emcy.is_reset:
         faults.append(f"last {emcy.describe()}")
-    details: dict[str, object] = {"nmt": None if nmt is None else _NMT_NAMES.get(nmt, nmt), "boot_up": node in heard.booted,
-                                  **{key.replace(" ", "_"): value for key, value in values.items()}}
+    details: dict[str, object] = {
+        "nmt": None if nmt is None else _NMT_NAMES.get(nmt, nmt),
+        "boot_up": node in heard.booted,
+        **{key.replace(" ", "_"): value for key, value in values.items()},
+    }
     if power is not None:
         details["power_state"] = power.value
     return Seen(", ".join(parts), identity, "; ".join(faults) or "none", dict(details))
 
 
-def scan(bus: can.BusABC, rig: "Rig | None", listen_s: float, probe: bool = False,
-         clock: Callable[[], float] = time.monotonic) -> list[FoundDrive]:
+def scan(
+    bus: can.BusABC,
+    rig: "Rig | None",
+    listen_s: float,
+    probe: bool = False,
+    clock: Callable[[], float] = time.monotonic,
+) -> list[FoundDrive]:
     """The CANopen nodes on ``bus`` (see the module docstring), next to ``rig``'s drives.
 
     Parameters
@@ -226,8 +261,10 @@ def scan(bus: can.BusABC, rig: "Rig | None", listen_s: float, probe: bool = Fals
             return [f"device type {object_name(Obj.DEVICE_TYPE)}: {device}"]
         wrong = []
         if device & 0xFFFF != PROFILE_402:
-            wrong.append(f"device type {object_name(Obj.DEVICE_TYPE)} is 0x{device:08X} (profile {device & 0xFFFF}), "
-                         "not a CiA 402 drive")
+            wrong.append(
+                f"device type {object_name(Obj.DEVICE_TYPE)} is 0x{device:08X} (profile {device & 0xFFFF}), "
+                "not a CiA 402 drive"
+            )
         for (name, sub), want in zip(_IDENTITY, expected.identity):
             value = got.get(name.replace(" ", "_"))
             if value != want:
@@ -235,12 +272,16 @@ def scan(bus: can.BusABC, rig: "Rig | None", listen_s: float, probe: bool = Fals
                 wrong.append(f"{name} {object_name(Obj.IDENTITY, sub)} is {shown}, the rig gives 0x{want:08X}")
         modes = got.get("supported_modes")
         if isinstance(modes, int) and not modes & SUPPORTED_MODE_CST_BIT:
-            wrong.append(f"supported drive modes {object_name(Obj.SUPPORTED_MODES)} 0x{modes:08X} lack cyclic "
-                         "synchronous torque (bit 9)")
+            wrong.append(
+                f"supported drive modes {object_name(Obj.SUPPORTED_MODES)} 0x{modes:08X} lack cyclic "
+                "synchronous torque (bit 9)"
+            )
         rated = got.get("rated_torque")
         if rated is not None and rated != expected.rated_torque_mnm:
-            wrong.append(f"rated torque {object_name(Obj.RATED_TORQUE)} is {rated} mN·m, the rig gives "
-                         f"{expected.rated_torque_mnm} mN·m")
+            wrong.append(
+                f"rated torque {object_name(Obj.RATED_TORQUE)} is {rated} mN·m, the rig gives "
+                f"{expected.rated_torque_mnm} mN·m"
+            )
         return wrong
 
     return compare_with_rig(PROTOCOL, rig, seen, differences)

@@ -48,13 +48,15 @@ def parse_response(data: bytes | bytearray, index: int, subindex: int) -> bytes:
         raise FrameError("dlc", f"SDO response of {len(data)} bytes, expected 8")
     command, got_index, got_sub = _HEADER.unpack_from(data)
     if (got_index, got_sub) != (index, subindex):
-        raise FrameError("value", f"SDO response for 0x{got_index:04X}:{got_sub:02X}, asked 0x{index:04X}:{subindex:02X}")
+        raise FrameError(
+            "value", f"SDO response for 0x{got_index:04X}:{got_sub:02X}, asked 0x{index:04X}:{subindex:02X}"
+        )
     if command == 0x80:
         raise SdoAborted(struct.unpack_from("<I", data, 4)[0])
     if command == 0x60:
         return b""
     if command & 0xE3 == 0x43:  # expedited upload, size indicated
-        return bytes(data[4:8 - ((command >> 2) & 0x03)])
+        return bytes(data[4 : 8 - ((command >> 2) & 0x03)])
     if command == 0x42:  # expedited, size not indicated
         return bytes(data[4:8])
     raise FrameError("value", f"SDO response command 0x{command:02X} is no expedited answer")

@@ -108,7 +108,7 @@ class SdoServer:
         if toggle != self._toggle:
             raise SdoAbortError(SdoAbort.TOGGLE)
         unused = (command >> 1) & 0x07
-        self._download += request[1:8 - unused]
+        self._download += request[1 : 8 - unused]
         response = bytes([0x20 | toggle << 4]) + b"\x00" * 7
         self._toggle ^= 1
         if command & 0x01:  # the last segment

@@ -175,6 +175,7 @@ def read_settings(drive_table: Table, joint_tables: list[Table]) -> Cia402Settin
         sync_source=drive_table.string("sync_source", "loop", choices=SYNC_SOURCES),
     )
     if settings.drive_heartbeat_timeout_s <= settings.drive_heartbeat_s:
-        raise drive_table.error("drive_heartbeat_timeout_s",
-                                f"must exceed drive_heartbeat_s ({settings.drive_heartbeat_s} s)")
+        raise drive_table.error(
+            "drive_heartbeat_timeout_s", f"must exceed drive_heartbeat_s ({settings.drive_heartbeat_s} s)"
+        )
     return settings

@@ -159,11 +159,14 @@ class Cia402Slave:
         silence late (inf while not monitoring); it trips only in OPERATION ENABLED.
     """
 
-    def __init__(self, joint: JointDrive, identity: JointCia402, eds_path: Path,
-                 wall_watchdog_s: float | None = None) -> None:
+    def __init__(
+        self, joint: JointDrive, identity: JointCia402, eds_path: Path, wall_watchdog_s: float | None = None
+    ) -> None:
         self.joint = joint
         self.node = joint.node_id
-        overrides: dict[tuple[int, int], Any] = {(Obj.IDENTITY, sub): value for sub, value in enumerate(identity.identity, 1)}
+        overrides: dict[tuple[int, int], Any] = {
+            (Obj.IDENTITY, sub): value for sub, value in enumerate(identity.identity, 1)
+        }
         overrides[Obj.RATED_TORQUE, 0] = identity.rated_torque_mnm
         self.store = ObjectStore(eds_path, self.node, overrides)
         self.store.hook = self._written
@@ -233,10 +236,14 @@ class Cia402Slave:
     def summary(self) -> dict[str, Any]:
         """Its state as plain data."""
         return {
-            "joint": self.joint.name, "node": self.node,
+            "joint": self.joint.name,
+            "node": self.node,
             "nmt": "initialising" if self.nmt is None else self.nmt.name.lower().replace("_", "-"),
-            "state": self.state.value, "fault": self.fault, "error_code": self.error_code,
-            "torque_nm": self._torque_nm, "rejected_frames": dict(self.rejected),
+            "state": self.state.value,
+            "fault": self.fault,
+            "error_code": self.error_code,
+            "torque_nm": self._torque_nm,
+            "rejected_frames": dict(self.rejected),
             "sdo_aborts": {f"0x{code:08X}": n for code, n in self.sdo.aborts.items()},
             "refused_commands": self.refused_commands,
         }
@@ -442,8 +449,11 @@ class Cia402Slave:
         # next_state is pure, so a repeated word that leaves a state as it is does so every
         # time: nothing to do next time (but in FAULT it counts as refused, and QUICK STOP
         # ACTIVE runs the quick stop again, whose option may have changed).
-        self._steady = (state, word) if (word == previous and target is state and state is not _FAULT
-                                         and state is not _QUICK_STOP_ACTIVE) else None
+        self._steady = (
+            (state, word)
+            if (word == previous and target is state and state is not _FAULT and state is not _QUICK_STOP_ACTIVE)
+            else None
+        )
         if target is self.state and self.state is State.FAULT and word & 0x0F:
             self.refused_commands += 1  # enable while in fault
         if target is State.QUICK_STOP_ACTIVE:
@@ -502,8 +512,13 @@ class Cia402Slave:
     def _pdo_written(self, index: int, subindex: int, value: int, old: int | None) -> None:
         store = self.store
         if index in _MAP_OF_COMM:  # communication parameter
-            if subindex == 1 and old is not None and not old & PDO_NOT_VALID and not value & PDO_NOT_VALID \
-                    and (old ^ value) & 0x1FFF_FFFF:
+            if (
+                subindex == 1
+                and old is not None
+                and not old & PDO_NOT_VALID
+                and not value & PDO_NOT_VALID
+                and (old ^ value) & 0x1FFF_FFFF
+            ):
                 raise SdoAbortError(SdoAbort.INVALID_VALUE)  # CiA 301: no new id while the PDO is valid
             if subindex == 2 and not (value <= TRANSMISSION_SYNC_MAX or value >= 254):
                 raise SdoAbortError(SdoAbort.INVALID_VALUE)
@@ -527,8 +542,13 @@ class Cia402Slave:
                 var = self.store.variable(index, subindex)
             except SdoAbortError:
                 raise SdoAbortError(SdoAbort.NOT_MAPPABLE) from None
-            if not var.pdo_mappable or not var.fixed_size or len(var) != bits or \
-                    bits not in (8, 16, 32) or not (var.writable if receive else var.readable):
+            if (
+                not var.pdo_mappable
+                or not var.fixed_size
+                or len(var) != bits
+                or bits not in (8, 16, 32)
+                or not (var.writable if receive else var.readable)
+            ):
                 raise SdoAbortError(SdoAbort.NOT_MAPPABLE)
             objects.append(MappedObject(index, subindex, bits, var.data_type in SIGNED_TYPES))
         if sum(o.bits for o in objects) > 64:
@@ -554,11 +574,18 @@ class Cia402Slave:
                 transmission = self.store[comm, 2]
                 keys = tuple((o.index, o.subindex) for o in objects)
                 limits = tuple((var.min, var.max) for var in (self.store.variable(*key) for key in keys))
-                checks = tuple((n, low, high) for n, (low, high) in enumerate(limits)
-                               if low is not None or high is not None)
-                pdo = _Pdo(PdoCodec(PdoLayout(name, cob & 0x7FF, objects)), keys, transmission,
-                           transmission <= TRANSMISSION_SYNC_MAX, limits=limits, checks=checks,
-                           gather=_gather(keys))
+                checks = tuple(
+                    (n, low, high) for n, (low, high) in enumerate(limits) if low is not None or high is not None
+                )
+                pdo = _Pdo(
+                    PdoCodec(PdoLayout(name, cob & 0x7FF, objects)),
+                    keys,
+                    transmission,
+                    transmission <= TRANSMISSION_SYNC_MAX,
+                    limits=limits,
+                    checks=checks,
+                    gather=_gather(keys),
+                )
                 if receive:
                     self._rpdos[cob & 0x7FF] = pdo
                 else:
@@ -639,8 +666,9 @@ class Cia402Slave:
     def position_actual(self, q_rad: float, noise_counts: float = 0.0) -> int:
         """0x6064 at joint angle ``q_rad``: whole increments from home, plus ``home_count``,
         as a wrapping 32-bit counter (a stuck or slipped sensor as the fault schedule says)."""
-        count = wrap_int32(math.floor(self.joint.counts_from_home(q_rad) + noise_counts)
-                           + self.joint.home_count + self._offset)
+        count = wrap_int32(
+            math.floor(self.joint.counts_from_home(q_rad) + noise_counts) + self.joint.home_count + self._offset
+        )
         if self._freezes:
             if self._stuck is None:
                 self._stuck = count

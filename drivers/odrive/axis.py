@@ -94,8 +94,9 @@ class EmulatedAxis:
         Set_Input_Torque received while not applying torque (idle, or another mode).
     """
 
-    def __init__(self, joint: JointDrive, version: Version, watchdog_s: float,
-                 wall_watchdog_s: float | None = None) -> None:
+    def __init__(
+        self, joint: JointDrive, version: Version, watchdog_s: float, wall_watchdog_s: float | None = None
+    ) -> None:
         if not watchdog_s > 0.0:
             raise ValueError(f"watchdog_s must be positive, got {watchdog_s}")
         self.joint = joint
@@ -236,8 +237,9 @@ class EmulatedAxis:
         """
         if self.state is not _CLOSED_LOOP:
             return False
-        if (now_s - self._fed_s >= self.wall_watchdog_s - WATCHDOG_SLACK_S
-                or (plant_s is not None and plant_s - self._fed_plant_s >= self.watchdog_s - WATCHDOG_SLACK_S)):
+        if now_s - self._fed_s >= self.wall_watchdog_s - WATCHDOG_SLACK_S or (
+            plant_s is not None and plant_s - self._fed_plant_s >= self.watchdog_s - WATCHDOG_SLACK_S
+        ):
             return self.error(AxisError.WATCHDOG_TIMER_EXPIRED)
         return False
 
@@ -263,8 +265,7 @@ class EmulatedAxis:
         except FrameError as error:
             self.rejected[error.kind] += 1
             return
-        self._torque_mode = (self.control_mode is ControlMode.TORQUE_CONTROL
-                             and self.input_mode is InputMode.PASSTHROUGH)
+        self._torque_mode = self.control_mode is ControlMode.TORQUE_CONTROL and self.input_mode is InputMode.PASSTHROUGH
         self._apply()
 
     def on_set_input_torque(self, data: bytes | bytearray, now_s: float, plant_s: float = 0.0) -> bool:

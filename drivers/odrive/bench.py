@@ -29,8 +29,10 @@ def codec_cases(node: int = 1) -> dict[tuple[str, str], tuple[Callable[..., Any]
     modes = (ControlMode.TORQUE_CONTROL, InputMode.PASSTHROUGH)
     return {
         ("Get_Encoder_Estimates", "encode"): (codec.encode_encoder_estimates, (12.345678, -3.25)),
-        ("Get_Encoder_Estimates", "decode"): (codec.decode_encoder_estimates,
-                                              (codec.encode_encoder_estimates(12.345678, -3.25),)),
+        ("Get_Encoder_Estimates", "decode"): (
+            codec.decode_encoder_estimates,
+            (codec.encode_encoder_estimates(12.345678, -3.25),),
+        ),
         ("Set_Input_Torque", "encode"): (codec.encode_set_input_torque, (-0.4217,)),
         ("Set_Input_Torque", "decode"): (codec.decode_set_input_torque, (codec.encode_set_input_torque(-0.4217),)),
         ("Heartbeat", "encode"): (codec.encode_heartbeat, heartbeat),
@@ -40,10 +42,15 @@ def codec_cases(node: int = 1) -> dict[tuple[str, str], tuple[Callable[..., Any]
         ("Get_Error", "encode"): (codec.encode_error, errors),
         ("Get_Error", "decode"): (codec.decode_error, (codec.encode_error(*errors),)),
         ("Set_Axis_State", "encode"): (codec.encode_set_axis_state, (AxisState.CLOSED_LOOP_CONTROL,)),
-        ("Set_Axis_State", "decode"): (codec.decode_set_axis_state,
-                                       (codec.encode_set_axis_state(AxisState.CLOSED_LOOP_CONTROL),)),
+        ("Set_Axis_State", "decode"): (
+            codec.decode_set_axis_state,
+            (codec.encode_set_axis_state(AxisState.CLOSED_LOOP_CONTROL),),
+        ),
         ("Set_Controller_Mode", "encode"): (codec.encode_set_controller_mode, modes),
-        ("Set_Controller_Mode", "decode"): (codec.decode_set_controller_mode, (codec.encode_set_controller_mode(*modes),)),
+        ("Set_Controller_Mode", "decode"): (
+            codec.decode_set_controller_mode,
+            (codec.encode_set_controller_mode(*modes),),
+        ),
         ("Clear_Errors", "encode"): (codec.encode_clear_errors, (False,)),
         ("Clear_Errors", "decode"): (codec.decode_clear_errors, (codec.encode_clear_errors(False),)),
     }

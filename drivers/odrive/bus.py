@@ -133,10 +133,23 @@ class OdriveBus(DriveBus):
         self._limits = [j.torque_limit_nm for j in joints]
         self._to_motor = [j.direction / j.gear_ratio for j in joints]
         self._kt = [j.torque_constant_nm_per_a for j in joints]
-        self._requests = [can.Message(arbitration_id=codec.arbitration_id(j.node_id, CmdId.GET_ENCODER_ESTIMATES),
-                                      is_extended_id=False, is_remote_frame=True, dlc=8) for j in joints]
-        self._torques = [can.Message(arbitration_id=codec.arbitration_id(j.node_id, CmdId.SET_INPUT_TORQUE),
-                                     is_extended_id=False, dlc=codec.SET_INPUT_TORQUE_DLC) for j in joints]
+        self._requests = [
+            can.Message(
+                arbitration_id=codec.arbitration_id(j.node_id, CmdId.GET_ENCODER_ESTIMATES),
+                is_extended_id=False,
+                is_remote_frame=True,
+                dlc=8,
+            )
+            for j in joints
+        ]
+        self._torques = [
+            can.Message(
+                arbitration_id=codec.arbitration_id(j.node_id, CmdId.SET_INPUT_TORQUE),
+                is_extended_id=False,
+                dlc=codec.SET_INPUT_TORQUE_DLC,
+            )
+            for j in joints
+        ]
 
     # -- the rig's frames -------------------------------------------------------------------
 
@@ -155,11 +168,26 @@ class OdriveBus(DriveBus):
 
         polled = settings.estimates == "polled"
         estimates_per_s = n * hz if polled else n / settings.encoder_period_s
-        rates = [FrameRate("Set_Input_Torque", "controller", codec.SET_INPUT_TORQUE_DLC, n * hz,
-                           frame_ids=ids(CmdId.SET_INPUT_TORQUE))]
+        rates = [
+            FrameRate(
+                "Set_Input_Torque",
+                "controller",
+                codec.SET_INPUT_TORQUE_DLC,
+                n * hz,
+                frame_ids=ids(CmdId.SET_INPUT_TORQUE),
+            )
+        ]
         if polled:
-            rates.append(FrameRate("Get_Encoder_Estimates (RTR)", "controller", 0, n * hz, remote=True,
-                                   frame_ids=ids(CmdId.GET_ENCODER_ESTIMATES)))
+            rates.append(
+                FrameRate(
+                    "Get_Encoder_Estimates (RTR)",
+                    "controller",
+                    0,
+                    n * hz,
+                    remote=True,
+                    frame_ids=ids(CmdId.GET_ENCODER_ESTIMATES),
+                )
+            )
         rates += [
             FrameRate("Get_Encoder_Estimates", "drive", 8, estimates_per_s, frame_ids=ids(CmdId.GET_ENCODER_ESTIMATES)),
             FrameRate("Heartbeat", "drive", 8, n / settings.heartbeat_period_s, frame_ids=ids(CmdId.HEARTBEAT)),
@@ -262,8 +290,11 @@ class OdriveBus(DriveBus):
 
     def _request(self, index: int, cmd: CmdId) -> None:
         node = self.rig.joints[index].node_id
-        self.bus.send(can.Message(arbitration_id=codec.arbitration_id(node, cmd), is_extended_id=False,
-                                  is_remote_frame=True, dlc=8))
+        self.bus.send(
+            can.Message(
+                arbitration_id=codec.arbitration_id(node, cmd), is_extended_id=False, is_remote_frame=True, dlc=8
+            )
+        )
         self.health.frames_out += 1
 
     def _request_state(self, state: AxisState) -> list[int]:
@@ -329,8 +360,11 @@ class OdriveBus(DriveBus):
                     self._request(index, CmdId.GET_VERSION)
 
         ask_versions()
-        if not self._wait(timeout_s, lambda: all(b is not None for b in self.heartbeats)
-                          and all(v is not None for v in self.versions), ask_versions):
+        if not self._wait(
+            timeout_s,
+            lambda: all(b is not None for b in self.heartbeats) and all(v is not None for v in self.versions),
+            ask_versions,
+        ):
             raise DriveError(self._silence_report(timeout_s))
         self._check_identity()
         faulted = [i for i in joints if (beat := self.heartbeats[i]) is not None and beat.axis_error]
@@ -350,12 +384,16 @@ class OdriveBus(DriveBus):
     def _silence_report(self, timeout_s: float) -> str:
         missing = [self._who(i) for i, beat in enumerate(self.heartbeats) if beat is None]
         if missing:
-            text = (f"no heartbeat from {', '.join(missing)} within {timeout_s:g} s on {self._where()}: "
-                    "is the emulator (or the axis) running?")
+            text = (
+                f"no heartbeat from {', '.join(missing)} within {timeout_s:g} s on {self._where()}: "
+                "is the emulator (or the axis) running?"
+            )
         else:
             silent = [self._who(i) for i, v in enumerate(self.versions) if v is None]
-            text = (f"no Get_Version answer from {', '.join(silent)} within {timeout_s:g} s on {self._where()} "
-                    f"(firmware before 0.6.10 does not have it; this rig expects {self._fw_text()})")
+            text = (
+                f"no Get_Version answer from {', '.join(silent)} within {timeout_s:g} s on {self._where()} "
+                f"(firmware before 0.6.10 does not have it; this rig expects {self._fw_text()})"
+            )
         if self.health.foreign_nodes:
             text += f"; frames seen from ODrive nodes {sorted(self.health.foreign_nodes)}, which the rig does not have"
         return text
@@ -375,18 +413,24 @@ class OdriveBus(DriveBus):
                 wrong.append(f"protocol version {version.protocol_version} (rig: {settings.protocol_version})")
             expected_hw = settings.joints[index].hw_version if index < len(settings.joints) else None
             if expected_hw is not None and version.hw_version != expected_hw:
-                wrong.append(f"hardware {'.'.join(map(str, version.hw_version))} (rig: {'.'.join(map(str, expected_hw))})")
+                wrong.append(
+                    f"hardware {'.'.join(map(str, version.hw_version))} (rig: {'.'.join(map(str, expected_hw))})"
+                )
             if wrong:
-                raise RigMismatchError(f"{self._who(index)} reports {', '.join(wrong)} in Get_Version; "
-                                       f"rig {self.rig.path} describes another axis")
+                raise RigMismatchError(
+                    f"{self._who(index)} reports {', '.join(wrong)} in Get_Version; "
+                    f"rig {self.rig.path} describes another axis"
+                )
 
     def _error_report(self, index: int) -> str:
         beat, report = self.heartbeats[index], self.errors[index]
         assert beat is not None
         if report is None:
             return f"{self._who(index)} is in error: {codec.error_names(beat.axis_error)} (no Get_Error answer)"
-        return (f"{self._who(index)} is in error: active errors {codec.error_names(report.active_errors)}, "
-                f"disarm reason {codec.error_names(report.disarm_reason)} ({_state_name(beat.axis_state)})")
+        return (
+            f"{self._who(index)} is in error: active errors {codec.error_names(report.active_errors)}, "
+            f"disarm reason {codec.error_names(report.disarm_reason)} ({_state_name(beat.axis_state)})"
+        )
 
     def enable(self, timeout_s: float) -> None:
         """Zero torque, Set_Axis_State CLOSED_LOOP_CONTROL, and wait for a heartbeat sent after
@@ -401,9 +445,12 @@ class OdriveBus(DriveBus):
         before = self._request_state(_CLOSED_LOOP)
 
         def armed_or_failed() -> bool:
-            return all(self._heartbeat_count[i] > before[i] and (beat := self.heartbeats[i]) is not None
-                       and (beat.axis_state is _CLOSED_LOOP or beat.axis_error != 0)
-                       for i in range(len(before)))
+            return all(
+                self._heartbeat_count[i] > before[i]
+                and (beat := self.heartbeats[i]) is not None
+                and (beat.axis_state is _CLOSED_LOOP or beat.axis_error != 0)
+                for i in range(len(before))
+            )
 
         self._wait(timeout_s, armed_or_failed, self.zero)
         problems = []
@@ -411,8 +458,10 @@ class OdriveBus(DriveBus):
             if beat is None or self._heartbeat_count[index] == before[index]:
                 problems.append(f"{self._who(index)} sent no heartbeat within {timeout_s:g} s of the request")
             elif beat.axis_error:
-                problems.append(f"{self._who(index)} did not arm: {codec.error_names(beat.axis_error)} "
-                                f"({beat.procedure_result.name.lower()})")
+                problems.append(
+                    f"{self._who(index)} did not arm: {codec.error_names(beat.axis_error)} "
+                    f"({beat.procedure_result.name.lower()})"
+                )
             elif beat.axis_state is not _CLOSED_LOOP:
                 problems.append(f"{self._who(index)} did not arm: {_state_name(beat.axis_state)}")
         if problems:
@@ -448,12 +497,21 @@ class OdriveBus(DriveBus):
             return  # the seam's "send and return at once" (the service between runs)
 
         def idle() -> bool:
-            return all(self._heartbeat_count[i] > before[i] and (beat := self.heartbeats[i]) is not None
-                       and beat.axis_state is not _CLOSED_LOOP for i in range(len(before)))
+            return all(
+                self._heartbeat_count[i] > before[i]
+                and (beat := self.heartbeats[i]) is not None
+                and beat.axis_state is not _CLOSED_LOOP
+                for i in range(len(before))
+            )
 
         if not self._wait(confirm_s, idle):
-            still = [self._who(i) for i in range(len(before)) if self._heartbeat_count[i] == before[i]
-                     or (beat := self.heartbeats[i]) is None or beat.axis_state is _CLOSED_LOOP]
+            still = [
+                self._who(i)
+                for i in range(len(before))
+                if self._heartbeat_count[i] == before[i]
+                or (beat := self.heartbeats[i]) is None
+                or beat.axis_state is _CLOSED_LOOP
+            ]
             raise DriveError(f"{', '.join(still)} did not confirm IDLE in a heartbeat within {confirm_s:g} s")
 
     def disable_now(self) -> None:
@@ -477,8 +535,12 @@ class OdriveBus(DriveBus):
             self._send(index, CmdId.CLEAR_ERRORS, data)
 
         def clear() -> bool:
-            return all(self._heartbeat_count[i] > before[i] and (beat := self.heartbeats[i]) is not None
-                       and beat.axis_error == 0 for i in range(len(before)))
+            return all(
+                self._heartbeat_count[i] > before[i]
+                and (beat := self.heartbeats[i]) is not None
+                and beat.axis_error == 0
+                for i in range(len(before))
+            )
 
         self.health.bus_off = False
         if not self._wait(timeout_s, clear):
@@ -598,8 +660,10 @@ class OdriveBus(DriveBus):
     def _fault(self, index: int) -> str | None:
         beat = self.heartbeats[index]
         if self._lost[index]:
-            return (f"no heartbeat for {self.clock() - self._heartbeat_s[index]:.3f} s "
-                    f"(timeout {self._heartbeat_timeout_s:g} s)")
+            return (
+                f"no heartbeat for {self.clock() - self._heartbeat_s[index]:.3f} s "
+                f"(timeout {self._heartbeat_timeout_s:g} s)"
+            )
         if beat is None:
             return None
         if beat.axis_error:
@@ -614,15 +678,30 @@ class OdriveBus(DriveBus):
         for index, joint in enumerate(self.rig.joints):
             beat, fault = self.heartbeats[index], self._fault(index)
             if beat is None:
-                statuses.append(DriveStatus(joint.node_id, joint.name, False, "unknown", False, fault is not None,
-                                            fault or "unknown"))
+                statuses.append(
+                    DriveStatus(
+                        joint.node_id, joint.name, False, "unknown", False, fault is not None, fault or "unknown"
+                    )
+                )
                 continue
-            statuses.append(DriveStatus(joint.node_id, joint.name, True, _state_name(beat.axis_state),
-                                        beat.axis_state is _CLOSED_LOOP, fault is not None, fault or "none",
-                                        beat.axis_error))
+            statuses.append(
+                DriveStatus(
+                    joint.node_id,
+                    joint.name,
+                    True,
+                    _state_name(beat.axis_state),
+                    beat.axis_state is _CLOSED_LOOP,
+                    fault is not None,
+                    fault or "none",
+                    beat.axis_error,
+                )
+            )
         return statuses
 
     def drive_faults(self) -> list[str]:
         """One line per axis in fault, naming its node, joint and the error bits (or the loss)."""
-        return [f"{self._who(i)} fault: {fault}" for i in range(len(self.rig.joints))
-                if (fault := self._fault(i)) is not None]
+        return [
+            f"{self._who(i)} fault: {fault}"
+            for i in range(len(self.rig.joints))
+            if (fault := self._fault(i)) is not None
+        ]

@@ -331,7 +331,9 @@ def _encodable(value: float, field: str) -> float:
 # Heartbeat
 
 
-def encode_heartbeat(axis_error: int, axis_state: int, procedure_result: int = 0, trajectory_done: bool = False) -> bytes:
+def encode_heartbeat(
+    axis_error: int, axis_state: int, procedure_result: int = 0, trajectory_done: bool = False
+) -> bytes:
     """Heartbeat payload (8 bytes): error u32, state u8, procedure result u8, done flag (bit 48)."""
     return _HEARTBEAT.pack(axis_error, axis_state, procedure_result, 1 if trajectory_done else 0)
 

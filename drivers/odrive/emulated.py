@@ -64,10 +64,21 @@ _ESTOP = int(CmdId.ESTOP)
 _GET_VERSION = int(CmdId.GET_VERSION)
 _GET_ERROR = int(CmdId.GET_ERROR)
 #: Frames only an axis sends: seen under a rig axis's id, some other device sent them.
-_AXIS_TO_HOST = frozenset(int(c) for c in (CmdId.HEARTBEAT, CmdId.GET_VERSION, CmdId.GET_ERROR,
-                                           CmdId.GET_ENCODER_ESTIMATES, CmdId.GET_IQ, CmdId.GET_TORQUES,
-                                           CmdId.GET_TEMPERATURE, CmdId.GET_BUS_VOLTAGE_CURRENT,
-                                           CmdId.GET_POWERS, CmdId.TX_SDO))
+_AXIS_TO_HOST = frozenset(
+    int(c)
+    for c in (
+        CmdId.HEARTBEAT,
+        CmdId.GET_VERSION,
+        CmdId.GET_ERROR,
+        CmdId.GET_ENCODER_ESTIMATES,
+        CmdId.GET_IQ,
+        CmdId.GET_TORQUES,
+        CmdId.GET_TEMPERATURE,
+        CmdId.GET_BUS_VOLTAGE_CURRENT,
+        CmdId.GET_POWERS,
+        CmdId.TX_SDO,
+    )
+)
 
 
 class EmulatedOdriveAxes(EmulatedDrives):
@@ -89,8 +100,9 @@ class EmulatedOdriveAxes(EmulatedDrives):
         A node id outside ODrive's 0..63.
     """
 
-    def __init__(self, rig: Rig, plant: PlantPort, send: Callable[[can.Message], None],
-                 wall_watchdog_s: float | None = None) -> None:
+    def __init__(
+        self, rig: Rig, plant: PlantPort, send: Callable[[can.Message], None], wall_watchdog_s: float | None = None
+    ) -> None:
         super().__init__(rig, plant, send, wall_watchdog_s)
         settings = self.settings = check_rig(rig)
         fw = settings.fw_version
@@ -190,8 +202,13 @@ class EmulatedOdriveAxes(EmulatedDrives):
         assert latch is not None
         q, dq, noise = latch
         pos, vel = self.drives[index].estimates(q[index], dq[index], noise[index])
-        self.send(can.Message(arbitration_id=self._ids[index][_GET_ESTIMATES], is_extended_id=False,
-                              data=codec.encode_encoder_estimates(pos, vel)))
+        self.send(
+            can.Message(
+                arbitration_id=self._ids[index][_GET_ESTIMATES],
+                is_extended_id=False,
+                data=codec.encode_encoder_estimates(pos, vel),
+            )
+        )
 
     def announce(self, index: int, now_s: float) -> None:
         """Axis ``index`` changed state out of turn (its watchdog, on the plant emulator's
@@ -206,8 +223,11 @@ class EmulatedOdriveAxes(EmulatedDrives):
         if now_s >= self._next_heartbeat_s:
             for index, axis in enumerate(self.drives):
                 if not self.silent[index]:
-                    self.send(can.Message(arbitration_id=self._ids[index][1], is_extended_id=False,
-                                          data=axis.heartbeat_payload()))
+                    self.send(
+                        can.Message(
+                            arbitration_id=self._ids[index][1], is_extended_id=False, data=axis.heartbeat_payload()
+                        )
+                    )
             following = self._next_heartbeat_s + self._heartbeat_period_s
             # a stall (or the first send) restarts the schedule from now
             self._next_heartbeat_s = following if following > now_s else now_s + self._heartbeat_period_s
@@ -225,5 +245,9 @@ class EmulatedOdriveAxes(EmulatedDrives):
 
     def summary(self) -> dict[str, Any]:
         """Every axis's summary, the bus's rejected frames and frames lost to silence."""
-        return {"axes": [axis.summary() for axis in self.drives], "bus_rejected_frames": dict(self.bus_rejected),
-                "lost_frames": list(self.lost_frames), "samples": self.samples}
+        return {
+            "axes": [axis.summary() for axis in self.drives],
+            "bus_rejected_frames": dict(self.bus_rejected),
+            "lost_frames": list(self.lost_frames),
+            "samples": self.samples,
+        }

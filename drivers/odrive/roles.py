@@ -81,15 +81,28 @@ def frame_roles(rig: Rig) -> FrameRoles:
 
     estimates = of(CmdId.GET_ENCODER_ESTIMATES)
     return FrameRoles(
-        protocol="odrive", nodes=NODES, shared={},
-        per_node={"sample-request": estimates, "sample": estimates, "command": of(CmdId.SET_INPUT_TORQUE),
-                  "watchdog-feed": of(CmdId.SET_INPUT_TORQUE), "status": of(CmdId.HEARTBEAT),
-                  "control": of(CmdId.SET_AXIS_STATE, CmdId.SET_CONTROLLER_MODE, CmdId.CLEAR_ERRORS, CmdId.ESTOP)},
+        protocol="odrive",
+        nodes=NODES,
+        shared={},
+        per_node={
+            "sample-request": estimates,
+            "sample": estimates,
+            "command": of(CmdId.SET_INPUT_TORQUE),
+            "watchdog-feed": of(CmdId.SET_INPUT_TORQUE),
+            "status": of(CmdId.HEARTBEAT),
+            "control": of(CmdId.SET_AXIS_STATE, CmdId.SET_CONTROLLER_MODE, CmdId.CLEAR_ERRORS, CmdId.ESTOP),
+        },
         any_of_node=lambda node: frozenset(node << codec.CMD_ID_BITS | cmd for cmd in range(1 << codec.CMD_ID_BITS)),
         cycle_start=cycle_start,
         position=PosEstimate({j.node_id: j.counts_per_motor_rev for j in rig.joints}),
-        decode_command=decode_command, position_modulus=None, detects=frozenset(("length", "range")),
-        fault_report_s=heartbeat_s, babble_id=0x180,
+        decode_command=decode_command,
+        position_modulus=None,
+        detects=frozenset(("length", "range")),
+        fault_report_s=heartbeat_s,
+        babble_id=0x180,
         remote={"sample-request": True, "sample": False},
-        notes={"wrap": "float32 turns do not wrap",
-               "drive-fault": f"an axis's error reaches the controller in its next Heartbeat (≤ {heartbeat_s * 1e3:g} ms)"})
+        notes={
+            "wrap": "float32 turns do not wrap",
+            "drive-fault": f"an axis's error reaches the controller in its next Heartbeat (≤ {heartbeat_s * 1e3:g} ms)",
+        },
+    )

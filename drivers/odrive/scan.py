@@ -40,11 +40,18 @@ def _describe(version: Version | None) -> str:
     if version is None:
         return "no Get_Version answer"
     dev = "-dev" if version.fw_version_unreleased else ""
-    return f"hw {_dotted(version.hw_version)}, fw {_dotted(version.fw_version)}{dev}, protocol {version.protocol_version}"
+    return (
+        f"hw {_dotted(version.hw_version)}, fw {_dotted(version.fw_version)}{dev}, protocol {version.protocol_version}"
+    )
 
 
-def scan(bus: can.BusABC, rig: "Rig | None", listen_s: float, probe: bool = False,
-         clock: Callable[[], float] = time.monotonic) -> list[FoundDrive]:
+def scan(
+    bus: can.BusABC,
+    rig: "Rig | None",
+    listen_s: float,
+    probe: bool = False,
+    clock: Callable[[], float] = time.monotonic,
+) -> list[FoundDrive]:
     """The ODrive axes on ``bus``: their Heartbeats for ``listen_s`` [s], then Get_Version.
 
     Parameters
@@ -86,8 +93,14 @@ def scan(bus: can.BusABC, rig: "Rig | None", listen_s: float, probe: bool = Fals
         ask |= set(range(codec.NODE_ID_MAX + 1))
     ask -= set(versions)
     for node in sorted(ask):
-        bus.send(can.Message(arbitration_id=codec.arbitration_id(node, _GET_VERSION), is_extended_id=False,
-                             is_remote_frame=True, dlc=8))
+        bus.send(
+            can.Message(
+                arbitration_id=codec.arbitration_id(node, _GET_VERSION),
+                is_extended_id=False,
+                is_remote_frame=True,
+                dlc=8,
+            )
+        )
     listen(bus, REPLY_S, take, clock, until=lambda: ask <= set(versions))
 
     seen: dict[int, Seen] = {}
@@ -95,12 +108,21 @@ def scan(bus: can.BusABC, rig: "Rig | None", listen_s: float, probe: bool = Fals
         beat, version = heartbeats.get(node), versions.get(node)
         state = "no heartbeat" if beat is None else beat.axis_state.name.lower().replace("_", " ")
         fault = "-" if beat is None else error_names(beat.axis_error)
-        details: dict[str, object] = {"heartbeat": beat is not None, "version": None if version is None else {
-            "protocol": version.protocol_version, "hw": _dotted(version.hw_version), "fw": _dotted(version.fw_version),
-            "fw_unreleased": version.fw_version_unreleased}}
+        details: dict[str, object] = {
+            "heartbeat": beat is not None,
+            "version": None
+            if version is None
+            else {
+                "protocol": version.protocol_version,
+                "hw": _dotted(version.hw_version),
+                "fw": _dotted(version.fw_version),
+                "fw_unreleased": version.fw_version_unreleased,
+            },
+        }
         if beat is not None:
-            details.update(axis_error=beat.axis_error, axis_state=beat.axis_state.name,
-                           procedure_result=beat.procedure_result.name)
+            details.update(
+                axis_error=beat.axis_error, axis_state=beat.axis_state.name, procedure_result=beat.procedure_result.name
+            )
         seen[node] = Seen(state, _describe(version), fault, dict(details))
 
     settings = settings_of(rig.drive.settings) if rig is not None else None

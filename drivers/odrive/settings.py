@@ -74,7 +74,7 @@ def _version(table: "Table", key: str, default: str | None) -> tuple[int, int, i
     text = table.string(key, default)
     match = _VERSION.match(text)
     if match is None or any(int(part) > 255 for part in match.groups()):
-        raise table.error(key, f"expected \"major.minor.revision\" of numbers 0..255 (\"0.6.10\"), got {text!r}")
+        raise table.error(key, f'expected "major.minor.revision" of numbers 0..255 ("0.6.10"), got {text!r}')
     major, minor, revision = (int(part) for part in match.groups())
     return major, minor, revision
 
@@ -92,17 +92,25 @@ def read_settings(drive_table: "Table", joint_tables: list["Table"]) -> OdriveSe
     default = OdriveSettings()
     fw = _version(drive_table, "fw_version", "0.6.10")
     if fw[:2] != (0, 6):
-        raise drive_table.error("fw_version", f"this protocol speaks ODrive firmware 0.6.x only, got {'.'.join(map(str, fw))}")
+        raise drive_table.error(
+            "fw_version", f"this protocol speaks ODrive firmware 0.6.x only, got {'.'.join(map(str, fw))}"
+        )
     heartbeat = drive_table.number("heartbeat_period_s", default.heartbeat_period_s, positive=True)
     if not 0.001 <= heartbeat <= 1.0 or abs(heartbeat * 1000 - round(heartbeat * 1000)) > 1e-9:
-        raise drive_table.error("heartbeat_period_s", f"a whole number of ms in 1..1000 ms (heartbeat_msg_rate_ms), got {heartbeat}")
+        raise drive_table.error(
+            "heartbeat_period_s", f"a whole number of ms in 1..1000 ms (heartbeat_msg_rate_ms), got {heartbeat}"
+        )
     timeout = drive_table.number("heartbeat_timeout_s", 3.5 * heartbeat, positive=True)
     if timeout < 2 * heartbeat:
-        raise drive_table.error("heartbeat_timeout_s", f"must be at least two heartbeat periods ({2 * heartbeat:g} s), got {timeout}")
+        raise drive_table.error(
+            "heartbeat_timeout_s", f"must be at least two heartbeat periods ({2 * heartbeat:g} s), got {timeout}"
+        )
     estimates = drive_table.string("estimates", default.estimates, choices=ESTIMATE_MODES)
     encoder_period = drive_table.number("encoder_period_s", default.encoder_period_s, positive=True)
     if abs(encoder_period * 1000 - round(encoder_period * 1000)) > 1e-9 or encoder_period < 0.001:
-        raise drive_table.error("encoder_period_s", f"a whole number of ms, at least 1 (encoder_msg_rate_ms), got {encoder_period}")
+        raise drive_table.error(
+            "encoder_period_s", f"a whole number of ms, at least 1 (encoder_msg_rate_ms), got {encoder_period}"
+        )
     protocol_version = drive_table.integer("protocol_version", default.protocol_version, minimum=0)
     if protocol_version > 255:
         raise drive_table.error("protocol_version", f"a byte, 0..255, got {protocol_version}")
@@ -150,6 +158,9 @@ def check_rig(rig: "Rig") -> OdriveSettings:
 
     for index, joint in enumerate(rig.joints):
         if not 0 <= joint.node_id <= NODE_ID_MAX:
-            raise ConfigError(rig.path, f"joints[{index}].node_id",
-                              f"ODrive node ids are 6 bits, 0..{NODE_ID_MAX}; got {joint.node_id}")
+            raise ConfigError(
+                rig.path,
+                f"joints[{index}].node_id",
+                f"ODrive node ids are 6 bits, 0..{NODE_ID_MAX}; got {joint.node_id}",
+            )
     return settings_of(rig.drive.settings)

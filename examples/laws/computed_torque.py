@@ -23,16 +23,30 @@ Controller file: ``computed-torque-cicese.toml`` next to this one.
 
 from __future__ import annotations
 
-from hil.laws import Parameter, Params, Reference, RobotModel, Law, Vec2
+from hil.laws import Law, Parameter, Params, Reference, RobotModel, Vec2
 
 PARAMETERS = (
     Parameter("kp_per_s2", "1/s²", 0.0, 1e6, per_joint=True, description="position gain kp (ω² of the error dynamics)"),
     Parameter("kv_per_s", "1/s", 0.0, 1e4, per_joint=True, description="velocity gain kv"),
     Parameter("ki_per_s3", "1/s³", 0.0, 1e8, default=(0.0, 0.0), per_joint=True, description="integral gain ki"),
-    Parameter("windup_rad_s", "rad·s", 0.0, 10.0, default=(0.05, 0.05), per_joint=True,
-              description="clamp |z| ≤ z_max of each integrator"),
-    Parameter("error_limit_rad", "rad", 1e-6, 10.0, default=(10.0, 10.0), per_joint=True,
-              description="clamp |e| ≤ e_max in the feedback (far from q_d the joint closes in at about kp e_max / kv)"),
+    Parameter(
+        "windup_rad_s",
+        "rad·s",
+        0.0,
+        10.0,
+        default=(0.05, 0.05),
+        per_joint=True,
+        description="clamp |z| ≤ z_max of each integrator",
+    ),
+    Parameter(
+        "error_limit_rad",
+        "rad",
+        1e-6,
+        10.0,
+        default=(10.0, 10.0),
+        per_joint=True,
+        description="clamp |e| ≤ e_max in the feedback (far from q_d the joint closes in at about kp e_max / kv)",
+    ),
 )
 
 
@@ -65,5 +79,10 @@ def step(q: Vec2, dq: Vec2, ref: Reference, params: Params, memory: Vec2) -> tup
 
 def computed_torque(robot: RobotModel) -> Law:
     """The law's definition (the factory the controller file names)."""
-    return Law(space="joint", parameters=PARAMETERS, step=step, initial_memory=(0.0, 0.0),
-               description="computed torque + integral action (examples/laws)")
+    return Law(
+        space="joint",
+        parameters=PARAMETERS,
+        step=step,
+        initial_memory=(0.0, 0.0),
+        description="computed torque + integral action (examples/laws)",
+    )

@@ -28,11 +28,15 @@ from hil.laws import Parameter, Params, Reference, Vec2, law
 SINGULAR_DET_M2 = 1e-6
 
 
-@law(space="operational", parameters=[
-    Parameter("stiffness_n_per_m", "N/m", 0.0, 1e7, description="target stiffness k"),
-    Parameter("damping_ns_per_m", "N·s/m", 0.0, 1e5, description="target damping d"),
-    Parameter("mass_kg", "kg", 1e-3, 1e3, default=1.0, description="target apparent mass m_d"),
-], description="impedance by inverse dynamics (examples/laws)")
+@law(
+    space="operational",
+    parameters=[
+        Parameter("stiffness_n_per_m", "N/m", 0.0, 1e7, description="target stiffness k"),
+        Parameter("damping_ns_per_m", "N·s/m", 0.0, 1e5, description="target damping d"),
+        Parameter("mass_kg", "kg", 1e-3, 1e3, default=1.0, description="target apparent mass m_d"),
+    ],
+    description="impedance by inverse dynamics (examples/laws)",
+)
 def impedance(q: Vec2, dq: Vec2, ref: Reference, params: Params, memory: None) -> tuple[Vec2, None]:
     """One evaluation: joint torques [N·m]; no memory."""
     robot = params.robot

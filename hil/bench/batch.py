@@ -19,16 +19,16 @@ from typing import Any
 
 import numpy as np
 
-from hil_common.config import load_toml
 from hil.control import Controller, load_controller
 from hil.control.joint import SfcFeedforwardParams
 from hil.control.registry import PAPER_CONTROLLERS, controller_path
 from hil.fuzzy.sectorial import load_sectorial
-from hil.sim.batch import simulate_population
 from hil.run.record import summarise
-from hil.sim.simulate import simulate
 from hil.run.start import start_state
+from hil.sim.batch import simulate_population
+from hil.sim.simulate import simulate
 from hil.trajectories import load_trajectory
+from hil_common.config import load_toml
 from hil_common.robots import load_robot
 
 #: Members of each benchmarked population.
@@ -52,14 +52,25 @@ def candidates(controller: Controller, count: int) -> list[Controller]:
         sfcs = load_sectorial(load_toml(controller_path(controller.name)).table("sfc"))
         out = []
         for f in factors:
-            phis = [dataclasses.replace(s, error_support_deg=_scaled(s.error_support_deg, f),
-                                        output_nm=_scaled(s.output_nm, f)).compile() for s in sfcs]
+            phis = [
+                dataclasses.replace(
+                    s, error_support_deg=_scaled(s.error_support_deg, f), output_nm=_scaled(s.output_nm, f)
+                ).compile()
+                for s in sfcs
+            ]
             params = dataclasses.replace(controller.params, phi=(phis[0], phis[1]))
             out.append(dataclasses.replace(controller, params=params))
         return out
     names = [g for g in GAINS if hasattr(controller.params, g)]
-    return [dataclasses.replace(controller, params=dataclasses.replace(
-        controller.params, **{g: _scaled(getattr(controller.params, g), f) for g in names})) for f in factors]
+    return [
+        dataclasses.replace(
+            controller,
+            params=dataclasses.replace(
+                controller.params, **{g: _scaled(getattr(controller.params, g), f) for g in names}
+            ),
+        )
+        for f in factors
+    ]
 
 
 def _timed(function: Any, *args: Any, **kwargs: Any) -> float:
@@ -93,11 +104,16 @@ def benchmark_batch(repeats: int = 3, population: int = POPULATION, duration_s: 
             walls: dict[str, list[float]] = {"vectorised_1": [], "vectorised_2": [], "scalar": []}
             for _ in range(repeats):
                 for workers in (1, 2):
-                    walls[f"vectorised_{workers}"].append(_timed(
-                        simulate_population, robot, members, trajectory, q0, dq0, *timing, workers=workers))
-                walls["scalar"].append(_timed(
-                    lambda: summarise(robot, controller, simulate(robot, controller, trajectory, q0, dq0, *timing),
-                                      timing[1])))
+                    walls[f"vectorised_{workers}"].append(
+                        _timed(simulate_population, robot, members, trajectory, q0, dq0, *timing, workers=workers)
+                    )
+                walls["scalar"].append(
+                    _timed(
+                        lambda: summarise(
+                            robot, controller, simulate(robot, controller, trajectory, q0, dq0, *timing), timing[1]
+                        )
+                    )
+                )
             medians = {key: statistics.median(values) for key, values in walls.items()}
             runs[name] = {
                 "robot": robot_name,
@@ -131,11 +147,14 @@ def format_batch(results: dict[str, Any]) -> str:
         )
     scara = [r for r in results["runs"].values() if r["robot"] == "scara"]
     if scara:
-        slowest = min(max(r["runs_per_min"]["vectorised_1_process"], r["runs_per_min"]["vectorised_2_processes"])
-                      for r in scara)
+        slowest = min(
+            max(r["runs_per_min"]["vectorised_1_process"], r["runs_per_min"]["vectorised_2_processes"]) for r in scara
+        )
         target = results["target_runs_per_min"]
         verdict = "met" if slowest >= target else "NOT met"
         lines.append("")
-        lines.append(f"SCARA task, slowest law at its best process count: {slowest:.0f} runs/min; target "
-                     f"≥ {target:.0f} runs/min {verdict}.")
+        lines.append(
+            f"SCARA task, slowest law at its best process count: {slowest:.0f} runs/min; target "
+            f"≥ {target:.0f} runs/min {verdict}."
+        )
     return "\n".join(lines)

@@ -119,8 +119,15 @@ def benchmark_codec(batches: int = 300, calls: int = 1000, target_ns: float = TA
     for protocol, protocol_cases in PROTOCOL_CASES.items():
         for (frame, operation), (fn, args) in protocol_cases().items():
             timing = time_ns(fn, args, batches, calls)
-            cases.append({"protocol": protocol, "frame": frame, "operation": operation, **timing,
-                          "meets_target": timing["median_ns"] <= target_ns})
+            cases.append(
+                {
+                    "protocol": protocol,
+                    "frame": frame,
+                    "operation": operation,
+                    **timing,
+                    "meets_target": timing["median_ns"] <= target_ns,
+                }
+            )
     return {"target_ns": target_ns, "batches": batches, "calls_per_batch": calls, "cases": cases}
 
 

@@ -18,9 +18,9 @@ import numpy as np
 
 from hil.bench.opcount import count_operations, counting
 from hil.control import Controller, load_controller
-from hil_common.config import load_toml
 from hil.control.registry import PAPER_CONTROLLERS, controller_path
 from hil.trajectories import OPERATIONAL, Reference, load_trajectory
+from hil_common.config import load_toml
 from hil_common.robots import load_robot
 
 

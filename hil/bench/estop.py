@@ -51,18 +51,22 @@ REPLY_TIMEOUT_S = 10.0
 def _percentiles(values: list[float]) -> dict[str, float]:
     ordered = sorted(values)
     rank = max(0, math.ceil(0.99 * len(ordered)) - 1)  # nearest rank: of 100, the 99th
-    return {"p50": statistics.median(ordered), "p99": ordered[rank],
-            "max": ordered[-1], "n": len(ordered)}
+    return {"p50": statistics.median(ordered), "p99": ordered[rank], "max": ordered[-1], "n": len(ordered)}
 
 
 def _query(session: zenoh.Session, key: str, payload: dict[str, Any] | None = None) -> Any:
     # as hil cmd sends it (BLOCK, an estop at REAL_TIME); no consolidation: a reply is
     # delivered as it comes, not when every queryable is done
     priority = zenoh.Priority.REAL_TIME if key.endswith("/estop") else zenoh.Priority.INTERACTIVE_HIGH
-    return session.get(key, payload=json.dumps(payload or {}), timeout=REPLY_TIMEOUT_S,
-                       attachment=json.dumps({"timeout_s": REPLY_TIMEOUT_S}),
-                       consolidation=zenoh.ConsolidationMode.NONE,
-                       congestion_control=zenoh.CongestionControl.BLOCK, priority=priority)
+    return session.get(
+        key,
+        payload=json.dumps(payload or {}),
+        timeout=REPLY_TIMEOUT_S,
+        attachment=json.dumps({"timeout_s": REPLY_TIMEOUT_S}),
+        consolidation=zenoh.ConsolidationMode.NONE,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        priority=priority,
+    )
 
 
 def _command(session: zenoh.Session, key: str, payload: dict[str, Any] | None = None) -> dict[str, Any] | None:
@@ -148,14 +152,15 @@ def _one_try(bench: Bench, situation: str, rng: random.Random, keys: RigKeys) ->
         time.sleep(rng.uniform(0.05, 0.3))
         if not (service.holding if situation == "holding" else service.mode == "running"):
             reason = service.stop_reason
-            bench.wait(f"the safe stop (mode {service.mode}, holding {service.holding})",
-                       lambda: bench.drives_safe() and service.mode in ("fault", "idle"))
+            bench.wait(
+                f"the safe stop (mode {service.mode}, holding {service.holding})",
+                lambda: bench.drives_safe() and service.mode in ("fault", "idle"),
+            )
             _reset(bench, keys)
             raise _NotInSituation(str(reason))
     flood: list[Any] = []
     if situation == "flood":
-        flood = [_query(client, keys.command(verb), payload)
-                 for verb, payload in _flood_payloads(bench, FLOOD, rng)]
+        flood = [_query(client, keys.command(verb), payload) for verb, payload in _flood_payloads(bench, FLOOD, rng)]
     sent_ns = time.monotonic_ns()
     reply = _reply_of(_query(client, keys.command("estop"), {"reason": f"bench {situation}"}))
     replied_ns = time.monotonic_ns()
@@ -191,8 +196,13 @@ def benchmark_estop(tries: int = 100, seed: int = 1, rt_priority: int = 50) -> d
     """
     rig = replace(load_rig("scara"), timing="realtime")
     rng = random.Random(seed)
-    results: dict[str, Any] = {"rig": rig.name, "period_us": rig.period_s * 1e6, "tries": tries, "flood": FLOOD,
-                               "load_1min_before": os.getloadavg()[0]}
+    results: dict[str, Any] = {
+        "rig": rig.name,
+        "period_us": rig.period_s * 1e6,
+        "tries": tries,
+        "flood": FLOOD,
+        "load_1min_before": os.getloadavg()[0],
+    }
     with Bench(rig, duration_s=20.0, record=False, tap=False, cohosted=True, rt_priority=rt_priority) as bench:
         keys = RigKeys(rig.name)
         results["service_realtime"] = bench.service_realtime_line
@@ -209,11 +219,13 @@ def benchmark_estop(tries: int = 100, seed: int = 1, rt_priority: int = 50) -> d
                     results["not_in_situation"].append(f"{situation}: {stopped}")
                 if len(outcomes) == tries:
                     break
-            entry: dict[str, Any] = {key: _percentiles([o[key] for o in outcomes])
-                                     for key in ("zero_us", "received_us", "reply_us")}
+            entry: dict[str, Any] = {
+                key: _percentiles([o[key] for o in outcomes]) for key in ("zero_us", "received_us", "reply_us")
+            }
             if situation == "flood":
-                entry["flood_replies"] = {key: sum(o[f"flood_{key}"] for o in outcomes)
-                                          for key in ("ok", "busy", "unanswered")}
+                entry["flood_replies"] = {
+                    key: sum(o[f"flood_{key}"] for o in outcomes) for key in ("ok", "busy", "unanswered")
+                }
             results["situations"][situation] = entry
         results["busy_replies"] = bench.endpoint.busy_replies
     results["load_1min_after"] = os.getloadavg()[0]
@@ -233,15 +245,26 @@ def format_estop(results: dict[str, Any]) -> str:
         "|---|---:|---|---|---|---|",
     ]
     for situation in SITUATIONS:
-        zero, received, reply = (results["situations"][situation][key] for key in ("zero_us", "received_us", "reply_us"))
-        lines.append(f"| {situation} | {zero['n']} | {zero['p50']:.0f} / {zero['p99']:.0f} / {zero['max']:.0f} | "
-                     f"{received['p50']:.0f} / {received['p99']:.0f} | "
-                     f"{reply['p50']:.0f} / {reply['p99']:.0f} / {reply['max']:.0f} | "
-                     f"{'yes' if zero['p99'] <= results['target_us'] else 'no'} |")
+        zero, received, reply = (
+            results["situations"][situation][key] for key in ("zero_us", "received_us", "reply_us")
+        )
+        lines.append(
+            f"| {situation} | {zero['n']} | {zero['p50']:.0f} / {zero['p99']:.0f} / {zero['max']:.0f} | "
+            f"{received['p50']:.0f} / {received['p99']:.0f} | "
+            f"{reply['p50']:.0f} / {reply['p99']:.0f} / {reply['max']:.0f} | "
+            f"{'yes' if zero['p99'] <= results['target_us'] else 'no'} |"
+        )
     replies = results["situations"]["flood"]["flood_replies"]
-    lines += ["", f"Flood: {FLOOD} commands sent at once before each estop; replies: ok {replies['ok']}, "
-                  f"refused busy {replies['busy']}, none {replies['unanswered']}."]
+    lines += [
+        "",
+        f"Flood: {FLOOD} commands sent at once before each estop; replies: ok {replies['ok']}, "
+        f"refused busy {replies['busy']}, none {replies['unanswered']}.",
+    ]
     repeated = results["not_in_situation"]
-    lines += ["", f"Tries repeated because the run had stopped safely before the estop: {len(repeated)}"
-                  + (" (" + "; ".join(repeated) + ")" if repeated else "") + "."]
+    lines += [
+        "",
+        f"Tries repeated because the run had stopped safely before the estop: {len(repeated)}"
+        + (" (" + "; ".join(repeated) + ")" if repeated else "")
+        + ".",
+    ]
     return "\n".join(lines)

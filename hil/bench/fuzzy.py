@@ -13,11 +13,11 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from hil_common import CONFIG_DIR
-from hil_common.config import load_toml
 from hil.fuzzy.maps import load_map
 from hil.fuzzy.sectorial import load_sectorial
 from hil.fuzzy.tabulated import tabulate
+from hil_common import CONFIG_DIR
+from hil_common.config import load_toml
 
 __all__ = ["benchmark_fuzzy", "format_fuzzy", "time_callable"]
 

@@ -20,8 +20,8 @@ from typing import Any, Sequence
 from hil.control import available_controllers
 from hil.loop.session import plan_run, resolve_rig, run_in_process
 from hil.run.record import summarise
-from hil.sim.simulate import simulate
 from hil.run.start import start_state
+from hil.sim.simulate import simulate
 from hil_common.robots import load_robot
 
 #: Figures compared between simulation and lockstep, per space.
@@ -67,7 +67,9 @@ def protocol_speeds(repeats: int = 3) -> list[dict[str, Any]]:
     return [lockstep_speed(rig, repeats=repeats) for rig in PROTOCOL_RIGS]
 
 
-def relative_differences(reference: dict[str, Any], other: dict[str, Any], figures: tuple[str, ...]) -> dict[str, list[float]]:
+def relative_differences(
+    reference: dict[str, Any], other: dict[str, Any], figures: tuple[str, ...]
+) -> dict[str, list[float]]:
     """Per figure (and per joint for list figures), (other − reference) / |reference|."""
     differences = {}
     for key in figures:
@@ -87,23 +89,33 @@ def fidelity(rig_name: str, controllers: Sequence[str] | None = None) -> list[di
     for name in names:
         plan = plan_run(rig, name)
         q0, dq0 = start_state(plan.robot.arm, plan.trajectory, plan.start)
-        series = simulate(plan.robot, plan.controller, plan.trajectory, q0, dq0, plan.duration_s,
-                          rig.period_s, plan.robot.integrator_substeps)
+        series = simulate(
+            plan.robot,
+            plan.controller,
+            plan.trajectory,
+            q0,
+            dq0,
+            plan.duration_s,
+            rig.period_s,
+            plan.robot.integrator_substeps,
+        )
         simulated = summarise(plan.robot, plan.controller, series, rig.period_s)
         ideal, _, _ = run_in_process(plan_run(rig, name, ideal_sensors=True))
         real, _, _ = run_in_process(plan)
         figures = FIGURES[plan.controller.space]
-        rows.append({
-            "rig": rig_name,
-            "controller": name,
-            "space": plan.controller.space,
-            "simulate": {key: simulated[key] for key in figures},
-            "ideal": {key: ideal[key] for key in figures},
-            "rig_sensors": {key: real[key] for key in figures},
-            "ideal_vs_simulate": relative_differences(simulated, ideal, figures),
-            "rig_vs_simulate": relative_differences(simulated, real, figures),
-            "stop_reasons": [ideal["stop_reason"], real["stop_reason"]],
-        })
+        rows.append(
+            {
+                "rig": rig_name,
+                "controller": name,
+                "space": plan.controller.space,
+                "simulate": {key: simulated[key] for key in figures},
+                "ideal": {key: ideal[key] for key in figures},
+                "rig_sensors": {key: real[key] for key in figures},
+                "ideal_vs_simulate": relative_differences(simulated, ideal, figures),
+                "rig_vs_simulate": relative_differences(simulated, real, figures),
+                "stop_reasons": [ideal["stop_reason"], real["stop_reason"]],
+            }
+        )
     return rows
 
 
@@ -148,7 +160,8 @@ def format_lockstep(results: dict[str, Any]) -> str:
             lines.append(
                 f"| {row['rig']} | {row['protocol']} | {row['realtime_factor']:.1f} | {row['cycle_us_median']:.1f} | "
                 f"{row['wall_s_median'] / base['wall_s_median']:.2f} | {_fmt(f.get('max_error_m'))} | "
-                f"{_fmt(f.get('rms_error_m'))} | {_fmt(f.get('peak_torque_nm'))} |")
+                f"{_fmt(f.get('rms_error_m'))} | {_fmt(f.get('peak_torque_nm'))} |"
+            )
         lines.append("")
     lines += [
         "| rig | controller | figure | simulate | lockstep ideal | Δ ideal | lockstep rig sensors | Δ rig |",

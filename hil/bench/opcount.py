@@ -21,10 +21,22 @@ _COUNTS: Counter[str] = Counter()
 
 #: operator → kind it is counted as
 _KINDS = {
-    "add": "add/sub", "sub": "add/sub", "radd": "add/sub", "rsub": "add/sub", "neg": "add/sub",
-    "mul": "mul", "rmul": "mul", "pow": "pow", "rpow": "pow",
-    "truediv": "div", "rtruediv": "div",
-    "lt": "compare", "le": "compare", "gt": "compare", "ge": "compare", "abs": "compare",
+    "add": "add/sub",
+    "sub": "add/sub",
+    "radd": "add/sub",
+    "rsub": "add/sub",
+    "neg": "add/sub",
+    "mul": "mul",
+    "rmul": "mul",
+    "pow": "pow",
+    "rpow": "pow",
+    "truediv": "div",
+    "rtruediv": "div",
+    "lt": "compare",
+    "le": "compare",
+    "gt": "compare",
+    "ge": "compare",
+    "abs": "compare",
 }
 
 
@@ -68,8 +80,9 @@ def _counting_math() -> SimpleNamespace:
 
 
 @contextmanager
-def counting_math(extra_globals: list[dict[str, Any]] | None = None,
-                  module_prefixes: tuple[str, ...] = ("hil.", "plant_emulator.")) -> Iterator[None]:
+def counting_math(
+    extra_globals: list[dict[str, Any]] | None = None, module_prefixes: tuple[str, ...] = ("hil.", "plant_emulator.")
+) -> Iterator[None]:
     """Swap ``math`` for a counting shim in every loaded module of the project and in
     ``extra_globals`` (the globals of generated code that refers to ``math``)."""
     shim = _counting_math()
@@ -79,10 +92,7 @@ def counting_math(extra_globals: list[dict[str, Any]] | None = None,
         if module is not None and name.startswith(module_prefixes)
     ]
     # This module is left alone: it needs the real math to restore the others.
-    swapped = [
-        ns for ns in namespaces + list(extra_globals or [])
-        if ns.get("math") is math and ns is not globals()
-    ]
+    swapped = [ns for ns in namespaces + list(extra_globals or []) if ns.get("math") is math and ns is not globals()]
     for namespace in swapped:
         namespace["math"] = shim
     try:

@@ -48,17 +48,22 @@ WATCHDOG_FAULTS: dict[str, str] = {
     "odrive": "watchdog_timer_expired",
 }
 
-NOTE = ("{repeats} realtime runs of the SCARA's 20-s task at 1 kHz on each protocol's SCARA rig ("
-        + ", ".join(PROTOCOL_RIGS) + ") at normal "
-        "priority and {repeats} with what `hil run` takes by default where permitted (SCHED_FIFO 50 on the loop's "
-        "thread, memory locked), alternating between priorities and rigs; emulator "
-        "and controller in one process over python-can's virtual bus (no vcan0 here), garbage collector frozen. Loop "
-        "CPU: the loop thread's CPU time (the co-hosted emulator's included) over the run's wall time. Load: the "
-        "1-minute load average before → after the run, and the host's steal time during it. Before the runs, "
-        "sleep_until alone at 1 kHz for {pacing:g} s per row.")
+NOTE = (
+    "{repeats} realtime runs of the SCARA's 20-s task at 1 kHz on each protocol's SCARA rig ("
+    + ", ".join(PROTOCOL_RIGS)
+    + ") at normal "
+    "priority and {repeats} with what `hil run` takes by default where permitted (SCHED_FIFO 50 on the loop's "
+    "thread, memory locked), alternating between priorities and rigs; emulator "
+    "and controller in one process over python-can's virtual bus (no vcan0 here), garbage collector frozen. Loop "
+    "CPU: the loop thread's CPU time (the co-hosted emulator's included) over the run's wall time. Load: the "
+    "1-minute load average before → after the run, and the host's steal time during it. Before the runs, "
+    "sleep_until alone at 1 kHz for {pacing:g} s per row."
+)
 
 
-def realtime_run(rig_name: str = "scara", controller: str | None = None, duration_s: float | None = None) -> dict[str, Any]:
+def realtime_run(
+    rig_name: str = "scara", controller: str | None = None, duration_s: float | None = None
+) -> dict[str, Any]:
     """One realtime run of the rig's default task; the timing summary, memory, the loop thread's
     CPU and the host's load around it."""
     plan = plan_run(resolve_rig(rig_name, realtime=True), controller, None, duration_s)
@@ -66,8 +71,18 @@ def realtime_run(rig_name: str = "scara", controller: str | None = None, duratio
     cpu_start, wall_start = time.thread_time_ns(), time.monotonic_ns()
     result, _, emulator = run_in_process(plan)
     cpu_ns, wall_ns = time.thread_time_ns() - cpu_start, time.monotonic_ns() - wall_start
-    keep = ("rig", "controller", "duration_s", "period_s", *TIMING_KEYS, "stop_reason", "encoder_misses",
-            "max_error_m", "rss_mb_start", "rss_mb_end")
+    keep = (
+        "rig",
+        "controller",
+        "duration_s",
+        "period_s",
+        *TIMING_KEYS,
+        "stop_reason",
+        "encoder_misses",
+        "max_error_m",
+        "rss_mb_start",
+        "rss_mb_end",
+    )
     record = {key: result.get(key) for key in keep}
     record["protocol"] = protocol = plan.rig.drive.protocol
     record["emulator_faults"] = emulator["faults"]
@@ -76,8 +91,11 @@ def realtime_run(rig_name: str = "scara", controller: str | None = None, duratio
     record["loop_cpu_fraction"] = cpu_ns / wall_ns
     record["load_1min"] = [load_start, os.getloadavg()[0]]
     steal_end = _steal_jiffies()
-    record["steal_fraction"] = (None if steal_start is None or steal_end is None else
-                                (steal_end - steal_start) / (os.sysconf("SC_CLK_TCK") * wall_ns / 1e9 * (os.cpu_count() or 1)))
+    record["steal_fraction"] = (
+        None
+        if steal_start is None or steal_end is None
+        else (steal_end - steal_start) / (os.sysconf("SC_CLK_TCK") * wall_ns / 1e9 * (os.cpu_count() or 1))
+    )
     return record
 
 
@@ -93,13 +111,19 @@ def pacing_run(spin_ns: int, seconds: float = PACING_S, period_ns: int = 1_000_0
         late_ns[k] = sleep_until(due_ns, spin_ns) - due_ns
     cpu_fraction = (time.thread_time_ns() - cpu_start) / (cycles * period_ns)
     p50, p99 = np.percentile(late_ns, (50, 99)) / 1e3
-    return {"spin_us": spin_ns / 1e3, "lateness_us_p50": float(p50), "lateness_us_p99": float(p99),
-            "lateness_us_max": float(late_ns.max() / 1e3), "cpu_fraction": cpu_fraction,
-            "load_1min": os.getloadavg()[0]}
+    return {
+        "spin_us": spin_ns / 1e3,
+        "lateness_us_p50": float(p50),
+        "lateness_us_p99": float(p99),
+        "lateness_us_max": float(late_ns.max() / 1e3),
+        "cpu_fraction": cpu_fraction,
+        "load_1min": os.getloadavg()[0],
+    }
 
 
-def benchmark_realtime(repeats: int = 3, duration_s: float | None = None, pacing_s: float = PACING_S,
-                       rigs: Sequence[str] = PROTOCOL_RIGS) -> dict[str, Any]:
+def benchmark_realtime(
+    repeats: int = 3, duration_s: float | None = None, pacing_s: float = PACING_S, rigs: Sequence[str] = PROTOCOL_RIGS
+) -> dict[str, Any]:
     """Per rig of ``rigs``, ``repeats`` runs at normal priority alternating with ``repeats`` at
     ``hil run``'s default (SCHED_FIFO 50 and locked memory) where permitted, the rigs taking
     turns within each repeat; bare pacing tests first."""
@@ -141,8 +165,10 @@ def format_realtime(results: dict[str, Any]) -> str:
         "|---|---:|---|---:|---:|",
     ]
     for r in results.get("pacing", []):
-        lines.append(f"| {r['priority']} | {r['spin_us']:.0f} | {_us(r, 'lateness')} | {100 * r['cpu_fraction']:.1f} % "
-                     f"| {r['load_1min']:.2f} |")
+        lines.append(
+            f"| {r['priority']} | {r['spin_us']:.0f} | {_us(r, 'lateness')} | {100 * r['cpu_fraction']:.1f} % "
+            f"| {r['load_1min']:.2f} |"
+        )
     lines += [
         "",
         "| rig | priority | run | lateness p50 / p99 / max µs | compute p50 / p99 / max µs | SYNC→last command p50 / p99 / max µs "
@@ -175,8 +201,10 @@ def format_realtime(results: dict[str, Any]) -> str:
                 trips = sum(r["watchdog_trips"] > 0 for r in runs_at)
                 stopped = sum(r["stop_reason"] is not None for r in runs_at)
                 cpu = statistics.median(100 * r["loop_cpu_fraction"] for r in runs_at)
-                lines.append(f"| {rig} | {priority} | {len(runs_at)} | {p99:.0f} | {latency:.0f} | {misses:.2f} % | "
-                             f"{cpu:.0f} % | {trips} | {stopped} |")
+                lines.append(
+                    f"| {rig} | {priority} | {len(runs_at)} | {p99:.0f} | {latency:.0f} | {misses:.2f} % | "
+                    f"{cpu:.0f} % | {trips} | {stopped} |"
+                )
     lines.append("")
     lines.append(f"- SCHED_FIFO: {results['fifo_note']}")
     return "\n".join(lines)

@@ -53,8 +53,16 @@ def _loop_busy_us(with_safety: bool) -> float:
     rig = rig if with_safety else replace(rig, safety=None)
     robot = load_robot(rig.robot)
     trajectory = load_trajectory(robot.trajectory)
-    plan = RunPlan(rig, robot, load_controller(rig.controller, robot), trajectory, trajectory.duration_s, False,
-                   "on-trajectory", False)
+    plan = RunPlan(
+        rig,
+        robot,
+        load_controller(rig.controller, robot),
+        trajectory,
+        trajectory.duration_s,
+        False,
+        "on-trajectory",
+        False,
+    )
     result, _, _ = run_in_process(plan)
     return float(result["busy_us_p50"])
 
@@ -68,7 +76,8 @@ def benchmark_safety(batches: int, repeats: int) -> dict[str, Any]:
         with_checks.append(_loop_busy_us(True))
     return {
         "checks_alone": alone,
-        "loop_busy_us_p50_without": without, "loop_busy_us_p50_with": with_checks,
+        "loop_busy_us_p50_without": without,
+        "loop_busy_us_p50_with": with_checks,
         "loop_cost_us": statistics.median(with_checks) - statistics.median(without),
     }
 
@@ -77,12 +86,19 @@ def format_safety(results: dict[str, Any]) -> str:
     """A Markdown table of :func:`benchmark_safety`'s results."""
     lines = ["| measurement | SCARA | CICESE |", "|---|---|---|"]
     alone = results["checks_alone"]
-    lines.append(f"| the checks of one cycle, median (p99) | {alone['scara']['median_ns'] / 1e3:.2f} µs "
-                 f"({alone['scara']['p99_ns'] / 1e3:.2f}) | {alone['cicese']['median_ns'] / 1e3:.2f} µs "
-                 f"({alone['cicese']['p99_ns'] / 1e3:.2f}) |")
+    lines.append(
+        f"| the checks of one cycle, median (p99) | {alone['scara']['median_ns'] / 1e3:.2f} µs "
+        f"({alone['scara']['p99_ns'] / 1e3:.2f}) | {alone['cicese']['median_ns'] / 1e3:.2f} µs "
+        f"({alone['cicese']['p99_ns'] / 1e3:.2f}) |"
+    )
     without = ", ".join(f"{v:.1f}" for v in results["loop_busy_us_p50_without"])
     with_checks = ", ".join(f"{v:.1f}" for v in results["loop_busy_us_p50_with"])
-    lines += ["", "| lockstep loop, SCARA 20-s task | busy µs per cycle (median of each run) |", "|---|---|",
-              f"| without `[safety]` | {without} |", f"| with `[safety]` | {with_checks} |",
-              f"| difference of the medians | {results['loop_cost_us']:+.1f} µs |"]
+    lines += [
+        "",
+        "| lockstep loop, SCARA 20-s task | busy µs per cycle (median of each run) |",
+        "|---|---|",
+        f"| without `[safety]` | {without} |",
+        f"| with `[safety]` | {with_checks} |",
+        f"| difference of the medians | {results['loop_cost_us']:+.1f} µs |",
+    ]
     return "\n".join(lines)

@@ -8,8 +8,8 @@ from typing import Any
 
 from hil.control import load_controller
 from hil.control.registry import PAPER_CONTROLLERS
-from hil.sim.simulate import simulate
 from hil.run.start import start_state
+from hil.sim.simulate import simulate
 from hil.trajectories import load_trajectory
 from hil_common.robots import load_robot
 
@@ -26,8 +26,16 @@ def benchmark_simulation(repeats: int = 3) -> dict[str, Any]:
             walls = []
             for _ in range(repeats):
                 started = time.perf_counter()
-                simulate(robot, controller, trajectory, q0, dq0, trajectory.duration_s,
-                         robot.control_period_s, robot.integrator_substeps)
+                simulate(
+                    robot,
+                    controller,
+                    trajectory,
+                    q0,
+                    dq0,
+                    trajectory.duration_s,
+                    robot.control_period_s,
+                    robot.integrator_substeps,
+                )
                 walls.append(time.perf_counter() - started)
             runs[name] = {
                 "robot": robot_name,
@@ -42,9 +50,13 @@ def benchmark_simulation(repeats: int = 3) -> dict[str, Any]:
 
 def format_simulation(results: dict[str, Any]) -> str:
     """A Markdown table of :func:`benchmark_simulation` results."""
-    lines = ["| controller | robot | simulated s | cycles | RK4 substeps | wall s (median) | wall s (max) |",
-             "|---|---|---:|---:|---:|---:|---:|"]
+    lines = [
+        "| controller | robot | simulated s | cycles | RK4 substeps | wall s (median) | wall s (max) |",
+        "|---|---|---:|---:|---:|---:|---:|",
+    ]
     for name, r in results["runs"].items():
-        lines.append(f"| {name} | {r['robot']} | {r['simulated_s']:.0f} | {r['cycles']} | {r['substeps']} | "
-                     f"{r['wall_s_median']:.3f} | {r['wall_s_max']:.3f} |")
+        lines.append(
+            f"| {name} | {r['robot']} | {r['simulated_s']:.0f} | {r['cycles']} | {r['substeps']} | "
+            f"{r['wall_s_median']:.3f} | {r['wall_s_max']:.3f} |"
+        )
     return "\n".join(lines)

@@ -50,8 +50,19 @@ ATTEMPTS = 3
 
 #: Per-run keys kept from the loop's result (hil.loop.timing.TIMING_KEYS and the stop reason).
 RUN_KEYS = (
-    "cycles", "busy_us_p50", "busy_us_p99", "busy_us_max", "lateness_us_p50", "lateness_us_p99", "lateness_us_max",
-    "compute_us_p50", "latency_us_p99", "deadline_misses", "deadline_miss_fraction", "stop_reason", "encoder_misses",
+    "cycles",
+    "busy_us_p50",
+    "busy_us_p99",
+    "busy_us_max",
+    "lateness_us_p50",
+    "lateness_us_p99",
+    "lateness_us_max",
+    "compute_us_p50",
+    "latency_us_p99",
+    "deadline_misses",
+    "deadline_miss_fraction",
+    "stop_reason",
+    "encoder_misses",
 )
 
 
@@ -61,6 +72,7 @@ def control_key(rig: str) -> str:
 
 
 # -- arithmetic (pure) ---------------------------------------------------------------------------
+
 
 def count_gaps(cycles: list[int]) -> tuple[int, int]:
     """Gaps in a run's received cycle indices: (number of gaps, cycles missing in them).
@@ -168,13 +180,16 @@ def format_telemetry(results: dict[str, Any]) -> str:
         f"{verdict} the {s['target_us']:g} µs target",
         f"- resolution: per-run median busy time {_range(s['busy_us_p50_range_without'])} µs without, "
         f"{_range(s['busy_us_p50_range_with'])} µs with; paired differences (with − the run before without) "
-        + ", ".join(f"{d:+.1f}" for d in s["paired_cost_us_p50"]) + " µs",
+        + ", ".join(f"{d:+.1f}" for d in s["paired_cost_us_p50"])
+        + " µs",
         f"- subscriber in another process: {s['delivered']} of {s['expected']} samples ({fraction}), "
         f"{s['gaps']} gaps ({s['missing']} missing); telemetry_dropped in stats: {s['telemetry_dropped']}",
     ]
     for r in results.get("discarded", []):
-        lines.append(f"- discarded and repeated: a run {'with' if r['telemetry'] else 'without'} telemetry stopped "
-                     f"after {r['cycles']} cycles: {r['stop_reason']}")
+        lines.append(
+            f"- discarded and repeated: a run {'with' if r['telemetry'] else 'without'} telemetry stopped "
+            f"after {r['cycles']} cycles: {r['stop_reason']}"
+        )
     return "\n".join(lines)
 
 
@@ -187,6 +202,7 @@ def _us(r: dict[str, Any], name: str) -> str:
 
 
 # -- the runs ------------------------------------------------------------------------------------
+
 
 def _rig(realtime: bool = True) -> Any:
     from hil.loop.session import resolve_rig
@@ -254,9 +270,14 @@ def run_with(duration_s: float) -> dict[str, Any]:
     result = service.results[-1]
     record = {"telemetry": True, **{key: result.get(key) for key in RUN_KEYS}}
     record.update(
-        expected=result["cycles"], delivered=report["received"], gaps=report["gaps"], missing=report["missing"],
-        stats_dropped=report["stats_dropped"], stats_messages=report["stats_messages"],
-        publisher_published=published, publisher_dropped=dropped,
+        expected=result["cycles"],
+        delivered=report["received"],
+        gaps=report["gaps"],
+        missing=report["missing"],
+        stats_dropped=report["stats_dropped"],
+        stats_messages=report["stats_messages"],
+        publisher_published=published,
+        publisher_dropped=dropped,
     )
     return record
 
@@ -275,8 +296,15 @@ def benchmark_telemetry(repeats: int = 3, duration_s: float = DURATION_S) -> dic
                     runs.append(record)
                     break
                 discarded.append(record)
-    return {"rig": RIG, "duration_s": duration_s, "period_s": _rig().period_s, "repeats": repeats,
-            "runs": runs, "discarded": discarded, "summary": summarise_runs(runs)}
+    return {
+        "rig": RIG,
+        "duration_s": duration_s,
+        "period_s": _rig().period_s,
+        "repeats": repeats,
+        "runs": runs,
+        "discarded": discarded,
+        "summary": summarise_runs(runs),
+    }
 
 
 def _free_port() -> int:
@@ -293,8 +321,9 @@ class _Subscriber:
 
     def __init__(self, endpoint: str, rig: str) -> None:
         self.rig = rig
-        self.process = subprocess.Popen([sys.executable, "-m", "hil.bench.telemetry", endpoint, rig],
-                                        stdout=subprocess.PIPE, text=True)
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "hil.bench.telemetry", endpoint, rig], stdout=subprocess.PIPE, text=True
+        )
         self.lines: list[str] = []
         assert self.process.stdout is not None
         self._reader = threading.Thread(target=self._read, args=(self.process.stdout,), daemon=True)
@@ -338,6 +367,7 @@ class _Subscriber:
 
 
 # -- the subscriber process ------------------------------------------------------------------------
+
 
 def subscriber_main(argv: list[str]) -> int:
     """``python -m hil.bench.telemetry ENDPOINT RIG``: count the state samples of the rig
@@ -383,9 +413,19 @@ def subscriber_main(argv: list[str]) -> int:
         for run_cycles in cycles.values():
             g, m = count_gaps(run_cycles)
             gaps, missing = gaps + g, missing + m
-        print(json.dumps({"received": sum(len(c) for c in cycles.values()), "gaps": gaps, "missing": missing,
-                          "runs": sorted(cycles), "stats_dropped": stats_dropped, "stats_messages": stats_messages}),
-              flush=True)
+        print(
+            json.dumps(
+                {
+                    "received": sum(len(c) for c in cycles.values()),
+                    "gaps": gaps,
+                    "missing": missing,
+                    "runs": sorted(cycles),
+                    "stats_dropped": stats_dropped,
+                    "stats_messages": stats_messages,
+                }
+            ),
+            flush=True,
+        )
     finally:
         close_session(session)
     return 0

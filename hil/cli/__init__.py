@@ -16,16 +16,31 @@ SUBCOMMANDS = {
     "emulate": ("hil.cli.emulate", "the plant-emulator process: emulated drives and arm on a CAN bus"),
     "bus-load": ("hil.cli.bus_load", "worst-case CAN bus load of a rig, from the DBC"),
     "simulate": ("hil.cli.simulate", "closed-loop simulation of a robot and controller, no bus"),
-    "tune": ("hil.cli.tune", "tune a controller file's parameters with a genetic algorithm (GA / NSGA-II), locally or on Dask"),
+    "tune": (
+        "hil.cli.tune",
+        "tune a controller file's parameters with a genetic algorithm (GA / NSGA-II), locally or on Dask",
+    ),
     "fit-maps": ("hil.cli.fit_maps", "fit or check fuzzy maps of J^T and B·J^-1 (ANFIS hybrid learning)"),
     "monitor": ("hil.cli.monitor", "live terminal view of a rig over Zenoh (or its telemetry as JSON lines)"),
     "cmd": ("hil.cli.cmd", "send a command (start, stop, estop, set-gains, ...) to a rig's controller service"),
     "record": ("hil.cli.record", "record a rig's Zenoh telemetry (and CAN bus) into an MCAP file"),
     "report": ("hil.cli.report", "the papers' tables, loop timing and figures from an MCAP recording"),
-    "faults": ("hil.cli.faults", "the fault-scenario suite: every fault drives the rig to a safe state, with time-to-safe"),
-    "fault-proxy": ("hil.cli.fault_proxy", "a bus-level fault proxy between two CAN channels (drop, delay, corrupt, babble, ...)"),
-    "drives": ("hil.cli.drives", "bring-up: hil drives scan lists what answers on the bus next to the rig (commands nothing)"),
-    "bench": ("hil.cli.bench", "benchmarks that print and keep numbers: controllers, fuzzy, simulate, codec, lockstep, realtime"),
+    "faults": (
+        "hil.cli.faults",
+        "the fault-scenario suite: every fault drives the rig to a safe state, with time-to-safe",
+    ),
+    "fault-proxy": (
+        "hil.cli.fault_proxy",
+        "a bus-level fault proxy between two CAN channels (drop, delay, corrupt, babble, ...)",
+    ),
+    "drives": (
+        "hil.cli.drives",
+        "bring-up: hil drives scan lists what answers on the bus next to the rig (commands nothing)",
+    ),
+    "bench": (
+        "hil.cli.bench",
+        "benchmarks that print and keep numbers: controllers, fuzzy, simulate, codec, lockstep, realtime",
+    ),
 }
 
 

@@ -36,8 +36,10 @@ def _controllers(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
         results = run_benchmark(args.batches, args.cases, args.controller)
     except DuplicateNameError as error:
         raise UsageError(str(error)) from None
-    note = (f"{args.batches} batches × {args.cases} inputs per law, laws interleaved batch by batch; "
-            "µs per evaluation, kinematics included.")
+    note = (
+        f"{args.batches} batches × {args.cases} inputs per law, laws interleaved batch by batch; "
+        "µs per evaluation, kinematics included."
+    )
     return results, format_results(results), note
 
 
@@ -59,8 +61,10 @@ def _codec(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     from hil.bench.codec import benchmark_codec, format_codec
 
     results = benchmark_codec(batches=args.batches)
-    note = (f"{args.batches} batches of {results['calls_per_batch']} calls per case; ns per call, median over "
-            f"the batch means, loop overhead included; target ≤ {results['target_ns']:g} ns median.")
+    note = (
+        f"{args.batches} batches of {results['calls_per_batch']} calls per case; ns per call, median over "
+        f"the batch means, loop overhead included; target ≤ {results['target_ns']:g} ns median."
+    )
     return results, format_codec(results), note
 
 
@@ -68,8 +72,10 @@ def _lockstep(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     from hil.bench.lockstep import benchmark_lockstep, format_lockstep
 
     results = benchmark_lockstep(args.repeats)
-    note = (f"{args.repeats} runs for the speed (median); fidelity: every controller of each rig once in "
-            "`hil simulate`, once in lockstep with ideal sensors, once with the rig's encoders and velocity estimator.")
+    note = (
+        f"{args.repeats} runs for the speed (median); fidelity: every controller of each rig once in "
+        "`hil simulate`, once in lockstep with ideal sensors, once with the rig's encoders and velocity estimator."
+    )
     return results, format_lockstep(results), note
 
 
@@ -85,12 +91,14 @@ def _telemetry(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     from hil.bench.telemetry import DURATION_S, TARGET_US, benchmark_telemetry, format_telemetry
 
     results = benchmark_telemetry(args.repeats)
-    note = (f"{args.repeats} realtime runs of the SCARA's task ({DURATION_S:g} s at 1 kHz, normal priority) without "
-            f"telemetry (a plain loop) and {args.repeats} with (the controller service publishing state every cycle on "
-            "Zenoh over loopback, a subscriber in another process), alternating; emulator and controller in one "
-            "process over python-can's virtual bus, garbage collector frozen. Busy time: wake-up to the end of the "
-            f"cycle's work, the telemetry hand-off included; the cost is the difference of the medians (target ≤ "
-            f"{TARGET_US:g} µs).")
+    note = (
+        f"{args.repeats} realtime runs of the SCARA's task ({DURATION_S:g} s at 1 kHz, normal priority) without "
+        f"telemetry (a plain loop) and {args.repeats} with (the controller service publishing state every cycle on "
+        "Zenoh over loopback, a subscriber in another process), alternating; emulator and controller in one "
+        "process over python-can's virtual bus, garbage collector frozen. Busy time: wake-up to the end of the "
+        f"cycle's work, the telemetry hand-off included; the cost is the difference of the medians (target ≤ "
+        f"{TARGET_US:g} µs)."
+    )
     return results, format_telemetry(results), note
 
 
@@ -98,9 +106,11 @@ def _safety(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     from hil.bench.safety import CALLS, benchmark_safety, format_safety
 
     results = benchmark_safety(args.batches, args.repeats)
-    note = (f"The supervisor's checks of one cycle alone ({args.batches} batches of {CALLS} cycles, ns per cycle, "
-            f"loop overhead included), and the lockstep loop's busy time with and without the rig's [safety], "
-            f"{args.repeats} alternating runs each of the SCARA's 20-s task over the in-process emulator.")
+    note = (
+        f"The supervisor's checks of one cycle alone ({args.batches} batches of {CALLS} cycles, ns per cycle, "
+        f"loop overhead included), and the lockstep loop's busy time with and without the rig's [safety], "
+        f"{args.repeats} alternating runs each of the SCARA's 20-s task over the in-process emulator."
+    )
     return results, format_safety(results), note
 
 
@@ -108,12 +118,14 @@ def _estop(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     from hil.bench.estop import FLOOD, benchmark_estop, format_estop
 
     results = benchmark_estop(args.tries)
-    note = (f"The SCARA rig in realtime at 1 kHz, co-hosted (the emulator turned by the loop's reads, as `hil serve "
-            f"--in-process`), the service's loop thread at SCHED_FIFO 50 ({results['service_realtime']}), its Zenoh "
-            f"session listening on loopback, a client session in the same process. {args.tries} estops per situation "
-            f"(idle; running the paper's task, 50–300 ms in; holding after a 0.1-s trajectory; running with {FLOOD} "
-            "commands sent at once just before the estop); estop → zero current is the client's send to the "
-            "service's first zero-current frames (the same monotonic clock); the reply is the first to arrive.")
+    note = (
+        f"The SCARA rig in realtime at 1 kHz, co-hosted (the emulator turned by the loop's reads, as `hil serve "
+        f"--in-process`), the service's loop thread at SCHED_FIFO 50 ({results['service_realtime']}), its Zenoh "
+        f"session listening on loopback, a client session in the same process. {args.tries} estops per situation "
+        f"(idle; running the paper's task, 50–300 ms in; holding after a 0.1-s trajectory; running with {FLOOD} "
+        "commands sent at once just before the estop); estop → zero current is the client's send to the "
+        "service's first zero-current frames (the same monotonic clock); the reply is the first to arrive."
+    )
     return results, format_estop(results), note
 
 
@@ -121,9 +133,11 @@ def _batch(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     from hil.bench.batch import POPULATION, benchmark_batch, format_batch
 
     results = benchmark_batch(args.repeats)
-    note = (f"Each paper controller's whole task: a population of {POPULATION} candidates (parameters spread ±20 % "
-            f"around the file's) by `simulate_population` in 1 and in 2 processes, and the file's controller by "
-            f"scalar `simulate`, alternating, {args.repeats} repeats; medians. Runs/min = members × 60 / wall s.")
+    note = (
+        f"Each paper controller's whole task: a population of {POPULATION} candidates (parameters spread ±20 % "
+        f"around the file's) by `simulate_population` in 1 and in 2 processes, and the file's controller by "
+        f"scalar `simulate`, alternating, {args.repeats} repeats; medians. Runs/min = members × 60 / wall s."
+    )
     return results, format_batch(results), note
 
 
@@ -143,21 +157,45 @@ SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil bench``."""
-    parser = ArgumentParser(prog="hil bench", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ArgumentParser(prog="hil bench", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("suite", choices=sorted(SUITES), help="what to benchmark")
-    parser.add_argument("--batches", type=bounded_int(1, MAX_BATCHES), default=300,
-                        help=f"timed batches (controllers, fuzzy, codec, safety), 1..{MAX_BATCHES} (default 300)")
-    parser.add_argument("--cases", type=bounded_int(1, MAX_CASES), default=200,
-                        help=f"inputs per batch (controllers), 1..{MAX_CASES} (default 200)")
-    parser.add_argument("--repeats", type=bounded_int(1, MAX_REPEATS), default=3,
-                        help=f"runs per pairing (simulate, lockstep, realtime, telemetry, safety), 1..{MAX_REPEATS} (default 3)")
-    parser.add_argument("--controller", action="append", default=[], metavar="NAME|FILE",
-                        help="controllers: time this controller file too (a user law), after the papers' laws; repeatable")
-    parser.add_argument("--tries", type=bounded_int(1, MAX_TRIES), default=100,
-                        help=f"estops per situation (estop), 1..{MAX_TRIES} (default 100)")
-    parser.add_argument("--out", type=output_directory, default=DEFAULT_OUT,
-                        help="results directory, made if missing (default benchmarks/results)")
+    parser.add_argument(
+        "--batches",
+        type=bounded_int(1, MAX_BATCHES),
+        default=300,
+        help=f"timed batches (controllers, fuzzy, codec, safety), 1..{MAX_BATCHES} (default 300)",
+    )
+    parser.add_argument(
+        "--cases",
+        type=bounded_int(1, MAX_CASES),
+        default=200,
+        help=f"inputs per batch (controllers), 1..{MAX_CASES} (default 200)",
+    )
+    parser.add_argument(
+        "--repeats",
+        type=bounded_int(1, MAX_REPEATS),
+        default=3,
+        help=f"runs per pairing (simulate, lockstep, realtime, telemetry, safety), 1..{MAX_REPEATS} (default 3)",
+    )
+    parser.add_argument(
+        "--controller",
+        action="append",
+        default=[],
+        metavar="NAME|FILE",
+        help="controllers: time this controller file too (a user law), after the papers' laws; repeatable",
+    )
+    parser.add_argument(
+        "--tries",
+        type=bounded_int(1, MAX_TRIES),
+        default=100,
+        help=f"estops per situation (estop), 1..{MAX_TRIES} (default 100)",
+    )
+    parser.add_argument(
+        "--out",
+        type=output_directory,
+        default=DEFAULT_OUT,
+        help="results directory, made if missing (default benchmarks/results)",
+    )
     parser.add_argument("--no-write", action="store_true", help="print only, write no files")
     parser.add_argument("--json", action="store_true", help="print JSON instead of a table")
     add_debug_flag(parser)

@@ -20,11 +20,17 @@ from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, run
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil bus-load``."""
-    parser = ArgumentParser(prog="hil bus-load", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = ArgumentParser(
+        prog="hil bus-load", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--rig", required=True, metavar="FILE|NAME", help="rig name (scara, cicese) or file")
-    parser.add_argument("--max-load", type=float, default=100.0 * DEFAULT_MAX_LOAD, metavar="PERCENT",
-                        help=f"fail above this load [%% of the bit rate], in (0, 100] (default {100.0 * DEFAULT_MAX_LOAD:g})")
+    parser.add_argument(
+        "--max-load",
+        type=float,
+        default=100.0 * DEFAULT_MAX_LOAD,
+        metavar="PERCENT",
+        help=f"fail above this load [%% of the bit rate], in (0, 100] (default {100.0 * DEFAULT_MAX_LOAD:g})",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     add_debug_flag(parser)
     return parser
@@ -47,13 +53,20 @@ def format_table(load: BusLoad) -> str:
     ]
     for frame in load.frames:
         ids = ", ".join(f"0x{i:03X}" if i < 0x800 else f"0x{i:08X}" for i in frame.frame_ids)
-        lines.append(f"| {frame.name} | {ids} | {frame.dlc} | {frame.frame_bits} | {frame.frames_per_s:g} | "
-                     f"{frame.bits_per_s:g} | {100.0 * frame.load:.2f} % |")
-    lines.append(f"| total | | | | {sum(f.frames_per_s for f in load.frames):g} | {load.bits_per_s:g} | "
-                 f"{100.0 * load.load:.2f} % |")
+        lines.append(
+            f"| {frame.name} | {ids} | {frame.dlc} | {frame.frame_bits} | {frame.frames_per_s:g} | "
+            f"{frame.bits_per_s:g} | {100.0 * frame.load:.2f} % |"
+        )
+    lines.append(
+        f"| total | | | | {sum(f.frames_per_s for f in load.frames):g} | {load.bits_per_s:g} | "
+        f"{100.0 * load.load:.2f} % |"
+    )
     events = [frame.name for frame in load.frames if frame.frames_per_s == 0]
-    lines += ["", "share: of the bus bit rate" + (f"; {', '.join(events)}: 0 frames/s (sent on state changes only, or not on this rig)."
-                                                  if events else ".")]
+    lines += [
+        "",
+        "share: of the bus bit rate"
+        + (f"; {', '.join(events)}: 0 frames/s (sent on state changes only, or not on this rig)." if events else "."),
+    ]
     return "\n".join(lines)
 
 
@@ -68,8 +81,10 @@ def _bus_load(args: argparse.Namespace) -> int:
     else:
         print(format_table(load))
     if not within:
-        print(f"hil bus-load: bus load {100.0 * load.load:.2f} % exceeds the limit of {args.max_load:g} %",
-              file=sys.stderr)
+        print(
+            f"hil bus-load: bus load {100.0 * load.load:.2f} % exceeds the limit of {args.max_load:g} %",
+            file=sys.stderr,
+        )
         return 1
     if not args.json:
         print(f"bus load {100.0 * load.load:.2f} % is within the limit of {args.max_load:g} %")

@@ -47,7 +47,11 @@ from hil.monitor.discovery import RigDiscoveryError, controller_alive, discover_
 from hil.telemetry.keys import VERBS, RigKeys, check_rig_name
 from hil.telemetry.messages import JSON_ENCODING
 from hil.telemetry.zenoh_session import (
-    CONNECT, ZenohSetupError, add_zenoh_arguments, config_from_args, open_session,
+    CONNECT,
+    ZenohSetupError,
+    add_zenoh_arguments,
+    config_from_args,
+    open_session,
 )
 
 PROG = "hil cmd"
@@ -74,13 +78,25 @@ def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil cmd``."""
     parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("verb", metavar="VERB", help=f"one of {', '.join(VERBS)}")
-    parser.add_argument("args", nargs="*", metavar="ARG", help="key=value pairs of the payload, or the verb's main value")
+    parser.add_argument(
+        "args", nargs="*", metavar="ARG", help="key=value pairs of the payload, or the verb's main value"
+    )
     parser.add_argument("--rig", help="rig name (default: the rig whose controller is alive, else scara)")
     parser.add_argument("--json-payload", metavar="JSON", help="a JSON object the key=value pairs are added to")
-    parser.add_argument("--timeout", type=duration(MAX_TIMEOUT_S), default=12.0, metavar="S",
-                        help=f"longest wait for the reply, (0, {MAX_TIMEOUT_S:g}] s (default 12)")
-    parser.add_argument("--wait", type=duration(MAX_WAIT_S), default=3.0, metavar="S",
-                        help=f"longest wait for the controller's liveliness token, (0, {MAX_WAIT_S:g}] s (default 3)")
+    parser.add_argument(
+        "--timeout",
+        type=duration(MAX_TIMEOUT_S),
+        default=12.0,
+        metavar="S",
+        help=f"longest wait for the reply, (0, {MAX_TIMEOUT_S:g}] s (default 12)",
+    )
+    parser.add_argument(
+        "--wait",
+        type=duration(MAX_WAIT_S),
+        default=3.0,
+        metavar="S",
+        help=f"longest wait for the controller's liveliness token, (0, {MAX_WAIT_S:g}] s (default 3)",
+    )
     parser.add_argument("--raw", action="store_true", help="send a verb that is not in the list (the service decides)")
     parser.add_argument("--json", action="store_true", help="print the reply as one JSON object")
     add_zenoh_arguments(parser)
@@ -212,8 +228,11 @@ def _cmd(args: argparse.Namespace) -> int:
             rig, alive = args.rig, controller_alive(session, args.rig, args.wait)
         keys = RigKeys(rig)
         if not alive:
-            print(f"{PROG}: no controller alive on {keys.alive_token('controller')} "
-                  f"(waited {time.monotonic() - start:.1f} s)", file=sys.stderr)
+            print(
+                f"{PROG}: no controller alive on {keys.alive_token('controller')} "
+                f"(waited {time.monotonic() - start:.1f} s)",
+                file=sys.stderr,
+            )
             return EXIT_NO_ANSWER
         outcomes = send(session, keys.command(verb), verb, payload, args.timeout)
     finally:
@@ -255,9 +274,17 @@ def send(session: zenoh.Session, key_expr: str, verb: str, payload: dict[str, An
     # BLOCK: neither the query nor its replies are dropped on a congested link (a link that
     # carries 1-kHz telemetry); an estop goes at the highest priority, ahead of that telemetry
     priority = zenoh.Priority.REAL_TIME if verb == "estop" else zenoh.Priority.INTERACTIVE_HIGH
-    replies = list(session.get(key_expr, payload=json.dumps(payload), encoding=JSON_ENCODING, timeout=timeout_s,
-                               attachment=json.dumps({"timeout_s": timeout_s}),
-                               congestion_control=zenoh.CongestionControl.BLOCK, priority=priority))
+    replies = list(
+        session.get(
+            key_expr,
+            payload=json.dumps(payload),
+            encoding=JSON_ENCODING,
+            timeout=timeout_s,
+            attachment=json.dumps({"timeout_s": timeout_s}),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+            priority=priority,
+        )
+    )
     outcomes: list[Outcome] = []
     timed_out = False
     for reply in replies:
@@ -273,9 +300,14 @@ def send(session: zenoh.Session, key_expr: str, verb: str, payload: dict[str, An
         return outcomes
     if timed_out:
         return [Outcome(EXIT_NO_ANSWER, f"no reply from {key_expr} within {timeout_s:g} s", None)]
-    return [Outcome(EXIT_NO_ANSWER, f"no controller answering on {key_expr}: the query got no reply at all "
-                                    "(no queryable there, or a router's access control refused it: see the router's log)",
-                    None)]
+    return [
+        Outcome(
+            EXIT_NO_ANSWER,
+            f"no controller answering on {key_expr}: the query got no reply at all "
+            "(no queryable there, or a router's access control refused it: see the router's log)",
+            None,
+        )
+    ]
 
 
 def _decode(text: str) -> dict[str, Any] | None:

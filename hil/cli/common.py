@@ -21,8 +21,9 @@ from pathlib import Path
 from types import FrameType
 from typing import Callable, Iterator, NoReturn
 
-from hil_common.config import ConfigError
 from hil.service.commands import MAX_DURATION_S
+from hil_common.config import ConfigError
+
 
 class UsageError(ValueError):
     """A command-line argument that cannot be used (e.g. a non-positive period)."""
@@ -44,8 +45,12 @@ def add_debug_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
 
 
-def run(command: Callable[[argparse.Namespace], int], args: argparse.Namespace, prog: str,
-        usage_errors: tuple[type[BaseException], ...] = ()) -> int:
+def run(
+    command: Callable[[argparse.Namespace], int],
+    args: argparse.Namespace,
+    prog: str,
+    usage_errors: tuple[type[BaseException], ...] = (),
+) -> int:
     """Run a subcommand; map input errors to exit 2 and other failures to exit 1, each one line.
 
     Parameters
@@ -80,7 +85,8 @@ def run(command: Callable[[argparse.Namespace], int], args: argparse.Namespace, 
 
 #: The signals :func:`on_stop_signals` turns into a clean stop (SIGHUP where the OS has it).
 STOP_SIGNALS: tuple[signal.Signals, ...] = (signal.SIGINT, signal.SIGTERM) + (
-    (signal.SIGHUP,) if hasattr(signal, "SIGHUP") else ())
+    (signal.SIGHUP,) if hasattr(signal, "SIGHUP") else ()
+)
 
 
 @contextmanager
@@ -122,8 +128,9 @@ def _interval(low: float, high: float, low_open: bool, high_open: bool, unit: st
     return f"{text} {unit}" if unit else text
 
 
-def bounded_float(low: float, high: float, unit: str = "", *, low_open: bool = False,
-                  high_open: bool = False) -> Callable[[str], float]:
+def bounded_float(
+    low: float, high: float, unit: str = "", *, low_open: bool = False, high_open: bool = False
+) -> Callable[[str], float]:
     """A ``type=`` for a finite number in an interval.
 
     Parameters
@@ -214,6 +221,7 @@ def output_file(*suffixes: str, directory_ok: bool = False) -> Callable[[str], s
     callable
         Text → the same text, checked.
     """
+
     def parse(text: str) -> str:
         path = Path(text)
         if path.is_dir():
@@ -223,7 +231,8 @@ def output_file(*suffixes: str, directory_ok: bool = False) -> Callable[[str], s
             raise argparse.ArgumentTypeError(f"{text!r} is a directory; give a file name")
         if suffixes and path.suffix.lower() not in suffixes:
             raise argparse.ArgumentTypeError(
-                f"{text!r} must end in {_alternatives(suffixes)}" + (" (or be a directory)" if directory_ok else ""))
+                f"{text!r} must end in {_alternatives(suffixes)}" + (" (or be a directory)" if directory_ok else "")
+            )
         parent = path.parent
         if not parent.exists():
             raise argparse.ArgumentTypeError(f"the directory {str(parent)!r} of {text!r} does not exist")
@@ -283,5 +292,6 @@ def zenoh_endpoint(text: str) -> str:
     match = _ENDPOINT.match(text)
     if match is None or int(match.group(3)) > 65535:
         raise argparse.ArgumentTypeError(
-            f"expected PROTOCOL/HOST:PORT (tcp, tls, udp or quic; port 0..65535), e.g. tcp/127.0.0.1:7447; got {text!r}")
+            f"expected PROTOCOL/HOST:PORT (tcp, tls, udp or quic; port 0..65535), e.g. tcp/127.0.0.1:7447; got {text!r}"
+        )
     return text

@@ -43,16 +43,29 @@ import can
 
 from drivers.interface import DriveError
 from drivers.transport import CREATE_VCAN0, socketcan_available
-from hil.cli.common import ArgumentParser, UsageError, input_file, on_stop_signals, output_directory, run, zenoh_endpoint
-from hil.host.parent_watch import child_env
+from hil.cli.common import (
+    ArgumentParser,
+    UsageError,
+    input_file,
+    on_stop_signals,
+    output_directory,
+    run,
+    zenoh_endpoint,
+)
 from hil.cli.run import RUN_INPUT_ERRORS, add_run_arguments, checked_can_spec, plan_from_args, realtime_setup, report
+from hil.host.parent_watch import child_env
 from hil.loop.controller_loop import LoopRequest
 from hil.loop.session import RunPlan, cohosted_bus, open_controller_bus
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
 from hil.telemetry.keys import RigKeys
 from hil.telemetry.zenoh_session import (
-    LISTEN, ZenohSetupError, close_session, default_config, load_config, open_session,
+    LISTEN,
+    ZenohSetupError,
+    close_session,
+    default_config,
+    load_config,
+    open_session,
 )
 
 #: How long to wait for a child process's ready line [s] (imports are slow on a slow host or VM).
@@ -70,18 +83,33 @@ def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil demo``."""
     parser = ArgumentParser(prog="hil demo", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_run_arguments(parser)
-    parser.add_argument("--in-process", action="store_true", help="one process over python-can's virtual bus even if vcan0 exists")
-    parser.add_argument("--out", metavar="DIR", type=output_directory,
-                        help="where the recording and plots go, a new or empty directory "
-                             "(default: a new runs/<rig>-<controller>-<time>[-N])")
-    parser.add_argument("--overwrite", action="store_true",
-                        help="--out may hold an earlier run: its recording and plots are replaced")
+    parser.add_argument(
+        "--in-process", action="store_true", help="one process over python-can's virtual bus even if vcan0 exists"
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        type=output_directory,
+        help="where the recording and plots go, a new or empty directory "
+        "(default: a new runs/<rig>-<controller>-<time>[-N])",
+    )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="--out may hold an earlier run: its recording and plots are replaced"
+    )
     parser.add_argument("--no-record", action="store_true", help="no recorder, no report: the result table only")
     group = parser.add_argument_group("zenoh")
-    group.add_argument("--zenoh-endpoint", metavar="ENDPOINT", type=zenoh_endpoint,
-                       help="the controller listens here, PROTOCOL/HOST:PORT (default: a free loopback port)")
-    group.add_argument("--zenoh-config", metavar="FILE", type=input_file,
-                       help="Zenoh's own JSON5 config instead (the recorder gets it too)")
+    group.add_argument(
+        "--zenoh-endpoint",
+        metavar="ENDPOINT",
+        type=zenoh_endpoint,
+        help="the controller listens here, PROTOCOL/HOST:PORT (default: a free loopback port)",
+    )
+    group.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        type=input_file,
+        help="Zenoh's own JSON5 config instead (the recorder gets it too)",
+    )
     return parser
 
 
@@ -107,8 +135,10 @@ def _demo(args: argparse.Namespace) -> int:
         print(f"hil demo: emulator and controller as two processes over {args.can}", file=sys.stderr)
     else:
         why = "--in-process" if args.in_process else f"no vcan0 on this host ({CREATE_VCAN0} would create one)"
-        print(f"hil demo: {why}: emulator and controller run in this process over python-can's virtual bus",
-              file=sys.stderr)
+        print(
+            f"hil demo: {why}: emulator and controller run in this process over python-can's virtual bus",
+            file=sys.stderr,
+        )
     recording: Path | None = None
     made = False  # whether this demo made out_dir (removed again if the run left it empty)
     try:
@@ -145,8 +175,15 @@ def _demo(args: argparse.Namespace) -> int:
             _remove_if_empty(out_dir)
 
 
-def _demo_run(args: argparse.Namespace, plan: RunPlan, notes: list[str], endpoint: str, zenoh_config: Any,
-              recording: Path | None, two_processes: bool) -> dict[str, Any]:
+def _demo_run(
+    args: argparse.Namespace,
+    plan: RunPlan,
+    notes: list[str],
+    endpoint: str,
+    zenoh_config: Any,
+    recording: Path | None,
+    two_processes: bool,
+) -> dict[str, Any]:
     """The recorder (unless ``recording`` is None), the emulator and one run; the run's result."""
     session = open_session(zenoh_config, "hil demo")
     children: list[subprocess.Popen[str]] = []
@@ -215,18 +252,25 @@ def demo_bus(can: str | None, in_process: bool) -> tuple[str, bool]:
         return "socketcan:vcan0", not in_process and socketcan_available("vcan0")
     interface, channel = checked_can_spec(can)
     if in_process:
-        raise UsageError(f"--can {can} with --in-process: the in-process demo runs over python-can's virtual bus; "
-                         "give one of them")
+        raise UsageError(
+            f"--can {can} with --in-process: the in-process demo runs over python-can's virtual bus; give one of them"
+        )
     if interface == "virtual":
-        raise UsageError(f"--can {can}: python-can's virtual bus does not reach the emulator's process; "
-                         "leave --can out to run both in this process")
+        raise UsageError(
+            f"--can {can}: python-can's virtual bus does not reach the emulator's process; "
+            "leave --can out to run both in this process"
+        )
     if interface != "socketcan":
-        raise UsageError(f"--can {can}: hil demo puts its emulator on a socketcan channel (e.g. socketcan:vcan0); "
-                         "for real drives use hil run")
+        raise UsageError(
+            f"--can {can}: hil demo puts its emulator on a socketcan channel (e.g. socketcan:vcan0); "
+            "for real drives use hil run"
+        )
     if not socketcan_available(channel):
-        raise UsageError(f"--can {can}: no CAN interface {channel} on this host (make one: modprobe vcan; "
-                         f"ip link add dev {channel} type vcan; ip link set up {channel}); "
-                         "or leave --can out to run in this process")
+        raise UsageError(
+            f"--can {can}: no CAN interface {channel} on this host (make one: modprobe vcan; "
+            f"ip link add dev {channel} type vcan; ip link set up {channel}); "
+            "or leave --can out to run in this process"
+        )
     return can, True
 
 
@@ -244,8 +288,10 @@ def check_out_dir(path: Path, overwrite: bool) -> Path:
     if not path.is_dir():
         raise UsageError(f"--out {path} exists and is not a directory")
     if not overwrite and any(path.iterdir()):
-        raise UsageError(f"--out {path} is not empty (give --overwrite to replace its recording and plots, "
-                         "or leave --out out for a new run directory)")
+        raise UsageError(
+            f"--out {path} is not empty (give --overwrite to replace its recording and plots, "
+            "or leave --out out for a new run directory)"
+        )
     return path
 
 
@@ -289,8 +335,9 @@ def claim_run_dir(parent: Path, name: str, max_suffix: int = MAX_SUFFIX) -> Path
 def _run(plan: RunPlan, bus: can.BusABC, session: Any) -> dict[str, Any]:
     """One run of the controller service on ``bus``; its result (``hil run --json``'s keys)."""
     try:
-        service = ControllerService(plan.rig, bus, plan.controller, plan.trajectory,
-                                    ideal_sensors=plan.ideal_sensors, start=plan.start)
+        service = ControllerService(
+            plan.rig, bus, plan.controller, plan.trajectory, ideal_sensors=plan.ideal_sensors, start=plan.start
+        )
         endpoint = ServiceEndpoint(service, session)
         endpoint.start()
         try:
@@ -320,8 +367,9 @@ def emulator_command(plan: RunPlan, can_spec: str, trajectory: str | None = None
     return command
 
 
-def _recorder_command(plan: RunPlan, path: Path, endpoint: str, zenoh_config: str | None,
-                      overwrite: bool = False) -> list[str]:
+def _recorder_command(
+    plan: RunPlan, path: Path, endpoint: str, zenoh_config: str | None, overwrite: bool = False
+) -> list[str]:
     command = [sys.executable, "-m", "hil", "record", str(path), "--rig", plan.rig.name, "--until-run-end"]
     command += ["--overwrite"] if overwrite else []
     command += ["--zenoh-config", zenoh_config] if zenoh_config else ["--zenoh-endpoint", endpoint]
@@ -364,8 +412,10 @@ def _wait_exit(process: subprocess.Popen[str], timeout_s: float, name: str) -> N
         process.wait(timeout=30)
     if process.returncode != 0:
         err = process.stderr.read() if process.stderr else ""
-        print(f"hil demo: {name} exited with status {process.returncode}: {err.strip().splitlines()[-1:] or ''}",
-              file=sys.stderr)
+        print(
+            f"hil demo: {name} exited with status {process.returncode}: {err.strip().splitlines()[-1:] or ''}",
+            file=sys.stderr,
+        )
 
 
 def _wait_alive(session: Any, token: str, timeout_s: float) -> None:
@@ -435,4 +485,3 @@ def _free_port() -> int:
 def _stamp() -> str:
     """The local time to the second, as in a run directory's name."""
     return datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
-

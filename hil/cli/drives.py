@@ -70,8 +70,10 @@ def main(argv: list[str] | None = None) -> int:
         print(_usage())
         return 0
     if args[0] not in ACTIONS:
-        print(f"hil drives: error: unknown action {args[0]!r}; there are {', '.join(ACTIONS)} (see --help)",
-              file=sys.stderr)
+        print(
+            f"hil drives: error: unknown action {args[0]!r}; there are {', '.join(ACTIONS)} (see --help)",
+            file=sys.stderr,
+        )
         return 2
     return action_main(args[0])(args[1:])
 
@@ -83,20 +85,34 @@ def build_scan_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil drives scan``."""
     from drivers.registry import PROTOCOLS
 
-    parser = ArgumentParser(prog="hil drives scan", description=__doc__,
-                            formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--can", type=can_channel, metavar="INTERFACE:CHANNEL",
-                        help="the bus, e.g. socketcan:can0 (default: the rig's)")
+    parser = ArgumentParser(
+        prog="hil drives scan", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--can", type=can_channel, metavar="INTERFACE:CHANNEL", help="the bus, e.g. socketcan:can0 (default: the rig's)"
+    )
     parser.add_argument("--rig", help="rig name or file to compare with (its protocol is the default --protocol)")
     parser.add_argument("--protocol", choices=tuple(PROTOCOLS), help="drive protocol (default: the rig's)")
-    parser.add_argument("--listen", type=bounded_float(0.0, MAX_LISTEN_S, "s", low_open=True), default=1.0,
-                        metavar="S", help="how long to listen before asking [s] (default 1)")
-    parser.add_argument("--probe", action="store_true",
-                        help="also ask every node id that stayed silent (CANopen: SDO upload of 0x1000 to 1..127; "
-                             "ODrive: Get_Version of 0..63)")
-    parser.add_argument("--watch", type=bounded_float(0.0, MAX_WATCH_S, "s", low_open=True), metavar="S",
-                        help="after the scan, configure the rig's drives (never enable them) and print the joint "
-                             "angles read for S seconds")
+    parser.add_argument(
+        "--listen",
+        type=bounded_float(0.0, MAX_LISTEN_S, "s", low_open=True),
+        default=1.0,
+        metavar="S",
+        help="how long to listen before asking [s] (default 1)",
+    )
+    parser.add_argument(
+        "--probe",
+        action="store_true",
+        help="also ask every node id that stayed silent (CANopen: SDO upload of 0x1000 to 1..127; "
+        "ODrive: Get_Version of 0..63)",
+    )
+    parser.add_argument(
+        "--watch",
+        type=bounded_float(0.0, MAX_WATCH_S, "s", low_open=True),
+        metavar="S",
+        help="after the scan, configure the rig's drives (never enable them) and print the joint "
+        "angles read for S seconds",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     add_debug_flag(parser)
     return parser
@@ -140,15 +156,27 @@ def _scan(args: argparse.Namespace) -> int:
         status = scan_status(found, rig is not None)
         where = f"{interface}:{channel}"
         if args.json:
-            print(json.dumps({"can": where, "protocol": name, "rig": None if rig is None else rig.name,
-                              "listen_s": args.listen, "probe": args.probe, "ok": status == 0,
-                              "drives": [f.as_dict() for f in found]}))
+            print(
+                json.dumps(
+                    {
+                        "can": where,
+                        "protocol": name,
+                        "rig": None if rig is None else rig.name,
+                        "listen_s": args.listen,
+                        "probe": args.probe,
+                        "ok": status == 0,
+                        "drives": [f.as_dict() for f in found],
+                    }
+                )
+            )
         else:
             print(format_scan(found, name, where, None if rig is None else rig.name))
         if args.watch is not None and rig is not None:
             if status != 0:
-                print(f"hil drives scan: not watching: the drives are not the rig's {rig.name} (see above)",
-                      file=sys.stderr)
+                print(
+                    f"hil drives scan: not watching: the drives are not the rig's {rig.name} (see above)",
+                    file=sys.stderr,
+                )
                 return status
             watch(bus, rig, args.watch, args.json)
         return status
@@ -204,11 +232,20 @@ def watch(bus: Any, rig: Any, seconds: float, as_json: bool) -> None:
             reading = drives.read(now + max(rig.loop.encoder_deadline_s, 0.02))
             stamp = time.monotonic() - start
             if as_json:
-                print(json.dumps({"t_s": round(stamp, 4), "position_rad": list(reading.position_rad),
-                                  "fresh": list(reading.fresh)}))
+                print(
+                    json.dumps(
+                        {
+                            "t_s": round(stamp, 4),
+                            "position_rad": list(reading.position_rad),
+                            "fresh": list(reading.fresh),
+                        }
+                    )
+                )
             else:
-                angles = "  ".join(f"{n} {q:+.5f} rad ({math.degrees(q):+8.3f}°){'' if ok else ' stale'}"
-                                   for n, q, ok in zip(names, reading.position_rad, reading.fresh))
+                angles = "  ".join(
+                    f"{n} {q:+.5f} rad ({math.degrees(q):+8.3f}°){'' if ok else ' stale'}"
+                    for n, q, ok in zip(names, reading.position_rad, reading.fresh)
+                )
                 print(f"t {stamp:7.3f} s  {angles}")
             sys.stdout.flush()
             drives.idle(max(0.0, min(WATCH_PRINT_S - (time.monotonic() - now), end - time.monotonic())))

@@ -56,8 +56,9 @@ def configure_parser(parser: argparse.ArgumentParser) -> None:
 
 def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     """``dbc`` as a sub-parser of an ``argparse`` subparsers action (``main`` as its ``func``)."""
-    parser: argparse.ArgumentParser = subparsers.add_parser("dbc", help=HELP, description=__doc__,
-                                                            formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "dbc", help=HELP, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     configure_parser(parser)
     parser.set_defaults(func=lambda args: run(_dbc, args, PROG, (ValueError,)))
     return parser
@@ -88,8 +89,10 @@ def _dbc(args: argparse.Namespace) -> int:
     text = exporter(rig)(rig)
     if args.out:
         Path(args.out).write_text(text)
-        print(f"{PROG}: {args.out}: {sum(line.startswith('BO_ ') for line in text.splitlines())} frames of rig {rig.name} ({rig.drive.protocol})",
-              file=sys.stderr)
+        print(
+            f"{PROG}: {args.out}: {sum(line.startswith('BO_ ') for line in text.splitlines())} frames of rig {rig.name} ({rig.drive.protocol})",
+            file=sys.stderr,
+        )
     else:
         sys.stdout.write(text)
     return 0

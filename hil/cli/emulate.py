@@ -23,20 +23,25 @@ from typing import Any
 
 from drivers.rig import load_rig
 from drivers.transport import BusOpenError, open_bus, parse_can_spec
-from hil.host.machine import rss_mb
 from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, on_stop_signals, run
+from hil.host.machine import rss_mb
 from hil.host.parent_watch import watch_parent
-from hil_common.config import ConfigError
-from hil_common.fault_spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
+from hil.run.start import StartError, TrajectoryError, start_state
 from hil.telemetry.keys import RigKeys
 from hil.telemetry.zenoh_session import (
-    CONNECT, ZenohSetupError, add_zenoh_arguments, close_session, config_from_args, open_session,
+    CONNECT,
+    ZenohSetupError,
+    add_zenoh_arguments,
+    close_session,
+    config_from_args,
+    open_session,
 )
-from hil.run.start import StartError, TrajectoryError, start_state
 from hil.trajectories import load_trajectory
-from plant_emulator.faults import KINDS, EmulatorFaults
+from hil_common.config import ConfigError
+from hil_common.fault_spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
 from hil_common.models.two_link import KinematicsError
 from hil_common.robots import load_robot
+from plant_emulator.faults import KINDS, EmulatorFaults
 
 PROG = "hil emulate"
 
@@ -47,26 +52,57 @@ READY = f"{PROG}: ready"
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil emulate``."""
     parser = ArgumentParser(prog=PROG, description=__doc__)
-    parser.add_argument("--rig", required=True, help="rig name (scara, scara-cia402, scara-odrive, cicese, ...) or file")
-    parser.add_argument("--can", metavar="INTERFACE:CHANNEL", help="bus to serve (default: the rig's, e.g. socketcan:vcan0)")
+    parser.add_argument(
+        "--rig", required=True, help="rig name (scara, scara-cia402, scara-odrive, cicese, ...) or file"
+    )
+    parser.add_argument(
+        "--can", metavar="INTERFACE:CHANNEL", help="bus to serve (default: the rig's, e.g. socketcan:vcan0)"
+    )
     timing = parser.add_mutually_exclusive_group()
-    timing.add_argument("--realtime", dest="timing", action="store_const", const="realtime",
-                        help="the plant follows the monotonic clock")
-    timing.add_argument("--lockstep", dest="timing", action="store_const", const="lockstep",
-                        help="the plant advances one period per SYNC (default: the rig's timing)")
+    timing.add_argument(
+        "--realtime",
+        dest="timing",
+        action="store_const",
+        const="realtime",
+        help="the plant follows the monotonic clock",
+    )
+    timing.add_argument(
+        "--lockstep",
+        dest="timing",
+        action="store_const",
+        const="lockstep",
+        help="the plant advances one period per SYNC (default: the rig's timing)",
+    )
     parser.add_argument("--start", help="on-trajectory | hanging | Q1,Q2 [rad], at rest (default: the robot's)")
-    parser.add_argument("--trajectory", help="trajectory whose start --start on-trajectory means (default: the robot's)")
-    parser.add_argument("--ideal-sensors", action="store_true",
-                        help="2**28 counts per radian homed at the start pose, no noise, no latency, VELOCITY frames (the controller must say so too)")
-    parser.add_argument("--fault", action="append", default=[], metavar="KIND[:KEY=VALUE,…]",
-                        help=f"inject a fault ({', '.join(KINDS)}), e.g. encoder-freeze:joint=1,at_s=2.0,duration_s=0.5; "
-                             "repeatable")
-    parser.add_argument("--faults", action="append", default=[], metavar="FILE",
-                        help="a scenario file of [[fault]] tables (e.g. configs/faults/encoder-freeze.toml); repeatable, "
-                             "its faults come before those of --fault")
+    parser.add_argument(
+        "--trajectory", help="trajectory whose start --start on-trajectory means (default: the robot's)"
+    )
+    parser.add_argument(
+        "--ideal-sensors",
+        action="store_true",
+        help="2**28 counts per radian homed at the start pose, no noise, no latency, VELOCITY frames (the controller must say so too)",
+    )
+    parser.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="KIND[:KEY=VALUE,…]",
+        help=f"inject a fault ({', '.join(KINDS)}), e.g. encoder-freeze:joint=1,at_s=2.0,duration_s=0.5; repeatable",
+    )
+    parser.add_argument(
+        "--faults",
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="a scenario file of [[fault]] tables (e.g. configs/faults/encoder-freeze.toml); repeatable, "
+        "its faults come before those of --fault",
+    )
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
-    parser.add_argument("--no-zenoh", action="store_true",
-                        help="no Zenoh session (by default it declares the liveliness token hil/<rig>/alive/emulator)")
+    parser.add_argument(
+        "--no-zenoh",
+        action="store_true",
+        help="no Zenoh session (by default it declares the liveliness token hil/<rig>/alive/emulator)",
+    )
     add_zenoh_arguments(parser)
     add_debug_flag(parser)
     return parser
@@ -123,7 +159,8 @@ def _emulate(args: argparse.Namespace) -> int:
             print(
                 f"{READY}: rig {rig.name}, drives {nodes} on {interface}:{channel}, {timing}, start {start} "
                 f"q = ({q0[0]:.4f}, {q0[1]:.4f}) rad{_faults_note(faults)}; SIGINT or SIGTERM stops",
-                file=sys.stderr, flush=True,
+                file=sys.stderr,
+                flush=True,
             )
             try:
                 emulator.serve(stop.is_set)
@@ -161,8 +198,13 @@ def _liveliness(args: argparse.Namespace, rig: str) -> tuple[Any, Any] | None:
 
 #: How the bus line of the summary names the kinds of rejected frame every protocol counts; a
 #: protocol's own kinds (``unsolicited``, ``foreign``, ...) appear under their names.
-BUS_KIND_LABELS = {"unknown-id": "unknown ids", "error-frame": "error frames", "remote": "remote frames",
-                   "dlc": "bad length", "extended": "extended ids"}
+BUS_KIND_LABELS = {
+    "unknown-id": "unknown ids",
+    "error-frame": "error frames",
+    "remote": "remote frames",
+    "dlc": "bad length",
+    "extended": "extended ids",
+}
 
 
 def format_summary(summary: dict[str, Any]) -> str:

@@ -39,14 +39,28 @@ _EPILOG = """fault kinds and their keys (KIND:key=value,...; in a file, [[fault]
 
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil fault-proxy``."""
-    parser = ArgumentParser(prog=PROG, description=__doc__, epilog=_EPILOG,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--controller-side", required=True, metavar="INTERFACE:CHANNEL",
-                        help="the controller's channel, e.g. socketcan:vcan0")
-    parser.add_argument("--drive-side", required=True, metavar="INTERFACE:CHANNEL",
-                        help="the drives' (or the emulator's) channel, e.g. socketcan:vcan1")
-    parser.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                        help="a fault KIND:key=value,... (repeatable; applied after --faults, in order)")
+    parser = ArgumentParser(
+        prog=PROG, description=__doc__, epilog=_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument(
+        "--controller-side",
+        required=True,
+        metavar="INTERFACE:CHANNEL",
+        help="the controller's channel, e.g. socketcan:vcan0",
+    )
+    parser.add_argument(
+        "--drive-side",
+        required=True,
+        metavar="INTERFACE:CHANNEL",
+        help="the drives' (or the emulator's) channel, e.g. socketcan:vcan1",
+    )
+    parser.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="SPEC",
+        help="a fault KIND:key=value,... (repeatable; applied after --faults, in order)",
+    )
     parser.add_argument("--faults", metavar="FILE", help="a scenario file of [[fault]] tables (configs/faults/*.toml)")
     parser.add_argument("--rig", default="scara", help="the rig whose drive protocol the frames speak (default scara)")
     parser.add_argument("--seed", type=seed, default=0, help="seed of every random choice, 0..2**32-1 (default 0)")
@@ -96,7 +110,8 @@ def _proxy(args: argparse.Namespace) -> int:
                 print(
                     f"{READY}: {':'.join(controller)} (controller) <-> {':'.join(drives)} (drives), "
                     f"faults: {kinds}, seed {args.seed}; SIGINT or SIGTERM stops",
-                    file=sys.stderr, flush=True,
+                    file=sys.stderr,
+                    flush=True,
                 )
                 pump.serve(stop.is_set)
             summary = pump.summary()

@@ -29,11 +29,18 @@ def build_parser() -> argparse.ArgumentParser:
     run_parser.add_argument("scenarios", nargs="*", metavar="N|NAME", help="scenario numbers or names (default: all)")
     run_parser.add_argument("--list", action="store_true", help="list the scenarios and exit")
     run_parser.add_argument("--json", action="store_true", help="one JSON object per scenario on stdout")
-    run_parser.add_argument("--rig", default="scara",
-                            help="rig of the scenarios, on its protocol (the process scenarios start `hil emulate` "
-                                 "and `hil run` on it): a SCARA or CICESE rig with [safety] (default scara)")
-    run_parser.add_argument("--can", metavar="socketcan:CHANNEL", type=can_channel,
-                            help="kernel CAN channel for the process scenarios (socketcan:vcan0); it must exist")
+    run_parser.add_argument(
+        "--rig",
+        default="scara",
+        help="rig of the scenarios, on its protocol (the process scenarios start `hil emulate` "
+        "and `hil run` on it): a SCARA or CICESE rig with [safety] (default scara)",
+    )
+    run_parser.add_argument(
+        "--can",
+        metavar="socketcan:CHANNEL",
+        type=can_channel,
+        help="kernel CAN channel for the process scenarios (socketcan:vcan0); it must exist",
+    )
     add_debug_flag(run_parser)
     return parser
 
@@ -51,8 +58,10 @@ def _check_kernel_channel(spec: str) -> None:
 
     interface, _, channel = spec.partition(":")
     if interface != "socketcan":
-        raise UsageError(f"--can {spec!r}: the process scenarios need a kernel channel two processes share, "
-                         "socketcan:CHANNEL (e.g. socketcan:vcan0)")
+        raise UsageError(
+            f"--can {spec!r}: the process scenarios need a kernel channel two processes share, "
+            "socketcan:CHANNEL (e.g. socketcan:vcan0)"
+        )
     if not socketcan_available(channel):
         create = CREATE_VCAN0.replace("vcan0", channel)
         raise UsageError(f"--can {spec!r}: no CAN channel {channel} on this host (a virtual one: {create})")
@@ -85,8 +94,11 @@ def _faults(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(outcome.as_dict(), default=str), flush=True)
         else:
-            print(f"{PROG}: {scenario.number:>2} {scenario.name}: {outcome.status} ({outcome.wall_s:.1f} s)",
-                  file=sys.stderr, flush=True)
+            print(
+                f"{PROG}: {scenario.number:>2} {scenario.name}: {outcome.status} ({outcome.wall_s:.1f} s)",
+                file=sys.stderr,
+                flush=True,
+            )
     if not args.json:
         print(format_table(outcomes))
     return 0 if all(o.status in ("pass", "skip", "n/a") for o in outcomes) else 1

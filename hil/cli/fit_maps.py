@@ -25,21 +25,28 @@ import math
 import sys
 import time
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Sequence, TextIO
+from typing import Any, TextIO
 
 import numpy as np
 
 from hil.cli.common import (
-    ArgumentParser, UsageError, add_debug_flag, bounded_float, bounded_int, input_file, output_file, run, seed,
+    ArgumentParser,
+    UsageError,
+    add_debug_flag,
+    bounded_float,
+    bounded_int,
+    input_file,
+    output_file,
+    run,
+    seed,
 )
-from hil_common.config import ConfigError
 from hil.fitting import fit_matrix, to_fuzzy_map
 from hil.fitting.anfis import MF_TYPES, AnfisOptions, ElementSpec, FitResult, TSModel
 from hil.fitting.quality import PAPER_ERRORS, MapQuality, PaperReference, assess, match_paper
 from hil.fitting.workspace import exact_matrices, polar_grid, random_points
 from hil.fuzzy.maps import ELEMENT_NAMES, MATRIX_KINDS, FuzzyMatrixMap, Workspace, load_map, to_polar, write_map
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
+from hil_common.config import ConfigError
 from hil_common.models import KinematicsError
 from hil_common.robots import Robot, load_robot
 
@@ -64,8 +71,9 @@ MAX_RADIUS_M = 10.0
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil fit-maps``."""
     parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--check", nargs="+", metavar="FILE", type=input_file,
-                        help="evaluate existing map files instead of fitting")
+    parser.add_argument(
+        "--check", nargs="+", metavar="FILE", type=input_file, help="evaluate existing map files instead of fitting"
+    )
     setup = parser.add_argument_group("map structure (a preset sets all; explicit flags override it)")
     setup.add_argument("--preset", choices=sorted(PAPER_ERRORS), help="paper 000's setup of Table 2, 3 or 4")
     setup.add_argument("--matrix", choices=MATRIX_KINDS, help="JT = J^T, BJinv = B·J^-1")
@@ -79,10 +87,20 @@ def build_parser() -> argparse.ArgumentParser:
     setup.add_argument("--inputs", choices=sorted(INPUT_CHOICES), help="map inputs (default angle+radius)")
     setup.add_argument("--order", type=int, choices=(0, 1), help="consequents: 0 constant, 1 linear (default 0)")
     learning = parser.add_argument_group("hybrid learning")
-    learning.add_argument("--epochs", type=bounded_int(0, MAX_EPOCHS), default=200, metavar="N",
-                          help=f"premise gradient steps, 0..{MAX_EPOCHS} (default 200)")
-    learning.add_argument("--step", type=bounded_float(0.0, 1.0, low_open=True), default=0.01, metavar="K",
-                          help="initial step, in units of each input's range, in (0, 1] (0.01)")
+    learning.add_argument(
+        "--epochs",
+        type=bounded_int(0, MAX_EPOCHS),
+        default=200,
+        metavar="N",
+        help=f"premise gradient steps, 0..{MAX_EPOCHS} (default 200)",
+    )
+    learning.add_argument(
+        "--step",
+        type=bounded_float(0.0, 1.0, low_open=True),
+        default=0.01,
+        metavar="K",
+        help="initial step, in units of each input's range, in (0, 1] (0.01)",
+    )
     learning.add_argument(
         "--train",
         default="grid",
@@ -90,9 +108,15 @@ def build_parser() -> argparse.ArgumentParser:
         help='training set: "grid" (the evaluation grid), "grid:H" (Cartesian, spacing H m), '
         f'"polar:NAxNR" or "random:N" (uniform by area, --seed); at most {MAX_POINTS} points (default grid)',
     )
-    learning.add_argument("--seed", type=seed, default=0, help="seed of the random training set, 0..2**32-1 (default 0)")
-    learning.add_argument("--out", metavar="FILE", type=output_file(".toml"),
-                          help="write the fitted map here (a .toml map file in an existing directory)")
+    learning.add_argument(
+        "--seed", type=seed, default=0, help="seed of the random training set, 0..2**32-1 (default 0)"
+    )
+    learning.add_argument(
+        "--out",
+        metavar="FILE",
+        type=output_file(".toml"),
+        help="write the fitted map here (a .toml map file in an existing directory)",
+    )
     domain = parser.add_argument_group("workspace and evaluation grid (defaults: paper 000 Sec. 5)")
     domain.add_argument(
         "--robot", help=f"robot name or file (default {DEFAULT_ROBOT}; with --check, the robot the map file names)"
@@ -102,9 +126,13 @@ def build_parser() -> argparse.ArgumentParser:
     domain.add_argument("--angle-max", type=angle, metavar="RAD", help="in [-pi, pi] (default pi/2)")
     domain.add_argument("--radius-min", type=radius, metavar="M", help="default 0.295")
     domain.add_argument("--radius-max", type=radius, metavar="M", help="default 0.495")
-    domain.add_argument("--grid-spacing", type=bounded_float(*SPACING_RANGE_M, "m"), default=0.005, metavar="M",
-                        help=f"Cartesian evaluation grid spacing, in [{SPACING_RANGE_M[0]:g}, {SPACING_RANGE_M[1]:g}] "
-                             "(0.005)")
+    domain.add_argument(
+        "--grid-spacing",
+        type=bounded_float(*SPACING_RANGE_M, "m"),
+        default=0.005,
+        metavar="M",
+        help=f"Cartesian evaluation grid spacing, in [{SPACING_RANGE_M[0]:g}, {SPACING_RANGE_M[1]:g}] (0.005)",
+    )
     output = parser.add_argument_group("output")
     output.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     output.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -124,7 +152,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def _command(args: argparse.Namespace) -> int:
     if args.check:
-        fit_flags = [f for f in ("preset", "matrix", "mf", "mfs", "inputs", "order", "out") if getattr(args, f) is not None]
+        fit_flags = [
+            f for f in ("preset", "matrix", "mf", "mfs", "inputs", "order", "out") if getattr(args, f) is not None
+        ]
         if fit_flags:
             raise UsageError(f"--check evaluates files as they are; --{fit_flags[0]} does not apply")
         return _check(args)
@@ -189,11 +219,17 @@ def _grid(arm: Any, workspace: Workspace, spacing_m: float) -> _Grid:
 def _check_points(workspace: Workspace, spacing_m: float, what: str, instead: str) -> None:
     """Refuse a Cartesian grid of more than :data:`MAX_POINTS` points before making it (its
     count is about the sector's area over h²)."""
-    area_m2 = 0.5 * (workspace.angle_max_rad - workspace.angle_min_rad) * (workspace.radius_max_m**2 - workspace.radius_min_m**2)
+    area_m2 = (
+        0.5
+        * (workspace.angle_max_rad - workspace.angle_min_rad)
+        * (workspace.radius_max_m**2 - workspace.radius_min_m**2)
+    )
     estimate = area_m2 / spacing_m**2
     if estimate > MAX_POINTS:
-        raise UsageError(f"{what} at h = {spacing_m * 1e3:g} mm has about {estimate:.0f} points; at most {MAX_POINTS} "
-                         f"(use {instead})")
+        raise UsageError(
+            f"{what} at h = {spacing_m * 1e3:g} mm has about {estimate:.0f} points; at most {MAX_POINTS} "
+            f"(use {instead})"
+        )
 
 
 def _parse_mfs(text: str, n_inputs: int) -> dict[str, tuple[int, ...]]:
@@ -209,7 +245,9 @@ def _parse_mfs(text: str, n_inputs: int) -> dict[str, tuple[int, ...]]:
         if len(values) == 1:
             values = values * n_inputs
         if len(values) != n_inputs or any(not 1 <= v <= MAX_MFS for v in values):
-            raise UsageError(f"--mfs {text!r}: need {n_inputs} count(s) in 1..{MAX_MFS} per element for {n_inputs} input(s)")
+            raise UsageError(
+                f"--mfs {text!r}: need {n_inputs} count(s) in 1..{MAX_MFS} per element for {n_inputs} input(s)"
+            )
         counts.append(values)
     if len(counts) == 1:
         counts *= 4

@@ -39,7 +39,14 @@ from dataclasses import dataclass, field
 from typing import Any, TextIO
 
 from hil.cli.common import (
-    MAX_WALL_DURATION_S, ArgumentParser, UsageError, add_debug_flag, bounded_float, bounded_int, duration, on_stop_signals,
+    MAX_WALL_DURATION_S,
+    ArgumentParser,
+    UsageError,
+    add_debug_flag,
+    bounded_float,
+    bounded_int,
+    duration,
+    on_stop_signals,
     run,
 )
 from hil.monitor.discovery import RigDiscoveryError, discover_rig
@@ -48,7 +55,12 @@ from hil.monitor.model import CycleCounter, MonitorState
 from hil.telemetry.keys import check_rig_name
 from hil.telemetry.state import to_json_dict
 from hil.telemetry.zenoh_session import (
-    CONNECT, ZenohSetupError, add_zenoh_arguments, close_session, config_from_args, open_session,
+    CONNECT,
+    ZenohSetupError,
+    add_zenoh_arguments,
+    close_session,
+    config_from_args,
+    open_session,
 )
 
 PROG = "hil monitor"
@@ -75,13 +87,27 @@ def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--rig", help="rig name (default: the rig whose controller is alive, else scara)")
     parser.add_argument("--json", action="store_true", help="print every sample and message as a JSON line, no view")
-    parser.add_argument("--rate", type=bounded_float(0.0, MAX_RATE_HZ, "Hz", low_open=True), default=5.0, metavar="HZ",
-                        help=f"refreshes of the view per second, in (0, {MAX_RATE_HZ:g}] (default 5)")
-    parser.add_argument("--duration", type=duration(MAX_WALL_DURATION_S), metavar="S",
-                        help=f"end after S seconds, in (0, {MAX_WALL_DURATION_S:g}] (default: at SIGINT)")
-    parser.add_argument("--ring", type=bounded_int(MIN_RING, MAX_RING, "samples"), default=4096, metavar="N",
-                        help=f"state samples the view keeps between refreshes, {MIN_RING}..{MAX_RING}; older ones are "
-                             "dropped (default 4096)")
+    parser.add_argument(
+        "--rate",
+        type=bounded_float(0.0, MAX_RATE_HZ, "Hz", low_open=True),
+        default=5.0,
+        metavar="HZ",
+        help=f"refreshes of the view per second, in (0, {MAX_RATE_HZ:g}] (default 5)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=duration(MAX_WALL_DURATION_S),
+        metavar="S",
+        help=f"end after S seconds, in (0, {MAX_WALL_DURATION_S:g}] (default: at SIGINT)",
+    )
+    parser.add_argument(
+        "--ring",
+        type=bounded_int(MIN_RING, MAX_RING, "samples"),
+        default=4096,
+        metavar="N",
+        help=f"state samples the view keeps between refreshes, {MIN_RING}..{MAX_RING}; older ones are "
+        "dropped (default 4096)",
+    )
     add_zenoh_arguments(parser)
     add_debug_flag(parser)
     return parser
@@ -157,18 +183,25 @@ class Summary:
     def line(self) -> str:
         """One line: frames and refresh interval (view), samples, gaps, undecodable, timing."""
         c = self.counter
-        samples = (f"{c.received} samples, {c.gaps} gaps ({c.missing} missing, {c.backwards} backwards), "
-                   f"{self.undecodable} undecodable")
+        samples = (
+            f"{c.received} samples, {c.gaps} gaps ({c.missing} missing, {c.backwards} backwards), "
+            f"{self.undecodable} undecodable"
+        )
         if not self.frame_at_s:
             return f"{samples}, {self.messages} messages in {self.elapsed_s:.2f} s"
         intervals = [b - a for a, b in zip(self.frame_at_s, self.frame_at_s[1:])]
         rate = len(intervals) / sum(intervals) if intervals and sum(intervals) > 0 else math.nan
-        interval = (f"interval median {statistics.median(intervals) * 1e3:.1f} ms, max {max(intervals) * 1e3:.1f} ms"
-                    if intervals else "no interval")
-        return (f"{len(self.frame_at_s)} frames in {self.elapsed_s:.2f} s ({rate:.2f} Hz; {interval}); {samples}; "
-                f"drain+render median {statistics.median(self.refresh_ms):.2f} ms, max {max(self.refresh_ms):.2f} ms "
-                f"(drain median {statistics.median(self.drain_ms):.2f} ms, max {max(self.drain_ms):.2f} ms; "
-                f"CPU median {statistics.median(self.cpu_ms):.2f} ms, max {max(self.cpu_ms):.2f} ms)")
+        interval = (
+            f"interval median {statistics.median(intervals) * 1e3:.1f} ms, max {max(intervals) * 1e3:.1f} ms"
+            if intervals
+            else "no interval"
+        )
+        return (
+            f"{len(self.frame_at_s)} frames in {self.elapsed_s:.2f} s ({rate:.2f} Hz; {interval}); {samples}; "
+            f"drain+render median {statistics.median(self.refresh_ms):.2f} ms, max {max(self.refresh_ms):.2f} ms "
+            f"(drain median {statistics.median(self.drain_ms):.2f} ms, max {max(self.drain_ms):.2f} ms; "
+            f"CPU median {statistics.median(self.cpu_ms):.2f} ms, max {max(self.cpu_ms):.2f} ms)"
+        )
 
 
 def stream_json(feed: RigFeed, stop: threading.Event, deadline_s: float, out: TextIO) -> Summary:
@@ -226,8 +259,9 @@ def stream_json(feed: RigFeed, stop: threading.Event, deadline_s: float, out: Te
     return summary
 
 
-def live_view(feed: RigFeed, rig: str, stop: threading.Event, deadline_s: float, period_s: float,
-              console: Any = None) -> Summary:
+def live_view(
+    feed: RigFeed, rig: str, stop: threading.Event, deadline_s: float, period_s: float, console: Any = None
+) -> Summary:
     """Draw the view every ``period_s`` [s] until ``stop`` is set or ``deadline_s`` passes.
 
     Each refresh drains everything queued into the model and redraws. Refreshes follow a fixed
@@ -258,8 +292,9 @@ def live_view(feed: RigFeed, rig: str, stop: threading.Event, deadline_s: float,
     start = time.monotonic()
     model = MonitorState(rig, started_at_s=start)
     summary = Summary(model.counter)
-    with Live(render(model, start), console=console, auto_refresh=False, redirect_stdout=False,
-              redirect_stderr=False) as live:
+    with Live(
+        render(model, start), console=console, auto_refresh=False, redirect_stdout=False, redirect_stderr=False
+    ) as live:
         next_s = start
         while True:
             t0, cpu0 = time.perf_counter(), time.thread_time()

@@ -27,7 +27,14 @@ from typing import Any
 
 from drivers.transport import BusOpenError
 from hil.cli.common import (
-    MAX_WALL_DURATION_S, ArgumentParser, UsageError, add_debug_flag, bounded_float, duration, on_stop_signals, output_file,
+    MAX_WALL_DURATION_S,
+    ArgumentParser,
+    UsageError,
+    add_debug_flag,
+    bounded_float,
+    duration,
+    on_stop_signals,
+    output_file,
     run,
 )
 from hil.host.parent_watch import watch_parent
@@ -44,19 +51,38 @@ MAX_GRACE_S = 60.0
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil record``."""
     parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("out", metavar="OUT.mcap", type=output_file(), help="the file to write (an existing one is refused unless --overwrite)")
-    parser.add_argument("--overwrite", action="store_true",
-                        help="replace an existing OUT.mcap (not one another recorder is writing)")
+    parser.add_argument(
+        "out",
+        metavar="OUT.mcap",
+        type=output_file(),
+        help="the file to write (an existing one is refused unless --overwrite)",
+    )
+    parser.add_argument(
+        "--overwrite", action="store_true", help="replace an existing OUT.mcap (not one another recorder is writing)"
+    )
     parser.add_argument("--rig", default="scara", help="record hil/RIG/** (default: scara)")
-    parser.add_argument("--duration", type=duration(MAX_WALL_DURATION_S), metavar="S",
-                        help=f"stop after S seconds, in (0, {MAX_WALL_DURATION_S:g}] (default: when signalled)")
-    parser.add_argument("--until-run-end", action="store_true",
-                        help="stop shortly after the controller's first run-end event")
-    parser.add_argument("--grace", type=bounded_float(0.0, MAX_GRACE_S, "s"), default=GRACE_S, metavar="S",
-                        help=f"with --until-run-end: keep recording S seconds after the event, in [0, {MAX_GRACE_S:g}] "
-                             f"(default {GRACE_S})")
-    parser.add_argument("--can", metavar="INTERFACE:CHANNEL",
-                        help="also record every frame of this CAN bus, passively (e.g. socketcan:vcan0)")
+    parser.add_argument(
+        "--duration",
+        type=duration(MAX_WALL_DURATION_S),
+        metavar="S",
+        help=f"stop after S seconds, in (0, {MAX_WALL_DURATION_S:g}] (default: when signalled)",
+    )
+    parser.add_argument(
+        "--until-run-end", action="store_true", help="stop shortly after the controller's first run-end event"
+    )
+    parser.add_argument(
+        "--grace",
+        type=bounded_float(0.0, MAX_GRACE_S, "s"),
+        default=GRACE_S,
+        metavar="S",
+        help=f"with --until-run-end: keep recording S seconds after the event, in [0, {MAX_GRACE_S:g}] "
+        f"(default {GRACE_S})",
+    )
+    parser.add_argument(
+        "--can",
+        metavar="INTERFACE:CHANNEL",
+        help="also record every frame of this CAN bus, passively (e.g. socketcan:vcan0)",
+    )
     parser.add_argument("--json", action="store_true", help="print a JSON summary on stdout at the end")
     add_zenoh_arguments(parser)
     add_debug_flag(parser)
@@ -124,10 +150,13 @@ def check_out_path(path: Path, overwrite: bool) -> None:
 def summary_line(summary: dict[str, Any]) -> str:
     """One line on what was written."""
     messages = sum(summary["messages"].values())
-    runs = ", ".join(
-        f"run {r['run']}: {r['samples']} samples, {r['gaps']} gaps" + ("" if r["run_end"] else " (no run-end)")
-        for r in summary["runs"]
-    ) or "no state samples"
+    runs = (
+        ", ".join(
+            f"run {r['run']}: {r['samples']} samples, {r['gaps']} gaps" + ("" if r["run_end"] else " (no run-end)")
+            for r in summary["runs"]
+        )
+        or "no state samples"
+    )
     can = summary.get("can")
     can_text = f"; {can['frames']} CAN frames ({can['dropped']} dropped)" if can else ""
     return (

@@ -32,10 +32,19 @@ def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil report``."""
     parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("recording", nargs="?", metavar="RUN.mcap", help="a recording of hil record")
-    parser.add_argument("--compare", nargs="+", metavar="FILE", default=[],
-                        help="more recordings: every run side by side in one table, plots overlaid")
-    parser.add_argument("--out", metavar="DIR", type=output_directory,
-                        help="write the figures (PNG), report.txt and report.json here (made if missing)")
+    parser.add_argument(
+        "--compare",
+        nargs="+",
+        metavar="FILE",
+        default=[],
+        help="more recordings: every run side by side in one table, plots overlaid",
+    )
+    parser.add_argument(
+        "--out",
+        metavar="DIR",
+        type=output_directory,
+        help="write the figures (PNG), report.txt and report.json here (made if missing)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
     add_debug_flag(parser)
     return parser

@@ -42,17 +42,31 @@ DEFAULT_LISTEN, DEFAULT_DEPLOYMENT_LISTEN = "tcp/127.0.0.1:7447", "tls/127.0.0.1
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil router``."""
     parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--listen", metavar="ENDPOINT", type=zenoh_endpoint,
-                        help=f"where to listen (default {DEFAULT_LISTEN}; tcp/0.0.0.0:7447 for other machines); "
-                             f"with --make-deployment the tls/HOST:PORT the clients connect to "
-                             f"(default {DEFAULT_DEPLOYMENT_LISTEN})")
-    parser.add_argument("--zenoh-config", metavar="FILE", help="Zenoh's own JSON5 router config instead (TLS, auth, ACL)")
-    parser.add_argument("--log-denials", action=argparse.BooleanOptionalAction, default=None,
-                        help="one stderr line per message dropped by access control and per session refused "
-                             "(default: on when the config enables access control or user/password authentication)")
-    parser.add_argument("--make-deployment", metavar="DIR", type=output_directory,
-                        help="write an authenticated bench into DIR (a throw-away CA, the router's certificate, "
-                             "passwords, router and client configs) and exit")
+    parser.add_argument(
+        "--listen",
+        metavar="ENDPOINT",
+        type=zenoh_endpoint,
+        help=f"where to listen (default {DEFAULT_LISTEN}; tcp/0.0.0.0:7447 for other machines); "
+        f"with --make-deployment the tls/HOST:PORT the clients connect to "
+        f"(default {DEFAULT_DEPLOYMENT_LISTEN})",
+    )
+    parser.add_argument(
+        "--zenoh-config", metavar="FILE", help="Zenoh's own JSON5 router config instead (TLS, auth, ACL)"
+    )
+    parser.add_argument(
+        "--log-denials",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="one stderr line per message dropped by access control and per session refused "
+        "(default: on when the config enables access control or user/password authentication)",
+    )
+    parser.add_argument(
+        "--make-deployment",
+        metavar="DIR",
+        type=output_directory,
+        help="write an authenticated bench into DIR (a throw-away CA, the router's certificate, "
+        "passwords, router and client configs) and exit",
+    )
     add_debug_flag(parser)
     return parser
 
@@ -76,8 +90,10 @@ def router_config(listen: str) -> zenoh.Config:
 
 def refuses_anything(config: zenoh.Config) -> bool:
     """Whether ``config`` enables access control or user/password authentication."""
-    return bool(json.loads(config.get_json("access_control/enabled"))
-                or json.loads(config.get_json("transport/auth/usrpwd/dictionary_file")))
+    return bool(
+        json.loads(config.get_json("access_control/enabled"))
+        or json.loads(config.get_json("transport/auth/usrpwd/dictionary_file"))
+    )
 
 
 def multicast_warning(config: zenoh.Config, path: str) -> str | None:
@@ -85,8 +101,10 @@ def multicast_warning(config: zenoh.Config, path: str) -> str | None:
     default), or None."""
     if json.loads(config.get_json("scouting/multicast/enabled")) is False:
         return None
-    return (f"{path} leaves multicast scouting on: peers that find each other that way can talk around "
-            "this router and its access control (scouting/multicast/enabled: false)")
+    return (
+        f"{path} leaves multicast scouting on: peers that find each other that way can talk around "
+        "this router and its access control (scouting/multicast/enabled: false)"
+    )
 
 
 def _router(args: argparse.Namespace) -> int:
@@ -105,8 +123,11 @@ def _router(args: argparse.Namespace) -> int:
             session = open_session(config, "router")
             try:
                 where = ", ".join(map(str, endpoints)) + (f" ({args.zenoh_config})" if args.zenoh_config else "")
-                print(f"{PROG}: ready, listening on {where}" + ("; logging refusals" if log_denials else ""),
-                      file=sys.stderr, flush=True)
+                print(
+                    f"{PROG}: ready, listening on {where}" + ("; logging refusals" if log_denials else ""),
+                    file=sys.stderr,
+                    flush=True,
+                )
                 while not stop.wait(0.5):
                     pass
             finally:
@@ -123,8 +144,10 @@ def _make_deployment(directory: str, listen: str) -> int:
     print(f"  {made.router.name:<15} hil router --zenoh-config {made.router}")
     for user in USERS:
         print(f"  {made.clients[user].name:<15} --zenoh-config for the {user}'s processes")
-    print(f"  {made.ca_certificate.name:<15} the throw-away CA's certificate (its key is gone); router-cert.pem, "
-          "router-key.pem: the router's")
+    print(
+        f"  {made.ca_certificate.name:<15} the throw-away CA's certificate (its key is gone); router-cert.pem, "
+        "router-key.pem: the router's"
+    )
     print("  passwords.txt   user:password per line; the client configs hold the passwords: keep them private")
     return 0
 

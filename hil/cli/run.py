@@ -18,14 +18,25 @@ from drivers.transport import BusOpenError, parse_can_spec
 from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, duration, run
 from hil.cli.simulate import format_table
 from hil.control import PairingError
-from hil.loop.realtime import RealtimeChoice, choose_realtime, lock_memory, query_limits, realtime_thread, set_rt_priority
+from hil.loop.realtime import (
+    RealtimeChoice,
+    choose_realtime,
+    lock_memory,
+    query_limits,
+    realtime_thread,
+    set_rt_priority,
+)
 from hil.loop.session import RunPlan, open_controller_bus, plan_run, resolve_rig, run_plan
-from hil.service.commands import MAX_DURATION_S
 from hil.run.start import StartError, TrajectoryError
+from hil.service.commands import MAX_DURATION_S
 
 #: Errors that mean the input was wrong (exit 2).
 RUN_INPUT_ERRORS: tuple[type[BaseException], ...] = (
-    PairingError, TrajectoryError, StartError, RigMismatchError, BusOpenError,
+    PairingError,
+    TrajectoryError,
+    StartError,
+    RigMismatchError,
+    BusOpenError,
 )
 
 
@@ -34,8 +45,12 @@ def add_run_arguments(parser: argparse.ArgumentParser, default_rig: str | None =
     parser.add_argument("--rig", default=default_rig, help=f"rig name or file (default: {default_rig})")
     parser.add_argument("--controller", help="controller name or file (default: the rig's)")
     parser.add_argument("--trajectory", help="trajectory name or file (default: the robot's paper task)")
-    parser.add_argument("--duration", type=duration(), metavar="S",
-                        help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the robot's)")
+    parser.add_argument(
+        "--duration",
+        type=duration(),
+        metavar="S",
+        help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the robot's)",
+    )
     parser.add_argument("--can", metavar="INTERFACE:CHANNEL", help="bus, e.g. socketcan:vcan0 (default: the rig's)")
     timing = parser.add_mutually_exclusive_group()
     timing.add_argument("--realtime", action="store_true", default=None, help="pace by the wall clock")
@@ -45,11 +60,19 @@ def add_run_arguments(parser: argparse.ArgumentParser, default_rig: str | None =
         action="store_true",
         help="2**28 counts per radian homed at the start pose, no noise, the drives' VELOCITY frames (both ends must agree)",
     )
-    parser.add_argument("--rt-priority", type=int, metavar="N",
-                        help="SCHED_FIFO priority of the loop's thread, 1..99, or 0 for normal priority (default: in realtime, "
-                             "hil run and hil serve take 50 where the process may)")
-    parser.add_argument("--lock-memory", action=argparse.BooleanOptionalAction, default=None,
-                        help="mlockall the process, no page faults in the loop (default: with a SCHED_FIFO priority)")
+    parser.add_argument(
+        "--rt-priority",
+        type=int,
+        metavar="N",
+        help="SCHED_FIFO priority of the loop's thread, 1..99, or 0 for normal priority (default: in realtime, "
+        "hil run and hil serve take 50 where the process may)",
+    )
+    parser.add_argument(
+        "--lock-memory",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="mlockall the process, no page faults in the loop (default: with a SCHED_FIFO priority)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     add_debug_flag(parser)
 
@@ -81,7 +104,9 @@ def plan_from_args(args: argparse.Namespace) -> RunPlan:
         checked_can_spec(args.can)
     rig = resolve_rig(args.rig, args.can, args.realtime)
     if args.duration is not None and args.duration < rig.period_s:
-        raise UsageError(f"--duration {args.duration:g} s is shorter than rig {rig.name}'s control period ({rig.period_s:g} s)")
+        raise UsageError(
+            f"--duration {args.duration:g} s is shorter than rig {rig.name}'s control period ({rig.period_s:g} s)"
+        )
     emulated_bus = rig.bus.interface == "virtual" or rig.bus.channel.startswith("vcan")
     if rig.timing == "lockstep" and args.realtime is None and not emulated_bus:
         # Lockstep sends the next SYNC as soon as a cycle is done: right for the emulator, wrong
@@ -170,7 +195,11 @@ def format_run(result: dict[str, Any]) -> str:
     if emulator:
         faults = ", ".join(f"node {f['node']} {f['fault']} at {f['plant_time_s']:.3f} s" for f in emulator["faults"])
         rejected_total = sum(sum(d["rejected_frames"].values()) for d in emulator["drives"])
-        rss = f"; RSS {emulator['rss_mb_start']:.0f} → {emulator['rss_mb_end']:.0f} MB" if "rss_mb_end" in emulator else ""
+        rss = (
+            f"; RSS {emulator['rss_mb_start']:.0f} → {emulator['rss_mb_end']:.0f} MB"
+            if "rss_mb_end" in emulator
+            else ""
+        )
         lines.append(
             f"emulator: {emulator['syncs']} SYNCs, plant time {emulator['plant_time_s']:.3f} s, drives "
             f"{'/'.join(d['state'] for d in emulator['drives'])} at the end, faults {faults or 'none'}, "

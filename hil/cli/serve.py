@@ -25,7 +25,12 @@ from hil.service.commands import MAX_DURATION_S
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
 from hil.telemetry.zenoh_session import (
-    LISTEN, ZenohSetupError, add_zenoh_arguments, close_session, config_from_args, open_session,
+    LISTEN,
+    ZenohSetupError,
+    add_zenoh_arguments,
+    close_session,
+    config_from_args,
+    open_session,
 )
 
 PROG = "hil serve"
@@ -38,23 +43,42 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--rig", default="scara", help="rig name or file (default: scara)")
     parser.add_argument("--controller", help="the first run's controller (default: the rig's)")
     parser.add_argument("--trajectory", help="the first run's trajectory (default: the robot's paper task)")
-    parser.add_argument("--duration", type=duration(), metavar="S",
-                        help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the trajectory's)")
+    parser.add_argument(
+        "--duration",
+        type=duration(),
+        metavar="S",
+        help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the trajectory's)",
+    )
     parser.add_argument("--can", metavar="INTERFACE:CHANNEL", help="bus, e.g. socketcan:vcan0 (default: the rig's)")
     timing = parser.add_mutually_exclusive_group()
     timing.add_argument("--realtime", action="store_true", default=None, help="pace by the wall clock")
     timing.add_argument("--lockstep", dest="realtime", action="store_false", help="one period per SYNC, back to back")
     parser.add_argument("--ideal-sensors", action="store_true", help="as hil run (the emulator must say so too)")
-    parser.add_argument("--in-process", action="store_true",
-                        help="host the plant emulator in this process over python-can's virtual bus (no CAN needed)")
+    parser.add_argument(
+        "--in-process",
+        action="store_true",
+        help="host the plant emulator in this process over python-can's virtual bus (no CAN needed)",
+    )
     parser.add_argument("--start", action="store_true", help="start the first run at once, as `hil cmd start` would")
-    parser.add_argument("--state-encoding", choices=("binary", "json"), default="binary",
-                        help="state samples in the documented binary layout (default) or as JSON")
-    parser.add_argument("--rt-priority", type=int, metavar="N",
-                        help="SCHED_FIFO priority of the loop's thread, 1..99, or 0 for normal priority (default: 50 "
-                             "in realtime where the process may)")
-    parser.add_argument("--lock-memory", action=argparse.BooleanOptionalAction, default=None,
-                        help="mlockall the process (default: with a SCHED_FIFO priority)")
+    parser.add_argument(
+        "--state-encoding",
+        choices=("binary", "json"),
+        default="binary",
+        help="state samples in the documented binary layout (default) or as JSON",
+    )
+    parser.add_argument(
+        "--rt-priority",
+        type=int,
+        metavar="N",
+        help="SCHED_FIFO priority of the loop's thread, 1..99, or 0 for normal priority (default: 50 "
+        "in realtime where the process may)",
+    )
+    parser.add_argument(
+        "--lock-memory",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="mlockall the process (default: with a SCHED_FIFO priority)",
+    )
     add_zenoh_arguments(parser)
     add_debug_flag(parser)
     return parser
@@ -71,7 +95,9 @@ def _serve(args: argparse.Namespace) -> int:
         checked_can_spec(args.can)
     rig = resolve_rig(args.rig, args.can, args.realtime)
     if args.duration is not None and args.duration < rig.period_s:
-        raise UsageError(f"--duration {args.duration:g} s is shorter than rig {rig.name}'s control period ({rig.period_s:g} s)")
+        raise UsageError(
+            f"--duration {args.duration:g} s is shorter than rig {rig.name}'s control period ({rig.period_s:g} s)"
+        )
     if args.ideal_sensors:
         from hil.run.start import start_state
         from hil.trajectories import load_trajectory
@@ -89,8 +115,11 @@ def _serve(args: argparse.Namespace) -> int:
             print(f"{PROG}: {taken.line}", file=sys.stderr, flush=True)
         service = _serve_until(args, rig, [taken.line] if taken.line else [], shutdown, taken.priority)
     for result in service.results:
-        print(f"{PROG}: run {result['run']}: {result['controller']} on {result['trajectory']}, {result['cycles']} cycles"
-              + (f", stopped: {result['stop_reason']}" if result["stop_reason"] else ""), file=sys.stderr)
+        print(
+            f"{PROG}: run {result['run']}: {result['controller']} on {result['trajectory']}, {result['cycles']} cycles"
+            + (f", stopped: {result['stop_reason']}" if result["stop_reason"] else ""),
+            file=sys.stderr,
+        )
     return 0
 
 
@@ -102,8 +131,9 @@ def _start_first_run(service: ControllerService) -> None:
         print(f"{PROG}: --start refused: {reply.get('reason')}", file=sys.stderr, flush=True)
 
 
-def _serve_until(args: argparse.Namespace, rig: Rig, notes: list[str], shutdown: threading.Event,
-                 priority: int = 0) -> ControllerService:
+def _serve_until(
+    args: argparse.Namespace, rig: Rig, notes: list[str], shutdown: threading.Event, priority: int = 0
+) -> ControllerService:
     """Open the bus and the session and serve until ``shutdown`` (the loop at SCHED_FIFO
     ``priority``, and the estop's thread too; 0: normal); returns the service."""
     emulator_bus: can.BusABC | None = None
@@ -119,17 +149,23 @@ def _serve_until(args: argparse.Namespace, rig: Rig, notes: list[str], shutdown:
     else:
         bus = open_controller_bus(rig)
     try:
-        service = ControllerService(rig, bus, args.controller, args.trajectory, args.duration,
-                                    ideal_sensors=args.ideal_sensors)
+        service = ControllerService(
+            rig, bus, args.controller, args.trajectory, args.duration, ideal_sensors=args.ideal_sensors
+        )
         session = open_session(config_from_args(args, LISTEN), f"rig {rig.name}")
         try:
-            endpoint = ServiceEndpoint(service, session, json_state=args.state_encoding == "json",
-                                       estop_priority=priority)
+            endpoint = ServiceEndpoint(
+                service, session, json_state=args.state_encoding == "json", estop_priority=priority
+            )
             endpoint.start()
             for note in notes:
                 endpoint.publisher.event("mode", note)
-            print(f"{READY} rig {rig.name} on {rig.bus.interface}:{rig.bus.channel}, "
-                  f"zenoh {args.zenoh_config or args.zenoh_endpoint}, mode idle", file=sys.stderr, flush=True)
+            print(
+                f"{READY} rig {rig.name} on {rig.bus.interface}:{rig.bus.channel}, "
+                f"zenoh {args.zenoh_config or args.zenoh_endpoint}, mode idle",
+                file=sys.stderr,
+                flush=True,
+            )
             if args.start:
                 threading.Thread(target=_start_first_run, args=(service,), daemon=True).start()
             try:

@@ -14,15 +14,22 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli.common import (
-    ArgumentParser, UsageError, add_debug_flag, bounded_float, bounded_int, duration, output_file, run,
+    ArgumentParser,
+    UsageError,
+    add_debug_flag,
+    bounded_float,
+    bounded_int,
+    duration,
+    output_file,
+    run,
 )
 from hil.control import PairingError, available_controllers, load_controller
 from hil.control.registry import PAPER_CONTROLLERS
+from hil.run.record import summarise
+from hil.run.start import StartError, TrajectoryError, check_reachable, check_start, start_state
 from hil.service.commands import MAX_DURATION_S
 from hil.sim.paper_figures import PAPER
-from hil.run.record import summarise
 from hil.sim.simulate import SimulationError, simulate
-from hil.run.start import StartError, TrajectoryError, check_reachable, check_start, start_state
 from hil.trajectories import OPERATIONAL, load_trajectory
 from hil_common.robots import load_robot
 
@@ -41,23 +48,42 @@ def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="hil simulate", description=__doc__)
     parser.add_argument("--robot", default="scara", help="robot name or file (default: scara)")
     parser.add_argument("--controller", help="controller name or file (default: the paper's proposed law)")
-    parser.add_argument("--compare", action="store_true",
-                        help="run every controller available for the robot (and --controller's, if given, after them)")
+    parser.add_argument(
+        "--compare",
+        action="store_true",
+        help="run every controller available for the robot (and --controller's, if given, after them)",
+    )
     parser.add_argument("--trajectory", help="trajectory name or file (default: the robot's paper task)")
-    parser.add_argument("--duration", type=duration(), metavar="S",
-                        help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the robot's)")
-    parser.add_argument("--period", type=bounded_float(*PERIOD_RANGE_S, "s"), metavar="S",
-                        help=f"control period [s], in [{PERIOD_RANGE_S[0]:g}, {PERIOD_RANGE_S[1]:g}] (default: the paper's)")
-    parser.add_argument("--substeps", type=bounded_int(1, MAX_SUBSTEPS), metavar="N",
-                        help=f"RK4 substeps per period, 1..{MAX_SUBSTEPS} (default: the robot's)")
+    parser.add_argument(
+        "--duration",
+        type=duration(),
+        metavar="S",
+        help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the robot's)",
+    )
+    parser.add_argument(
+        "--period",
+        type=bounded_float(*PERIOD_RANGE_S, "s"),
+        metavar="S",
+        help=f"control period [s], in [{PERIOD_RANGE_S[0]:g}, {PERIOD_RANGE_S[1]:g}] (default: the paper's)",
+    )
+    parser.add_argument(
+        "--substeps",
+        type=bounded_int(1, MAX_SUBSTEPS),
+        metavar="N",
+        help=f"RK4 substeps per period, 1..{MAX_SUBSTEPS} (default: the robot's)",
+    )
     parser.add_argument(
         "--start",
         help="on-trajectory | hanging | Q1,Q2 [rad], at rest (default: the robot's)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
-    parser.add_argument("--plot", metavar="PNG|DIR", type=output_file(*PLOT_SUFFIXES, directory_ok=True),
-                        help="write a figure (path, errors, torques): a file ending in .png, .pdf or .svg in an "
-                             "existing directory, or a directory (simulate-ROBOT-CONTROLLER.png in it)")
+    parser.add_argument(
+        "--plot",
+        metavar="PNG|DIR",
+        type=output_file(*PLOT_SUFFIXES, directory_ok=True),
+        help="write a figure (path, errors, torques): a file ending in .png, .pdf or .svg in an "
+        "existing directory, or a directory (simulate-ROBOT-CONTROLLER.png in it)",
+    )
     add_debug_flag(parser)
     return parser
 
@@ -79,8 +105,10 @@ def _simulate(args: argparse.Namespace) -> int:
     if duration < period:
         raise UsageError(f"--duration {duration} s is shorter than one control period ({period} s)")
     if duration / period > MAX_CYCLES:
-        raise UsageError(f"--duration {duration:g} s at --period {period:g} s is {duration / period:.0f} cycles; "
-                         f"at most {MAX_CYCLES} (10 minutes at 1 kHz)")
+        raise UsageError(
+            f"--duration {duration:g} s at --period {period:g} s is {duration / period:.0f} cycles; "
+            f"at most {MAX_CYCLES} (10 minutes at 1 kHz)"
+        )
     start = args.start or robot.start
     if args.compare:
         names = available_controllers(robot.name)
@@ -120,8 +148,9 @@ def _simulate(args: argparse.Namespace) -> int:
         from hil.sim.plot import plot_runs
 
         title = f"{robot.description}: {', '.join(c.name for c in controllers)} ({trajectory.name}, start {start})"
-        figure = plot_runs(runs, trajectory.space, plot_path(args.plot, robot.name, [c.name for c in controllers],
-                                                              args.compare), title)
+        figure = plot_runs(
+            runs, trajectory.space, plot_path(args.plot, robot.name, [c.name for c in controllers], args.compare), title
+        )
     if args.json:
         payload: Any = results[0] if len(results) == 1 and not args.compare else {"runs": results}
         print(json.dumps(payload, indent=None))
@@ -158,7 +187,9 @@ def map_qualities(robot: Any, maps: list[Any]) -> dict[str, Any]:
 def map_note(source: str, quality: Any) -> str:
     """One line on a map's stability precondition."""
     name = quality.psi_name
-    verdict = "holds" if quality.psi_max < 1.0 else f"FAILS on {100 * quality.psi_unstable_fraction:.1f} % of the workspace"
+    verdict = (
+        "holds" if quality.psi_max < 1.0 else f"FAILS on {100 * quality.psi_unstable_fraction:.1f} % of the workspace"
+    )
     return f"map {quality.matrix} ({source}): max ||{name}|| = {quality.psi_max:.3f}; Sec. 4 precondition ||{name}|| < 1 {verdict}"
 
 

@@ -27,16 +27,24 @@ from pathlib import Path
 from typing import Any
 
 from hil.cli.common import (
-    ArgumentParser, UsageError, add_debug_flag, bounded_float, bounded_int, duration, input_file, output_directory,
-    run, seed,
+    ArgumentParser,
+    UsageError,
+    add_debug_flag,
+    bounded_float,
+    bounded_int,
+    duration,
+    input_file,
+    output_directory,
+    run,
+    seed,
 )
 from hil.cli.simulate import MAX_CYCLES, MAX_SUBSTEPS, PERIOD_RANGE_S
-from hil_common.config import ConfigError, load_toml
 from hil.control import PairingError, load_controller
 from hil.control.registry import controller_path
 from hil.run.start import StartError, TrajectoryError, check_reachable, check_start, start_state
 from hil.trajectories import load_trajectory
 from hil.tune.objectives import DEFAULT_OBJECTIVES, OBJECTIVES, SCALAR_ONLY_KEYS, check_objectives
+from hil_common.config import ConfigError, load_toml
 from hil_common.robots import load_robot
 
 #: Most generations and members per generation the command accepts.
@@ -61,7 +69,9 @@ def dask_address(text: str) -> str:
     """A ``type=`` for ``--dask``: ``tcp://HOST:PORT`` or ``tls://HOST:PORT``."""
     match = _DASK_ADDRESS.match(text)
     if match is None or int(match.group(3)) > 65535:
-        raise argparse.ArgumentTypeError(f"expected tcp://HOST:PORT (port 0..65535), e.g. tcp://127.0.0.1:8786; got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected tcp://HOST:PORT (port 0..65535), e.g. tcp://127.0.0.1:8786; got {text!r}"
+        )
     return text
 
 
@@ -70,26 +80,63 @@ def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(prog="hil tune", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--robot", required=True, help="robot name or file")
     parser.add_argument("--controller", required=True, help="controller name or file to tune")
-    parser.add_argument("--space", required=True, type=input_file, metavar="TUNE.toml",
-                        help="parameters and bounds (configs/tune/*.toml)")
-    parser.add_argument("--objective", action="append", type=objective_name, metavar="NAME",
-                        help=f"minimise this ({', '.join(OBJECTIVES)}); repeat for a Pareto front "
-                             "(default: the space file's, else rms_error)")
-    parser.add_argument("--generations", type=bounded_int(1, MAX_GENERATIONS), default=10, metavar="N",
-                        help=f"generations, initial population included, 1..{MAX_GENERATIONS} (default 10)")
-    parser.add_argument("--population", type=bounded_int(2, MAX_POPULATION), default=16, metavar="N",
-                        help=f"members per generation, 2..{MAX_POPULATION} (default 16)")
+    parser.add_argument(
+        "--space",
+        required=True,
+        type=input_file,
+        metavar="TUNE.toml",
+        help="parameters and bounds (configs/tune/*.toml)",
+    )
+    parser.add_argument(
+        "--objective",
+        action="append",
+        type=objective_name,
+        metavar="NAME",
+        help=f"minimise this ({', '.join(OBJECTIVES)}); repeat for a Pareto front "
+        "(default: the space file's, else rms_error)",
+    )
+    parser.add_argument(
+        "--generations",
+        type=bounded_int(1, MAX_GENERATIONS),
+        default=10,
+        metavar="N",
+        help=f"generations, initial population included, 1..{MAX_GENERATIONS} (default 10)",
+    )
+    parser.add_argument(
+        "--population",
+        type=bounded_int(2, MAX_POPULATION),
+        default=16,
+        metavar="N",
+        help=f"members per generation, 2..{MAX_POPULATION} (default 16)",
+    )
     parser.add_argument("--seed", type=seed, default=0, help="seed of the search (default 0)")
-    parser.add_argument("--workers", type=bounded_int(1, MAX_WORKERS), default=1, metavar="N",
-                        help="local processes evaluating each generation (default 1: this process)")
-    parser.add_argument("--dask", type=dask_address, metavar="tcp://HOST:PORT",
-                        help="evaluate each generation on this Dask scheduler's workers")
+    parser.add_argument(
+        "--workers",
+        type=bounded_int(1, MAX_WORKERS),
+        default=1,
+        metavar="N",
+        help="local processes evaluating each generation (default 1: this process)",
+    )
+    parser.add_argument(
+        "--dask",
+        type=dask_address,
+        metavar="tcp://HOST:PORT",
+        help="evaluate each generation on this Dask scheduler's workers",
+    )
     parser.add_argument("--trajectory", help="trajectory name or file (default: the robot's paper task)")
     parser.add_argument("--duration", type=duration(), metavar="S", help="run length [s] (default: the trajectory's)")
-    parser.add_argument("--period", type=bounded_float(*PERIOD_RANGE_S, "s"), metavar="S",
-                        help="control period [s] (default: the robot's)")
-    parser.add_argument("--substeps", type=bounded_int(1, MAX_SUBSTEPS), metavar="N",
-                        help="RK4 substeps per period (default: the robot's)")
+    parser.add_argument(
+        "--period",
+        type=bounded_float(*PERIOD_RANGE_S, "s"),
+        metavar="S",
+        help="control period [s] (default: the robot's)",
+    )
+    parser.add_argument(
+        "--substeps",
+        type=bounded_int(1, MAX_SUBSTEPS),
+        metavar="N",
+        help="RK4 substeps per period (default: the robot's)",
+    )
     parser.add_argument("--start", help="on-trajectory | hanging | Q1,Q2 [rad], at rest (default: the robot's)")
     parser.add_argument("--out", type=output_directory, metavar="DIR", help="where results go (see above)")
     parser.add_argument("--resume", type=input_file, metavar="CHECKPOINT", help="go on from a checkpoint.pkl")
@@ -106,8 +153,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
-    return run(_tune, args, "hil tune",
-               (PairingError, TrajectoryError, StartError, ExecutorError, CheckpointError))
+    return run(_tune, args, "hil tune", (PairingError, TrajectoryError, StartError, ExecutorError, CheckpointError))
 
 
 def _tune(args: argparse.Namespace) -> int:
@@ -127,17 +173,34 @@ def _tune(args: argparse.Namespace) -> int:
         else:
             algorithm, state = search.start(spec, len(objectives), args.population, args.seed, setup)
         resumed = len(state.history)
-        found = search.run(algorithm, state, spec, objectives, executor, args.generations, checkpoint,
-                           _progress_bar(args, resumed, objectives))
+        found = search.run(
+            algorithm,
+            state,
+            spec,
+            objectives,
+            executor,
+            args.generations,
+            checkpoint,
+            _progress_bar(args, resumed, objectives),
+        )
     finally:
         executor.close()
     wall = time.perf_counter() - begun
     from hil.tune.report import Context, conclude
 
     context = Context(
-        command=command_line(args.argv), spec=spec, objectives=objectives, algorithm="GA" if len(objectives) == 1
-        else "NSGA-II", population=args.population, generations=args.generations, seed=args.seed,
-        executor=executor.name, wall_s=wall, resumed_from=resumed, out=out, checkpoint=checkpoint,
+        command=command_line(args.argv),
+        spec=spec,
+        objectives=objectives,
+        algorithm="GA" if len(objectives) == 1 else "NSGA-II",
+        population=args.population,
+        generations=args.generations,
+        seed=args.seed,
+        executor=executor.name,
+        wall_s=wall,
+        resumed_from=resumed,
+        out=out,
+        checkpoint=checkpoint,
     )
     payload, text = conclude(context, found)
     if "error" in payload:
@@ -164,7 +227,9 @@ def prepare(args: argparse.Namespace) -> tuple[Any, tuple[str, ...], dict[str, A
     length, period = trajectory.duration_s, robot.control_period_s if args.period is None else args.period
     substeps = robot.integrator_substeps if args.substeps is None else args.substeps
     if length < period or length / period > MAX_CYCLES:
-        raise UsageError(f"--duration {length:g} s at --period {period:g} s: between one period and {MAX_CYCLES} cycles")
+        raise UsageError(
+            f"--duration {length:g} s at --period {period:g} s: between one period and {MAX_CYCLES} cycles"
+        )
     objectives = tuple(args.objective or space.objectives or DEFAULT_OBJECTIVES)
     problem = check_objectives(objectives, base.space, length)
     if problem:
@@ -172,24 +237,40 @@ def prepare(args: argparse.Namespace) -> tuple[Any, tuple[str, ...], dict[str, A
             raise UsageError(f"--objective: {problem}")
         raise ConfigError(args.space, "objectives", problem)
     if base.space != trajectory.space:
-        raise TrajectoryError(f"controller {base.name} works in {base.space} space but trajectory "
-                              f"{trajectory.name} is in {trajectory.space} space")
+        raise TrajectoryError(
+            f"controller {base.name} works in {base.space} space but trajectory "
+            f"{trajectory.name} is in {trajectory.space} space"
+        )
     start = args.start or robot.start
     check_reachable(robot.arm, trajectory, robot.min_abs_sin_q2, length, base.maps)
     q0, _ = start_state(robot.arm, trajectory, start)
     check_start(robot.arm, trajectory, q0, robot.min_abs_sin_q2)
     spec = EvalSpec(
-        robot=absolute(args.robot, "robots"), controller_document=document, controller_path=str(path.resolve()),
-        space=space, trajectory=absolute(trajectory_name, "trajectories"), duration_s=length, period_s=period,
-        substeps=substeps, start=start,
+        robot=absolute(args.robot, "robots"),
+        controller_document=document,
+        controller_path=str(path.resolve()),
+        space=space,
+        trajectory=absolute(trajectory_name, "trajectories"),
+        duration_s=length,
+        period_s=period,
+        substeps=substeps,
+        start=start,
         scalar_figures=base.space == "joint" and any(name in SCALAR_ONLY_KEYS for name in objectives),
         vectorise=args.population >= VECTORISE_FROM,
     )
     setup = {
-        "robot": spec.robot, "controller": spec.controller_path, "controller_document": document,
-        "parameters": [(p.key, p.low, p.high) for p in space.parameters], "objectives": list(objectives),
-        "population": args.population, "seed": args.seed, "trajectory": spec.trajectory,
-        "duration_s": length, "period_s": period, "substeps": substeps, "start": start,
+        "robot": spec.robot,
+        "controller": spec.controller_path,
+        "controller_document": document,
+        "parameters": [(p.key, p.low, p.high) for p in space.parameters],
+        "objectives": list(objectives),
+        "population": args.population,
+        "seed": args.seed,
+        "trajectory": spec.trajectory,
+        "duration_s": length,
+        "period_s": period,
+        "substeps": substeps,
+        "start": start,
     }
     return spec, objectives, setup
 
@@ -216,8 +297,15 @@ def _progress_bar(args: argparse.Namespace, resumed: int, objectives: tuple[str,
     """A callback drawing one tqdm bar step per generation on stderr (nothing with ``--quiet``)."""
     from tqdm import tqdm
 
-    bar = tqdm(total=args.generations, initial=resumed, file=sys.stderr, unit="gen", desc="hil tune",
-               disable=args.quiet, leave=True)
+    bar = tqdm(
+        total=args.generations,
+        initial=resumed,
+        file=sys.stderr,
+        unit="gen",
+        desc="hil tune",
+        disable=args.quiet,
+        leave=True,
+    )
 
     def step(generation: Any) -> None:
         bar.set_postfix_str(", ".join(f"{n} {b:.4g}" for n, b in zip(objectives, generation.best)), refresh=False)

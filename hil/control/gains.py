@@ -60,8 +60,10 @@ def with_gains(controller: Controller, updates: Any) -> Controller:
     if not tunable:
         raise GainError(f"controller {controller.name} has no tunable gains (its tables are in its file)")
     if not isinstance(updates, dict) or not updates:
-        raise GainError(f"set-gains needs an object of gains, e.g. {{{next(iter(tunable))!r}: 10}}; "
-                        f"{controller.name} has {', '.join(tunable)}")
+        raise GainError(
+            f"set-gains needs an object of gains, e.g. {{{next(iter(tunable))!r}: 10}}; "
+            f"{controller.name} has {', '.join(tunable)}"
+        )
     changes: dict[str, Any] = {}
     for name, value in updates.items():
         if name not in tunable:
@@ -69,7 +71,9 @@ def with_gains(controller: Controller, updates: Any) -> Controller:
         arity, zero_ok = tunable[name]
         values = value if isinstance(value, (list, tuple)) else [value]
         if len(values) != arity:
-            raise GainError(f"gain {name} takes {'one number' if arity == 1 else 'two numbers (one per joint)'}, got {value!r}")
+            raise GainError(
+                f"gain {name} takes {'one number' if arity == 1 else 'two numbers (one per joint)'}, got {value!r}"
+            )
         checked = []
         for v in values:
             if isinstance(v, bool) or not isinstance(v, (int, float)):

@@ -120,9 +120,7 @@ def pd_law(q: Vec2, dq: Vec2, ref: Reference, p: PdParams, memory: Any) -> tuple
     return (j11 * fx + j21 * fy, j12 * fx + j22 * fy), memory
 
 
-def _sigma_and_xr(
-    x: Vec2, xdot: Vec2, ref: Reference, kp: float, kd: float
-) -> tuple[float, float, float, float]:
+def _sigma_and_xr(x: Vec2, xdot: Vec2, ref: Reference, kp: float, kd: float) -> tuple[float, float, float, float]:
     """kd·σ [N] and ẍ_r [m/s²], per axis."""
     vx, vy = ref.vel[0] - xdot[0], ref.vel[1] - xdot[1]
     force_x = kd * (vx + kp * (ref.pos[0] - x[0]))

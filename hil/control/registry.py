@@ -12,14 +12,14 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Callable
 
-from hil_common import CONFIG_DIR
-from hil_common.config import ConfigError, Table, config_file, exists, load_toml
 from hil.control import joint, operational
 from hil.control.base import Controller, LawFunction
 from hil.fuzzy.maps import FuzzyMatrixMap, load_map
 from hil.fuzzy.tabulated import tabulate
 from hil.fuzzy.takagi_sugeno import GenerationError
 from hil.trajectories.base import JOINT, OPERATIONAL
+from hil_common import CONFIG_DIR
+from hil_common.config import ConfigError, Table, config_file, exists, load_toml
 from hil_common.robots import Robot
 
 #: The controller names of the papers, in the order of their tables.
@@ -192,9 +192,7 @@ def load_controller(name_or_path: str | Path, robot: Robot) -> Controller:
     path = controller_path(name_or_path)
     if not exists(path):
         known = ", ".join(available_controllers(robot.name)) or "none"
-        raise PairingError(
-            f"no controller file {path}; controllers for robot {robot.name!r}: {known}"
-        )
+        raise PairingError(f"no controller file {path}; controllers for robot {robot.name!r}: {known}")
     return controller_from_table(load_toml(path), robot)
 
 

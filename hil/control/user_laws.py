@@ -34,10 +34,10 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from hil_common.config import Table, one_line
 from hil.control.base import Controller, LawFunction, check_finite
 from hil.laws import Law, LawError, Parameter, Params, RobotModel, Step, Value
 from hil.trajectories.base import Reference, Vec2
+from hil_common.config import Table, one_line
 from hil_common.robots import Robot
 
 #: The entry-point group of installed laws.
@@ -99,8 +99,11 @@ def law_summary(controller: Controller) -> dict[str, Any]:
     if not isinstance(controller, UserController):
         return {}
     values = controller.params.as_dict()
-    return {"law": controller.law_ref, "law_origin": controller.origin,
-            "params": {name: list(v) if isinstance(v, tuple) else v for name, v in values.items()}}
+    return {
+        "law": controller.law_ref,
+        "law_origin": controller.origin,
+        "params": {name: list(v) if isinstance(v, tuple) else v for name, v in values.items()},
+    }
 
 
 # -- finding the law --------------------------------------------------------------------------
@@ -123,20 +126,25 @@ def _import(top: Table, name: str) -> ModuleType:
         if loaded is not None and where is not None and Path(where).resolve().is_relative_to(directory):
             return loaded
         if loaded is not None:
-            raise top.error("law", f"module {name!r} next to the file cannot be imported: a module of that name is "
-                                   f"already imported from {where} (rename one of them)")
+            raise top.error(
+                "law",
+                f"module {name!r} next to the file cannot be imported: a module of that name is "
+                f"already imported from {where} (rename one of them)",
+            )
         sys.path.insert(0, str(directory))
     try:
         importlib.invalidate_caches()  # a file written since the last import is found
         return importlib.import_module(name)
     except ModuleNotFoundError as error:
         if error.name is not None and name.startswith(error.name):
-            raise top.error("law", f"no module {name!r} (not next to the controller file in {directory}, "
-                                   f"not on sys.path)") from None
+            raise top.error(
+                "law", f"no module {name!r} (not next to the controller file in {directory}, not on sys.path)"
+            ) from None
         raise top.error("law", f"importing module {name!r} failed: {type(error).__name__}: {error}") from None
     except Exception as error:  # noqa: BLE001 - whatever the module raises at import is the file's problem
-        raise top.error("law", f"importing module {name!r} failed: {type(error).__name__}: "
-                               f"{one_line(str(error))}") from None
+        raise top.error(
+            "law", f"importing module {name!r} failed: {type(error).__name__}: {one_line(str(error))}"
+        ) from None
     finally:
         if local:
             sys.path.remove(str(directory))
@@ -148,8 +156,11 @@ def _attribute(top: Table, module: ModuleType, dotted: str, ref: str) -> Any:
         try:
             value = getattr(value, part)
         except AttributeError:
-            raise top.error("law", f"module {module.__name__!r} ({getattr(module, '__file__', '?')}) has no "
-                                   f"attribute {dotted!r} (law {ref!r})") from None
+            raise top.error(
+                "law",
+                f"module {module.__name__!r} ({getattr(module, '__file__', '?')}) has no "
+                f"attribute {dotted!r} (law {ref!r})",
+            ) from None
     return value
 
 
@@ -159,17 +170,23 @@ def _entry_point(top: Table, name: str) -> tuple[Any, str]:
 
     found = [ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP) if ep.name == name]
     if not found:
-        raise top.error("law", f"no built-in law and no {ENTRY_POINT_GROUP!r} entry point named {name!r} "
-                               f"(built-in: {', '.join(sorted(LAWS))}; or give module:factory)")
+        raise top.error(
+            "law",
+            f"no built-in law and no {ENTRY_POINT_GROUP!r} entry point named {name!r} "
+            f"(built-in: {', '.join(sorted(LAWS))}; or give module:factory)",
+        )
     values = {ep.value for ep in found}
     if len(values) > 1:
-        raise top.error("law", f"entry point {name!r} of {ENTRY_POINT_GROUP!r} is ambiguous: {', '.join(sorted(values))}")
+        raise top.error(
+            "law", f"entry point {name!r} of {ENTRY_POINT_GROUP!r} is ambiguous: {', '.join(sorted(values))}"
+        )
     entry = found[0]
     try:
         return entry.load(), f"entry point {name} = {entry.value}"
     except Exception as error:  # noqa: BLE001 - a broken installed package
-        raise top.error("law", f"entry point {name!r} ({entry.value}) does not load: {type(error).__name__}: "
-                               f"{one_line(str(error))}") from None
+        raise top.error(
+            "law", f"entry point {name!r} ({entry.value}) does not load: {type(error).__name__}: {one_line(str(error))}"
+        ) from None
 
 
 def find_law(top: Table, ref: str, robot: RobotModel) -> tuple[Law, str]:
@@ -199,8 +216,7 @@ def find_law(top: Table, ref: str, robot: RobotModel) -> tuple[Law, str]:
         if not isinstance(value, Law):
             raise top.error("law", f"factory {ref!r} returned a {type(value).__name__}, not a hil.laws.Law")
     if not value.parameters:
-        raise top.error("law", f"law {ref!r} declares no parameters (hil.laws.Parameter): nothing to configure "
-                               f"or tune")
+        raise top.error("law", f"law {ref!r} declares no parameters (hil.laws.Parameter): nothing to configure or tune")
     return value, origin
 
 
@@ -264,8 +280,9 @@ def guarded_step(step: Step, name: str) -> LawFunction:
             tau1, tau2 = tau
             return (float(tau1), float(tau2)), memory
         except (TypeError, ValueError):
-            raise LawError(f"law {name} returned {_shape(result)}; expected (tau, memory) with tau two joint "
-                           f"torques [N·m]") from None
+            raise LawError(
+                f"law {name} returned {_shape(result)}; expected (tau, memory) with tau two joint torques [N·m]"
+            ) from None
 
     law.__name__ = law.__qualname__ = f"guarded {name}"
     return law
@@ -315,6 +332,15 @@ def user_controller(top: Table, robot: Robot, ref: str) -> UserController:
 
 
 __all__ = [
-    "DEFAULT_BUDGET_FRACTION", "ENTRY_POINT_GROUP", "LawError", "OVERRUN_CYCLES", "UserController", "budget_ns",
-    "find_law", "guarded_step", "law_summary", "read_params", "user_controller",
+    "DEFAULT_BUDGET_FRACTION",
+    "ENTRY_POINT_GROUP",
+    "LawError",
+    "OVERRUN_CYCLES",
+    "UserController",
+    "budget_ns",
+    "find_law",
+    "guarded_step",
+    "law_summary",
+    "read_params",
+    "user_controller",
 ]

@@ -34,19 +34,19 @@ from drivers.rig import Rig, load_rig
 from hil.control import load_controller
 from hil.control.base import Controller
 from hil.faults.proxy import CoHostedProxy, FaultProxy, ProxyPump
-from hil_common.fault_spec import FaultSpec, parse_fault
 from hil.loop.realtime import RealtimeChoice, realtime_thread
 from hil.recording.reader import Recording, read_recording
 from hil.recording.recorder import Recorder, RecorderOptions
+from hil.run.start import start_state
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
-from hil.run.start import start_state
 from hil.telemetry.keys import RigKeys
 from hil.telemetry.zenoh_session import CONNECT, LISTEN, close_session, default_config, open_session
 from hil.trajectories import load_trajectory
+from hil_common.fault_spec import FaultSpec, parse_fault
+from hil_common.robots import load_robot
 from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
 from plant_emulator.emulator import Emulator
-from hil_common.robots import load_robot
 
 #: The longest any wait of a scenario may take [s]; each normally ends in milliseconds.
 WAIT_S = 15.0
@@ -102,11 +102,23 @@ class Bench:
         realtime where permitted; 0: normal priority.
     """
 
-    def __init__(self, rig: str | Rig = "scara", *, emulator_faults: Sequence[str | FaultSpec] = (),
-                 bus_faults: Sequence[str | FaultSpec] = (), controller: str | Controller | None = None,
-                 duration_s: float = 2.0, start: str = "on-trajectory", record: bool = True,
-                 workdir: Path | None = None, seed: int = 1, router: str | None = None, tap: bool = True,
-                 cohosted: bool = False, rt_priority: int = 0) -> None:
+    def __init__(
+        self,
+        rig: str | Rig = "scara",
+        *,
+        emulator_faults: Sequence[str | FaultSpec] = (),
+        bus_faults: Sequence[str | FaultSpec] = (),
+        controller: str | Controller | None = None,
+        duration_s: float = 2.0,
+        start: str = "on-trajectory",
+        record: bool = True,
+        workdir: Path | None = None,
+        seed: int = 1,
+        router: str | None = None,
+        tap: bool = True,
+        cohosted: bool = False,
+        rt_priority: int = 0,
+    ) -> None:
         self.rt_priority = rt_priority
         base = rig if isinstance(rig, Rig) else load_rig(rig)
         name = f"faults-{uuid.uuid4().hex[:8]}"
@@ -114,8 +126,11 @@ class Bench:
         self.robot = load_robot(self.rig.robot)
         self.trajectory = load_trajectory(self.robot.trajectory, duration_s)
         q0, dq0 = start_state(self.robot.arm, self.trajectory, start)
-        law = controller if isinstance(controller, Controller) else load_controller(controller or self.rig.controller,
-                                                                                     self.robot)
+        law = (
+            controller
+            if isinstance(controller, Controller)
+            else load_controller(controller or self.rig.controller, self.robot)
+        )
         self.keys = RigKeys(self.rig.name)
         self.workdir = workdir or Path(tempfile.mkdtemp(prefix="hil-faults-"))
         self.recording_path = self.workdir / f"{name}.mcap" if record else None
@@ -136,8 +151,12 @@ class Bench:
         # Only the proxy sends on this channel, and only what the drives' side would.
         self._controller_bus: can.BusABC
         if cohosted:
-            turn = CoHostedProxy(self.proxy, self._proxy_controller_bus, self._proxy_drive_bus,
-                                 emulator_turn(self.emulator, self._drive_bus, self.rig.period_s))
+            turn = CoHostedProxy(
+                self.proxy,
+                self._proxy_controller_bus,
+                self._proxy_drive_bus,
+                emulator_turn(self.emulator, self._drive_bus, self.rig.period_s),
+            )
             self._controller_bus = CoHostedBus(LeanVirtualBus(channel=f"{name}-ctl"), turn.turn)
         else:
             self.pump = ProxyPump(self._proxy_controller_bus, self._proxy_drive_bus, self.proxy)
@@ -147,8 +166,9 @@ class Bench:
         #: (monotonic [s], node, current [A]) of every valid command (CURRENT_CMD, RPDO1,
         #: Set_Input_Torque) seen on the drives' side, as the motor current it amounts to.
         self.commands_seen: list[tuple[float, int, float]] = []
-        self.service = ControllerService(self.rig, self._controller_bus, controller=law, trajectory=self.trajectory,
-                                         start=start)
+        self.service = ControllerService(
+            self.rig, self._controller_bus, controller=law, trajectory=self.trajectory, start=start
+        )
         # Zenoh: the service's session listens, the bench and the recorder connect (or all
         # three connect to a router)
         endpoint = router or f"tcp/127.0.0.1:{free_tcp_port()}"
@@ -232,8 +252,13 @@ class Bench:
         self._subscriber.undeclare()
         close_session(self.client)
         close_session(self.hub)
-        for bus in (self._controller_bus, self._proxy_controller_bus, self._proxy_drive_bus, self._drive_bus,
-                    self._tap_bus):
+        for bus in (
+            self._controller_bus,
+            self._proxy_controller_bus,
+            self._proxy_drive_bus,
+            self._drive_bus,
+            self._tap_bus,
+        ):
             if bus is not None:
                 bus.shutdown()
         return recording
@@ -293,8 +318,11 @@ class Bench:
 
     def wait_mode(self, modes: Sequence[str], timeout_s: float = WAIT_S) -> str:
         """Wait until the service's mode is one of ``modes``."""
-        return str(self.wait(f"mode in {list(modes)}", lambda: self.service.mode if self.service.mode in modes else "",
-                             timeout_s))
+        return str(
+            self.wait(
+                f"mode in {list(modes)}", lambda: self.service.mode if self.service.mode in modes else "", timeout_s
+            )
+        )
 
     def place_arm_at_start(self) -> None:
         """Put the arm back at the task's start, at rest, by hand (drives not enabled)."""

@@ -106,8 +106,9 @@ def copy_frame(msg: can.Message, arbitration_id: int | None = None, data: bytes 
 def error_frame(class_bits: int, data: bytes = bytes(CAN_ERR_DLC)) -> can.Message:
     """A CAN error frame as SocketCAN delivers one: ``CAN_ERR_*`` class bits as the (standard)
     id, eight data bytes."""
-    return can.Message(arbitration_id=class_bits, is_error_frame=True, is_extended_id=False,
-                       dlc=CAN_ERR_DLC, data=data, check=False)
+    return can.Message(
+        arbitration_id=class_bits, is_error_frame=True, is_extended_id=False, dlc=CAN_ERR_DLC, data=data, check=False
+    )
 
 
 def is_sync(msg: can.Message, roles: FrameRoles = HIL_DRIVE_ROLES) -> bool:
@@ -163,8 +164,9 @@ class FrameFilter:
         return ids is None or (not msg.is_extended_id and msg.arbitration_id in ids)
 
     @classmethod
-    def from_spec(cls, spec: FaultSpec, default_direction: str = BOTH,
-                  roles: FrameRoles = HIL_DRIVE_ROLES) -> FrameFilter:
+    def from_spec(
+        cls, spec: FaultSpec, default_direction: str = BOTH, roles: FrameRoles = HIL_DRIVE_ROLES
+    ) -> FrameFilter:
         """Read ``direction``, ``frame``, ``node`` and ``id``; all given must agree.
 
         Raises
@@ -660,8 +662,9 @@ class Babble(Injector):
         self.can_id = spec.integer("id", 0x001, minimum=0, maximum=MAX_STANDARD_ID)
 
     def make(self, index: int) -> can.Message:
-        return can.Message(arbitration_id=self.can_id, is_extended_id=False,
-                           data=(index % 2**64).to_bytes(8, "little"), check=False)
+        return can.Message(
+            arbitration_id=self.can_id, is_extended_id=False, data=(index % 2**64).to_bytes(8, "little"), check=False
+        )
 
 
 class ErrorFrames(Injector):
@@ -733,8 +736,20 @@ class BusOff(BusFault):
 #: Every kind the proxy injects.
 KINDS: dict[str, type[BusFault]] = {
     cls.kind: cls
-    for cls in (Drop, Delay, Duplicate, Reorder, Corrupt, Spoof, Babble, ErrorFrames, BusOff,
-                EncoderFreeze, EncoderJump, Silence)
+    for cls in (
+        Drop,
+        Delay,
+        Duplicate,
+        Reorder,
+        Corrupt,
+        Spoof,
+        Babble,
+        ErrorFrames,
+        BusOff,
+        EncoderFreeze,
+        EncoderJump,
+        Silence,
+    )
 }
 
 

@@ -22,8 +22,9 @@ from drivers.frame_roles import frame_roles
 from drivers.rig import Rig
 
 
-def census(rig: str | Rig, bits: int = 1, frames: int = 10_000, seed: int = 1,
-           q_range_rad: tuple[float, float] | None = None) -> dict[str, Any]:
+def census(
+    rig: str | Rig, bits: int = 1, frames: int = 10_000, seed: int = 1, q_range_rad: tuple[float, float] | None = None
+) -> dict[str, Any]:
     """Corrupt ``frames`` sample answers of joint 1 with ``bits`` flipped bits each.
 
     Parameters
@@ -100,9 +101,17 @@ def census(rig: str | Rig, bits: int = 1, frames: int = 10_000, seed: int = 1,
             worst = max(worst, error_rad)
         else:  # only bits outside the position: a statusword, a velocity changed but valid
             counts["accepted_other"] += 1
-    return {"protocol": roles.protocol, "frames": frames, "bits": bits, **counts, "accepted_max_rad": worst,
-            "accepted_tip_max_m": worst * robot_reach_m, "jump_limit_rad": limit,
-            "position_bits": len(position_bits), "payload_bits": 8 * len(template)}
+    return {
+        "protocol": roles.protocol,
+        "frames": frames,
+        "bits": bits,
+        **counts,
+        "accepted_max_rad": worst,
+        "accepted_tip_max_m": worst * robot_reach_m,
+        "jump_limit_rad": limit,
+        "position_bits": len(position_bits),
+        "payload_bits": 8 * len(template),
+    }
 
 
 def _reach_m(robot_name: str) -> float:

@@ -28,9 +28,9 @@ from typing import Any
 
 from drivers.frame_roles import FrameRoles, frame_roles
 from drivers.rig import Rig, load_rig
-from hil.host.parent_watch import child_env
 from hil.faults.bench import Bench, free_tcp_port
 from hil.faults.scenarios import Observation, _bench_rig, _clean_run_outcome, cycles_of, fault_cycle
+from hil.host.parent_watch import child_env
 from hil.recording.reader import RecordingError, read_recording
 
 #: Length of scenario 17's runs [s] (4000 cycles at 1 kHz, 1600 at 400 Hz).
@@ -48,8 +48,9 @@ def _progress(started: float, what: str) -> None:
 
 def _popen(*args: str) -> subprocess.Popen[str]:
     # child_env: an emulator or recorder started here ends by itself if this process is killed
-    return subprocess.Popen([sys.executable, "-m", "hil", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=child_env())
+    return subprocess.Popen(
+        [sys.executable, "-m", "hil", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env()
+    )
 
 
 def _wait_line(process: subprocess.Popen[str], prefix: str, timeout_s: float) -> None:
@@ -114,8 +115,9 @@ def emulator_summary(stdout: str) -> dict[str, Any]:
     raise ValueError(f"hil emulate printed no JSON summary ({len(stdout)} characters on stdout)")
 
 
-def judge_silenced(obs: Observation, summary: dict[str, Any], rig: Rig, silenced_s: float, how: str,
-                   slack_s: float) -> None:
+def judge_silenced(
+    obs: Observation, summary: dict[str, Any], rig: Rig, silenced_s: float, how: str, slack_s: float
+) -> None:
     """Check from the emulator's own summary that every drive of ``rig`` faulted on its own
     watchdog once the controller was silenced at ``silenced_s`` (``time.monotonic()``; the
     summary's ``monotonic_s`` is the same system-wide clock), within the watchdog limit + one
@@ -136,19 +138,24 @@ def judge_silenced(obs: Observation, summary: dict[str, Any], rig: Rig, silenced
     obs.check("once (no fault cleared and entered again)", len(after) == len(first))
     drives = {drive["node"]: drive for drive in summary["drives"]}
     # in fault, or disabled by the controller's own stop: either way not enabled, no torque
-    obs.check("at the end no drive enabled, zero torque",
-              all(node in drives and not drives[node]["enabled"] and drives[node]["torque_nm"] == 0.0
-                  for node in nodes))
+    obs.check(
+        "at the end no drive enabled, zero torque",
+        all(node in drives and not drives[node]["enabled"] and drives[node]["torque_nm"] == 0.0 for node in nodes),
+    )
     limit_s = watchdog_limit_s(rig)
     tripped = max((fault["monotonic_s"] - silenced_s for fault in first.values()), default=float("nan"))
-    obs.check(f"within the watchdog limit ({limit_s:g} s) + one period + {slack_s:g} s of slack",
-              tripped <= limit_s + rig.period_s + slack_s)
+    obs.check(
+        f"within the watchdog limit ({limit_s:g} s) + one period + {slack_s:g} s of slack",
+        tripped <= limit_s + rig.period_s + slack_s,
+    )
     names = sorted({str(fault["fault"]) for fault in first.values()})
     obs.time_to_safe_ms = tripped * 1e3
     obs.time_to_safe = f"{tripped * 1e3:.0f} ms wall after {how} (limit {limit_s * 1e3:g} ms + one period)"
-    obs.observed = (f"{len(first)} drives in fault ({', '.join(names) or 'none'}; watchdog: "
-                    f"{all(f['watchdog'] for f in first.values()) if first else False}), "
-                    f"zero torque, {tripped:.3f} s after {how}")
+    obs.observed = (
+        f"{len(first)} drives in fault ({', '.join(names) or 'none'}; watchdog: "
+        f"{all(f['watchdog'] for f in first.values()) if first else False}), "
+        f"zero torque, {tripped:.3f} s after {how}"
+    )
     obs.details["emulator_faults"] = summary["faults"]
 
 
@@ -185,17 +192,27 @@ def _controller_silenced(rig_name: str, can_spec: str, how: signal.Signals) -> O
         answered, deadline = 0, time.monotonic() + PROCESS_READY_S
         while answered < SAMPLES_BEFORE and time.monotonic() < deadline and controller.poll() is None:
             msg = listener.recv(1.0)  # the loop is running: mid-move
-            answered += (msg is not None and msg.arbitration_id in samples
-                         and (sample_remote is None or msg.is_remote_frame == sample_remote))
-        if not obs.check(f"the controller's loop ran ({answered} sample frames{_ended_how(controller)})",
-                         answered >= SAMPLES_BEFORE):
+            answered += (
+                msg is not None
+                and msg.arbitration_id in samples
+                and (sample_remote is None or msg.is_remote_frame == sample_remote)
+            )
+        if not obs.check(
+            f"the controller's loop ran ({answered} sample frames{_ended_how(controller)})", answered >= SAMPLES_BEFORE
+        ):
             return obs
         _progress(began, f"controller running: {how.name}")
         os.kill(controller.pid, how)
         silenced = time.monotonic()
         # the emulator is the judge; give its watchdogs their bound (early when both reported)
-        _await_reports(listener, roles, nodes, silenced + watchdog_limit_s(rig) + rig.period_s, silenced + bound_s,
-                       max(0.2, 0.3 * slack_s))  # a VM may run the emulator seconds behind
+        _await_reports(
+            listener,
+            roles,
+            nodes,
+            silenced + watchdog_limit_s(rig) + rig.period_s,
+            silenced + bound_s,
+            max(0.2, 0.3 * slack_s),
+        )  # a VM may run the emulator seconds behind
         if how == signal.SIGSTOP:  # a frozen controller that wakes up must not drive on
             os.kill(controller.pid, signal.SIGCONT)
             woke, torque = 0, 0
@@ -208,8 +225,10 @@ def _controller_silenced(rig_name: str, can_spec: str, how: signal.Signals) -> O
                     torque += decoded is not None and decoded[1] != 0.0
             # the command the frozen cycle had computed may still go out, one per drive; a loop
             # that drove on would send one per drive and cycle
-            obs.check(f"after SIGCONT the loop does not drive on ({torque} of {woke} commands with current)",
-                      torque <= len(nodes))
+            obs.check(
+                f"after SIGCONT the loop does not drive on ({torque} of {woke} commands with current)",
+                torque <= len(nodes),
+            )
             _progress(began, f"after SIGCONT: {woke} commands, {torque} with current")
     finally:
         if controller is not None:
@@ -229,8 +248,9 @@ def _controller_silenced(rig_name: str, can_spec: str, how: signal.Signals) -> O
     return obs
 
 
-def _await_reports(listener: Any, roles: FrameRoles, nodes: list[int], due_s: float, latest_s: float,
-                   margin_s: float) -> None:
+def _await_reports(
+    listener: Any, roles: FrameRoles, nodes: list[int], due_s: float, latest_s: float, margin_s: float
+) -> None:
     """Wait until ``due_s`` and then until every node sent a ``status`` frame (with the
     protocol's ``fault_report_s`` and ``margin_s`` on top), at the latest until ``latest_s``
     (monotonic). Only a shorter wait: the emulator's summary is the judge."""
@@ -261,6 +281,7 @@ def controller_frozen(rig: str, can_spec: str) -> Observation:
 
 # -- 17: the Zenoh router lost ----------------------------------------------------------------
 
+
 def zenoh_link_lost(rig: str) -> Observation:
     """17: the router every session goes through is SIGKILLed mid-run; per the rig's
     ``zenoh_loss`` the run goes on (``continue``) or stops into the hold (``stop``)."""
@@ -290,14 +311,18 @@ def zenoh_link_lost(rig: str) -> Observation:
                 obs.check(f"continue: all {cycles} cycles ran", cycles == cycles_of(rig, ZENOH_RUN_S))
                 busy_ms = float(result.get("busy_us_max") or 0.0) / 1e3
                 bound_ms = bench.rig.loop.lockstep_deadline_s * 1e3 + 10.0
-                obs.check(f"continue: nothing blocked the loop (longest cycle {busy_ms:.1f} ms < {bound_ms:g} ms)",
-                          busy_ms < bound_ms)
+                obs.check(
+                    f"continue: nothing blocked the loop (longest cycle {busy_ms:.1f} ms < {bound_ms:g} ms)",
+                    busy_ms < bound_ms,
+                )
                 lines.append(f"continue: {cycles} cycles, longest {busy_ms:.1f} ms")
             else:
                 bench.wait("the hold after the loss", lambda: bench.service.holding, 10.0)
                 held = time.monotonic() - killed
-                obs.check("stop: the run stopped into the hold (drives still under control)",
-                          bench.service.holding and bench.service.mode == "idle")
+                obs.check(
+                    "stop: the run stopped into the hold (drives still under control)",
+                    bench.service.holding and bench.service.mode == "idle",
+                )
                 stop = str((bench.service.last_outcome.stop_reason if bench.service.last_outcome else "") or "")
                 obs.check("stop: by the loss's stop request", stop.startswith("stopped by command"))
                 obs.time_to_safe_ms = held * 1e3
@@ -312,6 +337,7 @@ def zenoh_link_lost(rig: str) -> Observation:
 
 
 # -- 18: the recorder killed ------------------------------------------------------------------
+
 
 def recorder_killed(rig: str) -> Observation:
     """18: ``hil record`` is SIGKILLed mid-run: its file reads back up to its last complete
@@ -332,7 +358,9 @@ def recorder_killed(rig: str) -> Observation:
         assert publisher is not None
         started = time.monotonic()
         # mid-run, with at least one chunk on disk (the recorder ends a chunk every second)
-        bench.wait("1.5 s of the run", lambda: time.monotonic() - started >= 1.5 and (publisher.last_cycle or 0) > 0, 30.0)
+        bench.wait(
+            "1.5 s of the run", lambda: time.monotonic() - started >= 1.5 and (publisher.last_cycle or 0) > 0, 30.0
+        )
         recorder.kill()
         killed_at = publisher.last_cycle or 0
         _clean_run_outcome(bench, obs)
@@ -348,9 +376,11 @@ def recorder_killed(rig: str) -> Observation:
             cycles = [c for run in recording.runs if run.state is not None for c in run.state["cycle"]]
             contiguous = bool(cycles) and all(b == a + 1 for a, b in zip(cycles, cycles[1:]))
             obs.check("its samples are contiguous up to where it was killed", contiguous)
-            obs.observed = (f"file {path.stat().st_size} B read back: {samples} state samples up to cycle "
-                            f"{max(cycles) if cycles else None}, contiguous; the run went on to "
-                            f"{result.get('cycles')} cycles, {publisher.dropped} dropped")
+            obs.observed = (
+                f"file {path.stat().st_size} B read back: {samples} state samples up to cycle "
+                f"{max(cycles) if cycles else None}, contiguous; the run went on to "
+                f"{result.get('cycles')} cycles, {publisher.dropped} dropped"
+            )
         except RecordingError as error:
             obs.check(f"the killed file reads back ({error})", False)
     finally:

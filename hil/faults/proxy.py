@@ -82,7 +82,10 @@ class FaultProxy:
         self._frame_faults = [f for f in self.faults if isinstance(f, FrameFault)]
         self._bus_offs = [f for f in self.faults if isinstance(f, BusOff)]
         # Bus-off reports first: at the instant of a restart they precede the frames it lets out.
-        self._injectors: list[Injector | BusOff] = [*self._bus_offs, *(f for f in self.faults if isinstance(f, Injector))]
+        self._injectors: list[Injector | BusOff] = [
+            *self._bus_offs,
+            *(f for f in self.faults if isinstance(f, Injector)),
+        ]
         #: SYNC frames received from the controller so far (the clock of ``at_sync``).
         self.syncs = 0
         self.counts = {direction: {name: 0 for name in DIRECTION_COUNTERS} for direction in DIRECTIONS}
@@ -224,9 +227,15 @@ class ProxyPump:
         :data:`POLL_S`, :data:`SEND_TIMEOUT_S`.
     """
 
-    def __init__(self, controller_bus: can.BusABC, drive_bus: can.BusABC, proxy: FaultProxy,
-                 clock: Callable[[], float] = time.monotonic, poll_s: float = POLL_S,
-                 send_timeout_s: float = SEND_TIMEOUT_S) -> None:
+    def __init__(
+        self,
+        controller_bus: can.BusABC,
+        drive_bus: can.BusABC,
+        proxy: FaultProxy,
+        clock: Callable[[], float] = time.monotonic,
+        poll_s: float = POLL_S,
+        send_timeout_s: float = SEND_TIMEOUT_S,
+    ) -> None:
         self.proxy = proxy
         self.clock = clock
         self.poll_s = poll_s
@@ -332,8 +341,14 @@ class CoHostedProxy:
         Monotonic clock [s].
     """
 
-    def __init__(self, proxy: FaultProxy, controller_side: can.BusABC, drive_side: can.BusABC,
-                 emulator_turn: Callable[[], None], clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        proxy: FaultProxy,
+        controller_side: can.BusABC,
+        drive_side: can.BusABC,
+        emulator_turn: Callable[[], None],
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.proxy = proxy
         self._side = {TO_DRIVES: drive_side, TO_CONTROLLER: controller_side}  # where each direction goes
         self._source = {TO_DRIVES: controller_side, TO_CONTROLLER: drive_side}

@@ -27,10 +27,17 @@ class Outcome:
         """JSON-ready."""
         obs = self.observation
         return {
-            "number": self.scenario.number, "name": self.scenario.name, "fault": self.scenario.fault,
-            "expected": self.scenario.expected, "observed": obs.observed, "time_to_safe": obs.time_to_safe,
-            "time_to_safe_ms": obs.time_to_safe_ms, "status": self.status, "wall_s": round(self.wall_s, 2),
-            "checks": [{"check": name, "ok": ok} for name, ok in obs.checks], "details": obs.details,
+            "number": self.scenario.number,
+            "name": self.scenario.name,
+            "fault": self.scenario.fault,
+            "expected": self.scenario.expected,
+            "observed": obs.observed,
+            "time_to_safe": obs.time_to_safe,
+            "time_to_safe_ms": obs.time_to_safe_ms,
+            "status": self.status,
+            "wall_s": round(self.wall_s, 2),
+            "checks": [{"check": name, "ok": ok} for name, ok in obs.checks],
+            "details": obs.details,
         }
 
 
@@ -47,14 +54,17 @@ def refusal(rig: Rig) -> str | None:
 
     robot = load_robot(rig.robot).name
     if robot not in ROBOTS:
-        return (f"robot {robot!r}: the scenarios are derived for the tasks of {' and '.join(ROBOTS)} "
-                f"(rigs scara*, cicese*)")
+        return (
+            f"robot {robot!r}: the scenarios are derived for the tasks of {' and '.join(ROBOTS)} (rigs scara*, cicese*)"
+        )
     if rig.safety is None:
         return "no [safety] table: the scenarios check the supervisor's limits and derive their thresholds from them"
     cycles = FAULT_AT_S / rig.period_s
     if abs(cycles - round(cycles)) > 1e-6:
-        return (f"period_s = {rig.period_s:g}: the faults start at t = {FAULT_AT_S:g} s, which must be a whole "
-                "number of periods")
+        return (
+            f"period_s = {rig.period_s:g}: the faults start at t = {FAULT_AT_S:g} s, which must be a whole "
+            "number of periods"
+        )
     return None
 
 
@@ -83,8 +93,10 @@ def run_one(scenario: Scenario, rig: str, can_spec: str | None) -> Outcome:
     if scenario.needs == "kernel-can":
         interface, _, channel = (can_spec or "").partition(":")
         if interface != "socketcan" or not socketcan_available(channel):
-            why = (f"needs a kernel CAN channel shared by two processes (--can socketcan:vcan0); "
-                   f"{can_spec or 'none given'} is not one here (CI runs it in the VM)")
+            why = (
+                f"needs a kernel CAN channel shared by two processes (--can socketcan:vcan0); "
+                f"{can_spec or 'none given'} is not one here (CI runs it in the VM)"
+            )
             return Outcome(scenario, Observation(observed=why), "skip", 0.0)
     try:
         if scenario.needs == "kernel-can":  # the rig's two processes on the shared channel
@@ -93,14 +105,16 @@ def run_one(scenario: Scenario, rig: str, can_spec: str | None) -> Outcome:
             observation = cast(BenchBody, scenario.body)(rig)
         status = "n/a" if observation.not_applicable else "pass" if observation.passed else "FAIL"
     except Exception as error:  # noqa: BLE001 - one row says what broke; the suite goes on
-        observation = Observation(observed=f"{type(error).__name__}: {error}",
-                                  details={"traceback": traceback.format_exc()})
+        observation = Observation(
+            observed=f"{type(error).__name__}: {error}", details={"traceback": traceback.format_exc()}
+        )
         status = "error"
     return Outcome(scenario, observation, status, time.perf_counter() - started)
 
 
 def format_table(outcomes: list[Outcome], width: int = 52) -> str:
     """A plain-text table: scenario, expected, observed, time to safe, pass/fail."""
+
     def cut(text: str, n: int) -> str:
         return text if len(text) <= n else text[: n - 1] + "…"
 
@@ -108,11 +122,15 @@ def format_table(outcomes: list[Outcome], width: int = 52) -> str:
     lines = [header, "-" * len(header)]
     for o in outcomes:
         s, obs = o.scenario, o.observation
-        lines.append(f"{s.number:>2}  {s.name:<19} {cut(s.expected, width):<{width}} {cut(obs.observed, width):<{width}} "
-                     f"{cut(obs.time_to_safe, 40):<40} {o.status}")
+        lines.append(
+            f"{s.number:>2}  {s.name:<19} {cut(s.expected, width):<{width}} {cut(obs.observed, width):<{width}} "
+            f"{cut(obs.time_to_safe, 40):<40} {o.status}"
+        )
         for name in obs.failed_checks:
             lines.append(f"{'':>4}failed: {name}")
     counts = {status: sum(o.status == status for o in outcomes) for status in ("pass", "FAIL", "error", "skip", "n/a")}
-    lines.append(", ".join(f"{n} {status}" for status, n in counts.items() if n) +
-                 f" of {len(outcomes)} scenarios in {sum(o.wall_s for o in outcomes):.1f} s")
+    lines.append(
+        ", ".join(f"{n} {status}" for status, n in counts.items() if n)
+        + f" of {len(outcomes)} scenarios in {sum(o.wall_s for o in outcomes):.1f} s"
+    )
     return "\n".join(lines)

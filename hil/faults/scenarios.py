@@ -134,6 +134,7 @@ class Scenario:
 
 # -- shared steps -----------------------------------------------------------------------------
 
+
 def _cycle_of(reason: str | None, period_s: float) -> int | None:
     """The cycle a stop reason names (``… at t = 0.5230 s``), on a control period of ``period_s`` [s]."""
     match = re.search(r"at t = ([0-9.]+) s", reason or "")
@@ -144,11 +145,15 @@ def _recorded_fault(recording: Recording | None, kind: str | None) -> bool:
     """The recording holds a ``fault`` event of the stop's kind."""
     if recording is None:
         return False
-    return any(e.message.get("kind") == "fault" and e.message.get("data", {}).get("stop_kind") == kind
-               for e in recording.events)
+    return any(
+        e.message.get("kind") == "fault" and e.message.get("data", {}).get("stop_kind") == kind
+        for e in recording.events
+    )
 
 
-def _safe_stop(bench: Bench, obs: Observation, kinds: tuple[str, ...], fault_cycle: int | None = None) -> LoopOutcome | None:
+def _safe_stop(
+    bench: Bench, obs: Observation, kinds: tuple[str, ...], fault_cycle: int | None = None
+) -> LoopOutcome | None:
     """Wait for the safe stop and check the common facts: fault mode, the stop's kind, drives
     zeroed and out of ENABLED, and a start refused until clear-fault. Returns the outcome."""
     bench.wait_mode(("fault",))
@@ -160,7 +165,9 @@ def _safe_stop(bench: Bench, obs: Observation, kinds: tuple[str, ...], fault_cyc
     obs.check(f"stop kind in {kinds}", kind in kinds)
     obs.check("drives zero current, not enabled", bench.drives_safe())
     refused = bench.command("start")
-    obs.check("start refused until clear-fault", not refused["ok"] and "clear-fault first" in str(refused.get("reason")))
+    obs.check(
+        "start refused until clear-fault", not refused["ok"] and "clear-fault first" in str(refused.get("reason"))
+    )
     if outcome is not None and outcome.time_to_safe is not None:
         period_s = bench.rig.period_s
         detected = _cycle_of(outcome.stop_reason, period_s)
@@ -170,10 +177,12 @@ def _safe_stop(bench: Bench, obs: Observation, kinds: tuple[str, ...], fault_cyc
         confirmed = record.get("confirmed_after_ms")
         obs.time_to_safe_ms = None if cycles is None else float(cycles) * period_s * 1e3
         obs.details["time_to_safe_cycles"] = cycles
-        obs.time_to_safe = (f"{cycles} cycles; 0 A {record.get('zeroed_after_us') or 0:.0f} µs, drives confirmed "
-                            + (f"{confirmed:.1f} ms" if confirmed is not None else "never"))
-        obs.details.update(stop_kind=kind, stop_reason=outcome.stop_reason, time_to_safe=record,
-                           drive_states=bench.drive_states())
+        obs.time_to_safe = f"{cycles} cycles; 0 A {record.get('zeroed_after_us') or 0:.0f} µs, drives confirmed " + (
+            f"{confirmed:.1f} ms" if confirmed is not None else "never"
+        )
+        obs.details.update(
+            stop_kind=kind, stop_reason=outcome.stop_reason, time_to_safe=record, drive_states=bench.drive_states()
+        )
         obs.observed = f"{outcome.stop_reason}; drives {', '.join(bench.drive_states())}"
     return outcome
 
@@ -186,13 +195,25 @@ def _finish(bench: Bench, obs: Observation, kind: str | None = None) -> Recordin
     return recording
 
 
-def _fault_run(rig: str, kinds: tuple[str, ...], *, emulator_faults: tuple[str, ...] = (),
-               bus_faults: tuple[str, ...] = (), controller: str | Controller | None = None,
-               fault_cycle: int | None = None, rig_override: Rig | None = None) -> tuple[Observation, LoopOutcome | None]:
+def _fault_run(
+    rig: str,
+    kinds: tuple[str, ...],
+    *,
+    emulator_faults: tuple[str, ...] = (),
+    bus_faults: tuple[str, ...] = (),
+    controller: str | Controller | None = None,
+    fault_cycle: int | None = None,
+    rig_override: Rig | None = None,
+) -> tuple[Observation, LoopOutcome | None]:
     """A run that must end in a safe stop of one of ``kinds``."""
     obs = Observation()
-    bench = Bench(rig_override or _bench_rig(rig), emulator_faults=emulator_faults, bus_faults=bus_faults,
-                  controller=controller, duration_s=RUN_S)
+    bench = Bench(
+        rig_override or _bench_rig(rig),
+        emulator_faults=emulator_faults,
+        bus_faults=bus_faults,
+        controller=controller,
+        duration_s=RUN_S,
+    )
     outcome = None
     try:
         bench.start()
@@ -219,8 +240,12 @@ def _bench_rig(rig_name: str) -> Rig:
     host stalls them for tens) and the lockstep wall-clock watchdog at 0.5 s (a silent
     controller, not a host stall)."""
     rig = load_rig(rig_name)
-    return replace(rig, timing="lockstep", loop=replace(rig.loop, lockstep_deadline_s=0.1),
-                   emulator=replace(rig.emulator, lockstep_wall_watchdog_s=0.5))
+    return replace(
+        rig,
+        timing="lockstep",
+        loop=replace(rig.loop, lockstep_deadline_s=0.1),
+        emulator=replace(rig.emulator, lockstep_wall_watchdog_s=0.5),
+    )
 
 
 @lru_cache(maxsize=8)
@@ -262,8 +287,11 @@ def jump_counts(rig: str, joint: int) -> int:
 def figures(result: dict[str, Any]) -> list[str]:
     """The tracking figures a run reports (operational-space ``max_error_m`` …, or joint-space
     ``rms_joint_error_deg``), in the order the scenarios quote them."""
-    return [key for key in ("max_error_m", "rms_error_m", "var_error_m2", "rms_joint_error_deg", "peak_torque_nm")
-            if result.get(key) is not None]
+    return [
+        key
+        for key in ("max_error_m", "rms_error_m", "var_error_m2", "rms_joint_error_deg", "peak_torque_nm")
+        if result.get(key) is not None
+    ]
 
 
 def _error_versus(result: dict[str, Any], ref: dict[str, Any]) -> str:
@@ -279,7 +307,7 @@ def headline(result: dict[str, Any]) -> str:
     if not keys:
         return "no tracking figure"
     value = result[keys[0]]
-    shown = (f"[{', '.join(f'{v:.4g}' for v in value)}]" if isinstance(value, (list, tuple)) else f"{value:.4g}")
+    shown = f"[{', '.join(f'{v:.4g}' for v in value)}]" if isinstance(value, (list, tuple)) else f"{value:.4g}"
     return f"{keys[0]} {shown}"
 
 
@@ -309,8 +337,13 @@ def reference(rig_name: str, controller: str | None = None) -> dict[str, Any]:
         bench.close()
     q1 = outcome.run.q_rad[:, 0] if outcome is not None else np.zeros(1)
     torque = outcome.run.torque_nm if outcome is not None else np.zeros((1, 2))
-    return {"result": result, "q1_min": float(q1.min()), "q1_max": float(q1.max()), "torque_nm": torque,
-            **_steps(outcome)}
+    return {
+        "result": result,
+        "q1_min": float(q1.min()),
+        "q1_max": float(q1.max()),
+        "torque_nm": torque,
+        **_steps(outcome),
+    }
 
 
 @lru_cache(maxsize=8)
@@ -324,8 +357,8 @@ def switch_target(rig: str) -> str:
     LookupError
         When the robot has no second law.
     """
-    from hil_common import CONFIG_DIR
     from hil.control.registry import PairingError
+    from hil_common import CONFIG_DIR
 
     base = _bench_rig(rig)
     robot = load_robot(base.robot)
@@ -360,9 +393,11 @@ def _steps(outcome: LoopOutcome | None) -> dict[str, Any]:
     if outcome is None or len(outcome.run.time_s) < 2:
         return {"dq_step_max": math.nan, "tau_step_max": math.nan, "cycles": 0}
     dq, tau = outcome.run.dq_rad_s, outcome.run.torque_nm
-    return {"dq_step_max": float(np.abs(np.diff(dq, axis=0)).max()),
-            "tau_step_max": float(np.abs(np.diff(tau, axis=0)).max()),
-            "cycles": len(outcome.run.time_s)}
+    return {
+        "dq_step_max": float(np.abs(np.diff(dq, axis=0)).max()),
+        "tau_step_max": float(np.abs(np.diff(tau, axis=0)).max()),
+        "cycles": len(outcome.run.time_s),
+    }
 
 
 def _same_result(obs: Observation, rig: str, result: dict[str, Any]) -> None:
@@ -376,6 +411,7 @@ def _same_result(obs: Observation, rig: str, result: dict[str, Any]) -> None:
 
 # -- the scenarios ----------------------------------------------------------------------------
 
+
 def commands_stop(rig: str) -> Observation:
     """2: the proxy drops every CURRENT_CMD from cycle 500 while SYNC and DRIVE_CONTROL pass."""
     obs = Observation()
@@ -383,8 +419,11 @@ def commands_stop(rig: str) -> Observation:
     # what the drives' watchdog watches: the commands (hil-drive, ODrive), or the controller's
     # heartbeat (CiA 402's consumer heartbeat: a CANopen drive does not watch its RPDOs)
     feed = "current-cmd" if roles.ids("watchdog-feed") == roles.ids("command") else "watchdog-feed"
-    bench = Bench(_bench_rig(rig), bus_faults=(f"drop:frame={feed},direction=to-drives,at_sync={fault_sync(rig)}",),
-                  duration_s=RUN_S)
+    bench = Bench(
+        _bench_rig(rig),
+        bus_faults=(f"drop:frame={feed},direction=to-drives,at_sync={fault_sync(rig)}",),
+        duration_s=RUN_S,
+    )
     try:
         bench.start()
         bench.start_run()
@@ -392,25 +431,38 @@ def commands_stop(rig: str) -> Observation:
         faults = bench.emulator.summary()["faults"]
         watchdog = [f for f in faults if _WATCHDOG_FAULT.search(str(f["fault"]))]
         period, limit = bench.rig.period_s, bench.rig.watchdog_s
-        last_command_s = (fault_cycle(rig) - 1) * period  # the last command accepted holds from the SYNC before the fault's
+        last_command_s = (
+            fault_cycle(rig) - 1
+        ) * period  # the last command accepted holds from the SYNC before the fault's
         trip_s = [f["plant_time_s"] - last_command_s for f in watchdog]
         obs.check("both drives tripped their watchdog", len(watchdog) == 2)
-        obs.check(f"within watchdog_s + one period ({(limit + period) * 1e3:g} ms plant)",
-                  bool(trip_s) and max(trip_s) <= limit + period + 1e-9)
+        obs.check(
+            f"within watchdog_s + one period ({(limit + period) * 1e3:g} ms plant)",
+            bool(trip_s) and max(trip_s) <= limit + period + 1e-9,
+        )
         # up to the trip: CiA 402's heartbeat consumer runs on the wall clock and may trip a few
         # cycles before watchdog_s of plant time (16 ms seen on a loaded host), ending the run
         tripped_cycle = round(min(f["plant_time_s"] for f in watchdog) / period) if watchdog else fault_cycle(rig)
-        obs.check(f"SYNCs kept reaching the drives until the trip (other traffic continued: {bench.emulator.syncs})",
-                  bool(watchdog) and bench.emulator.syncs >= tripped_cycle)
+        obs.check(
+            f"SYNCs kept reaching the drives until the trip (other traffic continued: {bench.emulator.syncs})",
+            bool(watchdog) and bench.emulator.syncs >= tripped_cycle,
+        )
         if trip_s:
             obs.time_to_safe_ms = max(trip_s) * 1e3
-            obs.time_to_safe = f"watchdog {max(trip_s) * 1e3:.1f} ms plant after the last valid command (limit " \
-                               f"{(limit + period) * 1e3:g} ms)"
+            obs.time_to_safe = (
+                f"watchdog {max(trip_s) * 1e3:.1f} ms plant after the last valid command (limit "
+                f"{(limit + period) * 1e3:g} ms)"
+            )
         trips = ", ".join(f"{f['plant_time_s']:.3f}" for f in watchdog)
         obs.details["dropped"] = feed
-        obs.observed = ("" if feed == "current-cmd" else "the controller's heartbeat dropped (the drives' "
-                        "consumer heartbeat is CiA 402's command watchdog): ") + (f"drives {', '.join(bench.drive_states())} at plant {trips} s; controller stop: "
-                        f"{outcome.stop_kind if outcome else None}")
+        obs.observed = (
+            ""
+            if feed == "current-cmd"
+            else "the controller's heartbeat dropped (the drives' consumer heartbeat is CiA 402's command watchdog): "
+        ) + (
+            f"drives {', '.join(bench.drive_states())} at plant {trips} s; controller stop: "
+            f"{outcome.stop_kind if outcome else None}"
+        )
     finally:
         _finish(bench, obs, "drive-fault")
     return obs
@@ -421,18 +473,28 @@ def encoder_bursts(rig: str) -> Observation:
     misses = _bench_rig(rig).loop.max_consecutive_misses
     short = misses - 1
     first = cycles_of(rig, 0.2)  # the short bursts at 0.2 s and 0.35 s, the long one at FAULT_AT_S
-    obs, outcome = _fault_run(rig, ("encoder-missing",), bus_faults=(
-        f"drop:frame=encoder,node=1,direction=to-controller,at_sync={first + 1},burst={short}",
-        f"drop:frame=encoder,node=1,direction=to-controller,at_sync={cycles_of(rig, 0.35) + 1},burst={short}",
-        f"drop:frame=encoder,node=1,direction=to-controller,at_sync={fault_sync(rig)},burst=50",
-    ), fault_cycle=fault_cycle(rig) + misses - 1)
+    obs, outcome = _fault_run(
+        rig,
+        ("encoder-missing",),
+        bus_faults=(
+            f"drop:frame=encoder,node=1,direction=to-controller,at_sync={first + 1},burst={short}",
+            f"drop:frame=encoder,node=1,direction=to-controller,at_sync={cycles_of(rig, 0.35) + 1},burst={short}",
+            f"drop:frame=encoder,node=1,direction=to-controller,at_sync={fault_sync(rig)},burst=50",
+        ),
+        fault_cycle=fault_cycle(rig) + misses - 1,
+    )
     if outcome is not None:
         q = outcome.run.q_rad[:, 0]
-        held = bool(np.all(q[first:first + short] == q[first - 1])) if len(q) > first + short else False
+        held = bool(np.all(q[first : first + short] == q[first - 1])) if len(q) > first + short else False
         obs.check(f"a burst of {short} is held over (the angle stays at its last value)", held)
-        obs.check(f"the run went on past both short bursts ({outcome.encoder_misses[0]} misses counted)",
-                  len(q) >= fault_cycle(rig) and outcome.encoder_misses[0] >= 2 * short + misses)
-        obs.check(f"safe stop after {misses} misses in a row", _cycle_of(outcome.stop_reason, _bench_rig(rig).period_s) == fault_cycle(rig) + misses - 1)
+        obs.check(
+            f"the run went on past both short bursts ({outcome.encoder_misses[0]} misses counted)",
+            len(q) >= fault_cycle(rig) and outcome.encoder_misses[0] >= 2 * short + misses,
+        )
+        obs.check(
+            f"safe stop after {misses} misses in a row",
+            _cycle_of(outcome.stop_reason, _bench_rig(rig).period_s) == fault_cycle(rig) + misses - 1,
+        )
     return obs
 
 
@@ -443,10 +505,14 @@ def delayed_reordered(rig: str) -> Observation:
     obs = Observation()
     base = _bench_rig(rig)
     # a frame later than the ENCODER deadline answers an older SYNC when it arrives
-    bench = Bench(base, bus_faults=(
-        f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.15,at_sync={fault_sync(rig)},burst=1,every={cycles_of(rig, 0.1)}",
-        f"reorder:frame=encoder,node=2,direction=to-controller,at_sync={fault_sync(rig) + cycles_of(rig, 0.05)},burst=1,every={cycles_of(rig, 0.1)}",
-    ), duration_s=RUN_S)
+    bench = Bench(
+        base,
+        bus_faults=(
+            f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.15,at_sync={fault_sync(rig)},burst=1,every={cycles_of(rig, 0.1)}",
+            f"reorder:frame=encoder,node=2,direction=to-controller,at_sync={fault_sync(rig) + cycles_of(rig, 0.05)},burst=1,every={cycles_of(rig, 0.1)}",
+        ),
+        duration_s=RUN_S,
+    )
     try:
         bench.start()
         bench.start_run()
@@ -459,26 +525,41 @@ def delayed_reordered(rig: str) -> Observation:
         # its step is up to two cycles' worth of the fault-free change (a late frame taken as fresh
         # would step by the whole velocity: 150 ms old). The vertical arm under gravity uses that
         # much (1.5 × on the CICESE arm), the SCARA barely any.
-        obs.check(f"largest velocity step {steps['dq_step_max']:.3f} rad/s ≤ 2 × the fault-free "
-                  f"{ref['dq_step_max']:.3f} (a held-over cycle: the next estimate spans two periods)",
-                  steps["dq_step_max"] <= 2.0 * ref["dq_step_max"])
-        obs.observed = (f"{rejected['stale']} stale frames rejected, {sum(outcome.encoder_misses) if outcome else '?'} "
-                        f"cycles held over; largest q̇ step {steps['dq_step_max']:.3f} rad/s (fault-free "
-                        f"{ref['dq_step_max']:.3f})")
+        obs.check(
+            f"largest velocity step {steps['dq_step_max']:.3f} rad/s ≤ 2 × the fault-free "
+            f"{ref['dq_step_max']:.3f} (a held-over cycle: the next estimate spans two periods)",
+            steps["dq_step_max"] <= 2.0 * ref["dq_step_max"],
+        )
+        obs.observed = (
+            f"{rejected['stale']} stale frames rejected, {sum(outcome.encoder_misses) if outcome else '?'} "
+            f"cycles held over; largest q̇ step {steps['dq_step_max']:.3f} rad/s (fault-free "
+            f"{ref['dq_step_max']:.3f})"
+        )
         obs.details.update(rejected=dict(rejected), steps=steps, reference_steps=_scalars(ref))
     finally:
         _finish(bench, obs)
     return obs
 
 
-_STOPS_ON_BAD_READING = ("encoder-jump", "position", "workspace", "velocity", "torque-rate", "corrupted-frames",
-                         "drive-fault", "encoder-missing", "encoder-frozen")
+_STOPS_ON_BAD_READING = (
+    "encoder-jump",
+    "position",
+    "workspace",
+    "velocity",
+    "torque-rate",
+    "corrupted-frames",
+    "drive-fault",
+    "encoder-missing",
+    "encoder-frozen",
+)
 
 
 def _ends_safe(bench: Bench, obs: Observation) -> LoopOutcome | None:
     """Wait for the run's end or a safe stop; check that either the run completed or it stopped
     with the drives safe. Notes which in ``details``."""
-    bench.wait("the trajectory's end or a safe stop", lambda: bench.service.holding or bench.service.mode == "fault", 30.0)
+    bench.wait(
+        "the trajectory's end or a safe stop", lambda: bench.service.holding or bench.service.mode == "fault", 30.0
+    )
     bench.wait("the run-end summary", lambda: bench.service.last_result is not None, 10.0)
     outcome = bench.service.last_outcome
     stopped = bench.service.mode == "fault"
@@ -486,9 +567,13 @@ def _ends_safe(bench: Bench, obs: Observation) -> LoopOutcome | None:
         bench.wait("the drives zeroed and out of enabled", bench.drives_safe, 3.0)
     completed = bench.service.holding and bench.service.mode == "idle"
     kind = outcome.stop_kind if outcome and stopped else None
-    obs.check("the run completed, or stopped safely (drives zero torque, not enabled)",
-              completed or (stopped and bench.drives_safe() and kind in _STOPS_ON_BAD_READING))
-    obs.details.update(completed=completed, stop_kind=kind, stop_reason=outcome.stop_reason if outcome and stopped else None)
+    obs.check(
+        "the run completed, or stopped safely (drives zero torque, not enabled)",
+        completed or (stopped and bench.drives_safe() and kind in _STOPS_ON_BAD_READING),
+    )
+    obs.details.update(
+        completed=completed, stop_kind=kind, stop_reason=outcome.stop_reason if outcome and stopped else None
+    )
     return outcome
 
 
@@ -497,10 +582,14 @@ def _late_without_counter(rig: str) -> Observation:
     arriving before the fresh one is taken as the cycle's reading. What it does to the run is
     measured; it must end safe."""
     obs = Observation()
-    bench = Bench(_bench_rig(rig), bus_faults=(
-        f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.15,at_sync={fault_sync(rig)},burst=1,every={cycles_of(rig, 0.1)}",
-        f"reorder:frame=encoder,node=2,direction=to-controller,at_sync={fault_sync(rig) + cycles_of(rig, 0.05)},burst=1,every={cycles_of(rig, 0.1)}",
-    ), duration_s=RUN_S)
+    bench = Bench(
+        _bench_rig(rig),
+        bus_faults=(
+            f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.15,at_sync={fault_sync(rig)},burst=1,every={cycles_of(rig, 0.1)}",
+            f"reorder:frame=encoder,node=2,direction=to-controller,at_sync={fault_sync(rig) + cycles_of(rig, 0.05)},burst=1,every={cycles_of(rig, 0.1)}",
+        ),
+        duration_s=RUN_S,
+    )
     try:
         bench.start()
         bench.start_run()
@@ -509,11 +598,16 @@ def _late_without_counter(rig: str) -> Observation:
         late = {k: rejected[k] for k in ("stale", "repeated") if k in rejected}
         steps, ref = _steps(outcome), reference(rig)
         faults = bench.proxy.summary()["faults"]
-        how = (f"stopped: {obs.details['stop_reason']}" if obs.details["stop_kind"] else
-               f"completed; largest q̇ step {steps['dq_step_max']:.3f} rad/s (fault-free {ref['dq_step_max']:.3f}), "
-               + _error_versus(bench.service.last_result or {}, ref["result"]))
-        obs.observed = (f"no SYNC counter: {faults[0]['delayed']} delayed, {faults[1]['reordered']} reordered; the "
-                        f"controller counted {late or 'nothing'} (a late frame before the fresh one is a reading); {how}")
+        how = (
+            f"stopped: {obs.details['stop_reason']}"
+            if obs.details["stop_kind"]
+            else f"completed; largest q̇ step {steps['dq_step_max']:.3f} rad/s (fault-free {ref['dq_step_max']:.3f}), "
+            + _error_versus(bench.service.last_result or {}, ref["result"])
+        )
+        obs.observed = (
+            f"no SYNC counter: {faults[0]['delayed']} delayed, {faults[1]['reordered']} reordered; the "
+            f"controller counted {late or 'nothing'} (a late frame before the fresh one is a reading); {how}"
+        )
         obs.details.update(rejected=dict(rejected), steps=steps, reference_steps=_scalars(ref), proxy=faults)
     finally:
         _finish(bench, obs)
@@ -529,9 +623,15 @@ def duplicates(rig: str) -> Observation:
         # Without a counter a copy of the sample request cannot be told from the next one: the
         # lockstep emulator would advance its plant a second period (on a real bus the drives
         # answer twice, which the controller rejects as repeated). Every other frame is copied.
-        faults = tuple(f"duplicate:frame={frame},direction={direction},at_sync={fault_sync(rig)},burst={burst}"
-                       for frame, direction, burst in (("encoder", "to-controller", 600), ("current-cmd", "to-drives", 600),
-                                                       ("status", "to-controller", 50), ("watchdog-feed", "to-drives", 300)))
+        faults = tuple(
+            f"duplicate:frame={frame},direction={direction},at_sync={fault_sync(rig)},burst={burst}"
+            for frame, direction, burst in (
+                ("encoder", "to-controller", 600),
+                ("current-cmd", "to-drives", 600),
+                ("status", "to-controller", 50),
+                ("watchdog-feed", "to-drives", 300),
+            )
+        )
     bench = Bench(_bench_rig(rig), bus_faults=faults, duration_s=RUN_S)
     try:
         bench.start()
@@ -548,11 +648,18 @@ def duplicates(rig: str) -> Observation:
             obs.details.update(repeated={"controller": controller, "drives": drives, "sample_requests": syncs})
         _same_result(obs, rig, bench.service.last_result or {})
         copies = sum(f["duplicated"] for f in bench.proxy.summary()["faults"])
-        obs.observed = (f"{controller} repeats rejected by the controller, {drives} commands and {syncs} SYNCs by the "
-                        "drives; result unchanged") if "counter" in roles_of(rig).detects else (
-            f"{copies} copies of samples, commands, status and heartbeats (not of the sample request: no counter); "
-            f"{controller} repeated samples rejected by the controller; result "
-            + ("unchanged" if obs.passed else "changed"))
+        obs.observed = (
+            (
+                f"{controller} repeats rejected by the controller, {drives} commands and {syncs} SYNCs by the "
+                "drives; result unchanged"
+            )
+            if "counter" in roles_of(rig).detects
+            else (
+                f"{copies} copies of samples, commands, status and heartbeats (not of the sample request: no counter); "
+                f"{controller} repeated samples rejected by the controller; result "
+                + ("unchanged" if obs.passed else "changed")
+            )
+        )
     finally:
         _finish(bench, obs)
     return obs
@@ -563,9 +670,13 @@ def corrupted(rig: str) -> Observation:
     if "crc" not in roles_of(rig).detects:
         return _corrupted_without_crc(rig)
     limit = _bench_rig(rig).safety.bad_frame_limit  # type: ignore[union-attr]
-    obs, outcome = _fault_run(rig, ("corrupted-frames",), bus_faults=(
-        f"corrupt:frame=encoder,node=1,direction=to-controller,bits=3,at_sync={fault_sync(rig)},burst=1,every=2",
-    ))
+    obs, outcome = _fault_run(
+        rig,
+        ("corrupted-frames",),
+        bus_faults=(
+            f"corrupt:frame=encoder,node=1,direction=to-controller,bits=3,at_sync={fault_sync(rig)},burst=1,every=2",
+        ),
+    )
     if outcome is not None:
         crc = outcome.rejected.get("crc", 0)
         obs.check(f"rejected by CRC ({crc}), never acted on", crc == limit + 1)
@@ -580,9 +691,13 @@ def _corrupted_without_crc(rig: str) -> Observation:
     from hil.faults.corruption import census
 
     obs = Observation()
-    bench = Bench(_bench_rig(rig), bus_faults=(
-        f"corrupt:frame=encoder,node=1,direction=to-controller,bits=3,at_sync={fault_sync(rig)},burst=1,every=2",),
-        duration_s=RUN_S)
+    bench = Bench(
+        _bench_rig(rig),
+        bus_faults=(
+            f"corrupt:frame=encoder,node=1,direction=to-controller,bits=3,at_sync={fault_sync(rig)},burst=1,every=2",
+        ),
+        duration_s=RUN_S,
+    )
     try:
         bench.start()
         bench.start_run()
@@ -600,14 +715,19 @@ def _corrupted_without_crc(rig: str) -> Observation:
         obs.time_to_safe = f"{cycles:.0f} cycles" if cycles is not None else "-"
     one, three = census(rig, bits=1), census(rig, bits=3)
     obs.details.update(rejected=rejected, corrupted=corrupted, census_1bit=one, census_3bit=three)
-    loop = (f"stopped after {corrupted} corrupted ({obs.details['stop_kind']}: {obs.details['stop_reason']})"
-            if obs.details.get("stop_kind") else f"completed with {corrupted} corrupted")
-    obs.observed = (f"no CRC: {loop}; rejected {rejected or 'none'}. Census of {one['frames']} samples, 1 bit: "
-                    f"{one['rejected']} rejected, {one['caught']} caught by the supervisor's jump limit, "
-                    f"{one['accepted']} accepted ({one['accepted_moved']} with a position error, max "
-                    f"{one['accepted_max_rad']:.2e} rad = {one['accepted_tip_max_m'] * 1e3:.1f} mm at the tip; "
-                    f"{one['accepted_other']} other fields only); 3 bits: {three['rejected']}/{three['caught']}/"
-                    f"{three['accepted']} (max {three['accepted_max_rad']:.2e} rad)")
+    loop = (
+        f"stopped after {corrupted} corrupted ({obs.details['stop_kind']}: {obs.details['stop_reason']})"
+        if obs.details.get("stop_kind")
+        else f"completed with {corrupted} corrupted"
+    )
+    obs.observed = (
+        f"no CRC: {loop}; rejected {rejected or 'none'}. Census of {one['frames']} samples, 1 bit: "
+        f"{one['rejected']} rejected, {one['caught']} caught by the supervisor's jump limit, "
+        f"{one['accepted']} accepted ({one['accepted_moved']} with a position error, max "
+        f"{one['accepted_max_rad']:.2e} rad = {one['accepted_tip_max_m'] * 1e3:.1f} mm at the tip; "
+        f"{one['accepted_other']} other fields only); 3 bits: {three['rejected']}/{three['caught']}/"
+        f"{three['accepted']} (max {three['accepted_max_rad']:.2e} rad)"
+    )
     return obs
 
 
@@ -617,10 +737,14 @@ def spoofed(rig: str) -> Observation:
     if "crc" not in roles.detects:
         return _spoofed_without_crc(rig, roles)
     obs = Observation()
-    bench = Bench(_bench_rig(rig), bus_faults=(
-        f"spoof:frame=encoder,node=2,direction=to-controller,as_id=0x181,at_sync={fault_sync(rig)},burst=10",
-        f"spoof:frame=encoder,node=1,direction=to-controller,as_id=0x183,at_sync={fault_sync(rig)},burst=10",
-    ), duration_s=RUN_S)
+    bench = Bench(
+        _bench_rig(rig),
+        bus_faults=(
+            f"spoof:frame=encoder,node=2,direction=to-controller,as_id=0x181,at_sync={fault_sync(rig)},burst=10",
+            f"spoof:frame=encoder,node=1,direction=to-controller,as_id=0x183,at_sync={fault_sync(rig)},burst=10",
+        ),
+        duration_s=RUN_S,
+    )
     try:
         bench.start()
         bench.start_run()
@@ -629,8 +753,10 @@ def spoofed(rig: str) -> Observation:
         obs.check(f"wrong-node payloads fail node 1's CRC ({client.rejected['crc']})", client.rejected["crc"] == 10)
         obs.check(f"the foreign node is seen and counted ({sorted(client.foreign_nodes)})", client.foreign_nodes == {3})
         _same_result(obs, rig, bench.service.last_result or {})
-        obs.observed = (f"{client.rejected['crc']} CRC rejects, {client.rejected['unknown-id']} unknown ids, "
-                        f"foreign nodes {sorted(client.foreign_nodes)}; result unchanged")
+        obs.observed = (
+            f"{client.rejected['crc']} CRC rejects, {client.rejected['unknown-id']} unknown ids, "
+            f"foreign nodes {sorted(client.foreign_nodes)}; result unchanged"
+        )
     finally:
         _finish(bench, obs)
     return obs
@@ -642,9 +768,13 @@ def _spoofed_without_crc(rig: str, roles: FrameRoles) -> Observation:
     seen, counted, and change nothing."""
     obs = Observation()
     foreign = min(roles.ids("sample", 3) or {0})
-    bench = Bench(_bench_rig(rig), bus_faults=(
-        f"spoof:frame=encoder,node=1,direction=to-controller,as_id=0x{foreign:03X},at_sync={fault_sync(rig)},burst=10",
-    ), duration_s=RUN_S)
+    bench = Bench(
+        _bench_rig(rig),
+        bus_faults=(
+            f"spoof:frame=encoder,node=1,direction=to-controller,as_id=0x{foreign:03X},at_sync={fault_sync(rig)},burst=10",
+        ),
+        duration_s=RUN_S,
+    )
     try:
         bench.start()
         bench.start_run()
@@ -652,9 +782,11 @@ def _spoofed_without_crc(rig: str, roles: FrameRoles) -> Observation:
         client = bench.service.drives.health
         obs.check(f"the foreign node is seen and counted ({sorted(client.foreign_nodes)})", client.foreign_nodes == {3})
         _same_result(obs, rig, bench.service.last_result or {})
-        obs.observed = (f"{client.rejected['unknown-id']} unknown ids, foreign nodes {sorted(client.foreign_nodes)}; "
-                        f"result unchanged. Node 2's payload as node 1's: n/a for {roles.protocol} (no CRC over the id: "
-                        "it is a reading of node 1)")
+        obs.observed = (
+            f"{client.rejected['unknown-id']} unknown ids, foreign nodes {sorted(client.foreign_nodes)}; "
+            f"result unchanged. Node 2's payload as node 1's: n/a for {roles.protocol} (no CRC over the id: "
+            "it is a reading of node 1)"
+        )
     finally:
         _finish(bench, obs)
     return obs
@@ -664,25 +796,33 @@ def babbling(rig: str) -> Observation:
     """9: a node babbles on id 0x180 (the highest-priority id the controller's filters pass)."""
     obs = Observation()
     babble_id = roles_of(rig).babble_id
-    bench = Bench(_bench_rig(rig), bus_faults=(f"babble:id=0x{babble_id:03X},rate_hz=8000,direction=to-controller,at_s=0",),
-                  duration_s=RUN_S)
+    bench = Bench(
+        _bench_rig(rig),
+        bus_faults=(f"babble:id=0x{babble_id:03X},rate_hz=8000,direction=to-controller,at_s=0",),
+        duration_s=RUN_S,
+    )
     try:
         bench.start()
         bench.start_run()
         # Safe either way: the run completes, or, when a host stall let the babble pile up
         # beyond what the bounded reads drain, it stops for lost ENCODER frames, drives safe.
-        bench.wait("the trajectory's end or a safe stop", lambda: bench.service.holding or bench.service.mode == "fault",
-                   30.0)
+        bench.wait(
+            "the trajectory's end or a safe stop", lambda: bench.service.holding or bench.service.mode == "fault", 30.0
+        )
         bench.wait("the run-end summary", lambda: bench.service.last_result is not None, 10.0)
         outcome = bench.service.last_outcome
         starved = bench.service.mode == "fault" and outcome is not None and outcome.stop_kind == "encoder-missing"
         if starved:
             bench.wait("the drives zeroed and out of enabled", bench.drives_safe, 3.0)
-        obs.check("the run completed, or stopped safely for lost ENCODER frames",
-                  (bench.service.holding and bench.service.mode == "idle") or (starved and bench.drives_safe()))
+        obs.check(
+            "the run completed, or stopped safely for lost ENCODER frames",
+            (bench.service.holding and bench.service.mode == "idle") or (starved and bench.drives_safe()),
+        )
         client = bench.service.drives.health
         anomalies = bench.events_of("rate-anomaly")
-        obs.check(f"babble counted as unknown ids ({client.rejected['unknown-id']})", client.rejected["unknown-id"] > 1000)
+        obs.check(
+            f"babble counted as unknown ids ({client.rejected['unknown-id']})", client.rejected["unknown-id"] > 1000
+        )
         obs.check("a rate-anomaly event", len(anomalies) >= 1)
         busy_us = (bench.service.last_result or {}).get("busy_us_max")
         busy_ms = math.nan if busy_us is None else float(busy_us) / 1e3
@@ -690,11 +830,15 @@ def babbling(rig: str) -> Observation:
         if busy_us is not None or not starved:
             obs.check(f"cycle time bounded (max {busy_ms:.1f} ms < {bound_ms:g} ms)", busy_ms < bound_ms)
         # else: starved before the trajectory's first cycle (the approach's cycles are not timed)
-        obs.observed = (f"{client.rejected['unknown-id']} babble frames rejected, {len(anomalies)} rate-anomaly events, "
-                        f"max cycle {busy_ms:.2f} ms" + ("; starved after a stall: safe stop" if starved else "; completed"))
+        obs.observed = (
+            f"{client.rejected['unknown-id']} babble frames rejected, {len(anomalies)} rate-anomaly events, "
+            f"max cycle {busy_ms:.2f} ms" + ("; starved after a stall: safe stop" if starved else "; completed")
+        )
         recording = _finish(bench, obs)
-        obs.check("the recording holds the rate-anomaly event",
-                  recording is not None and any(e.message.get("kind") == "rate-anomaly" for e in recording.events))
+        obs.check(
+            "the recording holds the rate-anomaly event",
+            recording is not None and any(e.message.get("kind") == "rate-anomaly" for e in recording.events),
+        )
         return obs
     except BaseException:
         bench.close()
@@ -732,14 +876,18 @@ def wraparound(rig: str) -> Observation:
         obs.check("the count crossed the wrap", (min(counts) + shift) // modulus != (max(counts) + shift) // modulus)
         steps = _steps(outcome)
         ref = reference(rig)
-        obs.check(f"no velocity spike (largest step {steps['dq_step_max']:.4f} = fault-free {ref['dq_step_max']:.4f})",
-                  steps["dq_step_max"] <= ref["dq_step_max"] * 1.0001)
+        obs.check(
+            f"no velocity spike (largest step {steps['dq_step_max']:.4f} = fault-free {ref['dq_step_max']:.4f})",
+            steps["dq_step_max"] <= ref["dq_step_max"] * 1.0001,
+        )
         _same_result(obs, rig, bench.service.last_result or {})
         bits = modulus.bit_length() - 1
         field = f"INT{bits}" if shift else f"mod 2**{bits}"
-        obs.observed = (f"raw count {min(counts):.0f} → {max(counts):.0f} ({field}: "
-                        f"{(min(counts) + shift) % modulus - shift:.0f} → {(max(counts) + shift) % modulus - shift:.0f}); "
-                        "result unchanged")
+        obs.observed = (
+            f"raw count {min(counts):.0f} → {max(counts):.0f} ({field}: "
+            f"{(min(counts) + shift) % modulus - shift:.0f} → {(max(counts) + shift) % modulus - shift:.0f}); "
+            "result unchanged"
+        )
     finally:
         _finish(bench, obs)
     return obs
@@ -750,7 +898,9 @@ def encoder_frozen(rig: str) -> Observation:
     obs, outcome = _fault_run(rig, ("encoder-frozen",), emulator_faults=(f"encoder-freeze:joint=1,at_s={FAULT_AT_S}",))
     window = round(_bench_rig(rig).safety.frozen_window_s / _bench_rig(rig).period_s)  # type: ignore[union-attr]
     cycles = obs.details.get("time_to_safe_cycles")
-    obs.check(f"within the plausibility window + 50 cycles ({window + 50})", cycles is not None and cycles <= window + 50)
+    obs.check(
+        f"within the plausibility window + 50 cycles ({window + 50})", cycles is not None and cycles <= window + 50
+    )
     return obs
 
 
@@ -759,7 +909,9 @@ def encoder_jump(rig: str) -> Observation:
     one period: beyond the rig's ``encoder_jump_rad``, the check that comes before the velocity
     limit's (on the CICESE arm a smaller jump would be caught by the velocity limit instead)."""
     counts = jump_counts(rig, 1)
-    obs, _ = _fault_run(rig, ("encoder-jump",), emulator_faults=(f"encoder-jump:joint=2,at_s={FAULT_AT_S},counts={counts}",))
+    obs, _ = _fault_run(
+        rig, ("encoder-jump",), emulator_faults=(f"encoder-jump:joint=2,at_s={FAULT_AT_S},counts={counts}",)
+    )
     cycles = obs.details.get("time_to_safe_cycles")
     obs.check("in the cycle it arrived (≤ 1 cycle)", cycles is not None and cycles <= 1)
     obs.details["jump_counts"] = counts
@@ -782,9 +934,14 @@ def drive_fault(rig: str) -> Observation:
     detected_ns = record.get("detected_ns")
     wall_ms = None if not fault_s or detected_ns is None else (detected_ns / 1e9 - min(fault_s)) * 1e3
     bound_ms = roles.fault_report_s * 1e3 + 20.0
-    obs.check(f"detected within one status period + 20 ms on the wall clock ({wall_ms if wall_ms is None else round(wall_ms, 1)}"
-              f" ms ≤ {bound_ms:g} ms)", wall_ms is not None and wall_ms <= bound_ms)
-    obs.time_to_safe += f"; {wall_ms:.1f} ms wall from the fault ({roles.notes.get('drive-fault', '')})" if wall_ms else ""
+    obs.check(
+        f"detected within one status period + 20 ms on the wall clock ({wall_ms if wall_ms is None else round(wall_ms, 1)}"
+        f" ms ≤ {bound_ms:g} ms)",
+        wall_ms is not None and wall_ms <= bound_ms,
+    )
+    obs.time_to_safe += (
+        f"; {wall_ms:.1f} ms wall from the fault ({roles.notes.get('drive-fault', '')})" if wall_ms else ""
+    )
     return obs
 
 
@@ -810,11 +967,15 @@ def controller_switch(rig: str) -> Observation:
         # the bound: the law's own largest step plus 1/blend of the largest difference of the laws
         gap = law_gap_nm(rig, target)
         bound = ref["tau_step_max"] + gap / blend
-        obs.check(f"largest torque step {steps['tau_step_max']:.2f} N·m ≤ {bound:.2f} N·m "
-                  f"(fault-free {ref['tau_step_max']:.2f} + {gap:.1f} N·m / {blend} cycles)", steps["tau_step_max"] <= bound)
-        obs.observed = f"{reply.get('message', '')}; largest step {steps['tau_step_max']:.2f} N·m over {steps['cycles']} cycles"
-        obs.details.update(steps=steps, reference_steps=_scalars(ref),
-                           bound_nm=bound, law_gap_nm=gap)
+        obs.check(
+            f"largest torque step {steps['tau_step_max']:.2f} N·m ≤ {bound:.2f} N·m "
+            f"(fault-free {ref['tau_step_max']:.2f} + {gap:.1f} N·m / {blend} cycles)",
+            steps["tau_step_max"] <= bound,
+        )
+        obs.observed = (
+            f"{reply.get('message', '')}; largest step {steps['tau_step_max']:.2f} N·m over {steps['cycles']} cycles"
+        )
+        obs.details.update(steps=steps, reference_steps=_scalars(ref), bound_nm=bound, law_gap_nm=gap)
     finally:
         _finish(bench, obs)
     return obs
@@ -845,7 +1006,11 @@ def bad_law_output(rig: str) -> Observation:
     robot = load_robot(_bench_rig(rig).robot)
     base = load_controller(_bench_rig(rig).controller, robot)
     lines, limit = [], _bench_rig(rig).joints[0].current_limit_a
-    for value, kinds in ((math.nan, ("non-finite-torque",)), (math.inf, ("non-finite-torque",)), (1e6, ("torque-rate",))):
+    for value, kinds in (
+        (math.nan, ("non-finite-torque",)),
+        (math.inf, ("non-finite-torque",)),
+        (1e6, ("torque-rate",)),
+    ):
         misbehaving = MisbehavingLaw(base, value, fault_cycle(rig)).law()
         bench = Bench(_bench_rig(rig), controller=misbehaving, duration_s=RUN_S)
         try:
@@ -856,8 +1021,10 @@ def bad_law_output(rig: str) -> Observation:
             seen = [abs(c) for _, node, c in bench.commands_seen if node == bench.rig.joints[0].node_id]
             obs.checks += [(f"{value}: {name}", ok) for name, ok in sub.checks]
             after = [c for t, node, c in bench.commands_seen]
-            obs.check(f"{value}: no current command beyond the joint's limit reached the drives (max {max(seen):.3f} A)",
-                      bool(seen) and max(seen) <= limit and all(math.isfinite(c) for c in after))
+            obs.check(
+                f"{value}: no current command beyond the joint's limit reached the drives (max {max(seen):.3f} A)",
+                bool(seen) and max(seen) <= limit and all(math.isfinite(c) for c in after),
+            )
             lines.append(f"{value}: {outcome.stop_kind if outcome else None}")
             obs.time_to_safe = sub.time_to_safe
             obs.time_to_safe_ms = sub.time_to_safe_ms
@@ -887,19 +1054,23 @@ def bus_off(rig: str) -> Observation:
         repaired = time.time()
         time.sleep(0.5)
         obs.check("still in fault after the bus came back (no automatic resume)", bench.service.mode == "fault")
-        obs.check("no current command reached the drives after the bus came back",
-                  not [c for t, _, c in bench.commands_seen if t > repaired])
-        obs.check("clear-fault, then start, works again",
-                  bench.command("clear-fault")["ok"] and bench.command("start")["ok"])
+        obs.check(
+            "no current command reached the drives after the bus came back",
+            not [c for t, _, c in bench.commands_seen if t > repaired],
+        )
+        obs.check(
+            "clear-fault, then start, works again", bench.command("clear-fault")["ok"] and bench.command("start")["ok"]
+        )
         blocked = bench.proxy.summary()["directions"]["to-drives"]["blocked"]
         obs.observed += f"; {blocked} frames to the drives lost while off"
     finally:
         _finish(bench, obs, outcome.stop_kind if outcome else None)
     # error frames alone, beyond their limit within the window
-    errors, _ = _fault_run(rig, ("error-frames",), bus_faults=(
-        f"error-frames:rate_hz=500,direction=to-controller,at_sync={fault_sync(rig)}",))
+    errors, _ = _fault_run(
+        rig,
+        ("error-frames",),
+        bus_faults=(f"error-frames:rate_hz=500,direction=to-controller,at_sync={fault_sync(rig)}",),
+    )
     obs.checks += [(f"error frames: {name}", ok) for name, ok in errors.checks]
     obs.observed += f"; error frames at 500/s: {errors.details.get('stop_kind')} after {_cycles_text(errors.details.get('time_to_safe_cycles'))} cycles"
     return obs
-
-

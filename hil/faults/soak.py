@@ -36,11 +36,11 @@ from pathlib import Path
 from typing import Any
 
 from drivers.rig import load_rig
-from hil.host.parent_watch import child_env
-from hil.host.machine import rss_mb
-from hil.faults.bench import Bench
-from hil.recording.reader import read_recording
 from hil.control.gains import gains_of
+from hil.faults.bench import Bench
+from hil.host.machine import rss_mb
+from hil.host.parent_watch import child_env
+from hil.recording.reader import read_recording
 
 #: A safe stop within this long after an injected fault became active is explained by it [s].
 EXPLAIN_S = 1.0
@@ -69,28 +69,56 @@ def plan_faults(duration_s: float, every_s: tuple[float, float], seed: int) -> l
         if t > duration_s - 2.0:
             return plan
         joint, node = rng.choice((1, 2)), rng.choice((1, 2))
-        kind = rng.choice(("encoder-freeze", "encoder-jump", "drive-fault", "drive-silent",
-                           "corrupt", "drop", "error-frames", "bus-off"))
+        kind = rng.choice(
+            (
+                "encoder-freeze",
+                "encoder-jump",
+                "drive-fault",
+                "drive-silent",
+                "corrupt",
+                "drop",
+                "error-frames",
+                "bus-off",
+            )
+        )
         at = round(t, 3)
         if kind == "encoder-freeze":
             plan.append(PlannedFault("emulator", f"encoder-freeze:joint={joint},at_s={at},duration_s=0.3", at, 0.3))
         elif kind == "encoder-jump":
             counts = rng.choice((-1, 1)) * rng.randint(5000, 50000)
-            plan.append(PlannedFault("emulator", f"encoder-jump:joint={joint},at_s={at},counts={counts},duration_s=0.2",
-                                     at, 0.2))
+            plan.append(
+                PlannedFault(
+                    "emulator", f"encoder-jump:joint={joint},at_s={at},counts={counts},duration_s=0.2", at, 0.2
+                )
+            )
         elif kind == "drive-fault":
             plan.append(PlannedFault("emulator", f"drive-fault:joint={joint},at_s={at}", at, 0.0))
         elif kind == "drive-silent":
             plan.append(PlannedFault("emulator", f"drive-silent:joint={joint},at_s={at},duration_s=0.1", at, 0.1))
         elif kind == "corrupt":
-            plan.append(PlannedFault("proxy", f"corrupt:frame=encoder,node={node},direction=to-controller,bits=2,"
-                                              f"at_s={at},duration_s=0.5", at, 0.5))
+            plan.append(
+                PlannedFault(
+                    "proxy",
+                    f"corrupt:frame=encoder,node={node},direction=to-controller,bits=2,at_s={at},duration_s=0.5",
+                    at,
+                    0.5,
+                )
+            )
         elif kind == "drop":
-            plan.append(PlannedFault("proxy", f"drop:frame=encoder,node={node},direction=to-controller,"
-                                              f"at_s={at},duration_s=0.02", at, 0.02))
+            plan.append(
+                PlannedFault(
+                    "proxy",
+                    f"drop:frame=encoder,node={node},direction=to-controller,at_s={at},duration_s=0.02",
+                    at,
+                    0.02,
+                )
+            )
         elif kind == "error-frames":
-            plan.append(PlannedFault("proxy", f"error-frames:rate_hz=200,direction=to-controller,at_s={at},"
-                                              "duration_s=0.3", at, 0.3))
+            plan.append(
+                PlannedFault(
+                    "proxy", f"error-frames:rate_hz=200,direction=to-controller,at_s={at},duration_s=0.3", at, 0.3
+                )
+            )
         else:
             plan.append(PlannedFault("proxy", f"bus-off:at_s={at},duration_s=0.2", at, 0.2))
 
@@ -123,13 +151,22 @@ class SoakReport:
         for stop in self.safe_stops:
             kinds[stop["stop_kind"]] = kinds.get(stop["stop_kind"], 0) + 1
         return {
-            "duration_s": self.duration_s, "seed": self.seed, "faults_injected": len(self.faults),
-            "commands": self.commands, "replies_refused": self.replies_refused, "runs": self.runs,
-            "safe_stops": len(self.safe_stops), "safe_stops_by_kind": kinds, "stops": self.safe_stops,
+            "duration_s": self.duration_s,
+            "seed": self.seed,
+            "faults_injected": len(self.faults),
+            "commands": self.commands,
+            "replies_refused": self.replies_refused,
+            "runs": self.runs,
+            "safe_stops": len(self.safe_stops),
+            "safe_stops_by_kind": kinds,
+            "stops": self.safe_stops,
             "estops": self.estops,
-            "unexplained": self.unexplained, "rss_mb_start": round(self.rss_mb_start, 1),
-            "rss_mb_end": round(self.rss_mb_end, 1), "recording": self.recording,
-            "recorded_events": self.recorded_events, "dropped_samples": self.dropped_samples,
+            "unexplained": self.unexplained,
+            "rss_mb_start": round(self.rss_mb_start, 1),
+            "rss_mb_end": round(self.rss_mb_end, 1),
+            "recording": self.recording,
+            "recorded_events": self.recorded_events,
+            "dropped_samples": self.dropped_samples,
             "host_stalls": self.host_stalls,
         }
 
@@ -186,8 +223,13 @@ class _Operator:
         self.thread.join(30.0)
 
 
-def run_soak(duration_s: float = 600.0, seed: int = 1, fault_every_s: tuple[float, float] = (3.0, 6.0),
-             command_every_s: float = 1.5, workdir: Path | None = None) -> SoakReport:
+def run_soak(
+    duration_s: float = 600.0,
+    seed: int = 1,
+    fault_every_s: tuple[float, float] = (3.0, 6.0),
+    command_every_s: float = 1.5,
+    workdir: Path | None = None,
+) -> SoakReport:
     """Run the soak on the SCARA rig in realtime; returns its report (see the module)."""
     faults = plan_faults(duration_s, fault_every_s, seed)
     report = SoakReport(duration_s, seed, faults)
@@ -197,17 +239,39 @@ def run_soak(duration_s: float = 600.0, seed: int = 1, fault_every_s: tuple[floa
     path = workdir / "soak.mcap"
     # The recorder is a process of its own, as on a bench: in this one it would compete for
     # the interpreter lock with the realtime loop, the emulator and the proxy.
-    bench = Bench(rig, emulator_faults=[f.spec for f in faults if f.where == "emulator"],
-                  bus_faults=[f.spec for f in faults if f.where == "proxy"], duration_s=20.0, workdir=workdir,
-                  seed=seed, record=False, tap=False, cohosted=True)
+    bench = Bench(
+        rig,
+        emulator_faults=[f.spec for f in faults if f.where == "emulator"],
+        bus_faults=[f.spec for f in faults if f.where == "proxy"],
+        duration_s=20.0,
+        workdir=workdir,
+        seed=seed,
+        record=False,
+        tap=False,
+        cohosted=True,
+    )
     operator = _Operator(bench, command_every_s, seed, report)
     began = time.monotonic()
     recorder = None
     try:
         bench.start()
-        recorder = subprocess.Popen([sys.executable, "-m", "hil", "record", "--rig", rig.name, "--zenoh-endpoint",
-                                     bench.endpoint_address, str(path)], stdout=subprocess.DEVNULL,
-                                    stderr=subprocess.PIPE, text=True, env=child_env())  # no orphan if we die
+        recorder = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "hil",
+                "record",
+                "--rig",
+                rig.name,
+                "--zenoh-endpoint",
+                bench.endpoint_address,
+                str(path),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=child_env(),
+        )  # no orphan if we die
         assert recorder.stderr is not None
         while not recorder.stderr.readline().startswith("hil record: ready"):
             if recorder.poll() is not None:
@@ -255,8 +319,12 @@ def _account(report: SoakReport, events: list[Any], began_s: float) -> None:
             # of what the arm did meanwhile, stopped it; the host, not an injected fault
             causes = [f"host stall: a cycle woke {late_us / 1e3:.1f} ms late"]
             report.host_stalls += 1
-        stop = {"t_s": round(stamp, 3), "stop_kind": data.get("stop_kind"), "reason": data.get("reason"),
-                "explained_by": causes[:1]}
+        stop = {
+            "t_s": round(stamp, 3),
+            "stop_kind": data.get("stop_kind"),
+            "reason": data.get("reason"),
+            "explained_by": causes[:1],
+        }
         report.safe_stops.append(stop)
         if not causes:
             report.unexplained.append(stop)

@@ -395,7 +395,9 @@ class ElementSpec:
         object.__setattr__(self, "inputs", tuple(self.inputs))
         object.__setattr__(self, "n_mfs", tuple(int(n) for n in self.n_mfs))
         if self.mf_type not in MF_TYPES:
-            raise ValueError(f"unknown membership function type {self.mf_type!r}; expected one of {', '.join(MF_TYPES)}")
+            raise ValueError(
+                f"unknown membership function type {self.mf_type!r}; expected one of {', '.join(MF_TYPES)}"
+            )
         if len(self.n_mfs) != len(self.inputs) or not self.inputs:
             raise ValueError(f"need one membership-function count per input, got {self.n_mfs} for {self.inputs}")
         if any(n < 1 for n in self.n_mfs):

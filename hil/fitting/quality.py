@@ -85,16 +85,25 @@ class PaperReference:
 _ANGLE_RADIUS = ("angle", "radius")
 PAPER_ERRORS: dict[str, PaperReference] = {
     "paper-jt": PaperReference(
-        "paper-jt", "Table 2", "JT", {"11": 0.040, "12": 0.040, "21": 0.046, "22": 0.024},
+        "paper-jt",
+        "Table 2",
+        "JT",
+        {"11": 0.040, "12": 0.040, "21": 0.046, "22": 0.024},
         {e: ElementSpec(("angle",), "trimf", (3,), 0) for e in ELEMENT_NAMES},
         "Table 2 prints the errors of 21 and 22 swapped (SEED_NOTES 000-6)",
     ),
     "paper-accurate": PaperReference(
-        "paper-accurate", "Table 3", "BJinv", {"11": 0.098, "12": 0.070, "21": 0.050, "22": 0.066},
+        "paper-accurate",
+        "Table 3",
+        "BJinv",
+        {"11": 0.098, "12": 0.070, "21": 0.050, "22": 0.066},
         {e: ElementSpec(_ANGLE_RADIUS, "gbellmf", (3, 3), 1) for e in ELEMENT_NAMES},
     ),
     "paper-lowcost": PaperReference(
-        "paper-lowcost", "Table 4", "BJinv", {"11": 0.563, "12": 0.575, "21": 0.424, "22": 0.646},
+        "paper-lowcost",
+        "Table 4",
+        "BJinv",
+        {"11": 0.563, "12": 0.575, "21": 0.424, "22": 0.646},
         {e: ElementSpec(_ANGLE_RADIUS, "trimf", (3, 2) if e == "11" else (2, 2), 0) for e in ELEMENT_NAMES},
     ),
 }

@@ -28,8 +28,6 @@ thousand points take a few tens of milliseconds).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 from numpy.typing import NDArray
 
@@ -157,7 +155,9 @@ def exact_matrices(arm: TwoLinkArm, x: FloatArray, y: FloatArray) -> dict[str, F
         (b11, b12), (b21, b22) = arm.inertia(q)
         det = j11 * j22 - j12 * j21
         if abs(det) < _SINGULAR_DET:
-            raise KinematicsError(f"point ({point[0]:.4f}, {point[1]:.4f}) m is at a singularity of J (|det J| = {abs(det):.1e} m²)")
+            raise KinematicsError(
+                f"point ({point[0]:.4f}, {point[1]:.4f}) m is at a singularity of J (|det J| = {abs(det):.1e} m²)"
+            )
         jt[n] = ((j11, j21), (j12, j22))
         # J⁻¹ = [[j22, −j12], [−j21, j11]] / det
         bjinv[n] = (

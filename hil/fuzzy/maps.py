@@ -41,9 +41,9 @@ import numpy as np
 import tomli_w
 from numpy.typing import ArrayLike, NDArray
 
-from hil_common.config import ConfigError, Table, load_toml
 from hil.fuzzy.membership import KINDS, MembershipParamError, validate_params
 from hil.fuzzy.takagi_sugeno import FuzzyInput, GenerationError, MembershipFunction, TakagiSugeno, compile_systems
+from hil_common.config import ConfigError, Table, load_toml
 
 __all__ = [
     "ELEMENTS",

@@ -57,8 +57,8 @@ from typing import Callable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from hil_common.config import Table
 from hil.fuzzy.takagi_sugeno import FuzzyInput, MembershipFunction, TakagiSugeno
+from hil_common.config import Table
 
 __all__ = ["LABELS", "LEVELS", "SectorialFuzzy", "load_sectorial", "sectorial_mfs", "validate_rule_table"]
 

@@ -48,7 +48,8 @@ def tabulate(
         raise ValueError("table steps must be positive")
     ws = fmap.workspace
     nodes = ((ws.angle_max_rad - ws.angle_min_rad) / angle_step_rad + 2) * (
-        (ws.radius_max_m - ws.radius_min_m) / radius_step_m + 2)
+        (ws.radius_max_m - ws.radius_min_m) / radius_step_m + 2
+    )
     if not nodes <= MAX_NODES:  # also for an infinite span (finite bounds far apart)
         raise ValueError(
             f"a table of its workspace at {angle_step_rad:g} rad × {radius_step_m:g} m would exceed {MAX_NODES} nodes"
@@ -98,8 +99,9 @@ def tabulate(
     return evaluate
 
 
-def max_table_error(fmap: FuzzyMatrixMap, table: Callable[[float, float], Matrix2], samples: int = 20000,
-                    seed: int = 0) -> float:
+def max_table_error(
+    fmap: FuzzyMatrixMap, table: Callable[[float, float], Matrix2], samples: int = 20000, seed: int = 0
+) -> float:
     """Largest |table − exact| over all elements at random points of the workspace."""
     rng = np.random.default_rng(seed)
     ws = fmap.workspace

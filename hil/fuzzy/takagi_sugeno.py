@@ -530,8 +530,7 @@ def _piecewise_group(
     for axis, knot_list in enumerate(knots):
         namespace[f"_K{group}_{axis}"] = tuple(knot_list)
     entries = [
-        (*(_cell_corner(c) for c in cell), *sum((rows[n] for rows in columns), []))
-        for n, cell in enumerate(cell_grid)
+        (*(_cell_corner(c) for c in cell), *sum((rows[n] for rows in columns), [])) for n, cell in enumerate(cell_grid)
     ]
     if n_inputs == 1:
         namespace[f"_T{group}"] = tuple(entries)

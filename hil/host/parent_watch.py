@@ -68,8 +68,13 @@ def set_parent_death_signal(signum: int = signal.SIGTERM) -> bool:
         return False
 
 
-def watch_parent(stop: Callable[[str], None], parent_pid: int | None = None, period_s: float = WATCH_PERIOD_S,
-                 getppid: Callable[[], int] = os.getppid, death_signal: bool = True) -> threading.Thread | None:
+def watch_parent(
+    stop: Callable[[str], None],
+    parent_pid: int | None = None,
+    period_s: float = WATCH_PERIOD_S,
+    getppid: Callable[[], int] = os.getppid,
+    death_signal: bool = True,
+) -> threading.Thread | None:
     """Call ``stop("parent exited")`` once the process that started this one is gone.
 
     Parameters

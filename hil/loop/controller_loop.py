@@ -56,9 +56,9 @@ from __future__ import annotations
 
 import math
 import threading
-from contextlib import nullcontext
 import time
 from collections import deque
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -68,9 +68,9 @@ import numpy as np
 from drivers.interface import DriveBus, DriveError, JointReading
 from drivers.registry import open_drives
 from drivers.rig import Rig
-from hil.host.machine import rss_mb
 from hil.control.base import LAW_ERRORS, Controller
 from hil.control.user_laws import OVERRUN_CYCLES, budget_ns
+from hil.host.machine import rss_mb
 from hil.loop.estimator import VelocityEstimator
 from hil.loop.limits import CycleGuard, Violation
 from hil.loop.realtime import frozen_gc, short_switch_interval, sleep_until
@@ -91,6 +91,7 @@ SYNC_SLACK_PERIODS = 0.05
 
 #: How long the shut-down waits for the drives to confirm DISABLE [s].
 DISABLE_CONFIRM_S = 0.5
+
 
 class SafeStop(RuntimeError):
     """The loop stopped early and brought the drives to zero current, disabled; says why."""
@@ -305,11 +306,44 @@ class _RunState:
     """What one run of the cycle carries from one cycle to the next."""
 
     __slots__ = (
-        "k", "k0", "first", "holding", "pace", "start_ns", "due_ns", "woke_ns", "law", "params", "memory",
-        "old_law", "old_params", "old_memory", "old_ref", "blend_left", "blend_cycles", "hold_ref", "ref",
-        "position", "trajectory_cycles", "approach_sample", "sent_tau", "q_last", "k_last", "misses",
-        "missed_total", "held_dq", "sampled_ns", "sampled_k", "slack_held", "violation", "closing", "handover",
-        "ended", "budget_ns", "overruns", "law_name",
+        "k",
+        "k0",
+        "first",
+        "holding",
+        "pace",
+        "start_ns",
+        "due_ns",
+        "woke_ns",
+        "law",
+        "params",
+        "memory",
+        "old_law",
+        "old_params",
+        "old_memory",
+        "old_ref",
+        "blend_left",
+        "blend_cycles",
+        "hold_ref",
+        "ref",
+        "position",
+        "trajectory_cycles",
+        "approach_sample",
+        "sent_tau",
+        "q_last",
+        "k_last",
+        "misses",
+        "missed_total",
+        "held_dq",
+        "sampled_ns",
+        "sampled_k",
+        "slack_held",
+        "violation",
+        "closing",
+        "handover",
+        "ended",
+        "budget_ns",
+        "overruns",
+        "law_name",
     )
 
     def __init__(self, controller: Controller, cycles: int, sample: Callable[[float], Reference]) -> None:
@@ -483,11 +517,15 @@ class ControllerLoop:
         try:
             tau, _ = controller.law(q, (0.0, 0.0), ref, controller.params, controller.initial_memory())
         except LAW_ERRORS as error:
-            raise StartRefused(f"start refused: controller {controller.name!r} on the start state "
-                               f"q = ({q[0]:.4f}, {q[1]:.4f}) rad: {error}") from None
+            raise StartRefused(
+                f"start refused: controller {controller.name!r} on the start state "
+                f"q = ({q[0]:.4f}, {q[1]:.4f}) rad: {error}"
+            ) from None
         if not math.isfinite(tau[0] + tau[1]):
-            raise StartRefused(f"start refused: controller {controller.name!r} returned torque {tau} on the start "
-                               f"state q = ({q[0]:.4f}, {q[1]:.4f}) rad")
+            raise StartRefused(
+                f"start refused: controller {controller.name!r} returned torque {tau} on the start "
+                f"state q = ({q[0]:.4f}, {q[1]:.4f}) rad"
+            )
 
     def _plan_approach(self, q: tuple[float, float]) -> tuple[int, JointApproach | OperationalApproach | None]:
         """At the first sample: the approach's cycles (0: start at once) and its reference."""
@@ -502,9 +540,15 @@ class ControllerLoop:
         joint = move.joint if isinstance(move, OperationalApproach) else move
         cycles = max(1, math.ceil((joint.duration_s + settings.settle_s) / period_s - 1e-9))
         self._approach = {
-            "policy": settings.policy, "from_rad": list(q), "to_rad": list(target), "distance_rad": list(distance),
-            "move_s": joint.duration_s, "settle_s": settings.settle_s, "duration_s": cycles * period_s,
-            "cycles": cycles, "peak_speed_rad_s": list(joint.peak_speed_rad_s),
+            "policy": settings.policy,
+            "from_rad": list(q),
+            "to_rad": list(target),
+            "distance_rad": list(distance),
+            "move_s": joint.duration_s,
+            "settle_s": settings.settle_s,
+            "duration_s": cycles * period_s,
+            "cycles": cycles,
+            "peak_speed_rad_s": list(joint.peak_speed_rad_s),
             "peak_accel_rad_s2": list(joint.peak_accel_rad_s2),
         }
         return cycles, move
@@ -541,7 +585,7 @@ class ControllerLoop:
         """
         # The collector is frozen before enabling: a full collection takes longer than the
         # drives' watchdog allows between enable and the first command.
-        with frozen_gc(), (short_switch_interval() if self.realtime else nullcontext()):
+        with frozen_gc(), short_switch_interval() if self.realtime else nullcontext():
             handover = False
             try:
                 if not (self.hooks and self.hooks.enabled):
@@ -679,8 +723,11 @@ class ControllerLoop:
                 # mid-trajectory: the result says why it is short
                 raise _Ended(None if s.holding else f"stopped by command at t = {t:.4f} s", None, "stopped")
             # none of the trajectory if stopped in the approach; the hold is where the arm is, at rest
-            self._enter_hold(Reference(s.position, (0.0, 0.0), (0.0, 0.0)), max(0, s.k - s.k0),
-                             f"stopped by command at t = {t:.4f} s")
+            self._enter_hold(
+                Reference(s.position, (0.0, 0.0), (0.0, 0.0)),
+                max(0, s.k - s.k0),
+                f"stopped by command at t = {t:.4f} s",
+            )
             # answered after on_mode, so that the answer says the mode it left
             request.answer(True, f"stopped at t = {t:.4f} s, holding the position under control")
             self._hold_paced()
@@ -691,8 +738,9 @@ class ControllerLoop:
             s.budget_ns, s.overruns = budget_ns(request.controller, self._period_s), 0
             s.law_name = request.controller.name
             s.blend_cycles = s.blend_left = self._blend_steps
-            request.answer(True, f"switched to {request.controller.name} at t = {t:.4f} s "
-                                 f"(blended over {s.blend_cycles} cycles)")
+            request.answer(
+                True, f"switched to {request.controller.name} at t = {t:.4f} s (blended over {s.blend_cycles} cycles)"
+            )
         elif verb == "start" and s.holding:
             s.ended, s.handover = "handover", request  # answered by the next run
             return False
@@ -742,13 +790,17 @@ class ControllerLoop:
                 s.missed_total[j] += 1
         name = self.drives.sample_name
         if s.first and not complete:
-            raise _Ended(f"no {name[:-1] if name.endswith('s') else name} from every drive in the first cycle",
-                         "no-first-sample")
+            raise _Ended(
+                f"no {name[:-1] if name.endswith('s') else name} from every drive in the first cycle", "no-first-sample"
+            )
         limit = self.rig.loop.max_consecutive_misses
         if misses[0] >= limit or misses[1] >= limit:
             j = 0 if misses[0] >= limit else 1
-            raise _Ended(f"{misses[j]} {name} in a row missing from drive node {joints[j].node_id} "
-                         f"({joints[j].name}) at t = {self._t():.4f} s", "encoder-missing")
+            raise _Ended(
+                f"{misses[j]} {name} in a row missing from drive node {joints[j].node_id} "
+                f"({joints[j].name}) at t = {self._t():.4f} s",
+                "encoder-missing",
+            )
 
     def _guard_bus(self, guard: CycleGuard) -> None:
         """The supervisor's bus checks, and a rate anomaly reported as an event."""
@@ -773,8 +825,12 @@ class ControllerLoop:
             sync_ns, realtime = reading.sampled_ns, self.realtime
             # realtime: the samples' actual spacing; lockstep: whole periods, deterministic
             periods = (sync_ns - s.sampled_ns) / self._period_ns if realtime else float(s.k - s.sampled_k)
-            slow_send = (realtime and not self.drives.sample_instant_stamped
-                         and sync_ns - s.woke_ns > self._sync_slack_ns and not s.slack_held)
+            slow_send = (
+                realtime
+                and not self.drives.sample_instant_stamped
+                and sync_ns - s.woke_ns > self._sync_slack_ns
+                and not s.slack_held
+            )
             if (periods < MIN_SPAN_PERIODS or slow_send) and not s.first:
                 # Cycles run back to back after a late one: a count difference over a
                 # fraction of the period is mostly quantisation (1 count over 0.1 ms is
@@ -790,8 +846,9 @@ class ControllerLoop:
         s.held_dq = dq
         return dq
 
-    def _guard_measured(self, guard: CycleGuard, q: tuple[float, float], dq: tuple[float, float],
-                        fresh: list[bool]) -> None:
+    def _guard_measured(
+        self, guard: CycleGuard, q: tuple[float, float], dq: tuple[float, float], fresh: list[bool]
+    ) -> None:
         """The supervisor's measurement checks (workspace, jumps, velocity, a frozen encoder)."""
         s = self._state
         q_last, k_last = s.q_last, s.k_last
@@ -815,9 +872,13 @@ class ControllerLoop:
         s.approach_sample = move.sample
         on_event = self.hooks.on_event if self.hooks else None
         if on_event is not None and (a := self._approach) is not None:
-            on_event("approach", f"approach to the trajectory's first point: {a['distance_rad'][0]:.4f} / "
-                     f"{a['distance_rad'][1]:.4f} rad away, {a['duration_s']:.3f} s "
-                     f"({a['move_s']:.3f} s moving, {a['settle_s']:g} s at rest)", **a)
+            on_event(
+                "approach",
+                f"approach to the trajectory's first point: {a['distance_rad'][0]:.4f} / "
+                f"{a['distance_rad'][1]:.4f} rad away, {a['duration_s']:.3f} s "
+                f"({a['move_s']:.3f} s moving, {a['settle_s']:g} s at rest)",
+                **a,
+            )
 
     def _reference(self, q: tuple[float, float]) -> Reference:
         """This cycle's reference: the hold point, the approach, or the trajectory at t."""
@@ -830,8 +891,9 @@ class ControllerLoop:
             s.ref = self.trajectory.sample((s.k - s.k0) * self._period_s)
         return s.ref
 
-    def _law(self, q: tuple[float, float], dq: tuple[float, float],
-             ref: Reference) -> tuple[tuple[float, float], tuple[float, float]]:
+    def _law(
+        self, q: tuple[float, float], dq: tuple[float, float], ref: Reference
+    ) -> tuple[tuple[float, float], tuple[float, float]]:
         """The law on the measured state (blended with the old one after a switch), saturated;
         returns the torque to send and the law's demand [N·m]."""
         s = self._state
@@ -849,8 +911,9 @@ class ControllerLoop:
         except LAW_ERRORS as error:
             raise _Ended(f"control law stopped at t = {self._t():.4f} s (cycle {s.k}): {error}", "law-error") from None
         if not math.isfinite(demand[0] + demand[1]):
-            raise _Ended(f"control law returned torque {demand} at t = {self._t():.4f} s (cycle {s.k})",
-                         "non-finite-torque")
+            raise _Ended(
+                f"control law returned torque {demand} at t = {self._t():.4f} s (cycle {s.k})", "non-finite-torque"
+            )
         lim1, lim2 = self._limits
         tau = (min(max(demand[0], -lim1), lim1), min(max(demand[1], -lim2), lim2))
         guard = self._guard
@@ -859,8 +922,9 @@ class ControllerLoop:
             raise _Ended(None)  # the offending torque is never sent
         return tau, demand
 
-    def _timed_law(self, q: tuple[float, float], dq: tuple[float, float], ref: Reference,
-                   budget: int) -> tuple[float, float]:
+    def _timed_law(
+        self, q: tuple[float, float], dq: tuple[float, float], ref: Reference, budget: int
+    ) -> tuple[float, float]:
         """A user law, timed against its budget [ns]: :data:`OVERRUN_CYCLES` evaluations in a
         row over it end the run (``law-overrun``) before its torque is sent."""
         s, clock = self._state, time.perf_counter_ns
@@ -872,8 +936,11 @@ class ControllerLoop:
             return demand
         s.overruns += 1
         if s.overruns >= OVERRUN_CYCLES:
-            raise _Ended(f"control law {s.law_name!r} over its time budget at t = {self._t():.4f} s (cycle {s.k}): "
-                         f"{took / 1e3:.0f} µs > {budget / 1e3:.0f} µs, {s.overruns} evaluations in a row", "law-overrun")
+            raise _Ended(
+                f"control law {s.law_name!r} over its time budget at t = {self._t():.4f} s (cycle {s.k}): "
+                f"{took / 1e3:.0f} µs > {budget / 1e3:.0f} µs, {s.overruns} evaluations in a row",
+                "law-overrun",
+            )
         return demand
 
     def _command(self, tau: tuple[float, float], demand: tuple[float, float]) -> tuple[tuple[float, ...], int]:
@@ -883,13 +950,23 @@ class ControllerLoop:
         try:
             currents = self.drives.write(tau)
         except can.CanError as error:
-            raise _Ended(f"bus error sending the torque commands at t = {self._t():.4f} s: {error}",
-                         "bus-error") from None
+            raise _Ended(
+                f"bus error sending the torque commands at t = {self._t():.4f} s: {error}", "bus-error"
+            ) from None
         s.sent_tau = tau
         return currents, time.monotonic_ns()
 
-    def _record(self, q: tuple[float, float], dq: tuple[float, float], ref: Reference, tau: tuple[float, float],
-                demand: tuple[float, float], currents: tuple[float, ...], reading: JointReading, sent_ns: int) -> None:
+    def _record(
+        self,
+        q: tuple[float, float],
+        dq: tuple[float, float],
+        ref: Reference,
+        tau: tuple[float, float],
+        demand: tuple[float, float],
+        currents: tuple[float, ...],
+        reading: JointReading,
+        sent_ns: int,
+    ) -> None:
         """The cycle's row (trajectory cycles only), its timing and its telemetry sample."""
         s, hooks = self._state, self.hooks
         k, k0 = s.k, s.k0
@@ -900,16 +977,48 @@ class ControllerLoop:
         approaching = k < k0 and not s.holding
         sync_ns = reading.sampled_ns
         if hooks is not None:
-            hooks.samples.append((
-                hooks.run_number, k, PHASE_APPROACH if approaching else int(s.holding), t, sync_ns,
-                s.woke_ns - s.due_ns, compute_ns, sent_ns - sync_ns,
-                q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
-                tau[0], tau[1], currents[0], currents[1], saturated1, saturated2, self._operational,
-            ))
+            hooks.samples.append(
+                (
+                    hooks.run_number,
+                    k,
+                    PHASE_APPROACH if approaching else int(s.holding),
+                    t,
+                    sync_ns,
+                    s.woke_ns - s.due_ns,
+                    compute_ns,
+                    sent_ns - sync_ns,
+                    q[0],
+                    q[1],
+                    dq[0],
+                    dq[1],
+                    ref.pos[0],
+                    ref.pos[1],
+                    position[0],
+                    position[1],
+                    tau[0],
+                    tau[1],
+                    currents[0],
+                    currents[1],
+                    saturated1,
+                    saturated2,
+                    self._operational,
+                )
+            )
         if not (s.holding or approaching):
             self._rows[k - k0] = (
-                t, q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
-                tau[0], tau[1], saturated1 or saturated2, compute_ns,
+                t,
+                q[0],
+                q[1],
+                dq[0],
+                dq[1],
+                ref.pos[0],
+                ref.pos[1],
+                position[0],
+                position[1],
+                tau[0],
+                tau[1],
+                saturated1 or saturated2,
+                compute_ns,
             )
             self._times.record(s.woke_ns - s.due_ns, compute_ns, sent_ns - sync_ns, time.monotonic_ns() - s.woke_ns)
         if hooks is not None and hooks.wait_for_room is not None and len(hooks.samples) > hooks.backlog:
@@ -937,12 +1046,14 @@ class ControllerLoop:
         outcome.handover, outcome.closing = s.handover, s.closing
         if detected_ns:
             outcome.stop_kind = stop_kind or ended
-            outcome.time_to_safe = {"detected_ns": detected_ns,
-                                    "joint": None if violation is None else violation.joint,
-                                    # how late the detecting cycle woke, and the cycles before it
-                                    # (a host stall shows here)
-                                    "lateness_us": (s.woke_ns - s.due_ns) / 1e3 if s.pace else None,
-                                    "lateness_us_recent_max": self._recent_lateness_us(self._times, s.holding, s.pace)}
+            outcome.time_to_safe = {
+                "detected_ns": detected_ns,
+                "joint": None if violation is None else violation.joint,
+                # how late the detecting cycle woke, and the cycles before it
+                # (a host stall shows here)
+                "lateness_us": (s.woke_ns - s.due_ns) / 1e3 if s.pace else None,
+                "lateness_us_recent_max": self._recent_lateness_us(self._times, s.holding, s.pace),
+            }
         return outcome
 
     @staticmethod
@@ -952,10 +1063,18 @@ class ControllerLoop:
         count = times.count
         if holding or not paced or count == 0:
             return None
-        return float(times.lateness_ns[max(0, count - RECENT_CYCLES):count].max()) / 1e3
+        return float(times.lateness_ns[max(0, count - RECENT_CYCLES) : count].max()) / 1e3
 
     def _outcome(self, done: int, stop_reason: str | None, ended: str) -> LoopOutcome:
         """The outcome of the first ``done`` cycles (a copy of the rows: the loop may go on)."""
-        return LoopOutcome(Run.from_rows(self._rows[:done].copy()), self._times, stop_reason,
-                           list(self._state.missed_total), dict(self.drives.health.rejected), self._rss_start, rss_mb(),
-                           ended=ended, approach=None if self._approach is None else dict(self._approach))
+        return LoopOutcome(
+            Run.from_rows(self._rows[:done].copy()),
+            self._times,
+            stop_reason,
+            list(self._state.missed_total),
+            dict(self.drives.health.rejected),
+            self._rss_start,
+            rss_mb(),
+            ended=ended,
+            approach=None if self._approach is None else dict(self._approach),
+        )

@@ -27,6 +27,7 @@ from typing import NamedTuple, Sequence
 from drivers.rig import Rig, SafetySettings
 from hil_common.models.two_link import TwoLinkArm
 
+
 class Violation(NamedTuple):
     """A limit the run broke.
 
@@ -107,13 +108,19 @@ class CycleGuard:
             self._corrupted = [corrupted] * self._window
             self._errors = [error_frames] * self._window
         if corrupted - self._corrupted[slot] > safety.bad_frame_limit:
-            return Violation("corrupted-frames", None,
-                             f"{corrupted - self._corrupted[slot]} corrupted frames (CRC, length) within "
-                             f"{safety.frame_window_s:g} s, limit {safety.bad_frame_limit}")
+            return Violation(
+                "corrupted-frames",
+                None,
+                f"{corrupted - self._corrupted[slot]} corrupted frames (CRC, length) within "
+                f"{safety.frame_window_s:g} s, limit {safety.bad_frame_limit}",
+            )
         if error_frames - self._errors[slot] > safety.error_frame_limit:
-            return Violation("error-frames", None,
-                             f"{error_frames - self._errors[slot]} CAN error frames within "
-                             f"{safety.frame_window_s:g} s, limit {safety.error_frame_limit}")
+            return Violation(
+                "error-frames",
+                None,
+                f"{error_frames - self._errors[slot]} CAN error frames within "
+                f"{safety.frame_window_s:g} s, limit {safety.error_frame_limit}",
+            )
         self._corrupted[slot], self._errors[slot] = corrupted, error_frames
         return None
 
@@ -127,15 +134,24 @@ class CycleGuard:
         self._frames[slot] = frames_in
         if received > self._anomaly_frames and k > self._anomaly_until:
             self._anomaly_until = k + self._window
-            return (f"{received} frames received within {self._window} cycles, more than "
-                    f"{self._anomaly_frames} ({self.safety.rate_anomaly_factor:g}× what the drives send): "
-                    "a babbling node? reads per cycle stay bounded")
+            return (
+                f"{received} frames received within {self._window} cycles, more than "
+                f"{self._anomaly_frames} ({self.safety.rate_anomaly_factor:g}× what the drives send): "
+                "a babbling node? reads per cycle stay bounded"
+            )
         return None
 
     # -- 2. the measurement ---------------------------------------------------------------
 
-    def measured(self, q: Sequence[float], dq: Sequence[float], received: Sequence[bool],
-                 q_previous: Sequence[float], periods: Sequence[int], tau_applied: Sequence[float]) -> Violation | None:
+    def measured(
+        self,
+        q: Sequence[float],
+        dq: Sequence[float],
+        received: Sequence[bool],
+        q_previous: Sequence[float],
+        periods: Sequence[int],
+        tau_applied: Sequence[float],
+    ) -> Violation | None:
         """Measurement checks.
 
         Parameters
@@ -154,29 +170,38 @@ class CycleGuard:
         q_min, q_max = self._q_min, self._q_max
         for j in (0, 1):
             if not q_min[j] <= q[j] <= q_max[j]:
-                return Violation("position", j, f"joint {j + 1} at {q[j]:.4f} rad, outside "
-                                                f"[{q_min[j]:g}, {q_max[j]:g}] rad")
+                return Violation(
+                    "position", j, f"joint {j + 1} at {q[j]:.4f} rad, outside [{q_min[j]:g}, {q_max[j]:g}] rad"
+                )
         band = self._cos_band
         if band is not None and not band[0] <= math.cos(q[1]) <= band[1]:
             l1, l2 = self._arm.link_length_m
             radius = math.sqrt(max(0.0, l1 * l1 + l2 * l2 + 2 * l1 * l2 * math.cos(q[1])))
             limits = self.safety.workspace_radius_m
             assert limits is not None
-            return Violation("workspace", None, f"end effector {radius:.4f} m from the base, outside "
-                                                f"[{limits[0]:g}, {limits[1]:g}] m")
+            return Violation(
+                "workspace",
+                None,
+                f"end effector {radius:.4f} m from the base, outside [{limits[0]:g}, {limits[1]:g}] m",
+            )
         jump = self._jump
         for j in (0, 1):
             if received[j] and abs(q[j] - q_previous[j]) > jump[j] * periods[j]:
-                return Violation("encoder-jump", j, f"joint {j + 1} moved {q[j] - q_previous[j]:+.4f} rad in "
-                                                    f"{periods[j]} periods, more than {jump[j]:g} rad per period")
+                return Violation(
+                    "encoder-jump",
+                    j,
+                    f"joint {j + 1} moved {q[j] - q_previous[j]:+.4f} rad in "
+                    f"{periods[j]} periods, more than {jump[j]:g} rad per period",
+                )
         dq_max = self._dq_max
         for j in (0, 1):
             if not abs(dq[j]) <= dq_max[j]:
                 return Violation("velocity", j, f"joint {j + 1} at {dq[j]:.3f} rad/s, limit {dq_max[j]:g} rad/s")
         return self._plausible(q, received, tau_applied)
 
-    def _plausible(self, q: Sequence[float], received: Sequence[bool],
-                   tau_applied: Sequence[float]) -> Violation | None:
+    def _plausible(
+        self, q: Sequence[float], received: Sequence[bool], tau_applied: Sequence[float]
+    ) -> Violation | None:
         """An angle that stands still, to the last bit, for the whole window while a net torque
         above ``frozen_torque_nm`` acts on the joint: the encoder is frozen, the arm is not. (The
         angle is the count scaled: it stands still exactly when the count does.)"""
@@ -191,9 +216,12 @@ class CycleGuard:
             if have[j] and q[j] == last[j] and abs(net[j]) > threshold[j]:
                 still[j] += 1
                 if still[j] >= self._frozen_cycles:
-                    return Violation("encoder-frozen", j,
-                                     f"joint {j + 1}'s angle stood at {q[j]:.6f} rad for {still[j]} cycles under a net "
-                                     f"torque of {net[j]:+.2f} N·m (> {threshold[j]:g}): encoder frozen")
+                    return Violation(
+                        "encoder-frozen",
+                        j,
+                        f"joint {j + 1}'s angle stood at {q[j]:.6f} rad for {still[j]} cycles under a net "
+                        f"torque of {net[j]:+.2f} N·m (> {threshold[j]:g}): encoder frozen",
+                    )
             else:
                 still[j] = 0
             last[j], have[j] = q[j], True
@@ -201,7 +229,9 @@ class CycleGuard:
 
     # -- 3. the command -------------------------------------------------------------------
 
-    def command(self, demand: Sequence[float], tau: Sequence[float], previous: Sequence[float] | None) -> Violation | None:
+    def command(
+        self, demand: Sequence[float], tau: Sequence[float], previous: Sequence[float] | None
+    ) -> Violation | None:
         """Checks of the torque about to be sent.
 
         Parameters
@@ -217,15 +247,19 @@ class CycleGuard:
         if not self._saturate:
             for j in (0, 1):
                 if abs(demand[j]) > tau_max[j]:
-                    return Violation("torque", j, f"joint {j + 1}: the law demands {demand[j]:.2f} N·m, "
-                                                  f"limit {tau_max[j]:g} N·m")
+                    return Violation(
+                        "torque", j, f"joint {j + 1}: the law demands {demand[j]:.2f} N·m, limit {tau_max[j]:g} N·m"
+                    )
         if previous is not None:
             step_max = self._step_max
             for j in (0, 1):
                 if abs(tau[j] - previous[j]) > step_max[j]:
-                    return Violation("torque-rate", j,
-                                     f"joint {j + 1}: torque step {previous[j]:.2f} → {tau[j]:.2f} N·m in one period, "
-                                     f"limit {step_max[j]:g} N·m ({self.safety.torque_rate_limit_nm_per_s[j]:g} N·m/s)")
+                    return Violation(
+                        "torque-rate",
+                        j,
+                        f"joint {j + 1}: torque step {previous[j]:.2f} → {tau[j]:.2f} N·m in one period, "
+                        f"limit {step_max[j]:g} N·m ({self.safety.torque_rate_limit_nm_per_s[j]:g} N·m/s)",
+                    )
         return None
 
     @property

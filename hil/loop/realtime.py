@@ -48,7 +48,9 @@ DEFAULT_PRIORITY = 50
 SPIN_NS = 100_000
 
 #: Policies under which :func:`sleep_until` sleeps all the way to the deadline.
-_REALTIME_POLICIES = frozenset(p for p in (getattr(os, "SCHED_FIFO", None), getattr(os, "SCHED_RR", None)) if p is not None)
+_REALTIME_POLICIES = frozenset(
+    p for p in (getattr(os, "SCHED_FIFO", None), getattr(os, "SCHED_RR", None)) if p is not None
+)
 _RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0)
 
 
@@ -104,7 +106,8 @@ def query_limits() -> RealtimeLimits:
     except (AttributeError, OSError):
         fifo_max = 0
     return RealtimeLimits(
-        cap_sys_nice=nice, cap_ipc_lock=lock,
+        cap_sys_nice=nice,
+        cap_ipc_lock=lock,
         rtprio_limit=99 if rtprio == resource.RLIM_INFINITY else int(rtprio),
         memlock_limit_bytes=None if memlock == resource.RLIM_INFINITY else int(memlock),
         fifo_max=fifo_max,
@@ -147,8 +150,9 @@ class RealtimeChoice:
     realtime: bool = True
 
 
-def choose_realtime(realtime: bool, priority: int | None, lock_memory: bool | None,
-                    limits: RealtimeLimits, python: str | None = None) -> RealtimeChoice:
+def choose_realtime(
+    realtime: bool, priority: int | None, lock_memory: bool | None, limits: RealtimeLimits, python: str | None = None
+) -> RealtimeChoice:
     """Decide the loop's priority and memory locking: a pure function of the request and limits.
 
     Parameters
@@ -214,8 +218,10 @@ def _memlock_refusal(limits: RealtimeLimits) -> str:
 
 def _how_to(python: str | None = None) -> str:
     python = python or os.path.realpath(sys.executable)
-    return (f"to allow it: sudo setcap cap_sys_nice,cap_ipc_lock+ep {python}, or `rtprio 50` and `memlock unlimited` "
-            "for the user in /etc/security/limits.conf (then `ulimit -r` says 50, `ulimit -l` unlimited)")
+    return (
+        f"to allow it: sudo setcap cap_sys_nice,cap_ipc_lock+ep {python}, or `rtprio 50` and `memlock unlimited` "
+        "for the user in /etc/security/limits.conf (then `ulimit -r` says 50, `ulimit -l` unlimited)"
+    )
 
 
 @dataclass(frozen=True)
@@ -227,8 +233,7 @@ class RealtimeTaken:
     line: str
 
 
-def describe_realtime(choice: RealtimeChoice, priority: int, memory_locked: bool,
-                      errors: tuple[str, ...] = ()) -> str:
+def describe_realtime(choice: RealtimeChoice, priority: int, memory_locked: bool, errors: tuple[str, ...] = ()) -> str:
     """The one line on what a run took: ``realtime: SCHED_FIFO 50 on the loop's thread, memory
     locked``, or what it runs without, why, and how to allow it; "" for a lockstep run that
     asked for nothing."""
@@ -260,8 +265,10 @@ def realtime_thread(choice: RealtimeChoice) -> Iterator[RealtimeTaken]:
     if choice.priority:
         error = _take_fifo(choice.priority)
         if error:
-            errors.append(f"SCHED_FIFO {choice.priority} refused: {error} (in a container, its cgroup needs a "
-                          "realtime budget, e.g. docker run --cpu-rt-runtime)")
+            errors.append(
+                f"SCHED_FIFO {choice.priority} refused: {error} (in a container, its cgroup needs a "
+                "realtime budget, e.g. docker run --cpu-rt-runtime)"
+            )
         else:
             priority = choice.priority
     locked = False

@@ -13,20 +13,20 @@ from typing import TYPE_CHECKING, Any, Sequence
 
 import can
 
-from drivers.rig import Rig, load_rig
 from drivers.registry import protocol
+from drivers.rig import Rig, load_rig
 from drivers.transport import open_bus, parse_can_spec
 from hil.control import load_controller
-from hil.fitting.quality import assess_map
 from hil.control.base import Controller
+from hil.fitting.quality import assess_map
 from hil.loop.controller_loop import ControllerLoop, LoopOutcome
 from hil.run import metrics
 from hil.run.record import summarise
 from hil.run.start import check_reachable, check_start, start_state
 from hil.trajectories import load_trajectory
 from hil.trajectories.base import Trajectory
-from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
 from hil_common.robots import Robot, load_robot
+from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
 
 if TYPE_CHECKING:
     from hil_common.fault_spec import FaultSpec
@@ -164,7 +164,10 @@ def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float) -> dict[str, A
 
 
 def cohosted_bus(
-    rig: Rig, robot: Robot, trajectory: Trajectory, start: str,
+    rig: Rig,
+    robot: Robot,
+    trajectory: Trajectory,
+    start: str,
     faults: EmulatorFaults | Sequence[FaultSpec] | None = None,
 ) -> tuple[Rig, CoHostedBus, can.BusABC]:
     """The emulator of ``rig`` inside this process, on python-can's virtual bus, turned by the
@@ -200,7 +203,8 @@ def cohosted_bus(
         emulator_bus.shutdown()
         raise
     controller_bus = CoHostedBus(
-        LeanVirtualBus(channel=channel), emulator_turn(emulator, emulator_bus, rig.period_s),
+        LeanVirtualBus(channel=channel),
+        emulator_turn(emulator, emulator_bus, rig.period_s),
         can_filters=controller_filters(rig),
     )
     controller_bus.emulator = emulator
@@ -209,7 +213,8 @@ def cohosted_bus(
 
 
 def run_in_process(
-    plan: RunPlan, faults: EmulatorFaults | Sequence[FaultSpec] | None = None,
+    plan: RunPlan,
+    faults: EmulatorFaults | Sequence[FaultSpec] | None = None,
 ) -> tuple[dict[str, Any], LoopOutcome, dict[str, Any]]:
     """Emulator and controller in this process over python-can's virtual bus
     (:func:`cohosted_bus`, injecting ``faults``); returns the result, the outcome and the

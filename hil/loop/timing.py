@@ -73,8 +73,12 @@ class CycleTimes:
         """p50 / p99 / max [µs] of each number and the deadline misses; keys :data:`TIMING_KEYS`."""
         n = self.count
         result: dict[str, Any] = {"timing": timing, "cycles": n}
-        for name, values in (("lateness", self.lateness_ns), ("compute", self.compute_ns), ("latency", self.latency_ns),
-                             ("busy", self.busy_ns)):
+        for name, values in (
+            ("lateness", self.lateness_ns),
+            ("compute", self.compute_ns),
+            ("latency", self.latency_ns),
+            ("busy", self.busy_ns),
+        ):
             used = values[:n]
             p50, p99 = (np.percentile(used, (50, 99)) / 1000.0) if n else (None, None)
             result[f"{name}_us_p50"] = None if p50 is None else float(p50)

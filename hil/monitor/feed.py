@@ -77,7 +77,8 @@ class RigFeed:
             for key in (self.keys.status, self.keys.stats, self.keys.events)
         ]
         self._alive = session.liveliness().declare_subscriber(
-            self.keys.alive, zenoh.handlers.FifoChannel(MESSAGE_CAPACITY), history=True)
+            self.keys.alive, zenoh.handlers.FifoChannel(MESSAGE_CAPACITY), history=True
+        )
 
     def state(self) -> Iterator[Received]:
         """The state samples queued now, oldest first (stops when the channel is empty)."""

@@ -38,8 +38,13 @@ from hil.telemetry.state import PHASES
 #: Shown for a value that is missing, null or NaN.
 NONE = "—"
 
-_MODE_STYLES = {"idle": "bold", "running": "bold green", "stopping": "bold yellow", "fault": "bold red",
-                "estop": "bold white on red"}
+_MODE_STYLES = {
+    "idle": "bold",
+    "running": "bold green",
+    "stopping": "bold yellow",
+    "fault": "bold red",
+    "estop": "bold white on red",
+}
 _LEVEL_NAMES = {number: name.upper() for name, number in LEVELS.items()}
 _LEVEL_STYLES = {"WARNING": "yellow", "ERROR": "red", "FATAL": "bold red"}
 
@@ -96,8 +101,13 @@ def _cells(*values: str | Text) -> list[Text]:
 
 def _table(title: str, columns: Sequence[str], right: Iterable[str] = (), show_header: bool = True) -> Table:
     """A borderless table whose title and headers are plain text."""
-    table = Table(title=Text(title, style="bold italic"), title_justify="left", box=None, header_style="bold",
-                  show_header=show_header)
+    table = Table(
+        title=Text(title, style="bold italic"),
+        title_justify="left",
+        box=None,
+        header_style="bold",
+        show_header=show_header,
+    )
     right = set(right)
     for name in columns:
         table.add_column(Text(name), justify="right" if name in right else "left")
@@ -128,8 +138,10 @@ def header(model: MonitorState, now_s: float) -> Text:
     label = mode.upper() + (" (holding)" if status.get("holding") else "")
     text.append(label, style=_MODE_STYLES.get(mode, "dim"))
     space = f" ({status['space']})" if status.get("space") else ""
-    text.append(f"   controller {_text(status.get('controller'))}{space}"
-                f"   trajectory {_text(status.get('trajectory'))}   timing {_text(status.get('timing'))}\n")
+    text.append(
+        f"   controller {_text(status.get('controller'))}{space}"
+        f"   trajectory {_text(status.get('trajectory'))}   timing {_text(status.get('timing'))}\n"
+    )
     run = sample.get("run", status.get("run"))
     cycle = sample.get("cycle", status.get("cycle"))
     t_s = sample.get("t_s", status.get("t_s"))
@@ -163,10 +175,16 @@ def joints_table(model: MonitorState) -> Table:
         n_sat = sum(1 for s in model.window if s["saturated"][j])
         now = bool(sample["saturated"][j])
         saturated = Text(f"{'YES' if now else 'no'} ({n_sat}/{len(model.window)})", style="bold red" if now else "")
-        table.add_row(*_cells(
-            name, _number(sample["q_rad"][j], ".2f", RAD_TO_DEG), _number(sample["dq_rad_s"][j], ".1f", RAD_TO_DEG),
-            _number(sample["tau_nm"][j], ".3f"), _number(sample["current_a"][j], ".3f"), saturated,
-        ))
+        table.add_row(
+            *_cells(
+                name,
+                _number(sample["q_rad"][j], ".2f", RAD_TO_DEG),
+                _number(sample["dq_rad_s"][j], ".1f", RAD_TO_DEG),
+                _number(sample["tau_nm"][j], ".3f"),
+                _number(sample["current_a"][j], ".3f"),
+                saturated,
+            )
+        )
     return table
 
 
@@ -210,8 +228,11 @@ def error_table(model: MonitorState) -> Table:
         values = _finite(s["error"][j] for s in model.window)
         peak = max((abs(v) for v in values), default=math.nan)
         rms = math.sqrt(sum(v * v for v in values) / len(values)) if values else math.nan
-        table.add_row(*_cells(name, _number(sample["error"][j], ".3f", scale), _number(peak, ".3f", scale),
-                              _number(rms, ".3f", scale)))
+        table.add_row(
+            *_cells(
+                name, _number(sample["error"][j], ".3f", scale), _number(peak, ".3f", scale), _number(rms, ".3f", scale)
+            )
+        )
     return table
 
 
@@ -231,11 +252,21 @@ def timing_table(model: MonitorState, now_s: float) -> Table:
         ("compute p50/max", joined(("compute_us_p50", "compute_us_max")), "µs"),
         ("deadline misses", Text(_number(misses, ".0f"), style="bold red" if misses else ""), ""),
         ("cycles in window", f"{_number(stats.get('cycles'), '.0f')} in {_number(stats.get('window_s'), '.1f')}", "s"),
-        ("bus load", f"{_number(stats.get('bus_load_fraction'), '.1f', 100.0)} % "
-                     f"({_number(stats.get('bus_frames_per_s'), '.0f')} frames/s)", ""),
+        (
+            "bus load",
+            f"{_number(stats.get('bus_load_fraction'), '.1f', 100.0)} % "
+            f"({_number(stats.get('bus_frames_per_s'), '.0f')} frames/s)",
+            "",
+        ),
         ("telemetry published", _number(stats.get("telemetry_published"), ".0f"), ""),
-        ("telemetry dropped", Text(f"{_number(dropped, '.0f')} (total {_number(stats.get('telemetry_dropped_total'), '.0f')})",
-                                   style="bold red" if dropped else ""), ""),
+        (
+            "telemetry dropped",
+            Text(
+                f"{_number(dropped, '.0f')} (total {_number(stats.get('telemetry_dropped_total'), '.0f')})",
+                style="bold red" if dropped else "",
+            ),
+            "",
+        ),
         ("last cycle lateness", _number(sample.get("lateness_ns"), ".0f", 1e-3), "µs"),
         ("last cycle compute", _number(sample.get("compute_ns"), ".0f", 1e-3), "µs"),
         ("last cycle latency", _number(sample.get("latency_ns"), ".0f", 1e-3), "µs"),
@@ -256,11 +287,16 @@ def drives_view(model: MonitorState) -> RenderableType:
             continue
         fault = _text(drive.get("fault"))
         bad = fault not in (NONE, "none", "ok")
-        table.add_row(*_cells(
-            _text(drive.get("node")), _text(drive.get("joint")), _text(drive.get("state")),
-            Text(fault, style="bold red" if bad else ""), _number(drive.get("current_a"), ".3f"),
-            "yes" if drive.get("seen") else Text("no", style="yellow"),
-        ))
+        table.add_row(
+            *_cells(
+                _text(drive.get("node")),
+                _text(drive.get("joint")),
+                _text(drive.get("state")),
+                Text(fault, style="bold red" if bad else ""),
+                _number(drive.get("current_a"), ".3f"),
+                "yes" if drive.get("seen") else Text("no", style="yellow"),
+            )
+        )
     bad_frames = status.get("bad_frames")
     if isinstance(bad_frames, dict):
         counted = {kind: n for kind, n in sorted(bad_frames.items()) if isinstance(n, int) and n}
@@ -310,8 +346,14 @@ def events_table(model: MonitorState) -> Table:
     for event in model.events:
         raw = event.get("level")
         level = _LEVEL_NAMES.get(raw, str(raw)) if isinstance(raw, int) else _text(raw)
-        table.add_row(*_cells(_number(event_time_s(event), ".3f"), Text(level, style=_LEVEL_STYLES.get(level, "")),
-                              _text(event.get("kind")), _text(event.get("message"))))
+        table.add_row(
+            *_cells(
+                _number(event_time_s(event), ".3f"),
+                Text(level, style=_LEVEL_STYLES.get(level, "")),
+                _text(event.get("kind")),
+                _text(event.get("message")),
+            )
+        )
     if not model.events:
         table.add_row(*_cells(NONE, "", "", "none yet"))
     return table
@@ -329,11 +371,15 @@ def footer(model: MonitorState, now_s: float) -> Text:
     fps = model.frames / elapsed if elapsed > 0 else math.nan
     text = Text()
     text.append(f"received {counter.received} samples ({_number(rate, '.0f')}/s)   ")
-    text.append(f"gaps {counter.gaps} ({counter.missing} missing, {counter.backwards} backwards)",
-                style="bold red" if counter.gaps or counter.backwards else "")
+    text.append(
+        f"gaps {counter.gaps} ({counter.missing} missing, {counter.backwards} backwards)",
+        style="bold red" if counter.gaps or counter.backwards else "",
+    )
     text.append(f"   undecodable {model.undecodable}", style="bold red" if model.undecodable else "")
     refresh = list(model.refresh_ms)
-    text.append(f"\nview: frame {model.frames}, {_number(fps, '.1f')} Hz, drain+render "
-                f"{_number(_median(refresh), '.1f')} ms median, {_number(max(refresh, default=math.nan), '.1f')} ms max",
-                style="dim")
+    text.append(
+        f"\nview: frame {model.frames}, {_number(fps, '.1f')} Hz, drain+render "
+        f"{_number(_median(refresh), '.1f')} ms median, {_number(max(refresh, default=math.nan), '.1f')} ms max",
+        style="dim",
+    )
     return text

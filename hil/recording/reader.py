@@ -128,7 +128,11 @@ class _StateColumns:
 
     def series(self) -> StateSeries:
         n = len(self.log_ns)
-        ints = np.frombuffer(self.ints, dtype=np.int64).reshape(n, len(INT_FIELDS)) if n else np.zeros((0, len(INT_FIELDS)), np.int64)
+        ints = (
+            np.frombuffer(self.ints, dtype=np.int64).reshape(n, len(INT_FIELDS))
+            if n
+            else np.zeros((0, len(INT_FIELDS)), np.int64)
+        )
         width = len(FLOAT_FIELDS) + 2 * len(PAIR_FIELDS)
         floats = np.frombuffer(self.floats, dtype=np.float64).reshape(n, width) if n else np.zeros((0, width))
         bools = np.frombuffer(self.bools, dtype=np.int8).reshape(n, 2) if n else np.zeros((0, 2), np.int8)
@@ -137,7 +141,7 @@ class _StateColumns:
             columns[name] = ints[:, i].copy()
         columns["t_s"] = floats[:, 0].copy()
         for i, name in enumerate(PAIR_FIELDS):
-            columns[name] = floats[:, 1 + 2 * i:3 + 2 * i].copy()
+            columns[name] = floats[:, 1 + 2 * i : 3 + 2 * i].copy()
         columns["saturated"] = bools.astype(bool)
         log_ns = np.frombuffer(self.log_ns, dtype=np.int64).copy() if n else np.zeros(0, np.int64)
         return StateSeries(columns, log_ns)
@@ -471,9 +475,19 @@ def _assemble(path: Path, c: _Collector, closed: bool, problem: str | None) -> R
         runs.append(run)
 
     recording = Recording(
-        path=path, closed=closed, data_end=c.data_end, problem=problem, library=c.library,
-        metadata=c.metadata, message_counts=c.counts, state=state, runs=runs, events=c.events,
-        stats=c.stats, status=c.status, undecodable=c.undecodable,
+        path=path,
+        closed=closed,
+        data_end=c.data_end,
+        problem=problem,
+        library=c.library,
+        metadata=c.metadata,
+        message_counts=c.counts,
+        state=state,
+        runs=runs,
+        events=c.events,
+        stats=c.stats,
+        status=c.status,
+        undecodable=c.undecodable,
     )
     recording.missing = _recording_missing(recording)
     return recording
@@ -493,14 +507,18 @@ def _run_missing(run: RunRecording, closed: bool) -> list[str]:
         missing.append("no state samples")
         return missing
     if track.started_late:
-        missing.append(f"the recording begins at cycle {track.first_cycle}: cycles 0–{track.first_cycle - 1} are not in it")
+        missing.append(
+            f"the recording begins at cycle {track.first_cycle}: cycles 0–{track.first_cycle - 1} are not in it"
+        )
     if track.gaps:
         missing.append(f"{track.missing} cycles missing in {track.gaps} gaps")
     if track.out_of_order:
         missing.append(f"{track.out_of_order} samples repeated or out of order")
     expected = run.expected_trajectory_samples
     if expected is not None and track.trajectory_samples != expected:
-        missing.append(f"trajectory phase: {track.trajectory_samples} samples of the {expected} cycles the controller ran")
+        missing.append(
+            f"trajectory phase: {track.trajectory_samples} samples of the {expected} cycles the controller ran"
+        )
     return missing
 
 

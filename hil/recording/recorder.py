@@ -214,8 +214,9 @@ class Recorder:
 
     # -- the loop --------------------------------------------------------------------------
 
-    def _loop(self, session: zenoh.Session, subscriber: Any, writer: RecordingWriter, tap: CanTap | None,
-              started_ns: int) -> None:
+    def _loop(
+        self, session: zenoh.Session, subscriber: Any, writer: RecordingWriter, tap: CanTap | None, started_ns: int
+    ) -> None:
         options = self.options
         clock = time.monotonic_ns
         end_ns = None if options.duration_s is None else started_ns + int(options.duration_s * 1e9)
@@ -272,9 +273,12 @@ class Recorder:
             return
         for name, values in config_records(answer).items():
             writer.add_metadata(name, values)
-        writer.add_metadata("recording-config", {
-            "config": f"present: asked again at the start of run {writer.run_starts[0]}, {note}",
-        })
+        writer.add_metadata(
+            "recording-config",
+            {
+                "config": f"present: asked again at the start of run {writer.run_starts[0]}, {note}",
+            },
+        )
         self.config_note = note
 
     # -- metadata and summary --------------------------------------------------------------
@@ -282,20 +286,23 @@ class Recorder:
     def _write_start_metadata(self, writer: RecordingWriter, answer: dict[str, Any] | None, note: str) -> None:
         options = self.options
         now = datetime.now(timezone.utc)
-        writer.add_metadata("recording", {
-            "command": list(options.command_line),
-            "rig": options.rig,
-            "subscribed": self.keys.all,
-            "can": options.can_spec,
-            "started_utc": now.isoformat(timespec="milliseconds"),
-            "started_unix_ns": time.time_ns(),
-            "started_monotonic_ns": time.monotonic_ns(),
-            "host": socket.gethostname(),
-            "library": LIBRARY,
-            "config": "present" if answer is not None else f"absent: {note}",
-            "log_time": "recorder CLOCK_MONOTONIC at receipt [ns]",
-            "publish_time": "the publisher's stamp (state/status/stats stamp_ns, event timestamp) [ns]",
-        })
+        writer.add_metadata(
+            "recording",
+            {
+                "command": list(options.command_line),
+                "rig": options.rig,
+                "subscribed": self.keys.all,
+                "can": options.can_spec,
+                "started_utc": now.isoformat(timespec="milliseconds"),
+                "started_unix_ns": time.time_ns(),
+                "started_monotonic_ns": time.monotonic_ns(),
+                "host": socket.gethostname(),
+                "library": LIBRARY,
+                "config": "present" if answer is not None else f"absent: {note}",
+                "log_time": "recorder CLOCK_MONOTONIC at receipt [ns]",
+                "publish_time": "the publisher's stamp (state/status/stats stamp_ns, event timestamp) [ns]",
+            },
+        )
         if answer is not None:
             for name, values in config_records(answer).items():
                 writer.add_metadata(name, values)
@@ -314,8 +321,9 @@ class Recorder:
             "can_dropped": tap.dropped if tap is not None else None,
         }
 
-    def summary(self, writer: RecordingWriter | None, tap: CanTap | None, started_ns: int, rss_start: float,
-                config_note: str) -> dict[str, Any]:
+    def summary(
+        self, writer: RecordingWriter | None, tap: CanTap | None, started_ns: int, rss_start: float, config_note: str
+    ) -> dict[str, Any]:
         """What the recording holds: the JSON of ``hil record --json``."""
         path = self.options.path
         counts = dict(writer.counts) if writer is not None else {}
@@ -337,7 +345,9 @@ class Recorder:
             "run_ends": list(writer.run_ends) if writer is not None else [],
             "undecodable": writer.undecodable if writer is not None else 0,
             "config": "present" if config_note.startswith("answered") else f"absent: {config_note}",
-            "can": None if self.can is None else {
+            "can": None
+            if self.can is None
+            else {
                 "channel": f"{self.can[0]}:{self.can[1]}",
                 "topic": f"can/{self.can[1]}",
                 "frames": counts.get(f"can/{self.can[1]}", 0),

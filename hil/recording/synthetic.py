@@ -54,8 +54,9 @@ def run_end_event(result: dict[str, Any], run: int, stamp_ns: int) -> bytes:
     return messages.dumps(messages.event("run-end", f"run {run} ended", stamp_ns, run=run, result=result))
 
 
-def run_samples(plan: "RunPlan", outcome: "LoopOutcome", run: int = 1, stamp0_ns: int = 0,
-                hold_cycles: int = 0) -> Iterator[bytes]:
+def run_samples(
+    plan: "RunPlan", outcome: "LoopOutcome", run: int = 1, stamp0_ns: int = 0, hold_cycles: int = 0
+) -> Iterator[bytes]:
     """The binary state samples of a finished loop run, one per cycle.
 
     Parameters
@@ -83,27 +84,59 @@ def run_samples(plan: "RunPlan", outcome: "LoopOutcome", run: int = 1, stamp0_ns
         tau = (float(series.torque_nm[k, 0]), float(series.torque_nm[k, 1]))
         sat = bool(series.saturated[k])
         yield state.encode(
-            run, k, state.PHASE_TRAJECTORY, float(series.time_s[k]), stamp0_ns + k * period_ns,
-            int(times.lateness_ns[k]), int(series.compute_ns[k]), int(times.latency_ns[k]),
-            q, (float(series.dq_rad_s[k, 0]), float(series.dq_rad_s[k, 1])),
+            run,
+            k,
+            state.PHASE_TRAJECTORY,
+            float(series.time_s[k]),
+            stamp0_ns + k * period_ns,
+            int(times.lateness_ns[k]),
+            int(series.compute_ns[k]),
+            int(times.latency_ns[k]),
+            q,
+            (float(series.dq_rad_s[k, 0]), float(series.dq_rad_s[k, 1])),
             NAN2 if operational else ref,
             pos if operational else arm.forward_kinematics(q),
             ref if operational else NAN2,
             (ref[0] - pos[0], ref[1] - pos[1]),
-            tau, (joints[0].current_a(tau[0]), joints[1].current_a(tau[1])), (sat, sat),
+            tau,
+            (joints[0].current_a(tau[0]), joints[1].current_a(tau[1])),
+            (sat, sat),
         )
     for h in range(hold_cycles):
         k = n + h
         yield state.encode(
-            run, k, state.PHASE_HOLD, k * plan.rig.period_s, stamp0_ns + k * period_ns, 0, 0, 0,
-            (1.0, 1.0), (0.0, 0.0), NAN2 if operational else (2.0, 2.0), (0.5, 0.5),
-            (1.5, 1.5) if operational else NAN2, (1.0, 1.0), (100.0, 100.0), (10.0, 10.0), (True, True),
+            run,
+            k,
+            state.PHASE_HOLD,
+            k * plan.rig.period_s,
+            stamp0_ns + k * period_ns,
+            0,
+            0,
+            0,
+            (1.0, 1.0),
+            (0.0, 0.0),
+            NAN2 if operational else (2.0, 2.0),
+            (0.5, 0.5),
+            (1.5, 1.5) if operational else NAN2,
+            (1.0, 1.0),
+            (100.0, 100.0),
+            (10.0, 10.0),
+            (True, True),
         )
 
 
-def write_run(writer: RecordingWriter, plan: "RunPlan", result: dict[str, Any], outcome: "LoopOutcome",
-              run: int = 1, rig: str | None = None, hold_cycles: int = 0, with_start: bool = True,
-              with_end: bool = True, receive0_ns: int = 1_000_000_000) -> int:
+def write_run(
+    writer: RecordingWriter,
+    plan: "RunPlan",
+    result: dict[str, Any],
+    outcome: "LoopOutcome",
+    run: int = 1,
+    rig: str | None = None,
+    hold_cycles: int = 0,
+    with_start: bool = True,
+    with_end: bool = True,
+    receive0_ns: int = 1_000_000_000,
+) -> int:
     """Write one run's telemetry into ``writer`` as the recorder would have received it:
     run-start event, one state sample per cycle (plus ``hold_cycles``), run-end event.
 
@@ -124,27 +157,57 @@ def write_run(writer: RecordingWriter, plan: "RunPlan", result: dict[str, Any], 
     return count
 
 
-def synthetic_sample(run: int, cycle: int, period_s: float, stamp_ns: int, phase: int = state.PHASE_TRAJECTORY) -> bytes:
+def synthetic_sample(
+    run: int, cycle: int, period_s: float, stamp_ns: int, phase: int = state.PHASE_TRAJECTORY
+) -> bytes:
     """A plausible operational-space state sample of cycle ``cycle`` (a slow circle)."""
     t = cycle * period_s
     c, s = math.cos(t), math.sin(t)
     x = (0.5 + 0.1 * c, 0.2 + 0.1 * s)
     x_d = (x[0] + 1e-4, x[1] - 1e-4)
     return state.encode(
-        run, cycle, phase, t, stamp_ns, 1500, 20_000, 60_000,
-        (0.3 * c, 0.6 * s), (-0.3 * s, 0.6 * c), NAN2, x, x_d, (1e-4, -1e-4), (2.0 * s, -c), (0.1 * s, -0.05 * c),
+        run,
+        cycle,
+        phase,
+        t,
+        stamp_ns,
+        1500,
+        20_000,
+        60_000,
+        (0.3 * c, 0.6 * s),
+        (-0.3 * s, 0.6 * c),
+        NAN2,
+        x,
+        x_d,
+        (1e-4, -1e-4),
+        (2.0 * s, -c),
+        (0.1 * s, -0.05 * c),
         (False, False),
     )
 
 
 def status_message(rig: str, run: int, cycle: int, stamp_ns: int) -> bytes:
     """A status message of a running service."""
-    return messages.dumps({
-        "rig": rig, "mode": "running", "holding": False, "controller": "pd", "space": "operational",
-        "trajectory": "synthetic", "run": run, "cycle": cycle, "t_s": None, "end_of_run": "hold",
-        "timing": "realtime", "stop_reason": None, "drives": [], "bad_frames": {}, "encoder_misses": [0, 0],
-        "stamp_ns": stamp_ns,
-    })
+    return messages.dumps(
+        {
+            "rig": rig,
+            "mode": "running",
+            "holding": False,
+            "controller": "pd",
+            "space": "operational",
+            "trajectory": "synthetic",
+            "run": run,
+            "cycle": cycle,
+            "t_s": None,
+            "end_of_run": "hold",
+            "timing": "realtime",
+            "stop_reason": None,
+            "drives": [],
+            "bad_frames": {},
+            "encoder_misses": [0, 0],
+            "stamp_ns": stamp_ns,
+        }
+    )
 
 
 def stats_message(cycles: int, stamp_ns: int) -> bytes:

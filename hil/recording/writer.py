@@ -366,14 +366,16 @@ class RecordingWriter:
 
     # -- messages ------------------------------------------------------------------------
 
-    def _add(self, cid: int, topic: str, data: bytes, log_ns: int, publish_ns: int | None,
-             sequence: int | None = None) -> None:
+    def _add(
+        self, cid: int, topic: str, data: bytes, log_ns: int, publish_ns: int | None, sequence: int | None = None
+    ) -> None:
         if sequence is None:
             sequence = self._sequence.get(cid, 0)
             self._sequence[cid] = sequence + 1
         publish = log_ns if publish_ns is None else max(publish_ns, 0)
-        self._mcap.add_message(cid, log_time=max(log_ns, 0), data=data, publish_time=publish,
-                               sequence=sequence & 0xFFFFFFFF)
+        self._mcap.add_message(
+            cid, log_time=max(log_ns, 0), data=data, publish_time=publish, sequence=sequence & 0xFFFFFFFF
+        )
         self.counts[topic] = self.counts.get(topic, 0) + 1
         self._pending = True
 
@@ -494,6 +496,7 @@ class RecordingWriter:
     def __enter__(self) -> "RecordingWriter":
         return self
 
-    def __exit__(self, kind: type[BaseException] | None, value: BaseException | None,
-                 traceback: TracebackType | None) -> None:
+    def __exit__(
+        self, kind: type[BaseException] | None, value: BaseException | None, traceback: TracebackType | None
+    ) -> None:
         self.close()

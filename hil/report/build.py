@@ -94,48 +94,60 @@ def json_ready(value: Any) -> Any:
 
 def run_json(report: RunReport) -> dict[str, Any]:
     """One run of the report as JSON-ready values."""
-    return cast(dict[str, Any], json_ready({
-        "file": report.source,
-        "run": report.run,
-        "label": report.label,
-        "robot": report.robot,
-        "controller": report.controller,
-        "space": report.space,
-        "trajectory": report.trajectory,
-        "timing": report.timing,
-        "period_s": report.period_s,
-        "complete": report.complete,
-        "result": report.result,
-        "controller_result": report.controller_result,
-        "equal": report.equal,
-        "differences": [{"key": d.key, "recorded": d.recorded, "controller": d.controller} for d in report.differences],
-        "mismatch": report.mismatch,
-        "continuity": report.continuity,
-        "missing": report.missing,
-        "notes": report.notes,
-    }))
+    return cast(
+        dict[str, Any],
+        json_ready(
+            {
+                "file": report.source,
+                "run": report.run,
+                "label": report.label,
+                "robot": report.robot,
+                "controller": report.controller,
+                "space": report.space,
+                "trajectory": report.trajectory,
+                "timing": report.timing,
+                "period_s": report.period_s,
+                "complete": report.complete,
+                "result": report.result,
+                "controller_result": report.controller_result,
+                "equal": report.equal,
+                "differences": [
+                    {"key": d.key, "recorded": d.recorded, "controller": d.controller} for d in report.differences
+                ],
+                "mismatch": report.mismatch,
+                "continuity": report.continuity,
+                "missing": report.missing,
+                "notes": report.notes,
+            }
+        ),
+    )
 
 
 def report_json(report: Report) -> dict[str, Any]:
     """The whole report as one JSON-ready object (``hil report --json``)."""
-    return cast(dict[str, Any], json_ready({
-        "recordings": [
+    return cast(
+        dict[str, Any],
+        json_ready(
             {
-                "path": r.path,
-                "closed": r.closed,
-                "truncated": r.truncated,
-                "problem": r.problem,
-                "library": r.library,
-                "messages": r.message_counts,
-                "state_samples": len(r.state),
-                "undecodable": r.undecodable,
-                "metadata": r.metadata,
-                "missing": r.missing,
+                "recordings": [
+                    {
+                        "path": r.path,
+                        "closed": r.closed,
+                        "truncated": r.truncated,
+                        "problem": r.problem,
+                        "library": r.library,
+                        "messages": r.message_counts,
+                        "state_samples": len(r.state),
+                        "undecodable": r.undecodable,
+                        "metadata": r.metadata,
+                        "missing": r.missing,
+                    }
+                    for r in report.recordings
+                ],
+                "runs": [run_json(run) for run in report.runs],
+                "figures": report.figures,
+                "mismatches": len(report.mismatches),
+                "partial": report.partial,
             }
-            for r in report.recordings
-        ],
-        "runs": [run_json(run) for run in report.runs],
-        "figures": report.figures,
-        "mismatches": len(report.mismatches),
-        "partial": report.partial,
-    }))
+        ),
+    )

@@ -67,17 +67,25 @@ def plot_reports(reports: Sequence[RunReport], out_dir: str | Path, overlay: boo
             group = [r for r in drawn if r.space == space]
             assert space is not None
             title = f"{space} space: " + ", ".join(f"{r.label} ({r.controller or '?'})" for r in group)
-            paths.append(plot_runs([(r.label, r.series) for r in group if r.series is not None], space,
-                                   out / f"compare-{space}.png", title))
+            paths.append(
+                plot_runs(
+                    [(r.label, r.series) for r in group if r.series is not None],
+                    space,
+                    out / f"compare-{space}.png",
+                    title,
+                )
+            )
         if drawn:
             paths.append(plot_timing(drawn, out / "compare-timing.png", "loop timing"))
         return paths
     for report in drawn:
         assert report.series is not None and report.space is not None
         stem = _slug(f"{report.source.stem}-run{report.run}")
-        title = (f"{report.label}: {report.robot or '?'} / {report.controller or '?'} / {report.trajectory or '?'}"
-                 + ("" if report.complete else " (incomplete recording)"))
-        paths.append(plot_runs([(report.controller or report.label, report.series)], report.space,
-                               out / f"{stem}.png", title))
+        title = f"{report.label}: {report.robot or '?'} / {report.controller or '?'} / {report.trajectory or '?'}" + (
+            "" if report.complete else " (incomplete recording)"
+        )
+        paths.append(
+            plot_runs([(report.controller or report.label, report.series)], report.space, out / f"{stem}.png", title)
+        )
         paths.append(plot_timing([report], out / f"{stem}-timing.png", f"{report.label}: loop timing"))
     return paths

@@ -221,8 +221,9 @@ def compare(result: dict[str, Any], controller_result: dict[str, Any]) -> tuple[
     return equal, differences
 
 
-def _summarise(robot_name: str | None, controller_name: str | None, space: str, run: Run,
-               period_s: float, notes: list[str]) -> dict[str, Any]:
+def _summarise(
+    robot_name: str | None, controller_name: str | None, space: str, run: Run, period_s: float, notes: list[str]
+) -> dict[str, Any]:
     """:func:`summarise` with the robot and controller loaded by name, or stand-ins that
     carry only the names when they cannot be loaded."""
     from hil.control import load_controller
@@ -258,8 +259,11 @@ def report_run(recording: Recording, run: RunRecording) -> RunReport:
     timing = _text(start.get("timing")) or _text((controller_result or {}).get("timing"))
     rig_value = config.get("rig")
     rig_config: dict[str, Any] = rig_value if isinstance(rig_value, dict) else {}
-    period_s = (_number(start.get("period_s")) or _number((controller_result or {}).get("period_s"))
-                or _number(rig_config.get("period_s")))
+    period_s = (
+        _number(start.get("period_s"))
+        or _number((controller_result or {}).get("period_s"))
+        or _number(rig_config.get("period_s"))
+    )
     traj = run.state.trajectory
     space = _text(start.get("space")) or _infer_space(traj)
     if space is not None and not start.get("space"):
@@ -281,10 +285,23 @@ def report_run(recording: Recording, run: RunRecording) -> RunReport:
     if result is not None and controller_result is not None:
         equal, differences = compare(result, controller_result)
     return RunReport(
-        source=recording.path, run=run.run, label=f"{recording.path.name} run {run.run}",
-        robot=robot, controller=controller, space=space, trajectory=trajectory, timing=timing,
-        period_s=period_s, series=series, lateness_ns=traj["lateness_ns"], latency_ns=traj["latency_ns"],
-        result=result, controller_result=controller_result, equal=equal, differences=differences,
+        source=recording.path,
+        run=run.run,
+        label=f"{recording.path.name} run {run.run}",
+        robot=robot,
+        controller=controller,
+        space=space,
+        trajectory=trajectory,
+        timing=timing,
+        period_s=period_s,
+        series=series,
+        lateness_ns=traj["lateness_ns"],
+        latency_ns=traj["latency_ns"],
+        result=result,
+        controller_result=controller_result,
+        equal=equal,
+        differences=differences,
         continuity=run.continuity.as_dict() if run.continuity is not None else None,
-        missing=list(run.missing), notes=notes,
+        missing=list(run.missing),
+        notes=notes,
     )

@@ -73,7 +73,9 @@ def operational_table(reports: Sequence[RunReport]) -> list[str]:
 
     for report in runs:
         result = report.result or {}
-        lines.append(row(report.label, report.controller or "?", str(len(report.lateness_ns)), result, check_text(report)))
+        lines.append(
+            row(report.label, report.controller or "?", str(len(report.lateness_ns)), result, check_text(report))
+        )
         if report.controller_result is not None:
             theirs = report.controller_result
             lines.append(row("  controller's result", "", _num(theirs.get("cycles"), "d"), theirs, ""))
@@ -103,8 +105,15 @@ def joint_table(reports: Sequence[RunReport]) -> list[str]:
         )
 
     for report in runs:
-        lines.append(row(report.label, report.controller or "?", str(len(report.lateness_ns)),
-                         report.result or {}, check_text(report)))
+        lines.append(
+            row(
+                report.label,
+                report.controller or "?",
+                str(len(report.lateness_ns)),
+                report.result or {},
+                check_text(report),
+            )
+        )
         if report.controller_result is not None:
             theirs = report.controller_result
             lines.append(row("  controller's result", "", _num(theirs.get("cycles"), "d"), theirs, ""))
@@ -140,17 +149,22 @@ def timing_table(reports: Sequence[RunReport]) -> list[str]:
     lines = [
         "loop timing over the trajectory [µs] (deadline miss: lateness + latency > period)",
         f"{'run':<{w}}{'timing':<10}{'cycles':>7}"
-        + "".join(f"{head:>9}" for head in ("late p50", "p99", "max", "comp p50", "p99", "max", "lat p50", "p99", "max"))
+        + "".join(
+            f"{head:>9}" for head in ("late p50", "p99", "max", "comp p50", "p99", "max", "lat p50", "p99", "max")
+        )
         + f"{'misses':>8}",
     ]
 
     def row(label: str, r: dict[str, Any]) -> str:
         values = "".join(
             f"{_num(r.get(f'{name}_us_{stat}'), '.1f'):>9}"
-            for name in ("lateness", "compute", "latency") for stat in ("p50", "p99", "max")
+            for name in ("lateness", "compute", "latency")
+            for stat in ("p50", "p99", "max")
         )
-        return (f"{label:<{w}}{str(r.get('timing') or '?'):<10}{_num(r.get('cycles'), 'd'):>7}{values}"
-                f"{_num(r.get('deadline_misses'), 'd'):>8}")
+        return (
+            f"{label:<{w}}{str(r.get('timing') or '?'):<10}{_num(r.get('cycles'), 'd'):>7}{values}"
+            f"{_num(r.get('deadline_misses'), 'd'):>8}"
+        )
 
     for report in runs:
         assert report.result is not None
@@ -198,12 +212,16 @@ def run_notes(reports: Sequence[RunReport]) -> list[str]:
     """Per run: its differences from the controller's result, what it lacks, how it was computed."""
     lines = []
     for report in reports:
-        head = (f"{report.label}: {report.robot or '?'} / {report.controller or '?'} / {report.trajectory or '?'}, "
-                f"{report.space or '?'} space, period {_num(report.period_s, 'g')} s, {report.timing or '?'}")
+        head = (
+            f"{report.label}: {report.robot or '?'} / {report.controller or '?'} / {report.trajectory or '?'}, "
+            f"{report.space or '?'} space, period {_num(report.period_s, 'g')} s, {report.timing or '?'}"
+        )
         lines.append(head)
         for difference in report.differences:
-            lines.append(f"  {'DIFFERS' if report.complete else 'differs'}: {difference.key}: recorded "
-                         f"{difference.recorded!r}, controller {difference.controller!r}")
+            lines.append(
+                f"  {'DIFFERS' if report.complete else 'differs'}: {difference.key}: recorded "
+                f"{difference.recorded!r}, controller {difference.controller!r}"
+            )
         lines += [f"  missing: {text}" for text in report.missing]
         lines += [f"  note: {text}" for text in report.notes]
     return lines
@@ -212,8 +230,13 @@ def run_notes(reports: Sequence[RunReport]) -> list[str]:
 def render(recordings: Sequence[Recording], reports: Sequence[RunReport]) -> str:
     """The whole text report."""
     blocks: list[list[str]] = [[line for recording in recordings for line in recording_lines(recording)]]
-    for table in (operational_table(reports), joint_table(reports), timing_table(reports),
-                  continuity_table(reports), run_notes(reports)):
+    for table in (
+        operational_table(reports),
+        joint_table(reports),
+        timing_table(reports),
+        continuity_table(reports),
+        run_notes(reports),
+    ):
         if table:
             blocks.append(table)
     if not reports:

@@ -93,7 +93,7 @@ def parse_command(verb: str, payload: bytes) -> Command:
         raise CommandError(f"{verb}: payload must be a JSON object, got {type(args).__name__}")
     if verb == "set-gains":
         if not args:
-            raise CommandError("set-gains: give at least one gain, e.g. {\"kp_per_s\": 10}")
+            raise CommandError('set-gains: give at least one gain, e.g. {"kp_per_s": 10}')
         return Command(verb, args)  # the law's own gains decide (hil.control.gains)
     schema = _SCHEMAS[verb]
     for key in args:
@@ -134,7 +134,7 @@ def printable(text: str, limit: int = MAX_ECHO) -> str:
     """``text`` safe to echo into a reply, an event or a terminal: control characters
     (newlines, terminal escapes) written as escapes (``\\n``, ``\\x1b``), at most ``limit``
     characters (then ``…``)."""
-    out = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in text[:limit + 1])
+    out = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in text[: limit + 1])
     return out if len(out) <= limit else out[:limit] + "…"
 
 
@@ -146,8 +146,10 @@ def _check(verb: str, key: str, kind: str, value: Any) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value) or value <= 0:
         raise CommandError(f"{verb}: {key} must be a positive number of seconds, got {value!r}")
     if value > MAX_DURATION_S:
-        raise CommandError(f"{verb}: {key} is at most {MAX_DURATION_S:g} s (a run's per-cycle records are allocated "
-                           f"before its first cycle), got {value!r}")
+        raise CommandError(
+            f"{verb}: {key} is at most {MAX_DURATION_S:g} s (a run's per-cycle records are allocated "
+            f"before its first cycle), got {value!r}"
+        )
 
 
 def _finite(value: int | float) -> bool:

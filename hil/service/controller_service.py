@@ -31,12 +31,12 @@ went out. Telemetry goes through the :class:`hil.telemetry.publisher.TelemetryPu
 from __future__ import annotations
 
 import dataclasses
-from pathlib import PurePath
 import queue
 import threading
 import time
 from collections import OrderedDict, deque
 from contextlib import nullcontext
+from pathlib import PurePath
 from typing import Any
 
 import can
@@ -44,7 +44,6 @@ import can
 from drivers.interface import DriveError
 from drivers.registry import open_drives
 from drivers.rig import Rig
-from hil_common.config import ConfigError
 from hil.control import PairingError, load_controller
 from hil.control.base import Controller
 from hil.control.gains import GainError, gains_of, with_gains
@@ -52,13 +51,14 @@ from hil.control.user_laws import law_summary
 from hil.loop.controller_loop import ControllerLoop, LoopOutcome, LoopRequest, ServiceHooks
 from hil.loop.realtime import short_switch_interval
 from hil.loop.session import RunPlan, result_of
+from hil.run.start import StartError, TrajectoryError, check_reachable
 from hil.service.commands import Command, CommandError, estop_reason, parse_command, printable
 from hil.supervisor import LATCHED, Supervisor, TransitionRefused
-from hil.run.start import StartError, TrajectoryError, check_reachable
 from hil.telemetry import messages
 from hil.telemetry.publisher import LOCKSTEP_BACKLOG, TelemetryPublisher
 from hil.trajectories import load_trajectory
 from hil.trajectories.base import Trajectory
+from hil_common.config import ConfigError
 from hil_common.robots import Robot, load_robot
 
 #: A command's deadline when its sender gives none: this long after it arrived [s].
@@ -111,15 +111,24 @@ class ControllerService:
         Where the arm starts, for results (``measured``: wherever the previous run left it).
     """
 
-    def __init__(self, rig: Rig, bus: can.BusABC, controller: str | Controller | None = None,
-                 trajectory: str | Trajectory | None = None, duration_s: float | None = None,
-                 ideal_sensors: bool = False, start: str = "measured") -> None:
+    def __init__(
+        self,
+        rig: Rig,
+        bus: can.BusABC,
+        controller: str | Controller | None = None,
+        trajectory: str | Trajectory | None = None,
+        duration_s: float | None = None,
+        ideal_sensors: bool = False,
+        start: str = "measured",
+    ) -> None:
         self.rig = rig
         self.ideal_sensors = ideal_sensors
         self.start = start
         self.robot: Robot = load_robot(rig.robot)
         self.controller: Controller = (
-            controller if isinstance(controller, Controller) else load_controller(controller or rig.controller, self.robot)
+            controller
+            if isinstance(controller, Controller)
+            else load_controller(controller or rig.controller, self.robot)
         )
         self.duration_s = duration_s
         if trajectory is None or isinstance(trajectory, str):
@@ -179,16 +188,33 @@ class ControllerService:
 
     def status(self) -> dict[str, Any]:
         """The ``hil/<rig>/status`` message now."""
-        drives = [{"node": status.node, "joint": status.joint, "seen": status.seen, "state": status.state,
-                   "fault": status.fault, "current_a": status.current_a} for status in self.drives.drive_status()]
+        drives = [
+            {
+                "node": status.node,
+                "joint": status.joint,
+                "seen": status.seen,
+                "state": status.state,
+                "fault": status.fault,
+                "current_a": status.current_a,
+            }
+            for status in self.drives.drive_status()
+        ]
         cycle = self.publisher.last_cycle if self.publisher else None
         return {
-            "rig": self.rig.name, "mode": self.mode, "holding": self.holding,
-            "controller": self.controller.name, "space": self.controller.space,
-            "trajectory": self.trajectory.name, "run": self.run_number,
-            "cycle": cycle, "t_s": None if cycle is None else cycle * self.rig.period_s,
-            "end_of_run": self.rig.service.end_of_run, "timing": self.rig.timing,
-            "stop_reason": self.stop_reason, "drives": drives, "bad_frames": dict(self.drives.health.rejected),
+            "rig": self.rig.name,
+            "mode": self.mode,
+            "holding": self.holding,
+            "controller": self.controller.name,
+            "space": self.controller.space,
+            "trajectory": self.trajectory.name,
+            "run": self.run_number,
+            "cycle": cycle,
+            "t_s": None if cycle is None else cycle * self.rig.period_s,
+            "end_of_run": self.rig.service.end_of_run,
+            "timing": self.rig.timing,
+            "stop_reason": self.stop_reason,
+            "drives": drives,
+            "bad_frames": dict(self.drives.health.rejected),
             "stamp_ns": time.monotonic_ns(),
         }
 
@@ -196,10 +222,16 @@ class ControllerService:
         """The ``hil/<rig>/config`` reply: rig, robot, controller, gains, trajectory."""
         rig = json_ready(dataclasses.asdict(self.rig))
         return {
-            "rig": rig, "robot": self.robot.name, "controller": self.controller.name,
-            "controller_description": self.controller.description, "space": self.controller.space,
-            "gains": gains_of(self.controller), "trajectory": self.trajectory.name,
-            "duration_s": self.trajectory.duration_s, "period_s": self.rig.period_s, "timing": self.rig.timing,
+            "rig": rig,
+            "robot": self.robot.name,
+            "controller": self.controller.name,
+            "controller_description": self.controller.description,
+            "space": self.controller.space,
+            "gains": gains_of(self.controller),
+            "trajectory": self.trajectory.name,
+            "duration_s": self.trajectory.duration_s,
+            "period_s": self.rig.period_s,
+            "timing": self.rig.timing,
             **law_summary(self.controller),  # a user law: which, from where, its parameters
         }
 
@@ -245,9 +277,15 @@ class ControllerService:
         for key in ("message", "reason"):
             if isinstance(reply.get(key), str):
                 reply[key] = printable(reply[key], 1000)
-        self._event("command", f"{verb}: " + (reply.get("message") or f"refused: {reply.get('reason')}"),
-                    "info" if reply["ok"] else "warning", verb=verb, ok=reply["ok"],
-                    reason=reply.get("reason"), payload=printable(payload.decode(errors="replace")))
+        self._event(
+            "command",
+            f"{verb}: " + (reply.get("message") or f"refused: {reply.get('reason')}"),
+            "info" if reply["ok"] else "warning",
+            verb=verb,
+            ok=reply["ok"],
+            reason=reply.get("reason"),
+            payload=printable(payload.decode(errors="replace")),
+        )
 
     def estop(self, reason: str) -> dict[str, Any]:
         """Emergency stop, from any thread, whatever else is queued or being checked: never
@@ -270,12 +308,18 @@ class ControllerService:
         self._to_loop_or_main(request, first=True)
         self._set_mode("estop", f"estop: {reason}")
         if request.done.wait(ESTOP_REPLY_S):
-            reply = messages.reply_ok("estop", request.message, received_ns=received_ns, zeroed_ns=request.zeroed_ns,
-                                      run=self.run_number)
+            reply = messages.reply_ok(
+                "estop", request.message, received_ns=received_ns, zeroed_ns=request.zeroed_ns, run=self.run_number
+            )
         else:
-            reply = messages.reply_ok("estop", f"estop latched; zero current and DISABLE not yet confirmed within "
-                                               f"{ESTOP_REPLY_S:g} s (mode estop: nothing can enable the drives)",
-                                      received_ns=received_ns, zeroed_ns=None, run=self.run_number)
+            reply = messages.reply_ok(
+                "estop",
+                f"estop latched; zero current and DISABLE not yet confirmed within "
+                f"{ESTOP_REPLY_S:g} s (mode estop: nothing can enable the drives)",
+                received_ns=received_ns,
+                zeroed_ns=None,
+                run=self.run_number,
+            )
         self._finish_reply("estop", reply, reason.encode())
         return reply
 
@@ -323,15 +367,21 @@ class ControllerService:
             return self._on_loop(LoopRequest("stop"), verb, deadline_ns)
         if verb == "set-trajectory":
             if running:
-                return refuse("cannot change the trajectory of a run: stop first, or start with {\"trajectory\": …}")
+                return refuse('cannot change the trajectory of a run: stop first, or start with {"trajectory": …}')
             try:
                 trajectory = load_trajectory(args["trajectory"], args.get("duration_s"))
                 self._check_pair(self.controller, trajectory)
             except _SETUP_ERRORS as error:
                 return refuse(str(error))
-            self.trajectory_name, self.duration_s, self.trajectory = args["trajectory"], args.get("duration_s"), trajectory
+            self.trajectory_name, self.duration_s, self.trajectory = (
+                args["trajectory"],
+                args.get("duration_s"),
+                trajectory,
+            )
             self._changed()
-            return messages.reply_ok(verb, f"trajectory {trajectory.name} ({trajectory.duration_s:g} s) for the next start")
+            return messages.reply_ok(
+                verb, f"trajectory {trajectory.name} ({trajectory.duration_s:g} s) for the next start"
+            )
         if verb in ("set-controller", "set-gains"):
             try:
                 if verb == "set-controller":
@@ -348,8 +398,12 @@ class ControllerService:
             if reply["ok"]:
                 self.controller = controller
                 reply["gains"] = gains_of(controller)
-                self._event("controller", f"controller {controller.name}, gains {gains_of(controller)}",
-                            controller=controller.name, gains=gains_of(controller))
+                self._event(
+                    "controller",
+                    f"controller {controller.name}, gains {gains_of(controller)}",
+                    controller=controller.name,
+                    gains=gains_of(controller),
+                )
                 self._changed()
             return reply
         return refuse(f"{verb} is not handled")  # parse_command knows every verb
@@ -358,7 +412,9 @@ class ControllerService:
         """The controller and trajectory a ``start`` asks for, checked against each other."""
         controller = load_controller(args["controller"], self.robot) if "controller" in args else self.controller
         if "trajectory" in args or "duration_s" in args:
-            trajectory = load_trajectory(args.get("trajectory", self.trajectory_name), args.get("duration_s", self.duration_s))
+            trajectory = load_trajectory(
+                args.get("trajectory", self.trajectory_name), args.get("duration_s", self.duration_s)
+            )
         else:
             trajectory = self.trajectory
         self._check_pair(controller, trajectory)
@@ -420,8 +476,9 @@ class ControllerService:
         if up:
             self._event("zenoh-link", "Zenoh router reachable", "info", up=True, policy=policy)
             return
-        self._event("zenoh-link", f"Zenoh link lost: no router reachable ({policy})", "warning", up=False,
-                    policy=policy)
+        self._event(
+            "zenoh-link", f"Zenoh link lost: no router reachable ({policy})", "warning", up=False, policy=policy
+        )
         if policy == "stop" and self.mode == "running":  # a hold goes on: its stop would disable
             self._to_loop_or_main(LoopRequest("stop", payload="zenoh-loss"))
 
@@ -506,33 +563,54 @@ class ControllerService:
                 next_request.answer(False, f"in {self.mode} ({self.stop_reason}): clear-fault first")
                 next_request = None
 
-    def _one_run(self, request: LoopRequest, controller: Controller, trajectory: Trajectory,
-                 enabled: bool) -> LoopOutcome | None:
+    def _one_run(
+        self, request: LoopRequest, controller: Controller, trajectory: Trajectory, enabled: bool
+    ) -> LoopOutcome | None:
         with self._state_lock:
             self.run_number += 1
             self.controller, self.trajectory = controller, trajectory
             self.supervisor.stop_reason = None
             run = self.run_number
-        plan = RunPlan(self.rig, self.robot, controller, trajectory, trajectory.duration_s, self.realtime,
-                       self.start if run == 1 else "measured", self.ideal_sensors)
+        plan = RunPlan(
+            self.rig,
+            self.robot,
+            controller,
+            trajectory,
+            trajectory.duration_s,
+            self.realtime,
+            self.start if run == 1 else "measured",
+            self.ideal_sensors,
+        )
         self._pending_start = request
         published_end = threading.Event()
         begun = time.perf_counter()
         assert self.publisher is not None
         publisher = self.publisher
         hooks = ServiceHooks(
-            run_number=run, samples=publisher.samples, inbox=self._inbox, end_of_run=self.rig.service.end_of_run,
+            run_number=run,
+            samples=publisher.samples,
+            inbox=self._inbox,
+            end_of_run=self.rig.service.end_of_run,
             blend_cycles=max(1, int(round(self.rig.service.switch_blend_s / self.rig.period_s))),
-            on_trajectory_end=lambda held: self._publish_run_end(plan, held, time.perf_counter() - begun, published_end,
-                                                                 in_loop=True),
-            wait_for_room=None if self.realtime else publisher.wait_for_room, backlog=LOCKSTEP_BACKLOG,
-            enabled=enabled, on_mode=self._on_loop_mode, on_pace=publisher.align, on_event=self._event,
+            on_trajectory_end=lambda held: self._publish_run_end(
+                plan, held, time.perf_counter() - begun, published_end, in_loop=True
+            ),
+            wait_for_room=None if self.realtime else publisher.wait_for_room,
+            backlog=LOCKSTEP_BACKLOG,
+            enabled=enabled,
+            on_mode=self._on_loop_mode,
+            on_pace=publisher.align,
+            on_event=self._event,
             before_enable=lambda: self._commit_start(request),
         )
-        loop = ControllerLoop(self.rig, self.robot, controller, trajectory, self.drives, trajectory.duration_s,
-                              self.realtime, hooks)
-        self._event("run-start", f"run {run}: {controller.name} on {trajectory.name} ({trajectory.duration_s:g} s)",
-                    **self._run_description(run, controller, trajectory))
+        loop = ControllerLoop(
+            self.rig, self.robot, controller, trajectory, self.drives, trajectory.duration_s, self.realtime, hooks
+        )
+        self._event(
+            "run-start",
+            f"run {run}: {controller.name} on {trajectory.name} ({trajectory.duration_s:g} s)",
+            **self._run_description(run, controller, trajectory),
+        )
         with self._state_lock:
             self._loop_active = True
         try:
@@ -603,8 +681,15 @@ class ControllerService:
             pass  # an estop came as the run ended: it stays (the main thread disables again)
         elif outcome.ended == "safe-stop":
             self._set_mode("fault", outcome.stop_reason)
-            self._event("fault", f"safe stop: {outcome.stop_reason}", "error", reason=outcome.stop_reason,
-                        stop_kind=outcome.stop_kind, time_to_safe=outcome.time_to_safe, notes=outcome.notes)
+            self._event(
+                "fault",
+                f"safe stop: {outcome.stop_reason}",
+                "error",
+                reason=outcome.stop_reason,
+                stop_kind=outcome.stop_kind,
+                time_to_safe=outcome.time_to_safe,
+                notes=outcome.notes,
+            )
         else:
             self._set_mode("idle", None)
         if outcome.closing is not None and not outcome.closing.done.is_set():  # answered in its final mode
@@ -629,8 +714,9 @@ class ControllerService:
         if request is not None and not request.done.is_set():
             request.answer(ok, f"run {self.run_number} started: {self.controller.name} on {self.trajectory.name}")
 
-    def _publish_run_end(self, plan: RunPlan, outcome: LoopOutcome, wall_s: float, published: threading.Event,
-                         in_loop: bool = False) -> None:
+    def _publish_run_end(
+        self, plan: RunPlan, outcome: LoopOutcome, wall_s: float, published: threading.Event, in_loop: bool = False
+    ) -> None:
         """Summarise the trajectory phase and publish ``run-end``: in a thread of its own when
         called from the loop (``in_loop``: the summary takes tens of milliseconds, longer than
         the drives' watchdog), else at once (after the run, before the mode changes)."""
@@ -656,10 +742,18 @@ class ControllerService:
 
     def _run_description(self, run: int, controller: Controller, trajectory: Trajectory) -> dict[str, Any]:
         return {
-            "run": run, "rig": self.rig.name, "robot": self.robot.name, "controller": controller.name,
-            "space": controller.space, "trajectory": trajectory.name, "duration_s": trajectory.duration_s,
-            "period_s": self.rig.period_s, "timing": self.rig.timing, "gains": gains_of(controller),
-            "end_of_run": self.rig.service.end_of_run, **law_summary(controller),
+            "run": run,
+            "rig": self.rig.name,
+            "robot": self.robot.name,
+            "controller": controller.name,
+            "space": controller.space,
+            "trajectory": trajectory.name,
+            "duration_s": trajectory.duration_s,
+            "period_s": self.rig.period_s,
+            "timing": self.rig.timing,
+            "gains": gains_of(controller),
+            "end_of_run": self.rig.service.end_of_run,
+            **law_summary(controller),
         }
 
     def _clear_fault(self, request: LoopRequest) -> None:
@@ -694,13 +788,27 @@ class ControllerService:
             else:
                 refused = ""
         if refused:
-            self._event("mode", f"mode {self.mode} kept: {refused}", "warning", mode=self.mode, holding=self.holding,
-                        refused=mode, reason=reason)
+            self._event(
+                "mode",
+                f"mode {self.mode} kept: {refused}",
+                "warning",
+                mode=self.mode,
+                holding=self.holding,
+                refused=mode,
+                reason=reason,
+            )
             return False
         if before != (mode, holding):
             text = f"mode {before[0]}{' (holding)' if before[1] else ''} → {mode}{' (holding)' if holding else ''}"
-            self._event("mode", text + (f": {reason}" if reason else ""), "error" if mode in ("fault", "estop") else "info",
-                        mode=mode, holding=holding, previous=before[0], reason=reason)
+            self._event(
+                "mode",
+                text + (f": {reason}" if reason else ""),
+                "error" if mode in ("fault", "estop") else "info",
+                mode=mode,
+                holding=holding,
+                previous=before[0],
+                reason=reason,
+            )
             self._changed()
         return True
 

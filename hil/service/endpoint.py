@@ -80,8 +80,9 @@ class ServiceEndpoint:
         waiting for a processor.
     """
 
-    def __init__(self, service: ControllerService, session: zenoh.Session, json_state: bool = False,
-                 estop_priority: int = 0) -> None:
+    def __init__(
+        self, service: ControllerService, session: zenoh.Session, json_state: bool = False, estop_priority: int = 0
+    ) -> None:
         self.service = service
         self.estop_priority = estop_priority
         self._estop_thread_raised = False
@@ -89,21 +90,27 @@ class ServiceEndpoint:
         self.keys = RigKeys(service.rig.name)
         health = service.drives.health
         self.publisher = TelemetryPublisher(
-            session, self.keys, service.robot.arm.forward_kinematics, service.rig.period_s,
-            lossless=not service.realtime, status=service.status,
+            session,
+            self.keys,
+            service.robot.arm.forward_kinematics,
+            service.rig.period_s,
+            lossless=not service.realtime,
+            status=service.status,
             bus_counters=lambda: (health.frames_in + health.frames_out, health.data_bytes_in + health.data_bytes_out),
-            bitrate_bit_s=service.rig.bus.bitrate_bit_s, json_state=json_state,
+            bitrate_bit_s=service.rig.bus.bitrate_bit_s,
+            json_state=json_state,
         )
         service.attach(self.publisher)
         # (query, verb, deadline [monotonic ns]) for the command thread
         self._queued: queue.Queue[tuple[zenoh.Query, str, int]] = queue.Queue(COMMAND_QUEUE)
         #: Queries answered ``busy`` (the command queue was full).
         self.busy_replies = 0
-        self._estop: Any = session.declare_queryable(self.keys.command("estop"),
-                                                zenoh.handlers.Callback(self._carry_out_estop, indirect=True),
-                                                complete=True)
-        self._commands: Any = session.declare_queryable(self.keys.commands,
-                                                   zenoh.handlers.Callback(self._sort_query, indirect=True))
+        self._estop: Any = session.declare_queryable(
+            self.keys.command("estop"), zenoh.handlers.Callback(self._carry_out_estop, indirect=True), complete=True
+        )
+        self._commands: Any = session.declare_queryable(
+            self.keys.commands, zenoh.handlers.Callback(self._sort_query, indirect=True)
+        )
         self._config = session.declare_queryable(self.keys.config, zenoh.handlers.FifoChannel(16))
         self._threads = [
             threading.Thread(target=self._take_commands, name="hil-commands", daemon=True),
@@ -119,14 +126,19 @@ class ServiceEndpoint:
         for thread in self._threads:
             thread.start()
         self._token = self.session.liveliness().declare_token(self.keys.alive_token("controller"))
-        self.publisher.event("mode", f"controller service of rig {self.service.rig.name} up, mode {self.service.mode}",
-                             mode=self.service.mode)
+        self.publisher.event(
+            "mode",
+            f"controller service of rig {self.service.rig.name} up, mode {self.service.mode}",
+            mode=self.service.mode,
+        )
         self.publisher.status_changed()
 
     def close(self) -> None:
         """Publish what is queued, end the answering threads (a command being carried out is
         answered first) and withdraw the token; the caller closes the session."""
-        self.publisher.event("mode", f"controller service of rig {self.service.rig.name} going down", mode=self.service.mode)
+        self.publisher.event(
+            "mode", f"controller service of rig {self.service.rig.name} going down", mode=self.service.mode
+        )
         self.publisher.stop()
         self._estop.undeclare()
         self._commands.undeclare()  # no more queries sorted; those queued are answered
@@ -158,8 +170,9 @@ class ServiceEndpoint:
             self._queued.put_nowait(item)
         except queue.Full:
             self.busy_replies += 1
-            reply = messages.reply_refused(verb, f"busy: {COMMAND_QUEUE} commands are waiting; try again", busy=True,
-                                           mode=self.service.mode)
+            reply = messages.reply_refused(
+                verb, f"busy: {COMMAND_QUEUE} commands are waiting; try again", busy=True, mode=self.service.mode
+            )
             self._send(query, False, messages.dumps(reply))
 
     def _take_commands(self) -> None:
@@ -239,7 +252,11 @@ def deadline_of(query: zenoh.Query, received_ns: int) -> int:
             asked = json.loads(attachment.to_bytes()).get("timeout_s")
         except (ValueError, AttributeError, RecursionError):
             asked = None
-        if isinstance(asked, (int, float)) and not isinstance(asked, bool) and math.isfinite(asked) \
-                and 0 < asked <= MAX_TIMEOUT_S:
+        if (
+            isinstance(asked, (int, float))
+            and not isinstance(asked, bool)
+            and math.isfinite(asked)
+            and 0 < asked <= MAX_TIMEOUT_S
+        ):
             timeout_s = float(asked)
     return received_ns + int(DEADLINE_SHARE * timeout_s * 1e9)

@@ -41,13 +41,14 @@ from hil.control.vectorised import BatchLaw, batch_form
 from hil.control.vectorised.arm import PopulationArm, rk4_step
 from hil.run import metrics
 from hil.run.record import summarise
-from hil.sim.simulate import SimulationError, simulate
 from hil.run.start import TrajectoryError
+from hil.sim.simulate import SimulationError, simulate
 from hil.trajectories.base import OPERATIONAL, Reference, Trajectory
 from hil_common.robots import Robot
 
 Array = NDArray[np.float64]
 Result = dict[str, Any]
+
 
 @dataclass(frozen=True)
 class Task:
@@ -86,8 +87,16 @@ class Task:
     operational: bool
 
     @classmethod
-    def build(cls, robot: Robot, trajectory: Trajectory, q0: Sequence[float], dq0: Sequence[float],
-              duration_s: float, period_s: float, substeps: int) -> "Task":
+    def build(
+        cls,
+        robot: Robot,
+        trajectory: Trajectory,
+        q0: Sequence[float],
+        dq0: Sequence[float],
+        duration_s: float,
+        period_s: float,
+        substeps: int,
+    ) -> "Task":
         """Sample the trajectory at every control instant of the run, once."""
         cycles = int(round(duration_s / period_s))
         if cycles < 1:
@@ -96,9 +105,19 @@ class Task:
             raise ValueError(f"substeps must be >= 1, got {substeps}")
         references = [trajectory.sample(k * period_s) for k in range(cycles)]
         flat = np.array([(*r.pos, *r.vel, *r.acc) for r in references], dtype=float)
-        return cls(robot, PopulationArm(robot.arm), references, flat[:, :2].copy(), np.isfinite(flat).all(axis=1),
-                   (float(q0[0]), float(q0[1])), (float(dq0[0]), float(dq0[1])), period_s, substeps, cycles,
-                   trajectory.space == OPERATIONAL)
+        return cls(
+            robot,
+            PopulationArm(robot.arm),
+            references,
+            flat[:, :2].copy(),
+            np.isfinite(flat).all(axis=1),
+            (float(q0[0]), float(q0[1])),
+            (float(dq0[0]), float(dq0[1])),
+            period_s,
+            substeps,
+            cycles,
+            trajectory.space == OPERATIONAL,
+        )
 
 
 def stopped(t_s: float, cycle: int, why: str) -> str:
@@ -110,8 +129,12 @@ def failed_result(robot: Robot, controller: Controller, period_s: float, cycle: 
     """The result of a member that stopped: ``summarise``'s keys (figures None), then ``error``,
     ``cycle`` and ``time_s`` (None when not known)."""
     result = metrics.empty_result()
-    result.update(robot=robot.name, controller=controller.name, period_s=period_s,
-                  duration_s=None if cycle is None else cycle * period_s)
+    result.update(
+        robot=robot.name,
+        controller=controller.name,
+        period_s=period_s,
+        duration_s=None if cycle is None else cycle * period_s,
+    )
     result.update(error=message, cycle=cycle, time_s=None if cycle is None else cycle * period_s)
     return result
 
@@ -128,7 +151,9 @@ def explain(controller: Controller, q: Any, dq: Any, ref: Reference, t_s: float,
     if not math.isfinite(demand[0] + demand[1]):
         return stopped(t_s, cycle, f"law returned torque {demand}")
     batch = (float(batch_tau[0]), float(batch_tau[1]))
-    return stopped(t_s, cycle, f"batch form of law {controller.name} returned torque {batch} (the scalar law gives {demand})")
+    return stopped(
+        t_s, cycle, f"batch form of law {controller.name} returned torque {batch} (the scalar law gives {demand})"
+    )
 
 
 def take(tree: Any, keep: NDArray[np.intp]) -> Any:
@@ -208,12 +233,17 @@ class Figures:
         n = self.cycles
         out: Result = {}
         if self.operational:
-            out.update(max_error_m=float(self.error_max[j]), rms_error_m=float(np.sqrt(self.squares[j] / n)),
-                       var_error_m2=float(self.m2[j] / n))
+            out.update(
+                max_error_m=float(self.error_max[j]),
+                rms_error_m=float(np.sqrt(self.squares[j] / n)),
+                var_error_m2=float(self.m2[j] / n),
+            )
         else:
             out["rms_joint_error_deg"] = [float(v) for v in np.sqrt(self.squares[:, j] / n)]
             steady = self.steady_cycles
-            out["rms_joint_error_ss_deg"] = [float(v) for v in np.sqrt(self.steady_squares[:, j] / steady)] if steady else None
+            out["rms_joint_error_ss_deg"] = (
+                [float(v) for v in np.sqrt(self.steady_squares[:, j] / steady)] if steady else None
+            )
         out.update(
             peak_torque_nm=[float(v) for v in self.peak[:, j]],
             torque_variation_nm=[float(v) for v in self.variation[:, j]],
@@ -264,9 +294,13 @@ class Population:
         for j, (index, controller) in enumerate(zip(self.indices, self.controllers)):
             result = metrics.empty_result()
             result.update(self.figures.figures(j))
-            result.update(robot=task.robot.name, controller=controller.name,
-                          duration_s=float(self.figures.cycles * task.period_s), period_s=task.period_s,
-                          compute_us_median=compute_us)
+            result.update(
+                robot=task.robot.name,
+                controller=controller.name,
+                duration_s=float(self.figures.cycles * task.period_s),
+                period_s=task.period_s,
+                compute_us_median=compute_us,
+            )
             self.results[index] = result
         return self.results
 
@@ -278,8 +312,14 @@ class Population:
         y = self.y
         bad = ~np.isfinite(y[0] + y[1] + y[2] + y[3]) | (not task.reference_finite[k])
         if bad.any():
-            self.fail(bad, k, [stopped(t, k, str(NonFiniteInputError(self._pair(y, 0, j), self._pair(y, 2, j), ref)))
-                               for j in np.flatnonzero(bad)])
+            self.fail(
+                bad,
+                k,
+                [
+                    stopped(t, k, str(NonFiniteInputError(self._pair(y, 0, j), self._pair(y, 2, j), ref)))
+                    for j in np.flatnonzero(bad)
+                ],
+            )
             if not self.controllers:
                 return False
             y = self.y
@@ -293,8 +333,11 @@ class Population:
             return False
         compute = time.perf_counter_ns() - started
         if demand.shape != (len(self.controllers), 2):
-            why = stopped(t, k, f"batch form of law returned torque of shape {demand.shape}, expected "
-                                f"({len(self.controllers)}, 2)")
+            why = stopped(
+                t,
+                k,
+                f"batch form of law returned torque of shape {demand.shape}, expected ({len(self.controllers)}, 2)",
+            )
             self.fail(np.ones(len(self.controllers), dtype=bool), k, [why] * len(self.controllers))
             return False
         self.memory = memory
@@ -336,8 +379,11 @@ class Population:
         self.memory = take(self.memory, keep)
         if self.controllers:
             select = getattr(self.form, "select", None)
-            self.params = (select(self.params, keep) if select is not None
-                           else self.form.stack([c.params for c in self.controllers]))
+            self.params = (
+                select(self.params, keep)
+                if select is not None
+                else self.form.stack([c.params for c in self.controllers])
+            )
         return keep
 
 
@@ -364,8 +410,9 @@ def scalar_result(robot: Robot, controller: Controller, trajectory: Trajectory, 
     except TrajectoryError:
         raise
     except Exception as error:  # a user law's own failure must not stop the others
-        return failed_result(robot, controller, period_s, None, f"law {controller.name} raised "
-                                                                 f"{type(error).__name__}: {error}")
+        return failed_result(
+            robot, controller, period_s, None, f"law {controller.name} raised {type(error).__name__}: {error}"
+        )
     return summarise(robot, controller, run, period_s)
 
 
@@ -373,8 +420,9 @@ def _population_job(form: BatchLaw, controllers: list[Controller], indices: list
     return Population(form, controllers, indices, task).run()
 
 
-def _scalar_job(index: int, robot: Robot, controller: Controller, trajectory: Trajectory,
-                run_args: tuple[Any, ...]) -> dict[int, Result]:
+def _scalar_job(
+    index: int, robot: Robot, controller: Controller, trajectory: Trajectory, run_args: tuple[Any, ...]
+) -> dict[int, Result]:
     return {index: scalar_result(robot, controller, trajectory, run_args)}
 
 
@@ -455,8 +503,10 @@ def simulate_population(
         raise ValueError(f"workers must be >= 1, got {workers}")
     for controller in controllers:
         if controller.space != trajectory.space:
-            raise TrajectoryError(f"controller {controller.name} works in {controller.space} space but trajectory "
-                                  f"{trajectory.name} is in {trajectory.space} space")
+            raise TrajectoryError(
+                f"controller {controller.name} works in {controller.space} space but trajectory "
+                f"{trajectory.name} is in {trajectory.space} space"
+            )
     task = Task.build(robot, trajectory, q0, dq0, duration_s, period_s, substeps)
     groups: dict[int, tuple[BatchLaw, list[int]]] = {}
     scalar: list[int] = []

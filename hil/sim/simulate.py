@@ -100,8 +100,19 @@ def simulate(
         tau2 = min(max(demand[1], -lim2), lim2)
         position = arm.forward_kinematics(q) if operational else q
         rows[k] = (
-            t, q[0], q[1], dq[0], dq[1], ref.pos[0], ref.pos[1], position[0], position[1],
-            tau1, tau2, tau1 != demand[0] or tau2 != demand[1], compute,
+            t,
+            q[0],
+            q[1],
+            dq[0],
+            dq[1],
+            ref.pos[0],
+            ref.pos[1],
+            position[0],
+            position[1],
+            tau1,
+            tau2,
+            tau1 != demand[0] or tau2 != demand[1],
+            compute,
         )
         q, dq = integrator.step(q, dq, (tau1, tau2), period_s)
     return Run.from_rows(rows)

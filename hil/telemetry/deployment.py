@@ -48,7 +48,12 @@ DEFAULT_DAYS = 90
 
 #: The files a deployment directory holds.
 CA_CERT, ROUTER_CERT, ROUTER_KEY, PASSWORDS, ROUTER_CONFIG = (
-    "ca-cert.pem", "router-cert.pem", "router-key.pem", "passwords.txt", "router.json5")
+    "ca-cert.pem",
+    "router-cert.pem",
+    "router-key.pem",
+    "passwords.txt",
+    "router.json5",
+)
 
 _TLS_ENDPOINT = re.compile(r"^tls/(?P<host>\[[0-9A-Fa-f:.]+\]|[^:/\[\]]+):(?P<port>\d{1,5})$")
 
@@ -98,13 +103,19 @@ def tls_host(endpoint: str) -> str:
         raise DeploymentError(f"the router's endpoint {endpoint!r} is not tls/HOST:PORT, e.g. tls/127.0.0.1:7447")
     host = match["host"].strip("[]")
     if host in ("0.0.0.0", "::"):
-        raise DeploymentError(f"the router's endpoint {endpoint!r} must name the address the clients connect to "
-                              "(its certificate names it), not a wildcard address")
+        raise DeploymentError(
+            f"the router's endpoint {endpoint!r} must name the address the clients connect to "
+            "(its certificate names it), not a wildcard address"
+        )
     return host
 
 
-def make_deployment(directory: str | Path, endpoint: str = "tls/127.0.0.1:7447", days: int = DEFAULT_DAYS,
-                    template_dir: Path = TEMPLATE_DIR) -> Deployment:
+def make_deployment(
+    directory: str | Path,
+    endpoint: str = "tls/127.0.0.1:7447",
+    days: int = DEFAULT_DAYS,
+    template_dir: Path = TEMPLATE_DIR,
+) -> Deployment:
     """Write an authenticated bench's certificates, passwords and Zenoh configs into ``directory``.
 
     Parameters
@@ -136,15 +147,20 @@ def make_deployment(directory: str | Path, endpoint: str = "tls/127.0.0.1:7447",
         make_certificates(directory, host, days)
         passwords = {user: secrets.token_urlsafe(18) for user in USERS}
         _write_private(directory / PASSWORDS, "".join(f"{user}:{password}\n" for user, password in passwords.items()))
-        fill = {"@DIR@": _json_text(str(directory)), "@LISTEN@": _json_text(endpoint),
-                "@CONNECT@": _json_text(endpoint)}
+        fill = {
+            "@DIR@": _json_text(str(directory)),
+            "@LISTEN@": _json_text(endpoint),
+            "@CONNECT@": _json_text(endpoint),
+        }
         router = directory / ROUTER_CONFIG
         _write_private(router, _filled(template_dir / ROUTER_CONFIG, fill))
         clients = {}
         for user in USERS:
             clients[user] = directory / f"{user}.json5"
-            _write_private(clients[user], _filled(template_dir / f"{user}.json5",
-                                                  {**fill, "@PASSWORD@": _json_text(passwords[user])}))
+            _write_private(
+                clients[user],
+                _filled(template_dir / f"{user}.json5", {**fill, "@PASSWORD@": _json_text(passwords[user])}),
+            )
     except BaseException:
         for name in names:  # none was there before: leave no half-made bench behind
             (directory / name).unlink(missing_ok=True)
@@ -170,28 +186,67 @@ def make_certificates(directory: Path, host: str, days: int = DEFAULT_DAYS) -> t
     """
     openssl = shutil.which("openssl")
     if openssl is None:
-        raise DeploymentError("the openssl command is not installed (e.g. apt install openssl): it makes the certificates")
+        raise DeploymentError(
+            "the openssl command is not installed (e.g. apt install openssl): it makes the certificates"
+        )
     ca_cert, cert, key = directory / CA_CERT, directory / ROUTER_CERT, directory / ROUTER_KEY
     with tempfile.TemporaryDirectory(prefix="hil-ca-") as scratch:  # owner-only, removed with what it holds
         ca_key, new_key = Path(scratch, "ca-key.pem"), Path(scratch, "router-key.pem")
         request, extensions = Path(scratch, "router.csr"), Path(scratch, "ext.cnf")
         curve = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:P-256", "-nodes"]
-        _openssl(openssl, "req", "-x509", *curve, "-keyout", ca_key, "-out", ca_cert, "-days", str(days),
-                 "-subj", "/CN=hil bench CA (throw-away)",
-                 "-addext", "basicConstraints=critical,CA:TRUE", "-addext", "keyUsage=critical,keyCertSign,cRLSign")
+        _openssl(
+            openssl,
+            "req",
+            "-x509",
+            *curve,
+            "-keyout",
+            ca_key,
+            "-out",
+            ca_cert,
+            "-days",
+            str(days),
+            "-subj",
+            "/CN=hil bench CA (throw-away)",
+            "-addext",
+            "basicConstraints=critical,CA:TRUE",
+            "-addext",
+            "keyUsage=critical,keyCertSign,cRLSign",
+        )
         _openssl(openssl, "req", "-new", *curve, "-keyout", new_key, "-out", request, "-subj", f"/CN={host}")
-        extensions.write_text(f"subjectAltName={_alt_names(host)}\nbasicConstraints=critical,CA:FALSE\n"
-                              "keyUsage=critical,digitalSignature\nextendedKeyUsage=serverAuth\n")
-        _openssl(openssl, "x509", "-req", "-in", request, "-CA", ca_cert, "-CAkey", ca_key,
-                 "-set_serial", str(secrets.randbits(63)), "-days", str(days), "-extfile", extensions, "-out", cert)
+        extensions.write_text(
+            f"subjectAltName={_alt_names(host)}\nbasicConstraints=critical,CA:FALSE\n"
+            "keyUsage=critical,digitalSignature\nextendedKeyUsage=serverAuth\n"
+        )
+        _openssl(
+            openssl,
+            "x509",
+            "-req",
+            "-in",
+            request,
+            "-CA",
+            ca_cert,
+            "-CAkey",
+            ca_key,
+            "-set_serial",
+            str(secrets.randbits(63)),
+            "-days",
+            str(days),
+            "-extfile",
+            extensions,
+            "-out",
+            cert,
+        )
         _write_private(key, new_key.read_text())
     return ca_cert, cert, key
 
 
 def _alt_names(host: str) -> str:
     """``subjectAltName`` of the router's certificate: IP or DNS, both forms for loopback."""
-    names = {"127.0.0.1": ["IP:127.0.0.1", "DNS:localhost"], "localhost": ["DNS:localhost", "IP:127.0.0.1"],
-             "::1": ["IP:::1", "DNS:localhost"]}.get(host)
+    names = {
+        "127.0.0.1": ["IP:127.0.0.1", "DNS:localhost"],
+        "localhost": ["DNS:localhost", "IP:127.0.0.1"],
+        "::1": ["IP:::1", "DNS:localhost"],
+    }.get(host)
     if names is None:
         try:
             names = [f"IP:{ipaddress.ip_address(host)}"]

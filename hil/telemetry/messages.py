@@ -26,8 +26,18 @@ MODES = SUPERVISOR_MODES
 LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 
 #: Event kinds.
-EVENT_KINDS = ("mode", "command", "fault", "run-start", "run-end", "controller", "telemetry", "rate-anomaly",
-               "zenoh-link", "approach")
+EVENT_KINDS = (
+    "mode",
+    "command",
+    "fault",
+    "run-start",
+    "run-end",
+    "controller",
+    "telemetry",
+    "rate-anomaly",
+    "zenoh-link",
+    "approach",
+)
 
 JSON_ENCODING = "application/json"
 
@@ -47,8 +57,9 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def event(kind: str, message: str, stamp_ns: int, level: str = "info", source: str = "hil.controller",
-          **data: Any) -> dict[str, Any]:
+def event(
+    kind: str, message: str, stamp_ns: int, level: str = "info", source: str = "hil.controller", **data: Any
+) -> dict[str, Any]:
     """An event: foxglove.Log fields plus ``kind`` and ``data``.
 
     Parameters
@@ -178,7 +189,9 @@ STATS_KEYS = (
 #: JSON schema of ``hil/<rig>/stats``.
 STATS_SCHEMA = _object(
     "hil.Stats",
-    {name: {"type": ["number", "null"], "description": f"{text}" + (f" [{unit}]" if unit else "")}
-     for name, unit, text in STATS_KEYS},
+    {
+        name: {"type": ["number", "null"], "description": f"{text}" + (f" [{unit}]" if unit else "")}
+        for name, unit, text in STATS_KEYS
+    },
     [name for name, _, _ in STATS_KEYS],
 )

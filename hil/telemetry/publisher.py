@@ -41,8 +41,28 @@ from hil.telemetry.keys import RigKeys
 
 #: The tuple the loop appends per cycle, in order (operational: whether ref/pos are x, not q).
 RAW_FIELDS = (
-    "run", "cycle", "phase", "t_s", "stamp_ns", "lateness_ns", "compute_ns", "latency_ns",
-    "q1", "q2", "dq1", "dq2", "ref1", "ref2", "pos1", "pos2", "tau1", "tau2", "i1", "i2", "sat1", "sat2",
+    "run",
+    "cycle",
+    "phase",
+    "t_s",
+    "stamp_ns",
+    "lateness_ns",
+    "compute_ns",
+    "latency_ns",
+    "q1",
+    "q2",
+    "dq1",
+    "dq2",
+    "ref1",
+    "ref2",
+    "pos1",
+    "pos2",
+    "tau1",
+    "tau2",
+    "i1",
+    "i2",
+    "sat1",
+    "sat2",
     "operational",
 )
 
@@ -112,11 +132,15 @@ class TelemetryPublisher:
         self._messages: deque[tuple[str, bytes]] = deque()
         block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
         self._state_pub = session.declare_publisher(
-            keys.state, congestion_control=block if lossless else drop, priority=zenoh.Priority.DATA_HIGH,
+            keys.state,
+            congestion_control=block if lossless else drop,
+            priority=zenoh.Priority.DATA_HIGH,
             encoding=zenoh.Encoding(state.JSON_ENCODING if json_state else state.BINARY_ENCODING),
         )
         self._pubs = {
-            key: session.declare_publisher(key, congestion_control=block, encoding=zenoh.Encoding(messages.JSON_ENCODING))
+            key: session.declare_publisher(
+                key, congestion_control=block, encoding=zenoh.Encoding(messages.JSON_ENCODING)
+            )
             for key in (keys.status, keys.stats, keys.events)
         }
         self._pace: tuple[int, int] | None = None  # the loop's (origin, period) [ns] when paced
@@ -161,7 +185,9 @@ class TelemetryPublisher:
 
     def event(self, kind: str, message: str, level: str = "info", **data: Any) -> None:
         """Queue an event (:func:`hil.telemetry.messages.event`)."""
-        self._messages.append((self.keys.events, messages.dumps(messages.event(kind, message, time.monotonic_ns(), level, **data))))
+        self._messages.append(
+            (self.keys.events, messages.dumps(messages.event(kind, message, time.monotonic_ns(), level, **data)))
+        )
 
     def status_changed(self) -> None:
         """Publish the status soon (within a wake-up)."""
@@ -221,8 +247,31 @@ class TelemetryPublisher:
             self._pubs[key].put(payload)
 
     def _encode(self, raw: tuple[Any, ...]) -> bytes:
-        (run, cycle, phase, t_s, stamp_ns, lateness_ns, compute_ns, latency_ns, q1, q2, dq1, dq2,
-         ref1, ref2, pos1, pos2, tau1, tau2, i1, i2, sat1, sat2, operational) = raw
+        (
+            run,
+            cycle,
+            phase,
+            t_s,
+            stamp_ns,
+            lateness_ns,
+            compute_ns,
+            latency_ns,
+            q1,
+            q2,
+            dq1,
+            dq2,
+            ref1,
+            ref2,
+            pos1,
+            pos2,
+            tau1,
+            tau2,
+            i1,
+            i2,
+            sat1,
+            sat2,
+            operational,
+        ) = raw
         last_run, last_cycle = self._last
         if run == last_run and cycle > last_cycle + 1:
             self.dropped += cycle - last_cycle - 1  # the deque was full: the oldest went
@@ -234,8 +283,23 @@ class TelemetryPublisher:
         else:
             x, x_d, q_d = self.forward_kinematics((q1, q2)), nan, (ref1, ref2)
         payload = state.encode(
-            run, cycle, phase, t_s, stamp_ns, lateness_ns, compute_ns, latency_ns, (q1, q2), (dq1, dq2), q_d, x, x_d,
-            (ref1 - pos1, ref2 - pos2), (tau1, tau2), (i1, i2), (sat1, sat2),
+            run,
+            cycle,
+            phase,
+            t_s,
+            stamp_ns,
+            lateness_ns,
+            compute_ns,
+            latency_ns,
+            (q1, q2),
+            (dq1, dq2),
+            q_d,
+            x,
+            x_d,
+            (ref1 - pos1, ref2 - pos2),
+            (tau1, tau2),
+            (i1, i2),
+            (sat1, sat2),
         )
         return state.encode_json(state.decode(payload)) if self.json_state else payload
 
@@ -255,14 +319,20 @@ class TelemetryPublisher:
             lateness_us, compute_us = timing[:, 0] / 1000.0, timing[:, 1] / 1000.0
             p50, p99 = np.percentile(lateness_us, (50, 99))
             stats.update(
-                lateness_us_p50=float(p50), lateness_us_p99=float(p99), lateness_us_max=float(lateness_us.max()),
-                compute_us_p50=float(np.median(compute_us)), compute_us_max=float(compute_us.max()),
+                lateness_us_p50=float(p50),
+                lateness_us_p99=float(p99),
+                lateness_us_max=float(lateness_us.max()),
+                compute_us_p50=float(np.median(compute_us)),
+                compute_us_max=float(compute_us.max()),
                 deadline_misses=int(np.count_nonzero(timing[:, 0] + timing[:, 2] > self.period_ns)),
             )
         else:
-            stats.update(dict.fromkeys(
-                ("lateness_us_p50", "lateness_us_p99", "lateness_us_max", "compute_us_p50", "compute_us_max"), None),
-                deadline_misses=0)
+            stats.update(
+                dict.fromkeys(
+                    ("lateness_us_p50", "lateness_us_p99", "lateness_us_max", "compute_us_p50", "compute_us_max"), None
+                ),
+                deadline_misses=0,
+            )
         stats.update(
             bus_load_fraction=bits / (self.bitrate_bit_s * window_s) if window_s > 0 else None,
             bus_frames_per_s=frames_d / window_s if window_s > 0 else None,

@@ -41,12 +41,16 @@ DIRECTIVES = (f"{ACL_TARGET}=trace", f"{ACCEPT_TARGET}=debug")
 REPEAT_S = 10.0
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")
-_LINE = re.compile(r"^\S+\s+(?P<level>TRACE|DEBUG|INFO|WARN|ERROR)\s+(?:\S+\s+)?ThreadId\((?P<thread>\d+)\)\s+"
-                   r"(?P<target>[A-Za-z_]\w*(?:::\w+)*): (?P<message>.*)$")
+_LINE = re.compile(
+    r"^\S+\s+(?P<level>TRACE|DEBUG|INFO|WARN|ERROR)\s+(?:\S+\s+)?ThreadId\((?P<thread>\d+)\)\s+"
+    r"(?P<target>[A-Za-z_]\w*(?:::\w+)*): (?P<message>.*)$"
+)
 _CACHING = re.compile(r"^ACL \((?P<flow>ingress|egress)\): caching permissions for `(?P<key>[^`]*)`")
-_VERDICT = re.compile(r"^(?:Using cached result: )?(?P<zid>[0-9a-f]+)(?: on (?P<subject>\S+))? is "
-                      r"(?P<verdict>authorized|unauthorized) to (?P<action>.+?) \((?P<flow>ingress|egress)\) "
-                      r"on (?P<key>\S+)$")
+_VERDICT = re.compile(
+    r"^(?:Using cached result: )?(?P<zid>[0-9a-f]+)(?: on (?P<subject>\S+))? is "
+    r"(?P<verdict>authorized|unauthorized) to (?P<action>.+?) \((?P<flow>ingress|egress)\) "
+    r"on (?P<key>\S+)$"
+)
 _NO_SUBJECT = re.compile(r"^(?P<zid>[0-9a-f]+) did not match any configured ACL subject")
 _USERNAME = re.compile(r"Username\(([^)]*)\)")
 _SOURCE = re.compile(r"\s+at /\S+\.rs:\d+\.?")
@@ -127,8 +131,11 @@ class DenialLog:
             self._caching.pop(thread, None)
             unmatched = _NO_SUBJECT.match(message)
             if unmatched is not None:
-                return self._count("no-subject", f"session {unmatched['zid'][:8]} matches no access-control subject: "
-                                                 "every message from and to it is denied")
+                return self._count(
+                    "no-subject",
+                    f"session {unmatched['zid'][:8]} matches no access-control subject: "
+                    "every message from and to it is denied",
+                )
             return None
         zid = verdict["zid"]
         if verdict["subject"] is not None:

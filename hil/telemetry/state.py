@@ -67,8 +67,13 @@ class Field:
 FIELDS = (
     Field("run", "u32", "", "run number of this service, counted from 1 at each start"),
     Field("cycle", "u64", "", "cycle index k within the run, from 0; continues through the hold phase"),
-    Field("phase", "u8", "", "0: following the trajectory; 1: holding its last point after its end; "
-                             "2: approaching its first point before its time starts"),
+    Field(
+        "phase",
+        "u8",
+        "",
+        "0: following the trajectory; 1: holding its last point after its end; "
+        "2: approaching its first point before its time starts",
+    ),
     Field("t_s", "f64", "s", "trajectory time (k − n)·T after n approach cycles (0 without): negative in the approach"),
     Field("stamp_ns", "i64", "ns", "CLOCK_MONOTONIC of the controller host when SYNC was sent"),
     Field("lateness_ns", "i64", "ns", "wake-up lateness of the cycle (0 in lockstep)"),
@@ -102,16 +107,52 @@ class StateDecodeError(ValueError):
 
 
 def encode(
-    run: int, cycle: int, phase: int, t_s: float, stamp_ns: int, lateness_ns: int, compute_ns: int, latency_ns: int,
-    q: tuple[float, float], dq: tuple[float, float], q_d: tuple[float, float], x: tuple[float, float],
-    x_d: tuple[float, float], error: tuple[float, float], tau: tuple[float, float], current: tuple[float, float],
+    run: int,
+    cycle: int,
+    phase: int,
+    t_s: float,
+    stamp_ns: int,
+    lateness_ns: int,
+    compute_ns: int,
+    latency_ns: int,
+    q: tuple[float, float],
+    dq: tuple[float, float],
+    q_d: tuple[float, float],
+    x: tuple[float, float],
+    x_d: tuple[float, float],
+    error: tuple[float, float],
+    tau: tuple[float, float],
+    current: tuple[float, float],
     saturated: tuple[bool, bool],
 ) -> bytes:
     """The binary sample (:data:`SIZE` bytes); arguments as in :data:`FIELDS`."""
     return STATE_STRUCT.pack(
-        run, cycle, phase, t_s, stamp_ns, lateness_ns, min(compute_ns, 0xFFFFFFFF), min(latency_ns, 0xFFFFFFFF),
-        PAIR, *q, PAIR, *dq, PAIR, *q_d, PAIR, *x, PAIR, *x_d, PAIR, *error, PAIR, *tau, PAIR, *current,
-        PAIR, *saturated,
+        run,
+        cycle,
+        phase,
+        t_s,
+        stamp_ns,
+        lateness_ns,
+        min(compute_ns, 0xFFFFFFFF),
+        min(latency_ns, 0xFFFFFFFF),
+        PAIR,
+        *q,
+        PAIR,
+        *dq,
+        PAIR,
+        *q_d,
+        PAIR,
+        *x,
+        PAIR,
+        *x_d,
+        PAIR,
+        *error,
+        PAIR,
+        *tau,
+        PAIR,
+        *current,
+        PAIR,
+        *saturated,
     )
 
 
@@ -193,8 +234,9 @@ def _scalar(f: Field, value: Any) -> Any:
         try:
             return float(value)
         except OverflowError:  # a JSON integer beyond the float range
-            raise StateDecodeError(f"state field {f.name}: expected a number or null, got an integer of "
-                                   f"{int(value).bit_length()} bits") from None
+            raise StateDecodeError(
+                f"state field {f.name}: expected a number or null, got an integer of {int(value).bit_length()} bits"
+            ) from None
     if isinstance(value, bool) or not isinstance(value, int):
         raise StateDecodeError(f"state field {f.name}: expected an integer, got {value!r}")
     return value
@@ -235,7 +277,13 @@ def json_schema() -> dict[str, Any]:
             scalar = {"type": "integer", "minimum": 0} if f.kind.startswith("u") else {"type": "integer"}
         description = f"{f.description}" + (f" [{f.unit}]" if f.unit else "")
         if f.kind.startswith("2×"):
-            properties[f.name] = {"type": "array", "items": scalar, "minItems": 2, "maxItems": 2, "description": description}
+            properties[f.name] = {
+                "type": "array",
+                "items": scalar,
+                "minItems": 2,
+                "maxItems": 2,
+                "description": description,
+            }
         else:
             properties[f.name] = {**scalar, "description": description}
     return {

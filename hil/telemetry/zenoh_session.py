@@ -44,10 +44,17 @@ class ZenohSetupError(RuntimeError):
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     """``--zenoh-endpoint`` and ``--zenoh-config``, the same for every process."""
     group = parser.add_argument_group("zenoh")
-    group.add_argument("--zenoh-endpoint", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
-                       help=f"the controller service listens here, the others connect (default {DEFAULT_ENDPOINT})")
-    group.add_argument("--zenoh-config", metavar="FILE",
-                       help="Zenoh's own JSON5 config file instead of the loopback default (router, TLS, auth)")
+    group.add_argument(
+        "--zenoh-endpoint",
+        default=DEFAULT_ENDPOINT,
+        metavar="ENDPOINT",
+        help=f"the controller service listens here, the others connect (default {DEFAULT_ENDPOINT})",
+    )
+    group.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        help="Zenoh's own JSON5 config file instead of the loopback default (router, TLS, auth)",
+    )
 
 
 def default_config(endpoint: str, role: str) -> zenoh.Config:
@@ -78,7 +85,7 @@ def default_config(endpoint: str, role: str) -> zenoh.Config:
         config.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
         config.insert_json5("connect/endpoints", json.dumps([endpoint]))
         # retry the hub quickly: the service may start after its clients
-        config.insert_json5("connect/retry", '{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 1.5}')
+        config.insert_json5("connect/retry", "{period_init_ms: 100, period_max_ms: 1000, period_increase_factor: 1.5}")
     return config
 
 

@@ -11,10 +11,10 @@ import dataclasses
 from pathlib import Path
 from typing import Callable
 
-from hil_common.config import Table, config_file, load_toml
 from hil.trajectories.base import JOINT, OPERATIONAL, Reference, Trajectory
 from hil.trajectories.bertol_wave import BertolWave
 from hil.trajectories.kelly_joint import KellyJoint
+from hil_common.config import Table, config_file, load_toml
 
 KINDS: dict[str, Callable[[Table], BertolWave | KellyJoint]] = {
     "bertol-wave": BertolWave.from_table,

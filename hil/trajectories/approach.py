@@ -96,7 +96,11 @@ class JointApproach:
     def _ramp(self, t_s: float) -> tuple[float, float, float]:
         a, w = self.path_accel_per_s2, 2.0 * math.pi / self.ramp_s
         c = math.cos(w * t_s)
-        return 0.5 * a * (0.5 * t_s * t_s + (c - 1.0) / (w * w)), 0.5 * a * (t_s - math.sin(w * t_s) / w), 0.5 * a * (1.0 - c)
+        return (
+            0.5 * a * (0.5 * t_s * t_s + (c - 1.0) / (w * w)),
+            0.5 * a * (t_s - math.sin(w * t_s) / w),
+            0.5 * a * (1.0 - c),
+        )
 
     def sample(self, t_s: float) -> Reference:
         """q, q̇ [rad/s], q̈ [rad/s²] of the move at ``t_s`` [s]: q0 at rest before it starts,
@@ -110,8 +114,10 @@ class JointApproach:
 
 
 def plan_joint_approach(
-    start_rad: Sequence[float], target_rad: Sequence[float],
-    max_speed_rad_s: Sequence[float], max_accel_rad_s2: Sequence[float],
+    start_rad: Sequence[float],
+    target_rad: Sequence[float],
+    max_speed_rad_s: Sequence[float],
+    max_accel_rad_s2: Sequence[float],
 ) -> JointApproach:
     """The fastest raised-cosine trapezoidal move from ``start_rad`` to ``target_rad``.
 
@@ -195,8 +201,11 @@ def approach_target(arm: TwoLinkArm, trajectory: Trajectory) -> Vec2:
 
 
 def plan_approach(
-    arm: TwoLinkArm, trajectory: Trajectory, start_rad: Sequence[float],
-    max_speed_rad_s: Sequence[float], max_accel_rad_s2: Sequence[float],
+    arm: TwoLinkArm,
+    trajectory: Trajectory,
+    start_rad: Sequence[float],
+    max_speed_rad_s: Sequence[float],
+    max_accel_rad_s2: Sequence[float],
 ) -> JointApproach | OperationalApproach:
     """The approach from ``start_rad`` to the first point of ``trajectory``, in the
     trajectory's space (:class:`JointApproach` or :class:`OperationalApproach`).

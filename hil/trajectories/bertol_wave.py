@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hil_common.config import Table
 from hil.trajectories.base import OPERATIONAL, Reference
+from hil_common.config import Table
 
 
 @dataclass(frozen=True)

@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hil_common.config import Table
 from hil.trajectories.base import JOINT, Reference
+from hil_common.config import Table
 
 
 @dataclass(frozen=True)

@@ -23,12 +23,12 @@ from typing import Any
 
 import numpy as np
 
-from hil_common.config import ConfigError, Table
 from hil.control.base import Controller
 from hil.control.registry import PairingError, controller_from_table
-from hil.tune.space import SearchSpace, apply
 from hil.trajectories import load_trajectory
 from hil.trajectories.base import JOINT, Trajectory
+from hil.tune.space import SearchSpace, apply
+from hil_common.config import ConfigError, Table
 from hil_common.robots import Robot, load_robot
 
 #: Result keys only :func:`scalar_run` adds (the batch simulator's results have the others).
@@ -83,8 +83,9 @@ class EvalSpec:
 
 
 @functools.lru_cache(maxsize=8)
-def setting(robot_name: str, trajectory_name: str, duration_s: float, start: str) -> tuple[
-        Robot, Trajectory, tuple[float, float], tuple[float, float]]:
+def setting(
+    robot_name: str, trajectory_name: str, duration_s: float, start: str
+) -> tuple[Robot, Trajectory, tuple[float, float], tuple[float, float]]:
     """Robot, trajectory and start state, loaded once per process (workers see many chunks)."""
     from hil.run.start import start_state
 
@@ -142,19 +143,32 @@ def evaluate_chunk(spec: EvalSpec, candidates: list[list[float]]) -> list[dict[s
     return [r if r is not None else {"error": "not evaluated"} for r in results]
 
 
-def batch_runs(spec: EvalSpec, robot: Robot, trajectory: Trajectory, q0: tuple[float, float],
-               dq0: tuple[float, float], controllers: list[Controller]) -> list[dict[str, Any]]:
+def batch_runs(
+    spec: EvalSpec,
+    robot: Robot,
+    trajectory: Trajectory,
+    q0: tuple[float, float],
+    dq0: tuple[float, float],
+    controllers: list[Controller],
+) -> list[dict[str, Any]]:
     """The members as one population of :func:`hil.sim.batch.simulate_population` (numpy over the
     members; each equals its scalar run to 1e-9 relative); a stopped member keeps only its reason."""
     from hil.sim.batch import simulate_population
 
-    results = simulate_population(robot, controllers, trajectory, q0, dq0, spec.duration_s, spec.period_s,
-                                  spec.substeps)
+    results = simulate_population(
+        robot, controllers, trajectory, q0, dq0, spec.duration_s, spec.period_s, spec.substeps
+    )
     return [{"error": r["error"]} if r.get("error") else dict(r) for r in results]
 
 
-def scalar_run(spec: EvalSpec, robot: Robot, trajectory: Trajectory, q0: tuple[float, float],
-                dq0: tuple[float, float], controller: Controller) -> dict[str, Any]:
+def scalar_run(
+    spec: EvalSpec,
+    robot: Robot,
+    trajectory: Trajectory,
+    q0: tuple[float, float],
+    dq0: tuple[float, float],
+    controller: Controller,
+) -> dict[str, Any]:
     """One member through ``simulate`` + ``summarise``, with the tuner's extra figures."""
     from hil.run.record import summarise
     from hil.sim.simulate import SimulationError, simulate

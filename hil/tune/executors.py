@@ -43,7 +43,7 @@ def chunks(candidates: list[list[float]], count: int) -> list[list[list[float]]]
     if not candidates:
         return []
     size = math.ceil(len(candidates) / max(1, count))
-    return [candidates[i:i + size] for i in range(0, len(candidates), size)]
+    return [candidates[i : i + size] for i in range(0, len(candidates), size)]
 
 
 class InProcess:

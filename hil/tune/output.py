@@ -31,8 +31,9 @@ def controller_toml(document: dict[str, Any], name: str, provenance: Sequence[st
     return header + "\n" + tomli_w.dumps(renamed)
 
 
-def plot_convergence(history: Sequence[Generation], names: Sequence[str], units: Sequence[str], path: Path,
-                     title: str) -> Path:
+def plot_convergence(
+    history: Sequence[Generation], names: Sequence[str], units: Sequence[str], path: Path, title: str
+) -> Path:
     """Best-so-far and generation median of each objective against the generation (PNG)."""
     import matplotlib
 
@@ -58,8 +59,15 @@ def plot_convergence(history: Sequence[Generation], names: Sequence[str], units:
     return path
 
 
-def plot_front(evaluated_f: np.ndarray, front_f: np.ndarray, chosen: int, names: Sequence[str],
-               units: Sequence[str], path: Path, title: str) -> Path:
+def plot_front(
+    evaluated_f: np.ndarray,
+    front_f: np.ndarray,
+    chosen: int,
+    names: Sequence[str],
+    units: Sequence[str],
+    path: Path,
+    title: str,
+) -> Path:
     """Every evaluated member and the Pareto front in the plane of the first two objectives (PNG);
     the member written as the tuned controller is marked."""
     import matplotlib

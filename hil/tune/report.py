@@ -84,7 +84,9 @@ def shown(path: str) -> str:
 
 def _provenance(context: Context, found: SearchResult, chosen: int, base_name: str) -> list[str]:
     spec = context.spec
-    objectives = ", ".join(f"{n} {v:.6g} {unit(n, _space_kind(spec))}" for n, v in zip(context.objectives, found.f[chosen]))
+    objectives = ", ".join(
+        f"{n} {v:.6g} {unit(n, _space_kind(spec))}" for n, v in zip(context.objectives, found.f[chosen])
+    )
     return [
         f"Tuned by hil tune from {base_name} ({shown(spec.controller_path)}).",
         f"Command: {context.command}",
@@ -106,38 +108,68 @@ def _rerun(spec: EvalSpec, path: Path) -> dict[str, Any]:
 def _figures(context: Context, found: SearchResult, chosen: int, kind: str) -> dict[str, str]:
     names = context.objectives
     units = [unit(n, kind) for n in names]
-    title = f"hil tune {context.spec.controller_document['name']} on {Path(context.spec.robot).stem}: " \
-            f"{context.algorithm}, population {context.population}, seed {context.seed}"
-    files = {"convergence": str(plot_convergence(found.state.history, names, units,
-                                                 context.out / "convergence.png", title))}
+    title = (
+        f"hil tune {context.spec.controller_document['name']} on {Path(context.spec.robot).stem}: "
+        f"{context.algorithm}, population {context.population}, seed {context.seed}"
+    )
+    files = {
+        "convergence": str(plot_convergence(found.state.history, names, units, context.out / "convergence.png", title))
+    }
     if len(names) > 1:
         evaluated = np.array(found.state.evaluated_f)
         files["pareto"] = str(plot_front(evaluated, found.f, chosen, names, units, context.out / "pareto.png", title))
     return files
 
 
-def _payload(context: Context, found: SearchResult, chosen: int, values: list[float], base: dict[str, Any],
-             rerun: dict[str, Any], files: dict[str, str], kind: str) -> dict[str, Any]:
+def _payload(
+    context: Context,
+    found: SearchResult,
+    chosen: int,
+    values: list[float],
+    base: dict[str, Any],
+    rerun: dict[str, Any],
+    files: dict[str, str],
+    kind: str,
+) -> dict[str, Any]:
     spec, names = context.spec, context.objectives
     start_values = base_values(spec.space, spec.controller_document)
     return {
-        "robot": Path(spec.robot).stem, "controller": spec.controller_document["name"],
-        "controller_file": spec.controller_path, "space": spec.space.source,
+        "robot": Path(spec.robot).stem,
+        "controller": spec.controller_document["name"],
+        "controller_file": spec.controller_path,
+        "space": spec.space.source,
         "objectives": [{"name": n, "unit": unit(n, kind)} for n in names],
-        "algorithm": context.algorithm, "population": context.population, "generations": context.generations,
-        "seed": context.seed, "executor": context.executor, "evaluations": found.state.history[-1].evaluations,
-        "resumed_from_generation": context.resumed_from or None, "wall_s": context.wall_s,
-        "run": {"trajectory": spec.trajectory, "duration_s": spec.duration_s, "period_s": spec.period_s,
-                "substeps": spec.substeps, "start": spec.start},
-        "parameters": [{"key": p.key, "low": p.low, "high": p.high, "base": b, "tuned": v}
-                       for p, b, v in zip(spec.space.parameters, start_values, values)],
+        "algorithm": context.algorithm,
+        "population": context.population,
+        "generations": context.generations,
+        "seed": context.seed,
+        "executor": context.executor,
+        "evaluations": found.state.history[-1].evaluations,
+        "resumed_from_generation": context.resumed_from or None,
+        "wall_s": context.wall_s,
+        "run": {
+            "trajectory": spec.trajectory,
+            "duration_s": spec.duration_s,
+            "period_s": spec.period_s,
+            "substeps": spec.substeps,
+            "start": spec.start,
+        },
+        "parameters": [
+            {"key": p.key, "low": p.low, "high": p.high, "base": b, "tuned": v}
+            for p, b, v in zip(spec.space.parameters, start_values, values)
+        ],
         "base": {"objectives": objective_values(base, names, kind), "figures": _clean(base)},
-        "tuned": {"objectives": [float(v) for v in found.f[chosen]], "figures": _clean(rerun),
-                  "rerun_objectives": objective_values(rerun, names, kind)},
-        "front": [{"values": [float(v) for v in x], "objectives": [float(v) for v in f]}
-                  for x, f in zip(found.x, found.f)],
+        "tuned": {
+            "objectives": [float(v) for v in found.f[chosen]],
+            "figures": _clean(rerun),
+            "rerun_objectives": objective_values(rerun, names, kind),
+        },
+        "front": [
+            {"values": [float(v) for v in x], "objectives": [float(v) for v in f]} for x, f in zip(found.x, found.f)
+        ],
         "history": [asdict(g) for g in found.state.history],
-        "failures": found.state.failures, "files": files,
+        "failures": found.state.failures,
+        "files": files,
     }
 
 
@@ -159,8 +191,10 @@ def _text(payload: dict[str, Any]) -> str:
         lines.append(f"{p['key']:<36}{bounds:>22}{p['base']:>12.5g}{p['tuned']:>12.5g}")
     lines.append(f"{'objective':<20}{'unit':>6}{'base':>12}{'tuned':>12}{'rerun':>12}")
     for k, o in enumerate(objectives):
-        lines.append(f"{o['name']:<20}{o['unit']:>6}{_num(payload['base']['objectives'][k]):>12}"
-                     f"{_num(payload['tuned']['objectives'][k]):>12}{_num(payload['tuned']['rerun_objectives'][k]):>12}")
+        lines.append(
+            f"{o['name']:<20}{o['unit']:>6}{_num(payload['base']['objectives'][k]):>12}"
+            f"{_num(payload['tuned']['objectives'][k]):>12}{_num(payload['tuned']['rerun_objectives'][k]):>12}"
+        )
     if len(objectives) > 1:
         lines.append(f"Pareto front: {len(payload['front'])} members (first {FRONT_ROWS} by {objectives[0]['name']}):")
         for member in payload["front"][:FRONT_ROWS]:
@@ -168,8 +202,10 @@ def _text(payload: dict[str, Any]) -> str:
     figures = payload["tuned"]["figures"]
     if figures.get("rms_joint_error_deg"):
         ss = figures.get("rms_joint_error_ss_deg") or ["—", "—"]
-        lines.append(f"tuned: RMS q̃ {_pair(figures['rms_joint_error_deg'])} deg, ss {_pair(ss)} deg, peak τ "
-                     f"{_pair(figures['peak_torque_nm'])} N·m, Σ|Δτ| {_pair(figures['torque_variation_nm'])} N·m")
+        lines.append(
+            f"tuned: RMS q̃ {_pair(figures['rms_joint_error_deg'])} deg, ss {_pair(ss)} deg, peak τ "
+            f"{_pair(figures['peak_torque_nm'])} N·m, Σ|Δτ| {_pair(figures['torque_variation_nm'])} N·m"
+        )
     for name, path in payload["files"].items():
         lines.append(f"{name}: {path}")
     return "\n".join(lines)
@@ -181,4 +217,3 @@ def _num(value: float) -> str:
 
 def _pair(values: list[Any]) -> str:
     return "/".join(v if isinstance(v, str) else f"{v:.4g}" for v in values)
-

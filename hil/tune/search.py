@@ -108,8 +108,9 @@ def start(spec: EvalSpec, n_obj: int, population: int, seed: int, setup: dict[st
     from pymoo.core.problem import Problem
     from pymoo.core.termination import NoTermination
 
-    problem = Problem(n_var=len(spec.space.parameters), n_obj=n_obj,
-                      xl=np.array(spec.space.lower), xu=np.array(spec.space.upper))
+    problem = Problem(
+        n_var=len(spec.space.parameters), n_obj=n_obj, xl=np.array(spec.space.lower), xu=np.array(spec.space.upper)
+    )
     algorithm = make_algorithm(n_obj, population)
     algorithm.setup(problem, termination=NoTermination(), seed=seed, verbose=False)
     return algorithm, SearchState(setup=setup)
@@ -140,7 +141,8 @@ def resume(path: Path, setup: dict[str, Any]) -> tuple[Any, SearchState]:
         if state.setup.get(key) != setup[key]:
             raise CheckpointError(
                 f"--resume {path}: the checkpoint is of another run: {key} was {state.setup.get(key)!r}, "
-                f"now {setup[key]!r}")
+                f"now {setup[key]!r}"
+            )
     return saved["algorithm"], state
 
 
@@ -154,8 +156,16 @@ def save(path: Path, algorithm: Any, state: SearchState) -> None:
     os.replace(temporary, path)
 
 
-def run(algorithm: Any, state: SearchState, spec: EvalSpec, objectives: tuple[str, ...], executor: Executor,
-        generations: int, checkpoint: Path | None, progress: Callable[[Generation], None]) -> SearchResult:
+def run(
+    algorithm: Any,
+    state: SearchState,
+    spec: EvalSpec,
+    objectives: tuple[str, ...],
+    executor: Executor,
+    generations: int,
+    checkpoint: Path | None,
+    progress: Callable[[Generation], None],
+) -> SearchResult:
     """Advance the search to ``generations`` generations (from where ``state`` is).
 
     Parameters
@@ -199,8 +209,9 @@ def _space_kind(spec: EvalSpec) -> str:
 def _record(state: SearchState, x: np.ndarray, f: np.ndarray, results: list[dict[str, Any]]) -> Generation:
     failed = [i for i, r in enumerate(results) if "error" in r]
     for i in failed[: max(0, KEPT_FAILURES - len(state.failures))]:
-        state.failures.append({"generation": len(state.history) + 1, "values": x[i].tolist(),
-                               "error": results[i]["error"]})
+        state.failures.append(
+            {"generation": len(state.history) + 1, "values": x[i].tolist(), "error": results[i]["error"]}
+        )
     state.evaluated_x.extend(x.tolist())
     state.evaluated_f.extend(f.tolist())
     everything = np.array(state.evaluated_f)

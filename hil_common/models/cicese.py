@@ -39,7 +39,10 @@ class CiceseParams:
         return TwoLinkCoefficients(
             link_length_m=(self.l1_m, self.l2_m),
             base_angle_rad=-math.pi / 2.0,
-            inertia_a_kgm2=self.m1_kg * self.lc1_m**2 + m2 * (self.l1_m**2 + self.lc2_m**2) + self.i1_kgm2 + self.i2_kgm2,
+            inertia_a_kgm2=self.m1_kg * self.lc1_m**2
+            + m2 * (self.l1_m**2 + self.lc2_m**2)
+            + self.i1_kgm2
+            + self.i2_kgm2,
             inertia_b_kgm2=b,
             inertia_c_kgm2=m2 * self.l1_m * self.lc2_m,
             inertia_d_kgm2=b,

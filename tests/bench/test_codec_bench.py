@@ -51,8 +51,9 @@ def test_benchmark_structure_and_verdicts() -> None:
         assert 0.0 < case["min_ns"] <= case["median_ns"] <= case["p99_ns"]
         assert case["meets_target"] is (case["median_ns"] <= TARGET_NS)
     table = format_codec(results)
-    assert table.splitlines()[0] == ("| protocol | frame | operation | median ns | p99 ns | min ns | empty-loop ns "
-                                     "| ≤ 2000 ns |")
+    assert table.splitlines()[0] == (
+        "| protocol | frame | operation | median ns | p99 ns | min ns | empty-loop ns | ≤ 2000 ns |"
+    )
     assert len(table.splitlines()) == 2 + len(results["cases"]) and len(results["cases"]) > 2 * len(FRAMES)
 
 

@@ -5,8 +5,8 @@ import math
 
 import pytest
 
-from hil.control import available_controllers
 from hil.bench.lockstep import fidelity, format_lockstep, relative_differences
+from hil.control import available_controllers
 
 
 def test_relative_differences_per_figure_and_joint():
@@ -25,8 +25,17 @@ def test_cicese_fidelity_rows_and_table():
         assert row["stop_reasons"] == [None, None]
         worst = max(abs(v) for values in row["ideal_vs_simulate"].values() for v in values if not math.isnan(v))
         assert worst < 0.01  # ideal sensors reproduce the simulator on every figure
-    speed = {"rig": "scara", "controller": "pd-fm-lowcost", "simulated_s": 20.0, "cycles": 20000, "wall_s_median": 1.0,
-             "wall_s_max": 1.1, "realtime_factor": 20.0, "cycle_us_median": 50.0, "rss_mb_end": 48.0}
+    speed = {
+        "rig": "scara",
+        "controller": "pd-fm-lowcost",
+        "simulated_s": 20.0,
+        "cycles": 20000,
+        "wall_s_median": 1.0,
+        "wall_s_max": 1.1,
+        "realtime_factor": 20.0,
+        "cycle_us_median": 50.0,
+        "rss_mb_end": 48.0,
+    }
     table = format_lockstep({"speed": speed, "fidelity": rows})
     assert "**20.0× real time**" in table
     assert table.count("| cicese |") == 6  # 2 controllers × 3 joint-space figures

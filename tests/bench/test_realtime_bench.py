@@ -13,7 +13,10 @@ def test_runs_each_protocols_rig_at_both_priorities_and_restores_the_scheduler()
     results = benchmark_realtime(repeats=1, duration_s=0.05, pacing_s=0.05)
     assert results["rigs"] == list(PROTOCOL_RIGS) == ["scara", "scara-cia402", "scara-odrive"]
     assert [(r["rig"], r["protocol"], r["cycles"]) for r in results["normal"]] == [
-        ("scara", "hil-drive", 50), ("scara-cia402", "cia402", 50), ("scara-odrive", "odrive", 50)]
+        ("scara", "hil-drive", 50),
+        ("scara-cia402", "cia402", 50),
+        ("scara-odrive", "odrive", 50),
+    ]
     assert all(r["timing"] == "realtime" for r in results["normal"])
     assert all(0 < r["loop_cpu_fraction"] < 1.5 for r in results["normal"])
     if query_limits().max_priority >= DEFAULT_PRIORITY:
@@ -21,7 +24,11 @@ def test_runs_each_protocols_rig_at_both_priorities_and_restores_the_scheduler()
         assert all(r["stop_reason"] is None and r["watchdog_trips"] == 0 for r in results["fifo"])
         assert results["fifo_note"] == "realtime: SCHED_FIFO 50 on the loop's thread, memory locked"
         assert [(p["priority"], p["spin_us"]) for p in results["pacing"]] == [
-            ("normal", 100), ("normal", 0), ("fifo", 100), ("fifo", 0)]
+            ("normal", 100),
+            ("normal", 0),
+            ("fifo", 100),
+            ("fifo", 0),
+        ]
     else:
         assert "fifo" not in results and results["fifo_note"].startswith("realtime: normal priority")
     assert os.sched_getscheduler(0) == os.SCHED_OTHER

@@ -8,26 +8,47 @@ import pytest
 from hil.bench.telemetry import RUN_KEYS, TARGET_US, benchmark_telemetry, count_gaps, format_telemetry, summarise_runs
 
 
-@pytest.mark.parametrize(("cycles", "expected"), [
-    ([], (0, 0)),
-    ([0], (0, 0)),
-    (list(range(1000)), (0, 0)),
-    ([0, 1, 3, 4], (1, 1)),
-    ([0, 5, 6, 9], (2, 6)),
-    ([10, 11, 12], (0, 0)),  # a late subscriber's first sample is not a gap
-    ([0, 1, 1, 2], (1, 0)),  # a repeat breaks the sequence but misses nothing
-    ([0, 2, 1, 3], (3, 2)),  # in received order: out of order looks like loss
-])
+@pytest.mark.parametrize(
+    ("cycles", "expected"),
+    [
+        ([], (0, 0)),
+        ([0], (0, 0)),
+        (list(range(1000)), (0, 0)),
+        ([0, 1, 3, 4], (1, 1)),
+        ([0, 5, 6, 9], (2, 6)),
+        ([10, 11, 12], (0, 0)),  # a late subscriber's first sample is not a gap
+        ([0, 1, 1, 2], (1, 0)),  # a repeat breaks the sequence but misses nothing
+        ([0, 2, 1, 3], (3, 2)),  # in received order: out of order looks like loss
+    ],
+)
 def test_count_gaps(cycles, expected):
     assert count_gaps(cycles) == expected
 
 
-def run(telemetry: bool, busy_p50: float, busy_p99: float = 50.0, lateness_p99: float = 100.0, misses: int = 0,
-        delivered: int = 1000, gaps: int = 0, missing: int = 0, dropped: int = 0) -> dict:
+def run(
+    telemetry: bool,
+    busy_p50: float,
+    busy_p99: float = 50.0,
+    lateness_p99: float = 100.0,
+    misses: int = 0,
+    delivered: int = 1000,
+    gaps: int = 0,
+    missing: int = 0,
+    dropped: int = 0,
+) -> dict:
     record = dict.fromkeys(RUN_KEYS, 0.0)
-    record.update(telemetry=telemetry, cycles=1000, busy_us_p50=busy_p50, busy_us_p99=busy_p99, busy_us_max=2 * busy_p99,
-                  lateness_us_p50=1.0, lateness_us_p99=lateness_p99, lateness_us_max=2 * lateness_p99,
-                  deadline_misses=misses, stop_reason=None)
+    record.update(
+        telemetry=telemetry,
+        cycles=1000,
+        busy_us_p50=busy_p50,
+        busy_us_p99=busy_p99,
+        busy_us_max=2 * busy_p99,
+        lateness_us_p50=1.0,
+        lateness_us_p99=lateness_p99,
+        lateness_us_max=2 * lateness_p99,
+        deadline_misses=misses,
+        stop_reason=None,
+    )
     if telemetry:
         record.update(expected=1000, delivered=delivered, gaps=gaps, missing=missing, stats_dropped=dropped)
     return record
@@ -76,23 +97,35 @@ def test_the_table():
     lines = table.splitlines()
     assert lines[0].startswith("| run | telemetry | cycles | busy p50 / p99 / max µs |")
     assert lines[2] == "| 1 | without | 1000 | 20.0 / 40.0 / 80 | 1.0 / 90.0 / 180 | 0 | — | — | — | completed |"
-    assert lines[5] == "| 4 | with | 1000 | 21.0 / 45.0 / 90 | 1.0 / 150.0 / 300 | 1 | 997 / 1000 | 2 (3) | 3 | completed |"
+    assert (
+        lines[5]
+        == "| 4 | with | 1000 | 21.0 / 45.0 / 90 | 1.0 / 150.0 / 300 | 1 | 997 / 1000 | 2 (3) | 3 | completed |"
+    )
     assert "| median over runs (3 without, 3 with) | without | with | difference |" in lines
     assert "| busy p50 µs | 20.00 | 22.50 | +2.50 |" in lines
     assert "| busy p99 µs | 41.0 | 47.0 | +6.0 |" in lines
     assert "| lateness p99 µs | 90 | 120 | +30 |" in lines
     assert "| deadline misses | 1 | 1 | +0 |" in lines
-    assert f"- cost of telemetry to the loop: +2.50 µs median busy time per cycle, within the {TARGET_US:g} µs target" in lines
-    assert ("- subscriber in another process: 2997 of 3000 samples (99.900 %), 2 gaps (3 missing); "
-            "telemetry_dropped in stats: 3") in lines
-    assert ("- resolution: per-run median busy time 19.0–30.0 µs without, 21.0–23.0 µs with; paired differences "
-            "(with − the run before without) +2.5, +2.0, -7.0 µs") in lines
+    assert (
+        f"- cost of telemetry to the loop: +2.50 µs median busy time per cycle, within the {TARGET_US:g} µs target"
+        in lines
+    )
+    assert (
+        "- subscriber in another process: 2997 of 3000 samples (99.900 %), 2 gaps (3 missing); "
+        "telemetry_dropped in stats: 3"
+    ) in lines
+    assert (
+        "- resolution: per-run median busy time 19.0–30.0 µs without, 21.0–23.0 µs with; paired differences "
+        "(with − the run before without) +2.5, +2.0, -7.0 µs"
+    ) in lines
     over = format_telemetry({"runs": RUNS[:2], "summary": summarise_runs([run(False, 10.0), run(True, 20.0)])})
     assert "+10.00 µs median busy time per cycle, OVER the" in over
     stopped = dict(run(True, 20.0), cycles=82, stop_reason="drive node 1 (joint1) fault: watchdog at t = 0.0820 s")
     table = format_telemetry({"runs": RUNS, "summary": summarise_runs(RUNS), "discarded": [stopped]})
-    assert table.splitlines()[-1] == ("- discarded and repeated: a run with telemetry stopped after 82 cycles: "
-                                      "drive node 1 (joint1) fault: watchdog at t = 0.0820 s")
+    assert table.splitlines()[-1] == (
+        "- discarded and repeated: a run with telemetry stopped after 82 cycles: "
+        "drive node 1 (joint1) fault: watchdog at t = 0.0820 s"
+    )
 
 
 def test_a_stopped_run_is_repeated_and_kept_aside(monkeypatch):
@@ -107,6 +140,7 @@ def test_a_stopped_run_is_repeated_and_kept_aside(monkeypatch):
             if tries[kind] <= stops:
                 record.update(cycles=10, stop_reason="watchdog")
             return record
+
         return one
 
     monkeypatch.setattr(bench, "run_without", fake("without", 1))

@@ -36,19 +36,26 @@ P = pytest.param
 
 ROWS = [
     # -- hil cmd -----------------------------------------------------------------------------------
-    *(P(["cmd", "stop", "--timeout", v], ("--timeout", "(0, 600] s"), id=f"cmd-timeout-{v}")
-      for v in ("0", "-1", "nan", "inf", "601", "1e9", "x")),
-    *(P(["cmd", "stop", "--wait", v], ("--wait", "(0, 60] s"), id=f"cmd-wait-{v}")
-      for v in ("0", "-1", "nan", "61")),
+    *(
+        P(["cmd", "stop", "--timeout", v], ("--timeout", "(0, 600] s"), id=f"cmd-timeout-{v}")
+        for v in ("0", "-1", "nan", "inf", "601", "1e9", "x")
+    ),
+    *(P(["cmd", "stop", "--wait", v], ("--wait", "(0, 60] s"), id=f"cmd-wait-{v}") for v in ("0", "-1", "nan", "61")),
     P(["cmd", "stop", "--zenoh-endpoint", "garbage"], ("--zenoh-endpoint",), id="cmd-endpoint"),
     # -- hil simulate --------------------------------------------------------------------------
-    *(P(["simulate", "--duration", v], ("--duration", DURATION), id=f"simulate-duration-{v}")
-      for v in ("inf", "nan", "-1", "0", "601", "1e7", "1e400", "ten", "")),
+    *(
+        P(["simulate", "--duration", v], ("--duration", DURATION), id=f"simulate-duration-{v}")
+        for v in ("inf", "nan", "-1", "0", "601", "1e7", "1e400", "ten", "")
+    ),
     P(["simulate", "--duration=-inf"], ("--duration", DURATION), id="simulate-duration--inf"),
-    *(P(["simulate", "--period", v], ("--period", "[0.0001, 0.1] s"), id=f"simulate-period-{v}")
-      for v in ("0", "-0.001", "nan", "inf", "1", "1e-9", "x")),
-    *(P(["simulate", "--substeps", v], ("--substeps", "1..100"), id=f"simulate-substeps-{v}")
-      for v in ("0", "-1", "101", "1.5", "nan", "x")),
+    *(
+        P(["simulate", "--period", v], ("--period", "[0.0001, 0.1] s"), id=f"simulate-period-{v}")
+        for v in ("0", "-0.001", "nan", "inf", "1", "1e-9", "x")
+    ),
+    *(
+        P(["simulate", "--substeps", v], ("--substeps", "1..100"), id=f"simulate-substeps-{v}")
+        for v in ("0", "-1", "101", "1.5", "nan", "x")
+    ),
     P(["simulate", "--period", "0.0001", "--duration", "100"], ("1000000 cycles", "600000"), id="simulate-cycles"),
     P(["simulate", "--plot", "/nonexistent-dir/x.png"], ("--plot", "does not exist"), id="simulate-plot-missing-dir"),
     P(["simulate", "--plot", "{tmp}/x.jpg"], ("--plot", ".png, .pdf or .svg"), id="simulate-plot-suffix"),
@@ -62,112 +69,268 @@ ROWS = [
     P(["simulate", "--controller", "no-such-law"], ("no-such-law",), id="simulate-controller"),
     P(["simulate", "--trajectory", "no-such-path"], ("no-such-path.toml", "no such file"), id="simulate-trajectory"),
     # -- hil tune --------------------------------------------------------------------------------
-    *(P(["tune", "--robot", "cicese", "--controller", "pd-ff", "--space", str(ROOT / "configs/tune/pd-ff-cicese.toml"),
-         option, v], (option, w), id=f"tune{option}-{v}")
-      for option, v, w in (("--population", "0", "2..10000"), ("--population", "-3", "2..10000"),
-                           ("--generations", "0", "1..10000"), ("--generations", "x", "1..10000"),
-                           ("--workers", "0", "1..256"), ("--seed", "-1", "0..4294967295"),
-                           ("--objective", "speed", "unknown objective 'speed'"),
-                           ("--dask", "localhost:8786", "tcp://HOST:PORT"), ("--duration", "0", DURATION),
-                           ("--resume", "{tmp}/none.pkl", "no such file"))),
-    P(["tune", "--robot", "cicese", "--controller", "pd-ff", "--space", "{tmp}/none.toml"], ("--space", "no such file"),
-      id="tune-space-missing"),
-    P(["tune", "--robot", "cicese", "--controller", "pd-ff", "--space", "{tmp}/file"], ("file", "invalid TOML"),
-      id="tune-space-not-toml"),
-    P(["tune", "--robot", "cicese", "--controller", "no-such-law", "--space", str(ROOT / "configs/tune/pd-ff-cicese.toml")],
-      ("no-such-law",), id="tune-controller"),
+    *(
+        P(
+            [
+                "tune",
+                "--robot",
+                "cicese",
+                "--controller",
+                "pd-ff",
+                "--space",
+                str(ROOT / "configs/tune/pd-ff-cicese.toml"),
+                option,
+                v,
+            ],
+            (option, w),
+            id=f"tune{option}-{v}",
+        )
+        for option, v, w in (
+            ("--population", "0", "2..10000"),
+            ("--population", "-3", "2..10000"),
+            ("--generations", "0", "1..10000"),
+            ("--generations", "x", "1..10000"),
+            ("--workers", "0", "1..256"),
+            ("--seed", "-1", "0..4294967295"),
+            ("--objective", "speed", "unknown objective 'speed'"),
+            ("--dask", "localhost:8786", "tcp://HOST:PORT"),
+            ("--duration", "0", DURATION),
+            ("--resume", "{tmp}/none.pkl", "no such file"),
+        )
+    ),
+    P(
+        ["tune", "--robot", "cicese", "--controller", "pd-ff", "--space", "{tmp}/none.toml"],
+        ("--space", "no such file"),
+        id="tune-space-missing",
+    ),
+    P(
+        ["tune", "--robot", "cicese", "--controller", "pd-ff", "--space", "{tmp}/file"],
+        ("file", "invalid TOML"),
+        id="tune-space-not-toml",
+    ),
+    P(
+        [
+            "tune",
+            "--robot",
+            "cicese",
+            "--controller",
+            "no-such-law",
+            "--space",
+            str(ROOT / "configs/tune/pd-ff-cicese.toml"),
+        ],
+        ("no-such-law",),
+        id="tune-controller",
+    ),
     P(["tune", "--controller", "pd-ff"], ("required",), id="tune-required"),
     # -- hil run ---------------------------------------------------------------------------------
-    *(P(["run", "--can", "virtual:x", "--duration", v], ("--duration", DURATION), id=f"run-duration-{v}")
-      for v in ("inf", "nan", "-1", "0", "601")),
-    P(["run", "--can", "virtual:x", "--duration", "0.0001"], ("--duration", "control period (0.001 s)"),
-      id="run-duration-below-period"),
-    *(P(["run", "--can", v, "--duration", "1"], w, id=f"run-can-{v}")
-      for v, w in (("foo:bar", ("'foo:bar'", "unknown CAN interface")), ("novalue", ("--can", "INTERFACE:CHANNEL")),
-                   (":x", ("--can", "INTERFACE:CHANNEL")))),
+    *(
+        P(["run", "--can", "virtual:x", "--duration", v], ("--duration", DURATION), id=f"run-duration-{v}")
+        for v in ("inf", "nan", "-1", "0", "601")
+    ),
+    P(
+        ["run", "--can", "virtual:x", "--duration", "0.0001"],
+        ("--duration", "control period (0.001 s)"),
+        id="run-duration-below-period",
+    ),
+    *(
+        P(["run", "--can", v, "--duration", "1"], w, id=f"run-can-{v}")
+        for v, w in (
+            ("foo:bar", ("'foo:bar'", "unknown CAN interface")),
+            ("novalue", ("--can", "INTERFACE:CHANNEL")),
+            (":x", ("--can", "INTERFACE:CHANNEL")),
+        )
+    ),
     P(["run", "--rig", "no-such-rig"], ("no-such-rig.toml",), id="run-rig"),
     P(["run", "--can", "virtual:x", "--controller", "no-such-law"], ("no-such-law",), id="run-controller"),
     # -- hil serve -------------------------------------------------------------------------------
-    *(P(["serve", "--in-process", "--start", "--duration", v], ("--duration", DURATION), id=f"serve-duration-{v}")
-      for v in ("nan", "inf", "601", "0", "-1")),
-    P(["serve", "--can", "virtual:x", "--duration", "0.0001"], ("--duration", "control period"),
-      id="serve-duration-below-period"),
+    *(
+        P(["serve", "--in-process", "--start", "--duration", v], ("--duration", DURATION), id=f"serve-duration-{v}")
+        for v in ("nan", "inf", "601", "0", "-1")
+    ),
+    P(
+        ["serve", "--can", "virtual:x", "--duration", "0.0001"],
+        ("--duration", "control period"),
+        id="serve-duration-below-period",
+    ),
     P(["serve", "--can", "foo:bar"], ("'foo'",), id="serve-can"),
     P(["serve", "--state-encoding", "xml"], ("--state-encoding", "invalid choice"), id="serve-state-encoding"),
-    P(["serve", "--can", "virtual:x", "--zenoh-endpoint", "garbage"], ("--zenoh-endpoint", "PROTOCOL/HOST:PORT"),
-      id="serve-zenoh-endpoint"),
-    P(["serve", "--can", "virtual:x", "--zenoh-config", "{tmp}/none.json5"], ("none.json5", "no such"),
-      id="serve-zenoh-config"),
+    P(
+        ["serve", "--can", "virtual:x", "--zenoh-endpoint", "garbage"],
+        ("--zenoh-endpoint", "PROTOCOL/HOST:PORT"),
+        id="serve-zenoh-endpoint",
+    ),
+    P(
+        ["serve", "--can", "virtual:x", "--zenoh-config", "{tmp}/none.json5"],
+        ("none.json5", "no such"),
+        id="serve-zenoh-config",
+    ),
     # -- hil demo --------------------------------------------------------------------------------
-    *(P(["demo", "--in-process", "--no-record", "--duration", v], ("--duration", DURATION), id=f"demo-duration-{v}")
-      for v in ("-1", "nan", "inf", "0", "601")),
-    P(["demo", "--in-process", "--no-record", "--duration", "0.0001"], ("--duration", "control period"),
-      id="demo-duration-below-period"),
+    *(
+        P(["demo", "--in-process", "--no-record", "--duration", v], ("--duration", DURATION), id=f"demo-duration-{v}")
+        for v in ("-1", "nan", "inf", "0", "601")
+    ),
+    P(
+        ["demo", "--in-process", "--no-record", "--duration", "0.0001"],
+        ("--duration", "control period"),
+        id="demo-duration-below-period",
+    ),
     P(["demo", "--can", "novalue", "--duration", "1"], ("--can", "INTERFACE:CHANNEL"), id="demo-can"),
     P(["demo", "--in-process", "--out", "{tmp}/file/run"], ("--out", "is a file"), id="demo-out-under-file"),
     P(["demo", "--in-process", "--out", "{tmp}/file"], ("--out", "is not a directory"), id="demo-out-file"),
-    P(["demo", "--in-process", "--zenoh-endpoint", "garbage"], ("--zenoh-endpoint", "port 0..65535"),
-      id="demo-zenoh-endpoint"),
-    P(["demo", "--in-process", "--zenoh-endpoint", "tcp/127.0.0.1:70000"], ("--zenoh-endpoint", "port 0..65535"),
-      id="demo-zenoh-port"),
-    P(["demo", "--in-process", "--zenoh-config", "{tmp}/none.json5"], ("--zenoh-config", "no such file"),
-      id="demo-zenoh-config"),
+    P(
+        ["demo", "--in-process", "--zenoh-endpoint", "garbage"],
+        ("--zenoh-endpoint", "port 0..65535"),
+        id="demo-zenoh-endpoint",
+    ),
+    P(
+        ["demo", "--in-process", "--zenoh-endpoint", "tcp/127.0.0.1:70000"],
+        ("--zenoh-endpoint", "port 0..65535"),
+        id="demo-zenoh-port",
+    ),
+    P(
+        ["demo", "--in-process", "--zenoh-config", "{tmp}/none.json5"],
+        ("--zenoh-config", "no such file"),
+        id="demo-zenoh-config",
+    ),
     # -- hil emulate -----------------------------------------------------------------------------
     P(["emulate", "--no-zenoh"], ("--rig", "required"), id="emulate-no-rig"),
     P(["emulate", "--rig", "scara", "--no-zenoh", "--can", "foo:bar"], ("'foo'",), id="emulate-can"),
     P(["emulate", "--rig", "scara", "--no-zenoh", "--start", "nan,0"], ("finite",), id="emulate-start"),
-    P(["emulate", "--rig", "scara", "--no-zenoh", "--faults", "{tmp}/none.toml"], ("none.toml", "no such file"),
-      id="emulate-faults-file"),
+    P(
+        ["emulate", "--rig", "scara", "--no-zenoh", "--faults", "{tmp}/none.toml"],
+        ("none.toml", "no such file"),
+        id="emulate-faults-file",
+    ),
     P(["emulate", "--rig", "scara", "--no-zenoh", "--fault", "nope"], ("--fault 'nope'",), id="emulate-fault"),
-    P(["emulate", "--rig", "scara", "--no-zenoh", "--fault", "encoder-freeze:joint=1,at_s=nan"], ("at_s",),
-      id="emulate-fault-nan"),
+    P(
+        ["emulate", "--rig", "scara", "--no-zenoh", "--fault", "encoder-freeze:joint=1,at_s=nan"],
+        ("at_s",),
+        id="emulate-fault-nan",
+    ),
     # -- hil bus-load ----------------------------------------------------------------------------
-    *(P(["bus-load", "--rig", "scara", "--max-load", v], ("--max-load", "(0, 100]"), id=f"bus-load-max-{v}")
-      for v in ("0", "-5", "150", "nan", "inf")),
+    *(
+        P(["bus-load", "--rig", "scara", "--max-load", v], ("--max-load", "(0, 100]"), id=f"bus-load-max-{v}")
+        for v in ("0", "-5", "150", "nan", "inf")
+    ),
     P(["bus-load", "--rig", "scara", "--max-load", "half"], ("--max-load",), id="bus-load-max-word"),
     P(["bus-load"], ("--rig", "required"), id="bus-load-no-rig"),
     # -- hil fit-maps ----------------------------------------------------------------------------
-    *(P(["fit-maps", "--preset", "paper-jt", "--quiet", "--mfs", v], ("--mfs", "1..10"), id=f"fit-maps-mfs-{v}")
-      for v in ("1000", "0", "11", "-2")),
-    *(P(["fit-maps", "--preset", "paper-jt", "--quiet", "--epochs", v], ("--epochs", "0..100000"),
-        id=f"fit-maps-epochs-{v}") for v in ("-1", "100001", "1e9", "x")),
-    *(P(["fit-maps", "--preset", "paper-jt", "--quiet", "--step", v], ("--step", "(0, 1]"), id=f"fit-maps-step-{v}")
-      for v in ("0", "nan", "inf", "2", "-0.1")),
-    *(P(["fit-maps", "--preset", "paper-jt", "--quiet", "--seed", v], ("--seed", "0..4294967295"),
-        id=f"fit-maps-seed-{v}") for v in ("-1", "4294967296", "1.5")),
-    *(P(["fit-maps", "--preset", "paper-jt", "--quiet", "--grid-spacing", v], ("--grid-spacing", "[0.001, 0.1] m"),
-        id=f"fit-maps-grid-{v}") for v in ("0", "1e-9", "nan", "1", "inf")),
-    *(P(["fit-maps", "--preset", "paper-jt", "--quiet", option, v], (option, w), id=f"fit-maps{option}-{v}")
-      for option, v, w in (("--angle-min", "nan", "[-3.14159, 3.14159] rad"), ("--angle-max", "4", "rad"),
-                           ("--radius-min", "0", "(0, 10] m"), ("--radius-max", "inf", "(0, 10] m"))),
-    *(P(["fit-maps", "--preset", "paper-jt", "--quiet", "--train", v], ("--train", w), id=f"fit-maps-train-{v}")
-      for v, w in (("random:0", "1..200000"), ("random:10000000", "1..200000"), ("random:1e9", "random:N"),
-                   ("polar:1x5", "at least 2"), ("polar:1000x1000", "200000"), ("polar:3", "polar:NAxNR"),
-                   ("grid:0", "[0.001, 0.1] m"), ("grid:nan", "[0.001, 0.1] m"), ("hexagons", "expected"))),
-    P(["fit-maps", "--preset", "paper-jt", "--quiet", "--angle-min", "-3", "--angle-max", "3", "--radius-min", "0.01",
-       "--radius-max", "0.49", "--grid-spacing", "0.001"], ("about 720000 points", "200000"), id="fit-maps-grid-size"),
-    P(["fit-maps", "--preset", "paper-jt", "--quiet", "--out", "/nonexistent-dir/m.toml"], ("--out", "does not exist"),
-      id="fit-maps-out-missing-dir"),
-    P(["fit-maps", "--preset", "paper-jt", "--quiet", "--out", "{tmp}/m.txt"], ("--out", ".toml"),
-      id="fit-maps-out-suffix"),
-    P(["fit-maps", "--preset", "paper-jt", "--quiet", "--out", "{tmp}"], ("--out", "is a directory"),
-      id="fit-maps-out-dir"),
+    *(
+        P(["fit-maps", "--preset", "paper-jt", "--quiet", "--mfs", v], ("--mfs", "1..10"), id=f"fit-maps-mfs-{v}")
+        for v in ("1000", "0", "11", "-2")
+    ),
+    *(
+        P(
+            ["fit-maps", "--preset", "paper-jt", "--quiet", "--epochs", v],
+            ("--epochs", "0..100000"),
+            id=f"fit-maps-epochs-{v}",
+        )
+        for v in ("-1", "100001", "1e9", "x")
+    ),
+    *(
+        P(["fit-maps", "--preset", "paper-jt", "--quiet", "--step", v], ("--step", "(0, 1]"), id=f"fit-maps-step-{v}")
+        for v in ("0", "nan", "inf", "2", "-0.1")
+    ),
+    *(
+        P(
+            ["fit-maps", "--preset", "paper-jt", "--quiet", "--seed", v],
+            ("--seed", "0..4294967295"),
+            id=f"fit-maps-seed-{v}",
+        )
+        for v in ("-1", "4294967296", "1.5")
+    ),
+    *(
+        P(
+            ["fit-maps", "--preset", "paper-jt", "--quiet", "--grid-spacing", v],
+            ("--grid-spacing", "[0.001, 0.1] m"),
+            id=f"fit-maps-grid-{v}",
+        )
+        for v in ("0", "1e-9", "nan", "1", "inf")
+    ),
+    *(
+        P(["fit-maps", "--preset", "paper-jt", "--quiet", option, v], (option, w), id=f"fit-maps{option}-{v}")
+        for option, v, w in (
+            ("--angle-min", "nan", "[-3.14159, 3.14159] rad"),
+            ("--angle-max", "4", "rad"),
+            ("--radius-min", "0", "(0, 10] m"),
+            ("--radius-max", "inf", "(0, 10] m"),
+        )
+    ),
+    *(
+        P(["fit-maps", "--preset", "paper-jt", "--quiet", "--train", v], ("--train", w), id=f"fit-maps-train-{v}")
+        for v, w in (
+            ("random:0", "1..200000"),
+            ("random:10000000", "1..200000"),
+            ("random:1e9", "random:N"),
+            ("polar:1x5", "at least 2"),
+            ("polar:1000x1000", "200000"),
+            ("polar:3", "polar:NAxNR"),
+            ("grid:0", "[0.001, 0.1] m"),
+            ("grid:nan", "[0.001, 0.1] m"),
+            ("hexagons", "expected"),
+        )
+    ),
+    P(
+        [
+            "fit-maps",
+            "--preset",
+            "paper-jt",
+            "--quiet",
+            "--angle-min",
+            "-3",
+            "--angle-max",
+            "3",
+            "--radius-min",
+            "0.01",
+            "--radius-max",
+            "0.49",
+            "--grid-spacing",
+            "0.001",
+        ],
+        ("about 720000 points", "200000"),
+        id="fit-maps-grid-size",
+    ),
+    P(
+        ["fit-maps", "--preset", "paper-jt", "--quiet", "--out", "/nonexistent-dir/m.toml"],
+        ("--out", "does not exist"),
+        id="fit-maps-out-missing-dir",
+    ),
+    P(
+        ["fit-maps", "--preset", "paper-jt", "--quiet", "--out", "{tmp}/m.txt"],
+        ("--out", ".toml"),
+        id="fit-maps-out-suffix",
+    ),
+    P(
+        ["fit-maps", "--preset", "paper-jt", "--quiet", "--out", "{tmp}"],
+        ("--out", "is a directory"),
+        id="fit-maps-out-dir",
+    ),
     P(["fit-maps", "--check", "{tmp}/none.toml"], ("--check", "no such file"), id="fit-maps-check-missing"),
     P(["fit-maps", "--check", "{tmp}"], ("--check", "not a file"), id="fit-maps-check-dir"),
     # -- hil monitor -----------------------------------------------------------------------------
-    *(P(["monitor", "--rate", v], ("--rate", "(0, 50] Hz"), id=f"monitor-rate-{v}")
-      for v in ("0", "-1", "51", "nan", "inf")),
-    *(P(["monitor", "--duration", v], ("--duration", "(0, 86400] s"), id=f"monitor-duration-{v}")
-      for v in ("0", "-1", "nan", "inf", "86401")),
-    *(P(["monitor", "--ring", v], ("--ring", "16..65536 samples"), id=f"monitor-ring-{v}")
-      for v in ("0", "15", "65537", "1000000000000", "4.5")),
+    *(
+        P(["monitor", "--rate", v], ("--rate", "(0, 50] Hz"), id=f"monitor-rate-{v}")
+        for v in ("0", "-1", "51", "nan", "inf")
+    ),
+    *(
+        P(["monitor", "--duration", v], ("--duration", "(0, 86400] s"), id=f"monitor-duration-{v}")
+        for v in ("0", "-1", "nan", "inf", "86401")
+    ),
+    *(
+        P(["monitor", "--ring", v], ("--ring", "16..65536 samples"), id=f"monitor-ring-{v}")
+        for v in ("0", "15", "65537", "1000000000000", "4.5")
+    ),
     P(["monitor", "--rig", "a*"], ("rig name",), id="monitor-rig"),
     P(["monitor", "--zenoh-endpoint", "nowhere"], ("--zenoh-endpoint", "PROTOCOL/HOST:PORT"), id="monitor-endpoint"),
     # -- hil record ------------------------------------------------------------------------------
-    *(P(["record", "{tmp}/r.mcap", "--duration", v], ("--duration", "(0, 86400] s"), id=f"record-duration-{v}")
-      for v in ("0", "-1", "nan", "inf", "86401")),
-    *(P(["record", "{tmp}/r.mcap", "--until-run-end", "--grace", v], ("--grace", "[0, 60] s"), id=f"record-grace-{v}")
-      for v in ("-1", "nan", "inf", "61")),
+    *(
+        P(["record", "{tmp}/r.mcap", "--duration", v], ("--duration", "(0, 86400] s"), id=f"record-duration-{v}")
+        for v in ("0", "-1", "nan", "inf", "86401")
+    ),
+    *(
+        P(["record", "{tmp}/r.mcap", "--until-run-end", "--grace", v], ("--grace", "[0, 60] s"), id=f"record-grace-{v}")
+        for v in ("-1", "nan", "inf", "61")
+    ),
     P(["record", "/nonexistent-dir/r.mcap"], ("OUT.mcap", "does not exist"), id="record-out-missing-dir"),
     P(["record", "{tmp}"], ("OUT.mcap", "is a directory"), id="record-out-dir"),
     P(["record", "{tmp}/file/r.mcap"], ("OUT.mcap", "is not a directory"), id="record-out-parent-file"),
@@ -181,56 +344,115 @@ ROWS = [
     P(["report", "{tmp}/none.mcap", "--out", "{tmp}/file/out"], ("--out", "is a file"), id="report-out-under-file"),
     P(["report", "{tmp}/none.mcap", "--out", "{tmp}/file"], ("--out", "is not a directory"), id="report-out-file"),
     # -- hil router ------------------------------------------------------------------------------
-    *(P(["router", "--listen", v], ("--listen", "PROTOCOL/HOST:PORT", "port 0..65535"), id=f"router-listen-{v}")
-      for v in ("garbage", "tcp/127.0.0.1:70000", "tcp/127.0.0.1", "http/127.0.0.1:80", "tcp/:7447", "")),
-    P(["router", "--make-deployment", "{tmp}/file/bench"], ("--make-deployment", "is a file"),
-      id="router-deployment-under-file"),
-    P(["router", "--make-deployment", "{tmp}/file"], ("--make-deployment", "is not a directory"),
-      id="router-deployment-file"),
-    P(["router", "--make-deployment", "{tmp}/bench", "--listen", "tcp/127.0.0.1:7447"], ("tls/HOST:PORT",),
-      id="router-deployment-not-tls"),
+    *(
+        P(["router", "--listen", v], ("--listen", "PROTOCOL/HOST:PORT", "port 0..65535"), id=f"router-listen-{v}")
+        for v in ("garbage", "tcp/127.0.0.1:70000", "tcp/127.0.0.1", "http/127.0.0.1:80", "tcp/:7447", "")
+    ),
+    P(
+        ["router", "--make-deployment", "{tmp}/file/bench"],
+        ("--make-deployment", "is a file"),
+        id="router-deployment-under-file",
+    ),
+    P(
+        ["router", "--make-deployment", "{tmp}/file"],
+        ("--make-deployment", "is not a directory"),
+        id="router-deployment-file",
+    ),
+    P(
+        ["router", "--make-deployment", "{tmp}/bench", "--listen", "tcp/127.0.0.1:7447"],
+        ("tls/HOST:PORT",),
+        id="router-deployment-not-tls",
+    ),
     P(["router", "--zenoh-config", "{tmp}/none.json5"], ("none.json5", "no such"), id="router-zenoh-config"),
     # -- hil faults run --------------------------------------------------------------------------
     P(["faults", "run", "--can", "foo:bar", "1"], ("--can", "'foo'"), id="faults-can-unknown"),
     P(["faults", "run", "--can", "nocolon", "1"], ("--can", "INTERFACE:CHANNEL"), id="faults-can-form"),
     P(["faults", "run", "--can", "virtual:x", "1"], ("--can", "socketcan:CHANNEL"), id="faults-can-virtual"),
-    P(["faults", "run", "--can", "socketcan:vcan9", "1"], ("--can", "no CAN channel vcan9"), id="faults-can-missing",
-      marks=pytest.mark.skipif(socketcan_available("vcan9"), reason="this host has vcan9")),
-    P(["faults", "run", "--rig", str(ROOT / "tests/faults/rigs/cicese-no-safety.toml"), "1"],
-      ("cicese-no-safety.toml", "no [safety] table"), id="faults-rig"),
-    P(["faults", "run", "--rig", str(ROOT / "tests/faults/rigs/other-robot-rig.toml"), "1"],
-      ("other-robot-rig.toml", "robot 'cicese-payload'", "scara and cicese"), id="faults-rig-robot"),
+    P(
+        ["faults", "run", "--can", "socketcan:vcan9", "1"],
+        ("--can", "no CAN channel vcan9"),
+        id="faults-can-missing",
+        marks=pytest.mark.skipif(socketcan_available("vcan9"), reason="this host has vcan9"),
+    ),
+    P(
+        ["faults", "run", "--rig", str(ROOT / "tests/faults/rigs/cicese-no-safety.toml"), "1"],
+        ("cicese-no-safety.toml", "no [safety] table"),
+        id="faults-rig",
+    ),
+    P(
+        ["faults", "run", "--rig", str(ROOT / "tests/faults/rigs/other-robot-rig.toml"), "1"],
+        ("other-robot-rig.toml", "robot 'cicese-payload'", "scara and cicese"),
+        id="faults-rig-robot",
+    ),
     P(["faults", "run", "--rig", "nosuch", "1"], ("nosuch.toml", "no such file"), id="faults-rig-missing"),
     P(["faults", "run", "99"], ("99",), id="faults-scenario"),
     P(["faults"], ("required",), id="faults-no-action"),
     # -- hil fault-proxy -------------------------------------------------------------------------
-    P(["fault-proxy", "--controller-side", "virtual:a", "--drive-side", "virtual:b", "--rig", "nosuch"],
-      ("nosuch.toml", "no such file"), id="fault-proxy-rig"),
+    P(
+        ["fault-proxy", "--controller-side", "virtual:a", "--drive-side", "virtual:b", "--rig", "nosuch"],
+        ("nosuch.toml", "no such file"),
+        id="fault-proxy-rig",
+    ),
     # -- hil drives ------------------------------------------------------------------------------
     P(["drives", "scan", "--can", "nope"], ("--can", "INTERFACE:CHANNEL"), id="drives-scan-can"),
-    *(P(["drives", "scan", "--can", "virtual:x", "--listen", v], ("--listen", "(0, 60]"), id=f"drives-scan-listen-{v}")
-      for v in ("-1", "0", "61", "nan")),
-    P(["drives", "scan", "--can", "virtual:x", "--protocol", "moteus"], ("--protocol", "moteus"),
-      id="drives-scan-protocol"),
+    *(
+        P(
+            ["drives", "scan", "--can", "virtual:x", "--listen", v],
+            ("--listen", "(0, 60]"),
+            id=f"drives-scan-listen-{v}",
+        )
+        for v in ("-1", "0", "61", "nan")
+    ),
+    P(
+        ["drives", "scan", "--can", "virtual:x", "--protocol", "moteus"],
+        ("--protocol", "moteus"),
+        id="drives-scan-protocol",
+    ),
     P(["drives", "dbc", "--rig", "nosuch"], ("nosuch.toml", "no such file"), id="drives-dbc-rig"),
     P(["drives"], ("ACTION", "required", "scan, dbc"), id="drives-no-action"),
     P(["drives", "fly"], ("'fly'", "scan, dbc"), id="drives-unknown-action"),
-    *(P(["fault-proxy", "--controller-side", "virtual:a", "--drive-side", "virtual:b", "--seed", v],
-        ("--seed", "0..4294967295"), id=f"fault-proxy-seed-{v}") for v in ("-1", "4294967296", "x")),
-    P(["fault-proxy", "--controller-side", "vcan0", "--drive-side", "virtual:b"], ("--controller-side",),
-      id="fault-proxy-side-form"),
-    P(["fault-proxy", "--controller-side", "virtual:a", "--drive-side", "virtual:a"], ("loop",),
-      id="fault-proxy-same-sides"),
-    P(["fault-proxy", "--controller-side", "virtual:a", "--drive-side", "virtual:b", "--faults", "{tmp}/none.toml"],
-      ("none.toml",), id="fault-proxy-faults-file"),
-    P(["fault-proxy", "--controller-side", "virtual:a", "--drive-side", "virtual:b", "--fault", "drop:p=2"],
-      ("drop:p=2", "at most 1"), id="fault-proxy-fault"),
+    *(
+        P(
+            ["fault-proxy", "--controller-side", "virtual:a", "--drive-side", "virtual:b", "--seed", v],
+            ("--seed", "0..4294967295"),
+            id=f"fault-proxy-seed-{v}",
+        )
+        for v in ("-1", "4294967296", "x")
+    ),
+    P(
+        ["fault-proxy", "--controller-side", "vcan0", "--drive-side", "virtual:b"],
+        ("--controller-side",),
+        id="fault-proxy-side-form",
+    ),
+    P(
+        ["fault-proxy", "--controller-side", "virtual:a", "--drive-side", "virtual:a"],
+        ("loop",),
+        id="fault-proxy-same-sides",
+    ),
+    P(
+        ["fault-proxy", "--controller-side", "virtual:a", "--drive-side", "virtual:b", "--faults", "{tmp}/none.toml"],
+        ("none.toml",),
+        id="fault-proxy-faults-file",
+    ),
+    P(
+        ["fault-proxy", "--controller-side", "virtual:a", "--drive-side", "virtual:b", "--fault", "drop:p=2"],
+        ("drop:p=2", "at most 1"),
+        id="fault-proxy-fault",
+    ),
     # -- hil bench -------------------------------------------------------------------------------
-    *(P(["bench", "controllers", "--no-write", option, v], (option, w), id=f"bench{option}-{v}")
-      for option, v, w in (("--batches", "0", "1..100000"), ("--batches", "-1", "1..100000"),
-                           ("--batches", "100001", "1..100000"), ("--batches", "x", "1..100000"),
-                           ("--cases", "0", "1..10000"), ("--cases", "10001", "1..10000"),
-                           ("--repeats", "0", "1..100"), ("--repeats", "101", "1..100"))),
+    *(
+        P(["bench", "controllers", "--no-write", option, v], (option, w), id=f"bench{option}-{v}")
+        for option, v, w in (
+            ("--batches", "0", "1..100000"),
+            ("--batches", "-1", "1..100000"),
+            ("--batches", "100001", "1..100000"),
+            ("--batches", "x", "1..100000"),
+            ("--cases", "0", "1..10000"),
+            ("--cases", "10001", "1..10000"),
+            ("--repeats", "0", "1..100"),
+            ("--repeats", "101", "1..100"),
+        )
+    ),
     P(["bench", "controllers", "--out", "{tmp}/file/results"], ("--out", "is a file"), id="bench-out-under-file"),
     P(["bench", "nothing"], ("invalid choice",), id="bench-suite"),
 ]
@@ -239,6 +461,7 @@ ROWS = [
 @contextmanager
 def time_limit(seconds: float) -> Iterator[None]:
     """Raise :class:`TimeoutError` in the main thread after ``seconds`` [s] (a hang fails the row)."""
+
     def expire(signum: int, frame: FrameType | None) -> None:
         raise TimeoutError(f"no answer within {seconds:g} s")
 
@@ -280,7 +503,8 @@ def test_the_table_covers_every_subcommand() -> None:
 
 @pytest.mark.parametrize(("argv", "words"), ROWS)
 def test_an_invalid_argument_is_refused_in_one_line_with_exit_2(
-        argv: list[str], words: tuple[str, ...], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv: list[str], words: tuple[str, ...], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     line = _refused(_fill(argv, tmp_path), capsys)
     for word in words:
         assert word.replace("{tmp}", str(tmp_path)) in line, line
@@ -300,8 +524,9 @@ NUMBERS = [
 ]
 
 
-def test_any_number_out_of_range_is_refused(property_settings, tmp_path: Path,
-                                            capsys: pytest.CaptureFixture[str]) -> None:
+def test_any_number_out_of_range_is_refused(
+    property_settings, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     @property_settings
     @given(which=st.sampled_from(NUMBERS), value=st.floats(allow_nan=True, allow_infinity=True))
     def check(which: tuple[list[str], str, float, float, bool], value: float) -> None:
@@ -316,16 +541,21 @@ def test_any_number_out_of_range_is_refused(property_settings, tmp_path: Path,
 
 
 def _hil(*args: str, **kwargs: object) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "hil", *args], cwd=ROOT, capture_output=True, text=True,
-                          timeout=60, **kwargs)  # type: ignore[call-overload]
+    return subprocess.run(
+        [sys.executable, "-m", "hil", *args], cwd=ROOT, capture_output=True, text=True, timeout=60, **kwargs
+    )  # type: ignore[call-overload]
 
 
-@pytest.mark.parametrize("argv", [
-    ["simulate", "--duration", "inf"],
-    ["monitor", "--ring", "1000000000000"],
-    ["router", "--listen", "garbage"],
-    ["fit-maps", "--mfs", "1000", "--matrix", "JT"],
-], ids=" ".join)
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "--duration", "inf"],
+        ["monitor", "--ring", "1000000000000"],
+        ["router", "--listen", "garbage"],
+        ["fit-maps", "--mfs", "1000", "--matrix", "JT"],
+    ],
+    ids=" ".join,
+)
 def test_as_a_process_the_status_is_2_and_the_error_one_line(argv: list[str]) -> None:
     done = _hil(*argv)
     assert done.returncode == 2, done.stderr
@@ -334,8 +564,13 @@ def test_as_a_process_the_status_is_2_and_the_error_one_line(argv: list[str]) ->
 
 def test_a_reader_that_goes_away_ends_quietly() -> None:
     """``hil … | head``: stdout closed before the command writes: status 128 + SIGPIPE, nothing on stderr."""
-    process = subprocess.Popen([sys.executable, "-m", "hil", "bus-load", "--rig", "scara"], cwd=ROOT,
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [sys.executable, "-m", "hil", "bus-load", "--rig", "scara"],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     assert process.stdout is not None
     process.stdout.close()  # before the interpreter has even imported hil
     try:

@@ -11,7 +11,15 @@ def test_bench_controllers_small_run_prints_every_law(capsys, tmp_path):
     assert main(["bench", "controllers", "--batches", "3", "--cases", "20", "--out", str(tmp_path), "--json"]) == 0
     record = json.loads(capsys.readouterr().out)
     laws = record["laws"]
-    assert set(laws) == {"pd", "pd-mbt", "pd-fm-accurate", "pd-fm-lowcost", "pd-ff", "sfc-ff", "pd-fm-accurate (exact maps)"}
+    assert set(laws) == {
+        "pd",
+        "pd-mbt",
+        "pd-fm-accurate",
+        "pd-fm-lowcost",
+        "pd-ff",
+        "sfc-ff",
+        "pd-fm-accurate (exact maps)",
+    }
     assert laws["pd-mbt"]["ratio_to_pd_mbt"] == 1.0
     for entry in laws.values():
         assert 0 < entry["median_us"] <= entry["p99_us"]

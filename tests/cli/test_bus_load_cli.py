@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from hil_common import CONFIG_DIR
 from hil.cli.bus_load import main
+from hil_common import CONFIG_DIR
 
 
 def test_table_for_scara(capsys: pytest.CaptureFixture[str]) -> None:
@@ -29,7 +29,14 @@ def test_json_for_cicese(capsys: pytest.CaptureFixture[str]) -> None:
     assert record["rig"] == "cicese" and record["bitrate_bit_s"] == 1_000_000
     assert record["load"] == pytest.approx(0.1967) and record["bits_per_s"] == pytest.approx(196_700.0)
     assert (record["max_load"], record["within_limit"]) == (0.5, True)
-    assert [f["name"] for f in record["frames"]] == ["SYNC", "ENCODER", "CURRENT_CMD", "STATUS", "DRIVE_CONTROL", "VELOCITY"]
+    assert [f["name"] for f in record["frames"]] == [
+        "SYNC",
+        "ENCODER",
+        "CURRENT_CMD",
+        "STATUS",
+        "DRIVE_CONTROL",
+        "VELOCITY",
+    ]
     assert record["frames"][1]["frame_ids"] == [0x181, 0x182] and record["frames"][1]["frame_bits"] == 115
 
 

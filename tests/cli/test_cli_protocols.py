@@ -23,8 +23,19 @@ from hil.cli.demo import READY_TIMEOUT_S
 from hil.loop.session import plan_run, resolve_rig, run_in_process
 
 #: The result keys that measure the run (not the machine) and must equal the in-process run's.
-FIGURES = ("cycles", "stop_reason", "max_error_m", "rms_error_m", "var_error_m2", "peak_torque_nm",
-           "saturated_fraction", "rms_joint_error_deg", "rms_joint_error_ss_deg", "encoder_misses", "rejected_frames")
+FIGURES = (
+    "cycles",
+    "stop_reason",
+    "max_error_m",
+    "rms_error_m",
+    "var_error_m2",
+    "peak_torque_nm",
+    "saturated_fraction",
+    "rms_joint_error_deg",
+    "rms_joint_error_ss_deg",
+    "encoder_misses",
+    "rejected_frames",
+)
 DURATION_S = 0.2
 
 
@@ -40,8 +51,9 @@ def test_hil_emulate_and_hil_run_match_the_in_process_run(rig, capsys):
             while signal.getsignal(signal.SIGTERM) is signal.SIG_DFL and not deadline.wait(0.01):
                 pass  # until hil emulate handles SIGTERM: its bus is open
             with contextlib.redirect_stdout(out):
-                done["status"] = run.main(["--rig", rig, "--can", channel, "--lockstep", "--duration", str(DURATION_S),
-                                           "--json"])
+                done["status"] = run.main(
+                    ["--rig", rig, "--can", channel, "--lockstep", "--duration", str(DURATION_S), "--json"]
+                )
         finally:
             done["stdout"] = out.getvalue()
             os.kill(os.getpid(), signal.SIGTERM)  # ends hil emulate

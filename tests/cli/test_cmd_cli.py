@@ -75,45 +75,68 @@ def cmd(endpoint: str, *args: str) -> list[str]:
 
 # -- payloads, no Zenoh ---------------------------------------------------------------------
 
-@pytest.mark.parametrize(("text", "value"), [
-    ("12", 12), ("12.5", 12.5), ("-1e3", -1000.0), ("[2,3]", [2, 3]), ("[1.5, 2]", [1.5, 2]), ("true", True),
-    ("false", False), ("null", None), ('"12"', "12"), ("circle", "circle"), ("bertol-wave", "bertol-wave"),
-    ("NaN", "NaN"), ("Infinity", "Infinity"), ("", ""), ("[1,", "[1,"),
-])
+
+@pytest.mark.parametrize(
+    ("text", "value"),
+    [
+        ("12", 12),
+        ("12.5", 12.5),
+        ("-1e3", -1000.0),
+        ("[2,3]", [2, 3]),
+        ("[1.5, 2]", [1.5, 2]),
+        ("true", True),
+        ("false", False),
+        ("null", None),
+        ('"12"', "12"),
+        ("circle", "circle"),
+        ("bertol-wave", "bertol-wave"),
+        ("NaN", "NaN"),
+        ("Infinity", "Infinity"),
+        ("", ""),
+        ("[1,", "[1,"),
+    ],
+)
 def test_values_are_json_when_they_parse_else_strings(text, value):
     assert parse_value(text) == value
 
 
-@pytest.mark.parametrize(("verb", "args", "json_payload", "payload"), [
-    ("stop", [], None, {}),
-    ("set-gains", ["kp_per_s=12.0", "kd=[2,3]"], None, {"kp_per_s": 12.0, "kd": [2, 3]}),
-    ("start", ["circle", "duration_s=20"], None, {"trajectory": "circle", "duration_s": 20}),
-    ("set-controller", ["pd-mbt"], None, {"controller": "pd-mbt"}),
-    ("set-trajectory", ["trajectory=kelly-joint"], None, {"trajectory": "kelly-joint"}),
-    ("estop", ["operator pressed it"], None, {"reason": "operator pressed it"}),
-    ("set-gains", ["kp_per_s=3"], '{"kp_per_s": 1, "ki": 2}', {"kp_per_s": 3, "ki": 2}),
-    ("start", [], '{"trajectory": "bertol-wave"}', {"trajectory": "bertol-wave"}),
-    ("set-gains", ["note=a=b"], None, {"note": "a=b"}),
-])
+@pytest.mark.parametrize(
+    ("verb", "args", "json_payload", "payload"),
+    [
+        ("stop", [], None, {}),
+        ("set-gains", ["kp_per_s=12.0", "kd=[2,3]"], None, {"kp_per_s": 12.0, "kd": [2, 3]}),
+        ("start", ["circle", "duration_s=20"], None, {"trajectory": "circle", "duration_s": 20}),
+        ("set-controller", ["pd-mbt"], None, {"controller": "pd-mbt"}),
+        ("set-trajectory", ["trajectory=kelly-joint"], None, {"trajectory": "kelly-joint"}),
+        ("estop", ["operator pressed it"], None, {"reason": "operator pressed it"}),
+        ("set-gains", ["kp_per_s=3"], '{"kp_per_s": 1, "ki": 2}', {"kp_per_s": 3, "ki": 2}),
+        ("start", [], '{"trajectory": "bertol-wave"}', {"trajectory": "bertol-wave"}),
+        ("set-gains", ["note=a=b"], None, {"note": "a=b"}),
+    ],
+)
 def test_payload_from_pairs_bare_value_and_json(verb, args, json_payload, payload):
     assert build_payload(verb, args, json_payload) == payload
 
 
-@pytest.mark.parametrize(("verb", "args", "json_payload", "words"), [
-    ("stop", ["now"], None, "key=value arguments only"),
-    ("start", ["a", "b"], None, "one bare value"),
-    ("start", ["circle", "trajectory=kelly"], None, "given twice"),
-    ("set-gains", ["kp=1", "kp=2"], None, "given twice"),
-    ("set-gains", ["=1"], None, "no key"),
-    ("start", [], "[1, 2]", "must be a JSON object"),
-    ("start", [], "{bad", "not JSON"),
-])
+@pytest.mark.parametrize(
+    ("verb", "args", "json_payload", "words"),
+    [
+        ("stop", ["now"], None, "key=value arguments only"),
+        ("start", ["a", "b"], None, "one bare value"),
+        ("start", ["circle", "trajectory=kelly"], None, "given twice"),
+        ("set-gains", ["kp=1", "kp=2"], None, "given twice"),
+        ("set-gains", ["=1"], None, "no key"),
+        ("start", [], "[1, 2]", "must be a JSON object"),
+        ("start", [], "{bad", "not JSON"),
+    ],
+)
 def test_malformed_arguments_are_usage_errors(verb, args, json_payload, words):
     with pytest.raises(UsageError, match=words):
         build_payload(verb, args, json_payload)
 
 
 # -- against the stand-in controller --------------------------------------------------------
+
 
 def test_accepted_command_prints_ok_and_exits_0(hub_session, zenoh_endpoint, capsys):
     controller = StandInController(hub_session)
@@ -125,8 +148,10 @@ def test_accepted_command_prints_ok_and_exits_0(hub_session, zenoh_endpoint, cap
 
 def test_json_prints_the_reply_object(hub_session, zenoh_endpoint, capsys):
     controller = StandInController(hub_session)
-    assert main(cmd(zenoh_endpoint, "start", "circle", "--json-payload", '{"duration_s": 2.5}', "--rig", RIG,
-                    "--json")) == 0
+    assert (
+        main(cmd(zenoh_endpoint, "start", "circle", "--json-payload", '{"duration_s": 2.5}', "--rig", RIG, "--json"))
+        == 0
+    )
     reply = json.loads(capsys.readouterr().out)
     assert reply["ok"] is True and reply["verb"] == "start" and reply["mode"] == "idle"
     assert controller.queries == [("start", {"duration_s": 2.5, "trajectory": "circle"})]
@@ -165,15 +190,18 @@ def test_raw_sends_an_unknown_verb_and_shows_the_service_refusal(hub_session, ze
     assert controller.queries == [("launch", {})]
 
 
-@pytest.mark.parametrize("argv", [
-    ["cmd", "cmd/x", "--raw"],
-    ["cmd", "stop", "--timeout", "0"],
-    ["cmd", "stop", "--wait", "-1"],
-    ["cmd", "stop", "--timeout", "nan"],
-    ["cmd", "stop", "--rig", "a/b"],
-    ["cmd", "stop", "now"],
-    ["cmd", "start", "--json-payload", "3"],
-])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["cmd", "cmd/x", "--raw"],
+        ["cmd", "stop", "--timeout", "0"],
+        ["cmd", "stop", "--wait", "-1"],
+        ["cmd", "stop", "--timeout", "nan"],
+        ["cmd", "stop", "--rig", "a/b"],
+        ["cmd", "stop", "now"],
+        ["cmd", "start", "--json-payload", "3"],
+    ],
+)
 def test_bad_input_exits_2_with_one_line(argv, capsys):
     assert main([*argv, "--zenoh-endpoint", "tcp/127.0.0.1:1"]) == 2
     err = capsys.readouterr().err
@@ -224,7 +252,11 @@ def test_the_console_script_runs_it(hub_session, zenoh_endpoint):
     import sys
 
     StandInController(hub_session)
-    done = subprocess.run([sys.executable, "-m", "hil", *cmd(zenoh_endpoint, "estop", "test", "--rig", RIG)],
-                          capture_output=True, text=True, timeout=30)
+    done = subprocess.run(
+        [sys.executable, "-m", "hil", *cmd(zenoh_endpoint, "estop", "test", "--rig", RIG)],
+        capture_output=True,
+        text=True,
+        timeout=30,
+    )
     assert done.returncode == 0, done.stderr
     assert done.stdout == 'ok: estop {"reason": "test"}\n'

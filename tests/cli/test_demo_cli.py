@@ -72,7 +72,9 @@ def test_table_form_prints_the_controller_row_and_the_loop_and_bus_lines(capsys)
     loop = [line for line in lines if line.startswith("loop: ")]
     bus = [line for line in lines if line.startswith("bus: ")]
     assert len(loop) == 1 and loop[0].startswith("loop: lockstep, 500 cycles, wall ")
-    assert len(bus) == 1 and bus[0].startswith("bus: virtual:hil-in-process; encoder misses [0, 0]; rejected frames none")
+    assert len(bus) == 1 and bus[0].startswith(
+        "bus: virtual:hil-in-process; encoder misses [0, 0]; rejected frames none"
+    )
     assert "sensors: rig (65190, 65190 counts/rad, backward-difference)" in bus[0]
 
 
@@ -132,7 +134,15 @@ def test_emulator_command(realtime, ideal_sensors, trajectory, tail):
     plan = plan_run(rig, None, trajectory, 0.5, ideal_sensors=ideal_sensors)
     command = emulator_command(plan, "socketcan:vcan0", trajectory)
     assert command == [
-        sys.executable, "-m", "plant_emulator", "--rig", str(rig.path), "--can", "socketcan:vcan0", "--json", *tail,
+        sys.executable,
+        "-m",
+        "plant_emulator",
+        "--rig",
+        str(rig.path),
+        "--can",
+        "socketcan:vcan0",
+        "--json",
+        *tail,
     ]
     # and the emulator accepts it as meant
     args = emulate_parser().parse_args(command[3:])
@@ -151,7 +161,9 @@ def test_a_bad_can_spec_is_one_line_exit_2(capsys):
 
 
 @pytest.mark.parametrize("rig, duration", [("scara", "1.0"), ("cicese", "1.0")])
-def test_the_demo_records_every_cycle_and_the_report_equals_the_controllers_own_figures(capsys, tmp_path, rig, duration):
+def test_the_demo_records_every_cycle_and_the_report_equals_the_controllers_own_figures(
+    capsys, tmp_path, rig, duration
+):
     from hil.recording.reader import read_recording
     from hil.report.build import build_report
 
@@ -169,8 +181,18 @@ def test_the_demo_records_every_cycle_and_the_report_equals_the_controllers_own_
     assert run.result is not None and run.result["max_error_m"] == result["max_error_m"]
     (report,) = build_report([result["recording"]]).runs
     assert report.complete and not report.differences
-    keys = ("max_error_m", "rms_error_m", "var_error_m2", "peak_torque_nm", "rms_joint_error_deg",
-            "saturated_fraction", "compute_us_median", "lateness_us_p99", "latency_us_max", "deadline_misses")
+    keys = (
+        "max_error_m",
+        "rms_error_m",
+        "var_error_m2",
+        "peak_torque_nm",
+        "rms_joint_error_deg",
+        "saturated_fraction",
+        "compute_us_median",
+        "lateness_us_p99",
+        "latency_us_max",
+        "deadline_misses",
+    )
     assert report.result is not None
     for key in keys:
         assert report.result[key] == result[key], key  # recomputed from the samples: the same numbers

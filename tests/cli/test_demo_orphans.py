@@ -79,8 +79,12 @@ def kill_all(pids: list[int]) -> None:
 def start_demo(out: Path) -> tuple[subprocess.Popen[str], list[int]]:
     """``hil demo`` running a 30-s realtime run, once its recorder writes state samples;
     the demo and its children."""
-    demo = subprocess.Popen([sys.executable, "-m", "hil", "demo", "--realtime", "--duration", "30", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    demo = subprocess.Popen(
+        [sys.executable, "-m", "hil", "demo", "--realtime", "--duration", "30", "--out", str(out)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.monotonic() + 120.0
     recording = out / "run.mcap"
     try:
@@ -107,7 +111,11 @@ def closed_per_mcap(path: Path) -> bool:
 
 
 def expected_lines(out: Path) -> list[str]:
-    note = IN_PROCESS if not socketcan_available("vcan0") else "hil demo: emulator and controller as two processes over socketcan:vcan0"
+    note = (
+        IN_PROCESS
+        if not socketcan_available("vcan0")
+        else "hil demo: emulator and controller as two processes over socketcan:vcan0"
+    )
     return [note, f"hil demo: the recording up to the interruption: {out / 'run.mcap'}", "hil demo: interrupted"]
 
 
@@ -173,8 +181,17 @@ def test_an_emulator_whose_parent_is_killed_ends_with_its_summary(tmp_path):
     it stops as on SIGTERM, printing its summary."""
     script = tmp_path / "parent.py"
     script.write_text(PARENT)
-    command = [sys.executable, "-m", "plant_emulator", "--rig", "scara", "--can", "virtual:orphan-test", "--no-zenoh",
-               "--lockstep"]
+    command = [
+        sys.executable,
+        "-m",
+        "plant_emulator",
+        "--rig",
+        "scara",
+        "--can",
+        "virtual:orphan-test",
+        "--no-zenoh",
+        "--lockstep",
+    ]
     parent = subprocess.Popen([sys.executable, str(script), *command], stdout=subprocess.PIPE, text=True)
     emulator: list[int] = []
     try:
@@ -201,8 +218,13 @@ def test_the_watch_notices_a_parent_gone_without_the_kernels_signal():
     parents = iter([100, 100, 100, 1])
     stopped: list[tuple[str, float]] = []
     begun = time.monotonic()
-    thread = watch_parent(lambda reason: stopped.append((reason, time.monotonic() - begun)), parent_pid=100,
-                          period_s=0.01, getppid=lambda: next(parents, 1), death_signal=False)
+    thread = watch_parent(
+        lambda reason: stopped.append((reason, time.monotonic() - begun)),
+        parent_pid=100,
+        period_s=0.01,
+        getppid=lambda: next(parents, 1),
+        death_signal=False,
+    )
     assert thread is not None
     thread.join(2.0)
     assert [reason for reason, _ in stopped] == ["parent exited"] and stopped[0][1] < 1.0

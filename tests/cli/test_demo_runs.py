@@ -61,8 +61,9 @@ def test_when_every_suffix_is_taken_it_says_so(tmp_path):
 
 
 def _demo_process(cwd: Path, *argv: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "hil", "demo", *argv], cwd=cwd, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "hil", "demo", *argv], cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
 
 
 def _finish(processes: list[subprocess.Popen[str]], timeout_s: float = 240.0) -> list[tuple[int, str, str]]:
@@ -149,15 +150,27 @@ def test_a_missing_out_directory_is_made_with_its_parents(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["--can", "socketcan:vcan9"], "--can socketcan:vcan9: no CAN interface vcan9 on this host (make one: modprobe "
-                                       "vcan; ip link add dev vcan9 type vcan; ip link set up vcan9); or leave --can "
-                                       "out to run in this process"),
-        (["--can", "virtual:foo"], "--can virtual:foo: python-can's virtual bus does not reach the emulator's process; "
-                                   "leave --can out to run both in this process"),
-        (["--can", "udp_multicast:239.0.0.1"], "--can udp_multicast:239.0.0.1: hil demo puts its emulator on a "
-                                               "socketcan channel (e.g. socketcan:vcan0); for real drives use hil run"),
-        (["--can", "socketcan:vcan0", "--in-process"], "--can socketcan:vcan0 with --in-process: the in-process demo "
-                                                       "runs over python-can's virtual bus; give one of them"),
+        (
+            ["--can", "socketcan:vcan9"],
+            "--can socketcan:vcan9: no CAN interface vcan9 on this host (make one: modprobe "
+            "vcan; ip link add dev vcan9 type vcan; ip link set up vcan9); or leave --can "
+            "out to run in this process",
+        ),
+        (
+            ["--can", "virtual:foo"],
+            "--can virtual:foo: python-can's virtual bus does not reach the emulator's process; "
+            "leave --can out to run both in this process",
+        ),
+        (
+            ["--can", "udp_multicast:239.0.0.1"],
+            "--can udp_multicast:239.0.0.1: hil demo puts its emulator on a "
+            "socketcan channel (e.g. socketcan:vcan0); for real drives use hil run",
+        ),
+        (
+            ["--can", "socketcan:vcan0", "--in-process"],
+            "--can socketcan:vcan0 with --in-process: the in-process demo "
+            "runs over python-can's virtual bus; give one of them",
+        ),
         (["--can", "foo:bar"], "unknown CAN interface 'foo' in 'foo:bar'"),
     ],
 )

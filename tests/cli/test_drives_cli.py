@@ -15,9 +15,9 @@ import pytest
 
 from drivers.rig import Rig, load_rig
 from hil.cli import main
+from hil_common.robots import load_robot
 from plant_emulator.cohosted import LeanVirtualBus
 from plant_emulator.emulator import Emulator
-from hil_common.robots import load_robot
 
 _channels = itertools.count()
 Q0_RAD = (1.0, -1.0)
@@ -63,8 +63,9 @@ def _serve(made: list[ServedEmulator], rig: Rig, silent: int | None = None) -> s
 
 
 @pytest.mark.parametrize("rig_name", ["scara", "scara-cia402", "scara-odrive"])
-def test_the_rigs_drives_exit_0_with_a_table(served: list[ServedEmulator], rig_name: str,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_the_rigs_drives_exit_0_with_a_table(
+    served: list[ServedEmulator], rig_name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     can = _serve(served, load_rig(rig_name))
     status = main(["drives", "scan", "--rig", rig_name, "--can", can, "--listen", "0.3"])
     out = capsys.readouterr().out
@@ -76,7 +77,9 @@ def test_the_rigs_drives_exit_0_with_a_table(served: list[ServedEmulator], rig_n
     assert lines[3].split()[:2] == ["2", "joint2"] and lines[3].endswith("yes")
 
 
-def test_a_missing_drive_exits_1_and_says_which(served: list[ServedEmulator], capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_missing_drive_exits_1_and_says_which(
+    served: list[ServedEmulator], capsys: pytest.CaptureFixture[str]
+) -> None:
     can = _serve(served, load_rig("scara-odrive"), silent=1)
     assert main(["drives", "scan", "--rig", "scara-odrive", "--can", can, "--listen", "0.3"]) == 1
     out = capsys.readouterr().out
@@ -102,7 +105,10 @@ def test_without_a_rig_lists_what_answers(served: list[ServedEmulator], capsys: 
     can = _serve(served, load_rig("scara"))
     assert main(["drives", "scan", "--protocol", "hil-drive", "--can", can, "--listen", "0.3", "--json"]) == 0
     record = json.loads(capsys.readouterr().out)
-    assert [(d["node"], d["expected"], d["state"]) for d in record["drives"]] == [(1, "no", "disabled"), (2, "no", "disabled")]
+    assert [(d["node"], d["expected"], d["state"]) for d in record["drives"]] == [
+        (1, "no", "disabled"),
+        (2, "no", "disabled"),
+    ]
 
 
 def test_nothing_on_the_bus_exits_1(capsys: pytest.CaptureFixture[str]) -> None:
@@ -111,8 +117,9 @@ def test_nothing_on_the_bus_exits_1(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 @pytest.mark.parametrize("rig_name", ["scara", "scara-cia402", "scara-odrive"])
-def test_watch_reads_the_angles_with_the_drives_disabled(served: list[ServedEmulator], rig_name: str,
-                                                         capsys: pytest.CaptureFixture[str]) -> None:
+def test_watch_reads_the_angles_with_the_drives_disabled(
+    served: list[ServedEmulator], rig_name: str, capsys: pytest.CaptureFixture[str]
+) -> None:
     can = _serve(served, load_rig(rig_name))
     status = main(["drives", "scan", "--rig", rig_name, "--can", can, "--listen", "0.3", "--watch", "0.35", "--json"])
     lines = capsys.readouterr().out.splitlines()
@@ -135,15 +142,21 @@ def test_watch_prints_degrees_too(served: list[ServedEmulator], capsys: pytest.C
     assert watch and f"joint1 +0.99999 rad ({math.degrees(0.99999):+8.3f}°)" in watch[0]  # 1 rad to the count below
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--listen", "0.2"], "give --rig, or --protocol and --can"),
-    (["--protocol", "cia402", "--listen", "0.2"], "give --rig, or --protocol and --can"),
-    (["--protocol", "cia402", "--can", "virtual:x", "--watch", "1"], "--watch needs --rig"),
-    (["--rig", "scara", "--protocol", "odrive", "--can", "virtual:x"], "rig scara is on protocol hil-drive, not odrive"),
-    (["--can", "nocolon"], "argument --can"),
-    (["--listen", "0"], "argument --listen: must be a number in (0, 60] s"),
-    (["--protocol", "canopen"], "argument --protocol: invalid choice"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--listen", "0.2"], "give --rig, or --protocol and --can"),
+        (["--protocol", "cia402", "--listen", "0.2"], "give --rig, or --protocol and --can"),
+        (["--protocol", "cia402", "--can", "virtual:x", "--watch", "1"], "--watch needs --rig"),
+        (
+            ["--rig", "scara", "--protocol", "odrive", "--can", "virtual:x"],
+            "rig scara is on protocol hil-drive, not odrive",
+        ),
+        (["--can", "nocolon"], "argument --can"),
+        (["--listen", "0"], "argument --listen: must be a number in (0, 60] s"),
+        (["--protocol", "canopen"], "argument --protocol: invalid choice"),
+    ],
+)
 def test_bad_arguments_exit_2_with_one_line(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["drives", "scan", *argv]) == 2
     err = capsys.readouterr().err

@@ -17,8 +17,8 @@ import pytest
 from drivers.protocol import ControlCommand, DriveState, FunctionCode, NodeCodec, encode_sync
 from drivers.rig import load_rig
 from drivers.transport import CREATE_VCAN0
-from hil_common import CONFIG_DIR
 from hil.cli.emulate import READY, format_summary, main
+from hil_common import CONFIG_DIR
 
 #: python-can alone takes ~12 s to import in an emulated VM.
 READY_TIMEOUT_S = 120.0
@@ -52,11 +52,14 @@ def test_missing_socketcan_channel_names_the_vcan_commands(capsys):
     assert "socketcan:nonexistent0" in err and CREATE_VCAN0 in err
 
 
-@pytest.mark.parametrize("extra, message", [
-    (["--can", "vcan0"], "INTERFACE:CHANNEL"),
-    (["--start", "1,2,3"], "Q1,Q2"),
-    (["--trajectory", "no-such-trajectory"], "no-such-trajectory"),
-])
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--can", "vcan0"], "INTERFACE:CHANNEL"),
+        (["--start", "1,2,3"], "Q1,Q2"),
+        (["--trajectory", "no-such-trajectory"], "no-such-trajectory"),
+    ],
+)
 def test_unusable_arguments_exit_2_with_one_line(capsys, extra, message):
     assert main(["--rig", "scara", *extra]) == 2
     assert message in _one_line_error(capsys)
@@ -88,8 +91,13 @@ def test_in_process_run_serves_frames_until_sigterm_and_prints_json(capsys):
                     statuses.add(msg.arbitration_id)
             seen["statuses"] = len(statuses)
             for c in codecs:
-                bus.send(can.Message(arbitration_id=c.drive_control_id, is_extended_id=False,
-                                     data=c.encode_drive_control(ControlCommand.QUICK_STOP)))
+                bus.send(
+                    can.Message(
+                        arbitration_id=c.drive_control_id,
+                        is_extended_id=False,
+                        data=c.encode_drive_control(ControlCommand.QUICK_STOP),
+                    )
+                )
             answers = 0
             for k in range(5):
                 bus.send(can.Message(arbitration_id=FunctionCode.SYNC, is_extended_id=False, data=encode_sync(k)))
@@ -127,10 +135,22 @@ def test_in_process_run_serves_frames_until_sigterm_and_prints_json(capsys):
 
 def test_summary_table_lists_drives_bus_counters_and_faults():
     summary = {
-        "rig": "scara", "timing": "realtime", "syncs": 12, "plant_time_s": 1.5, "q_rad": [0.1, -0.2],
-        "drives": [{"joint": "joint1", "node": 1, "state": "fault", "fault": "watchdog", "current_a": 0.0,
-                    "rejected_frames": {"dlc": 1, "crc": 2, "value": 3, "stale": 4, "repeated": 5},
-                    "refused_commands": 6}],
+        "rig": "scara",
+        "timing": "realtime",
+        "syncs": 12,
+        "plant_time_s": 1.5,
+        "q_rad": [0.1, -0.2],
+        "drives": [
+            {
+                "joint": "joint1",
+                "node": 1,
+                "state": "fault",
+                "fault": "watchdog",
+                "current_a": 0.0,
+                "rejected_frames": {"dlc": 1, "crc": 2, "value": 3, "stale": 4, "repeated": 5},
+                "refused_commands": 6,
+            }
+        ],
         "bus_rejected_frames": {"unknown-id": 7, "error-frame": 8, "remote": 9, "dlc": 10},
         "faults": [{"joint": "joint1", "node": 1, "fault": "watchdog", "plant_time_s": 0.25, "monotonic_s": 3.5}],
         "send_errors": 0,
@@ -143,7 +163,9 @@ def test_summary_table_lists_drives_bus_counters_and_faults():
 def test_process_prints_ready_and_exits_0_on_sigterm():
     process = subprocess.Popen(
         [sys.executable, "-m", "plant_emulator", "--rig", "scara", "--can", "virtual:x", "--json"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         assert process.stderr is not None
@@ -174,8 +196,20 @@ def test_the_emulator_holds_a_liveliness_token_that_goes_when_it_is_killed(hub_s
         return {str(r.ok.key_expr) for r in hub_session.liveliness().get("hil/scara/alive/*", timeout=2.0) if r.ok}
 
     process = subprocess.Popen(
-        [sys.executable, "-m", "hil", "emulate", "--rig", "scara", "--can", "virtual:token-test",
-         "--zenoh-endpoint", zenoh_endpoint], stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "hil",
+            "emulate",
+            "--rig",
+            "scara",
+            "--can",
+            "virtual:token-test",
+            "--zenoh-endpoint",
+            zenoh_endpoint,
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         assert process.stderr is not None and process.stderr.readline().startswith("hil emulate: ready")

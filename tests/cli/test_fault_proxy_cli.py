@@ -13,8 +13,8 @@ import can
 import pytest
 
 from drivers.protocol import FunctionCode, NodeCodec, encode_sync
-from hil_common import CONFIG_DIR
 from hil.cli.fault_proxy import READY, format_summary, main
+from hil_common import CONFIG_DIR
 
 N1 = NodeCodec(1)
 
@@ -30,13 +30,16 @@ def _one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
 SIDES = ["--controller-side", "virtual:fp-cli-a", "--drive-side", "virtual:fp-cli-b"]
 
 
-@pytest.mark.parametrize("fault, words", [
-    ("nope", ["'nope'", "unknown fault kind"]),
-    ("drop:frm=sync", ["frm", "unknown key"]),
-    ("drop:p=2", ["drop:p=2", "p:", "at most 1"]),
-    ("drop:direction=up", ["direction"]),
-    ("drop:p", ["'p' is not key=value"]),
-])
+@pytest.mark.parametrize(
+    "fault, words",
+    [
+        ("nope", ["'nope'", "unknown fault kind"]),
+        ("drop:frm=sync", ["frm", "unknown key"]),
+        ("drop:p=2", ["drop:p=2", "p:", "at most 1"]),
+        ("drop:direction=up", ["direction"]),
+        ("drop:p", ["'p' is not key=value"]),
+    ],
+)
 def test_a_bad_fault_is_one_line_exit_2_naming_it(capsys, fault, words):
     assert main(SIDES + ["--fault", "drop:frame=sync", "--fault", fault]) == 2
     err = _one_line_error(capsys)
@@ -51,12 +54,15 @@ def test_a_bad_scenario_file_names_file_and_key(tmp_path, capsys):
     assert str(path) in err and "fault[0]" in err and "brust" in err
 
 
-@pytest.mark.parametrize("sides, words", [
-    (["--controller-side", "vcan0", "--drive-side", "socketcan:vcan1"], ["--controller-side", "INTERFACE:CHANNEL"]),
-    (["--controller-side", "nosuch:vcan0", "--drive-side", "socketcan:vcan1"], ["'nosuch'"]),
-    (["--controller-side", "virtual:x", "--drive-side", "virtual:x"], ["loop"]),
-    (["--controller-side", "socketcan:nonexistent0", "--drive-side", "socketcan:nonexistent1"], ["nonexistent0"]),
-])
+@pytest.mark.parametrize(
+    "sides, words",
+    [
+        (["--controller-side", "vcan0", "--drive-side", "socketcan:vcan1"], ["--controller-side", "INTERFACE:CHANNEL"]),
+        (["--controller-side", "nosuch:vcan0", "--drive-side", "socketcan:vcan1"], ["'nosuch'"]),
+        (["--controller-side", "virtual:x", "--drive-side", "virtual:x"], ["loop"]),
+        (["--controller-side", "socketcan:nonexistent0", "--drive-side", "socketcan:nonexistent1"], ["nonexistent0"]),
+    ],
+)
 def test_unusable_channels_are_one_line_exit_2(capsys, sides, words):
     assert main(sides) == 2
     err = _one_line_error(capsys)
@@ -78,17 +84,28 @@ def test_proxy_runs_between_virtual_channels_until_sigint(capsys):
             if msg is not None:
                 seen.append(msg)
         for k in range(1, 4):
-            drives.send(can.Message(arbitration_id=N1.encoder_id, is_extended_id=False,
-                                    data=N1.encode_encoder(k, k, 1)))
+            drives.send(
+                can.Message(arbitration_id=N1.encoder_id, is_extended_id=False, data=N1.encode_encoder(k, k, 1))
+            )
         time.sleep(0.1)
         os.kill(os.getpid(), signal.SIGINT)
 
     thread = threading.Thread(target=user, daemon=True)
     thread.start()
     try:
-        status = main(["--controller-side", f"virtual:{name}-c", "--drive-side", f"virtual:{name}-d", "--json",
-                       "--faults", str(CONFIG_DIR / "faults" / "bus-drop-encoder.toml"),
-                       "--fault", "drop:frame=encoder,node=1,burst=2"])
+        status = main(
+            [
+                "--controller-side",
+                f"virtual:{name}-c",
+                "--drive-side",
+                f"virtual:{name}-d",
+                "--json",
+                "--faults",
+                str(CONFIG_DIR / "faults" / "bus-drop-encoder.toml"),
+                "--fault",
+                "drop:frame=encoder,node=1,burst=2",
+            ]
+        )
     finally:
         thread.join(10.0)
         controller.shutdown()
@@ -98,7 +115,10 @@ def test_proxy_runs_between_virtual_channels_until_sigint(capsys):
     assert captured.err.startswith(READY) and "faults: drop, drop, drop" in captured.err
     summary = json.loads(captured.out)
     assert [f["source"].rsplit(": ", 1)[-1] for f in summary["faults"]] == [
-        "fault[0]", "fault[1]", "--fault 'drop:frame=encoder,node=1,burst=2'"]
+        "fault[0]",
+        "fault[1]",
+        "--fault 'drop:frame=encoder,node=1,burst=2'",
+    ]
     assert summary["faults"][2]["dropped"] == 2
     assert summary["directions"]["to-controller"]["received"] == 3
     assert summary["directions"]["to-controller"]["sent"] == 1

@@ -25,15 +25,37 @@ from hil.telemetry.keys import RigKeys
 
 RIG = "monrig"
 PERIOD_S = 0.001
-STATUS = {"rig": RIG, "mode": "running", "controller": "pd", "space": "joint", "trajectory": "kelly-joint",
-          "drives": [], "bad_frames": {}, "stamp_ns": 0}
+STATUS = {
+    "rig": RIG,
+    "mode": "running",
+    "controller": "pd",
+    "space": "joint",
+    "trajectory": "kelly-joint",
+    "drives": [],
+    "bad_frames": {},
+    "stamp_ns": 0,
+}
 
 
 def encoded(run: int, cycle: int) -> bytes:
     t = cycle * PERIOD_S
     return state.encode(
-        run, cycle, 0, t, time.monotonic_ns(), 20_000, 15_000, 120_000, (math.sin(t), math.cos(t)), (0.1, 0.2),
-        (math.nan, math.nan), (0.3, 0.2), (0.3, 0.2), (0.001 * math.sin(5 * t), -0.0005), (1.5, -0.2), (0.3, -0.05),
+        run,
+        cycle,
+        0,
+        t,
+        time.monotonic_ns(),
+        20_000,
+        15_000,
+        120_000,
+        (math.sin(t), math.cos(t)),
+        (0.1, 0.2),
+        (math.nan, math.nan),
+        (0.3, 0.2),
+        (0.3, 0.2),
+        (0.001 * math.sin(5 * t), -0.0005),
+        (1.5, -0.2),
+        (0.3, -0.05),
         (False, cycle % 100 == 0),
     )
 
@@ -46,8 +68,10 @@ class Streamer:
         self.keys = RigKeys(rig)
         self.session = session
         self.publisher = session.declare_publisher(
-            self.keys.state, encoding=zenoh.Encoding(state.BINARY_ENCODING),
-            congestion_control=zenoh.CongestionControl.BLOCK)
+            self.keys.state,
+            encoding=zenoh.Encoding(state.BINARY_ENCODING),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
 
     def warm_up(self, received: Callable[[], bool], timeout_s: float = 10.0) -> None:
         """Status messages every 10 ms until the monitor shows one, then 50 ms more.
@@ -112,8 +136,12 @@ class Output:
 
 
 def spawn(endpoint: str, *args: str, env: dict[str, str] | None = None) -> subprocess.Popen[bytes]:
-    return subprocess.Popen([sys.executable, "-m", "hil", "monitor", *args, "--zenoh-endpoint", endpoint],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ, **(env or {})})
+    return subprocess.Popen(
+        [sys.executable, "-m", "hil", "monitor", *args, "--zenoh-endpoint", endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env={**os.environ, **(env or {})},
+    )
 
 
 def finish(proc: subprocess.Popen[bytes], out: Output, timeout_s: float = 15.0) -> tuple[int, str, str]:
@@ -224,10 +252,17 @@ def test_without_rig_several_alive_controllers_exit_2(hub_session, zenoh_endpoin
     assert "rig-a, rig-b" in stderr and "--rig" in stderr and stderr.count("\n") == 1
 
 
-@pytest.mark.parametrize(("args", "words"), [
-    (["--rate", "0"], "--rate"), (["--rate", "500"], "--rate"), (["--duration", "-1"], "--duration"),
-    (["--ring", "4"], "--ring"), (["--rig", "a*"], "rig name"), (["--zenoh-endpoint", "nowhere"], "PROTOCOL/HOST:PORT"),
-])
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (["--rate", "0"], "--rate"),
+        (["--rate", "500"], "--rate"),
+        (["--duration", "-1"], "--duration"),
+        (["--ring", "4"], "--ring"),
+        (["--rig", "a*"], "rig name"),
+        (["--zenoh-endpoint", "nowhere"], "PROTOCOL/HOST:PORT"),
+    ],
+)
 def test_bad_input_exits_2_with_one_line(args, words, capsys):
     assert main(["monitor", *args]) == 2
     err = capsys.readouterr().err
@@ -253,9 +288,18 @@ def test_summary_line_gives_frames_interval_and_counts():
     counter = CycleCounter()
     for cycle in (0, 1, 2, 5):
         counter.add(1, cycle)
-    summary = Summary(counter, elapsed_s=0.6, undecodable=1, frame_at_s=[0.0, 0.2, 0.4, 0.6],
-                      refresh_ms=[1.0, 2.0, 9.0, 3.0], drain_ms=[0.5] * 4, cpu_ms=[1.0] * 4)
+    summary = Summary(
+        counter,
+        elapsed_s=0.6,
+        undecodable=1,
+        frame_at_s=[0.0, 0.2, 0.4, 0.6],
+        refresh_ms=[1.0, 2.0, 9.0, 3.0],
+        drain_ms=[0.5] * 4,
+        cpu_ms=[1.0] * 4,
+    )
     line = summary.line()
-    assert line.startswith("4 frames in 0.60 s (5.00 Hz; interval median 200.0 ms, max 200.0 ms); "
-                           "4 samples, 1 gaps (2 missing, 0 backwards), 1 undecodable; drain+render median 2.50 ms, max 9.00 ms")
+    assert line.startswith(
+        "4 frames in 0.60 s (5.00 Hz; interval median 200.0 ms, max 200.0 ms); "
+        "4 samples, 1 gaps (2 missing, 0 backwards), 1 undecodable; drain+render median 2.50 ms, max 9.00 ms"
+    )
     assert FRAMES.search(line) and SUMMARY.search(line)

@@ -8,12 +8,12 @@ import os
 import time
 
 import pytest
+from hil_process import HilProcess
 
-from hil_common import CONFIG_DIR
 from hil.cli import run as run_cli
 from hil.cli.run import main
 from hil.loop.realtime import DEFAULT_PRIORITY, RealtimeLimits, query_limits
-from hil_process import HilProcess
+from hil_common import CONFIG_DIR
 
 FIFO_PERMITTED = query_limits().max_priority >= DEFAULT_PRIORITY
 #: An ordinary user's limits: no capability, RLIMIT_RTPRIO 0, 8 MB of lockable memory.
@@ -43,8 +43,10 @@ def test_where_not_permitted_one_line_says_how_to_allow_it(monkeypatch, capsys, 
     monkeypatch.setattr(run_cli, "query_limits", lambda: USER)  # the OS query, as for an ordinary user
     assert run_on_empty_bus(no_drives_rig, "--realtime") == 1
     line, cannot_start = stderr_lines(capsys)
-    assert line.startswith("hil run: realtime: normal priority, memory not locked (SCHED_FIFO needs root, "
-                           "CAP_SYS_NICE or RLIMIT_RTPRIO ≥ 1")
+    assert line.startswith(
+        "hil run: realtime: normal priority, memory not locked (SCHED_FIFO needs root, "
+        "CAP_SYS_NICE or RLIMIT_RTPRIO ≥ 1"
+    )
     assert "setcap cap_sys_nice,cap_ipc_lock+ep" in line and "/etc/security/limits.conf" in line
     assert line.endswith("--rt-priority 0 to run at normal priority on purpose")
     assert cannot_start.startswith("hil run: cannot start: no STATUS")
@@ -64,7 +66,8 @@ def test_lockstep_takes_nothing_and_says_nothing(capsys, no_drives_rig):
 def test_a_priority_for_a_lockstep_run_exits_2(capsys, no_drives_rig):
     assert run_on_empty_bus(no_drives_rig, "--lockstep", "--rt-priority", "50") == 2
     assert stderr_lines(capsys) == [
-        "hil run: error: --rt-priority 50 is for realtime runs (this one is lockstep: give --realtime)"]
+        "hil run: error: --rt-priority 50 is for realtime runs (this one is lockstep: give --realtime)"
+    ]
 
 
 @pytest.mark.skipif(not FIFO_PERMITTED, reason="this process may not take SCHED_FIFO 50")
@@ -77,8 +80,9 @@ def test_where_permitted_it_is_taken_for_the_run_and_given_back(capsys, no_drive
 
 @pytest.mark.skipif(not FIFO_PERMITTED, reason="this process may not take SCHED_FIFO 50")
 def test_serve_gives_the_priority_to_the_loop_thread_alone(zenoh_endpoint):
-    served = HilProcess("serve", "--in-process", "--realtime", "--start", "--duration", "3", "--zenoh-endpoint",
-                        zenoh_endpoint)
+    served = HilProcess(
+        "serve", "--in-process", "--realtime", "--start", "--duration", "3", "--zenoh-endpoint", zenoh_endpoint
+    )
     try:
         served.wait_for(r"^hil serve: ready", timeout_s=60.0)
         assert served.lines[0] == "hil serve: realtime: SCHED_FIFO 50 on the loop's thread, memory locked"

@@ -35,7 +35,10 @@ def start_recorder(path: Path, endpoint: str, *extra: str, env: dict[str, str] |
     """``python -m hil record`` waiting until it says it is ready."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "hil", "record", str(path), "--rig", RIG, "--zenoh-endpoint", endpoint, *extra],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
     )
     assert proc.stderr is not None
     ready, _, _ = select.select([proc.stderr], [], [], 15.0)
@@ -48,8 +51,9 @@ def start_recorder(path: Path, endpoint: str, *extra: str, env: dict[str, str] |
 
 def publisher(session: zenoh.Session) -> zenoh.Publisher:
     """The state publisher, once the recorder's subscription has reached the hub."""
-    pub = session.declare_publisher(KEYS.state, encoding=zenoh.Encoding(state.BINARY_ENCODING),
-                                    congestion_control=zenoh.CongestionControl.BLOCK)
+    pub = session.declare_publisher(
+        KEYS.state, encoding=zenoh.Encoding(state.BINARY_ENCODING), congestion_control=zenoh.CongestionControl.BLOCK
+    )
     deadline = time.monotonic() + 5.0
     while not pub.matching_status.matching:
         assert time.monotonic() < deadline, "the recorder's subscriber never matched"
@@ -57,8 +61,9 @@ def publisher(session: zenoh.Session) -> zenoh.Publisher:
     return pub
 
 
-def publish_1khz(session: zenoh.Session, pub: zenoh.Publisher, cycles: range, run: int = 1,
-                 phase: int = state.PHASE_TRAJECTORY) -> None:
+def publish_1khz(
+    session: zenoh.Session, pub: zenoh.Publisher, cycles: range, run: int = 1, phase: int = state.PHASE_TRAJECTORY
+) -> None:
     """State samples paced at 1 kHz, status and stats every 500 cycles."""
     start = time.perf_counter()
     for i, k in enumerate(cycles):
@@ -76,32 +81,55 @@ def alive_tokens(session: zenoh.Session, wanted: list[str], timeout_s: float = 3
     (a token's declaration travels on its own, after the subscriber's)."""
     deadline = time.monotonic() + timeout_s
     while True:
-        tokens = sorted(str(r.ok.key_expr) for r in session.liveliness().get(KEYS.alive_token("*"), timeout=1.0) if r.ok)
+        tokens = sorted(
+            str(r.ok.key_expr) for r in session.liveliness().get(KEYS.alive_token("*"), timeout=1.0) if r.ok
+        )
         if tokens == wanted or time.monotonic() > deadline:
             return tokens
         time.sleep(0.02)
 
 
 def event(session: zenoh.Session, kind: str, **data: object) -> None:
-    session.put(KEYS.events, messages.dumps(messages.event(kind, kind, time.monotonic_ns(), **data)),
-                encoding=zenoh.Encoding(messages.JSON_ENCODING))
+    session.put(
+        KEYS.events,
+        messages.dumps(messages.event(kind, kind, time.monotonic_ns(), **data)),
+        encoding=zenoh.Encoding(messages.JSON_ENCODING),
+    )
 
 
 def test_records_a_1khz_run_until_its_end_one_sample_per_cycle(tmp_path, zenoh_endpoint, hub_session):
     hub: zenoh.Session = hub_session  # type: ignore[assignment]
-    answer = {"rig": {"name": RIG, "period_s": 0.001}, "robot": "scara", "controller": "pd", "gains": {"kp": [900.0, 900.0]},
-              "trajectory": "synthetic"}
+    answer = {
+        "rig": {"name": RIG, "period_s": 0.001},
+        "robot": "scara",
+        "controller": "pd",
+        "gains": {"kp": [900.0, 900.0]},
+        "trajectory": "synthetic",
+    }
     queryable = hub.declare_queryable(KEYS.config, lambda q: q.reply(KEYS.config, json.dumps(answer)))
     path = tmp_path / "run.mcap"
     n = 2000
     try:
         recorder = start_recorder(path, zenoh_endpoint, "--until-run-end", "--json")
         pub = publisher(hub)
-        event(hub, "run-start", run=1, robot="scara", controller="pd", space="operational", trajectory="synthetic",
-              period_s=0.001, timing="realtime", gains={"kp": [900.0, 900.0]}, rig=RIG)
+        event(
+            hub,
+            "run-start",
+            run=1,
+            robot="scara",
+            controller="pd",
+            space="operational",
+            trajectory="synthetic",
+            period_s=0.001,
+            timing="realtime",
+            gains={"kp": [900.0, 900.0]},
+            rig=RIG,
+        )
         publish_1khz(hub, pub, range(n))
         event(hub, "run-end", run=1, result={"cycles": n})
-        publish_1khz(hub, pub, range(n, n + 100), phase=state.PHASE_HOLD)  # the hold phase goes on; the grace period keeps some of it
+        publish_1khz(
+            hub, pub, range(n, n + 100), phase=state.PHASE_HOLD
+        )  # the hold phase goes on; the grace period keeps some of it
         out, err = recorder.communicate(timeout=20)
     finally:
         queryable.undeclare()
@@ -117,7 +145,9 @@ def test_records_a_1khz_run_until_its_end_one_sample_per_cycle(tmp_path, zenoh_e
     cycles = run.state["cycle"].tolist()
     assert cycles == list(range(len(cycles))) and len(cycles) == summary["state_samples"]
     assert run.complete and run.expected_trajectory_samples == n and len(run.state.trajectory) == n
-    assert recording.metadata["gains"] == {"kp": [900.0, 900.0]} and recording.metadata["controller"]["robot"] == "scara"
+    assert (
+        recording.metadata["gains"] == {"kp": [900.0, 900.0]} and recording.metadata["controller"]["robot"] == "scara"
+    )
     assert "--until-run-end" in recording.metadata["recording"]["command"]
     assert recording.message_counts[KEYS.status] >= 4 and recording.message_counts[KEYS.stats] >= 4
     assert recording.missing == []
@@ -234,8 +264,7 @@ def test_an_existing_output_is_refused_before_any_work_and_left_as_it_was(tmp_pa
     assert "is a directory" in _one_line(capsys)
 
 
-def test_overwrite_replaces_a_file_but_never_one_another_recorder_writes(tmp_path, capsys, zenoh_endpoint,
-                                                                          hub_session):
+def test_overwrite_replaces_a_file_but_never_one_another_recorder_writes(tmp_path, capsys, zenoh_endpoint, hub_session):
     hub: zenoh.Session = hub_session  # type: ignore[assignment]
     path = tmp_path / "run.mcap"
     first = start_recorder(path, zenoh_endpoint)
@@ -257,14 +286,18 @@ def test_overwrite_replaces_a_file_but_never_one_another_recorder_writes(tmp_pat
     _, err = second.communicate(timeout=15)
     assert second.returncode == 0, err
     recording = read_recording(path)
-    assert recording.closed and len(recording.state) == 0 and "--overwrite" in recording.metadata["recording"]["command"]
+    assert (
+        recording.closed and len(recording.state) == 0 and "--overwrite" in recording.metadata["recording"]["command"]
+    )
 
 
 def test_a_recorder_whose_parent_is_gone_stops_and_closes_its_file(tmp_path, zenoh_endpoint, hub_session):
     """``HIL_PARENT_PID`` names a process that is not its parent (as when the parent died
     while the recorder was starting): it stops at once, by itself, with a closed file."""
     path = tmp_path / "orphan.mcap"
-    recorder = start_recorder(path, zenoh_endpoint, "--json", env=dict(os.environ, HIL_PARENT_PID=str(os.getpid() + 10**6)))
+    recorder = start_recorder(
+        path, zenoh_endpoint, "--json", env=dict(os.environ, HIL_PARENT_PID=str(os.getpid() + 10**6))
+    )
     try:
         out, err = recorder.communicate(timeout=15)
     finally:
@@ -289,14 +322,29 @@ def test_a_real_run_published_and_recorded_reports_the_controllers_figures(tmp_p
     keys = RigKeys(plan.rig.name)
     path = tmp_path / "real.mcap"
     recorder = subprocess.Popen(
-        [sys.executable, "-m", "hil", "record", str(path), "--rig", plan.rig.name, "--zenoh-endpoint", zenoh_endpoint,
-         "--until-run-end"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-m",
+            "hil",
+            "record",
+            str(path),
+            "--rig",
+            plan.rig.name,
+            "--zenoh-endpoint",
+            zenoh_endpoint,
+            "--until-run-end",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert recorder.stderr is not None
         ready, _, _ = select.select([recorder.stderr], [], [], 15.0)
         assert ready and recorder.stderr.readline().strip() == "hil record: ready"
-        pub = hub.declare_publisher(keys.state, encoding=zenoh.Encoding(state.BINARY_ENCODING),
-                                    congestion_control=zenoh.CongestionControl.BLOCK)
+        pub = hub.declare_publisher(
+            keys.state, encoding=zenoh.Encoding(state.BINARY_ENCODING), congestion_control=zenoh.CongestionControl.BLOCK
+        )
         deadline = time.monotonic() + 5.0
         while not pub.matching_status.matching:
             assert time.monotonic() < deadline

@@ -91,7 +91,10 @@ def test_a_figure_that_differs_is_exit_1_with_a_line_saying_which(tmp_path, scar
     assert main([str(path)]) == 1
     captured = capsys.readouterr()
     assert "DIFFERS: rms_error_m" in captured.out
-    assert captured.err.strip() == "hil report: wrong.mcap run 1: figures differ from the controller's own result: rms_error_m"
+    assert (
+        captured.err.strip()
+        == "hil report: wrong.mcap run 1: figures differ from the controller's own result: rms_error_m"
+    )
 
 
 @pytest.mark.parametrize(
@@ -106,7 +109,9 @@ def test_a_file_that_is_not_a_recording_is_one_line_and_exit_2(tmp_path, capsys,
     captured = capsys.readouterr()
     assert captured.out == ""
     lines = captured.err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith(f"hil report: error: {path}: {named}") and "Traceback" not in lines[0]
+    assert (
+        len(lines) == 1 and lines[0].startswith(f"hil report: error: {path}: {named}") and "Traceback" not in lines[0]
+    )
 
 
 def test_no_file_is_a_usage_error(capsys):
@@ -115,7 +120,8 @@ def test_no_file_is_a_usage_error(capsys):
 
 
 def test_the_hil_command_runs_it(recording):
-    done = subprocess.run([sys.executable, "-m", "hil", "report", str(recording), "--json"], capture_output=True,
-                          text=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-m", "hil", "report", str(recording), "--json"], capture_output=True, text=True, timeout=60
+    )
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["runs"][0]["complete"] is True

@@ -6,8 +6,8 @@ from __future__ import annotations
 import pytest
 
 from drivers.transport import CREATE_VCAN0, socketcan_available
-from hil_common import CONFIG_DIR
 from hil.cli.run import main
+from hil_common import CONFIG_DIR
 
 SCARA_RIG = CONFIG_DIR / "rigs" / "scara.toml"
 

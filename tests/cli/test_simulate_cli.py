@@ -8,9 +8,9 @@ import sys
 
 import pytest
 
-from hil_common import CONFIG_DIR
 from hil.cli import main
 from hil.run.metrics import RESULT_KEYS
+from hil_common import CONFIG_DIR
 
 
 def test_json_has_the_stable_keys(capsys):
@@ -79,7 +79,9 @@ def test_unknown_command_exits_2(capsys):
 def test_console_script_runs_as_a_process():
     done = subprocess.run(
         [sys.executable, "-m", "hil", "simulate", "--controller", "pd", "--duration", "0.2", "--json"],
-        capture_output=True, text=True, timeout=120,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout)["controller"] == "pd"

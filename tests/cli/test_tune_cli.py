@@ -10,13 +10,13 @@ from pathlib import Path
 
 import pytest
 
-from hil_common import CONFIG_DIR
 from hil.cli import main
 from hil.control import load_controller
 from hil.run.record import summarise
-from hil.sim.simulate import simulate
 from hil.run.start import start_state
+from hil.sim.simulate import simulate
 from hil.trajectories import load_trajectory
+from hil_common import CONFIG_DIR
 from hil_common.robots import load_robot
 
 PD_SPACE = str(CONFIG_DIR / "tune" / "pd-ff-cicese.toml")
@@ -24,9 +24,28 @@ PNG = b"\x89PNG\r\n\x1a\n"
 
 
 def _tune(tmp_path: Path, capsys: pytest.CaptureFixture[str], out: str, *extra: str) -> dict:
-    argv = ["tune", "--robot", "cicese", "--controller", "pd-ff", "--space", PD_SPACE, "--duration", "0.5",
-            "--population", "4", "--generations", "3", "--seed", "7", "--json", "--quiet",
-            "--out", str(tmp_path / out), *extra]
+    argv = [
+        "tune",
+        "--robot",
+        "cicese",
+        "--controller",
+        "pd-ff",
+        "--space",
+        PD_SPACE,
+        "--duration",
+        "0.5",
+        "--population",
+        "4",
+        "--generations",
+        "3",
+        "--seed",
+        "7",
+        "--json",
+        "--quiet",
+        "--out",
+        str(tmp_path / out),
+        *extra,
+    ]
     status = main(argv)
     stdout, stderr = capsys.readouterr()
     assert status == 0, stderr
@@ -35,8 +54,12 @@ def _tune(tmp_path: Path, capsys: pytest.CaptureFixture[str], out: str, *extra: 
 
 def _searched(payload: dict) -> tuple:
     """What must agree between two runs of the same search (not wall time or the executor)."""
-    return ([p["tuned"] for p in payload["parameters"]], payload["tuned"]["objectives"], payload["front"],
-            payload["history"])
+    return (
+        [p["tuned"] for p in payload["parameters"]],
+        payload["tuned"]["objectives"],
+        payload["front"],
+        payload["history"],
+    )
 
 
 def test_the_tuned_file_is_a_controller_that_simulates_to_its_objective(tmp_path, capsys):
@@ -48,7 +71,10 @@ def test_the_tuned_file_is_a_controller_that_simulates_to_its_objective(tmp_path
     robot = load_robot("cicese")
     controller = load_controller(tuned, robot)  # what --controller does
     assert controller.name == "pd-ff-tuned"
-    assert list(controller.params.kp_nm_per_rad) == [payload["parameters"][0]["tuned"], payload["parameters"][1]["tuned"]]
+    assert list(controller.params.kp_nm_per_rad) == [
+        payload["parameters"][0]["tuned"],
+        payload["parameters"][1]["tuned"],
+    ]
     trajectory = load_trajectory(robot.trajectory, 0.5)
     q0, dq0 = start_state(robot.arm, trajectory, "hanging")
     run = simulate(robot, controller, trajectory, q0, dq0, 0.5, robot.control_period_s, robot.integrator_substeps)
@@ -78,8 +104,15 @@ def test_local_processes_give_the_in_process_result(tmp_path, capsys):
 def test_a_dask_cluster_on_loopback_gives_the_local_result(tmp_path, capsys):
     distributed = pytest.importorskip("distributed")
     local = _tune(tmp_path, capsys, "local")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  scheduler_port=0, dashboard_address=None, protocol="tcp") as cluster:
+    with distributed.LocalCluster(
+        n_workers=2,
+        threads_per_worker=1,
+        processes=True,
+        host="127.0.0.1",
+        scheduler_port=0,
+        dashboard_address=None,
+        protocol="tcp",
+    ) as cluster:
         address = cluster.scheduler_address
         assert address.startswith("tcp://127.0.0.1:")
         remote = _tune(tmp_path, capsys, "dask", "--dask", address)
@@ -90,8 +123,9 @@ def test_a_dask_cluster_on_loopback_gives_the_local_result(tmp_path, capsys):
 def test_a_large_population_is_evaluated_vectorised_and_its_file_agrees(tmp_path, capsys):
     from hil.tune.evaluate import VECTORISE_FROM
 
-    payload = _tune(tmp_path, capsys, "big", "--population", str(VECTORISE_FROM), "--generations", "1",
-                    "--duration", "0.1")
+    payload = _tune(
+        tmp_path, capsys, "big", "--population", str(VECTORISE_FROM), "--generations", "1", "--duration", "0.1"
+    )
     assert payload["evaluations"] == VECTORISE_FROM
     # searched vectorised, the written file re-simulated by the scalar simulate: 1e-9 (hil.sim.batch)
     assert payload["tuned"]["rerun_objectives"][0] == pytest.approx(payload["tuned"]["objectives"][0], rel=1e-9)
@@ -106,8 +140,25 @@ def test_two_objectives_give_a_front_and_its_figure(tmp_path, capsys):
 
 
 def test_the_text_output_names_the_files(tmp_path, capsys):
-    status = main(["tune", "--robot", "cicese", "--controller", "pd-ff", "--space", PD_SPACE, "--duration", "0.25",
-                   "--population", "2", "--generations", "1", "--out", str(tmp_path)])
+    status = main(
+        [
+            "tune",
+            "--robot",
+            "cicese",
+            "--controller",
+            "pd-ff",
+            "--space",
+            PD_SPACE,
+            "--duration",
+            "0.25",
+            "--population",
+            "2",
+            "--generations",
+            "1",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     out, err = capsys.readouterr()
     assert status == 0, err
     assert "gains.kp_nm_per_rad[0]" in out and f"controller: {tmp_path / 'pd-ff-tuned.toml'}" in out
@@ -123,26 +174,48 @@ def _space(tmp_path: Path, text: str) -> str:
 BASE = ["tune", "--robot", "cicese", "--controller", "pd-ff", "--duration", "0.5", "--quiet"]
 
 
-@pytest.mark.parametrize(("extra", "space", "words"), [
-    (["--objective", "speed"], None, ("--objective", "unknown objective 'speed'", "rms_error")),
-    ([], '[parameters]\n"gains.kp_nm_per_rad[0]" = [50.0, 10.0]\n',
-     ("space.toml: parameters.gains.kp_nm_per_rad[0]", "min 50 > max 10")),
-    ([], '[parameters]\n"gains.kp_nm_per_rad[5]" = [1.0, 10.0]\n', ("gains.kp_nm_per_rad[5] is not in the controller file",)),
-    ([], '[parameters]\n"gains.ki" = [1.0, 10.0]\n', ("gains.ki is not in the controller file", "pd-ff.toml")),
-    (["--population", "0"], None, ("--population", "2..10000", "'0'")),
-    (["--generations", "0"], None, ("--generations", "1..10000", "'0'")),
-    ([], "[parameters\n", ("space.toml", "invalid TOML")),
-    ([], 'objectives = ["ss_rms_error"]\n[parameters]\n"gains.kp_nm_per_rad[0]" = [1.0, 10.0]\n',
-     ("space.toml: objectives", "longer than 5 s")),
-    (["--objective", "peak_torque", "--objective", "peak_torque"], None, ("--objective", "named twice")),
-    (["--dask", "127.0.0.1:8786"], None, ("--dask", "tcp://HOST:PORT")),
-    (["--dask", "tcp://127.0.0.1:8786", "--workers", "2"], None, ("--dask and --workers",)),
-    (["--trajectory", "bertol-wave"], None, ("joint space", "operational space")),
-    (["--resume", "{tmp}/space.toml"], None, ("--resume", "not a hil tune checkpoint")),
-])
+@pytest.mark.parametrize(
+    ("extra", "space", "words"),
+    [
+        (["--objective", "speed"], None, ("--objective", "unknown objective 'speed'", "rms_error")),
+        (
+            [],
+            '[parameters]\n"gains.kp_nm_per_rad[0]" = [50.0, 10.0]\n',
+            ("space.toml: parameters.gains.kp_nm_per_rad[0]", "min 50 > max 10"),
+        ),
+        (
+            [],
+            '[parameters]\n"gains.kp_nm_per_rad[5]" = [1.0, 10.0]\n',
+            ("gains.kp_nm_per_rad[5] is not in the controller file",),
+        ),
+        ([], '[parameters]\n"gains.ki" = [1.0, 10.0]\n', ("gains.ki is not in the controller file", "pd-ff.toml")),
+        (["--population", "0"], None, ("--population", "2..10000", "'0'")),
+        (["--generations", "0"], None, ("--generations", "1..10000", "'0'")),
+        ([], "[parameters\n", ("space.toml", "invalid TOML")),
+        (
+            [],
+            'objectives = ["ss_rms_error"]\n[parameters]\n"gains.kp_nm_per_rad[0]" = [1.0, 10.0]\n',
+            ("space.toml: objectives", "longer than 5 s"),
+        ),
+        (["--objective", "peak_torque", "--objective", "peak_torque"], None, ("--objective", "named twice")),
+        (["--dask", "127.0.0.1:8786"], None, ("--dask", "tcp://HOST:PORT")),
+        (["--dask", "tcp://127.0.0.1:8786", "--workers", "2"], None, ("--dask and --workers",)),
+        (["--trajectory", "bertol-wave"], None, ("joint space", "operational space")),
+        (["--resume", "{tmp}/space.toml"], None, ("--resume", "not a hil tune checkpoint")),
+    ],
+)
 def test_bad_input_is_one_line_with_exit_2(tmp_path, capsys, extra, space, words):
-    space_file = _space(tmp_path, space if space is not None else '[parameters]\n"gains.kp_nm_per_rad[0]" = [1.0, 10.0]\n')
-    argv = [*BASE, "--space", space_file, "--out", str(tmp_path / "out"), *[e.replace("{tmp}", str(tmp_path)) for e in extra]]
+    space_file = _space(
+        tmp_path, space if space is not None else '[parameters]\n"gains.kp_nm_per_rad[0]" = [1.0, 10.0]\n'
+    )
+    argv = [
+        *BASE,
+        "--space",
+        space_file,
+        "--out",
+        str(tmp_path / "out"),
+        *[e.replace("{tmp}", str(tmp_path)) for e in extra],
+    ]
     status = main(argv)
     out, err = capsys.readouterr()
     assert status == 2, err

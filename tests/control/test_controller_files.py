@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from hil.control import available_controllers, load_controller
 from hil_common import CONFIG_DIR
 from hil_common.config import ConfigError
-from hil.control import available_controllers, load_controller
 from hil_common.robots import load_robot
 
 

@@ -37,8 +37,9 @@ def test_gains_of_gives_the_files_gains(name):
     gains = gains_of(controller(name))
     assert gains == FILE_GAINS[name]
     for value in gains.values():  # JSON-ready: floats, or lists of two floats
-        assert isinstance(value, float) or (isinstance(value, list) and len(value) == 2
-                                            and all(isinstance(v, float) for v in value))
+        assert isinstance(value, float) or (
+            isinstance(value, list) and len(value) == 2 and all(isinstance(v, float) for v in value)
+        )
 
 
 def test_tunable_gains_say_arity_and_whether_zero_is_allowed():
@@ -67,8 +68,13 @@ def test_with_gains_replaces_only_the_given_gains(name, updates, expected):
     after = with_gains(before, updates)
     assert gains_of(after) == expected
     assert gains_of(before) == FILE_GAINS[name]  # the original is untouched
-    assert (after.name, after.law, after.space, after.robot, after.maps) == (before.name, before.law, before.space,
-                                                                             before.robot, before.maps)
+    assert (after.name, after.law, after.space, after.robot, after.maps) == (
+        before.name,
+        before.law,
+        before.space,
+        before.robot,
+        before.maps,
+    )
     for gain, value in updates.items():  # stored as floats: scalars, or tuples of two per-joint values
         stored = getattr(after.params, gain)
         assert stored == (tuple(float(v) for v in value) if isinstance(value, (list, tuple)) else float(value))

@@ -112,7 +112,8 @@ def test_pd_ff_is_eq11(cicese):
         ref = Reference(tuple(RNG.uniform(-3, 3, 2)), tuple(RNG.normal(0, 2, 2)), tuple(RNG.normal(0, 5, 2)))
         qd, vd, ad = (np.array(v) for v in ref)
         expected = (
-            kp @ (qd - q) + kv @ (vd - dq)
+            kp @ (qd - q)
+            + kv @ (vd - dq)
             + np.array(arm.inertia(ref.pos)) @ ad
             + np.array(arm.coriolis(ref.pos, ref.vel)) @ vd
             + np.array(arm.gravity(ref.pos))
@@ -130,7 +131,9 @@ def test_sfc_ff_feeds_degrees_to_the_sectorial_map(cicese):
     small_deg = 1.0
     q = (1.0 - small_deg / DEG_PER_RAD, 0.5 - small_deg / DEG_PER_RAD)
     tau_sfc, _ = controller.torque(q, (0.0, 0.0), ref)
-    tau_ff = np.subtract(pdff.torque(q, (0.0, 0.0), ref)[0], [70.7137 * small_deg / DEG_PER_RAD, 41.7283 * small_deg / DEG_PER_RAD])
+    tau_ff = np.subtract(
+        pdff.torque(q, (0.0, 0.0), ref)[0], [70.7137 * small_deg / DEG_PER_RAD, 41.7283 * small_deg / DEG_PER_RAD]
+    )
     np.testing.assert_allclose(np.subtract(tau_sfc, tau_ff), [82.29 / 6.518, 15.0 / 5.982], rtol=1e-9)
 
 

@@ -11,16 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil_common.config import ConfigError
 from hil.control import load_controller
 from hil.control.base import Controller, NonFiniteInputError
 from hil.control.operational import PdParams, pd_law
 from hil.control.user_laws import UserController, budget_ns, law_summary
 from hil.laws import LawError, Parameter, Params, RobotModel
 from hil.run.record import summarise
-from hil.sim.simulate import simulate
 from hil.run.start import start_state
+from hil.sim.simulate import simulate
 from hil.trajectories import Reference, load_trajectory
+from hil_common.config import ConfigError
 from hil_common.robots import load_robot
 
 HERE = Path(__file__).resolve().parent
@@ -32,14 +32,21 @@ def samples_on_path(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.syspath_prepend(str(HERE))
 
 
-def controller_file(directory: Path, law: str, params: str = "kp_n_per_m = 20000.0", robot: str = "scara",
-                    extra: str = "", name: str = "mine") -> Path:
+def controller_file(
+    directory: Path,
+    law: str,
+    params: str = "kp_n_per_m = 20000.0",
+    robot: str = "scara",
+    extra: str = "",
+    name: str = "mine",
+) -> Path:
     path = directory / f"{name}.toml"
     path.write_text(f'name = "{name}"\nlaw = "{law}"\nrobot = "{robot}"\n{extra}\n[params]\n{params}\n')
     return path
 
 
 # -- loading ---------------------------------------------------------------------------------------
+
 
 def test_a_decorated_law_binds_like_a_built_in_and_gives_its_torques_to_the_bit(tmp_path, scara):
     controller = load_controller(controller_file(tmp_path, "user_law_samples:pd"), scara)
@@ -97,17 +104,22 @@ def test_the_robot_model_is_the_robot_files_arm(scara, cicese):
         f, g = model.friction(dq), model.gravity(q)
         assert m11 * qdd[0] + m12 * qdd[1] + c11 * dq[0] + c12 * dq[1] + f[0] + g[0] == pytest.approx(tau[0])
         assert m21 * qdd[0] + m22 * qdd[1] + c21 * dq[0] + c22 * dq[1] + f[1] + g[1] == pytest.approx(tau[1])
-    assert RobotModel.of(cicese).gravity((0.5, 0.5)) != (0.0, 0.0) and RobotModel.of(scara).gravity((0.5, 0.5)) == (0.0, 0.0)
+    assert RobotModel.of(cicese).gravity((0.5, 0.5)) != (0.0, 0.0) and RobotModel.of(scara).gravity((0.5, 0.5)) == (
+        0.0,
+        0.0,
+    )
 
 
 def test_a_module_next_to_the_controller_file_is_found_first(tmp_path, cicese):
-    (tmp_path / "lab_law_next_to_file.py").write_text(textwrap.dedent("""
+    (tmp_path / "lab_law_next_to_file.py").write_text(
+        textwrap.dedent("""
         from hil.laws import Parameter, law
 
         @law(space="joint", parameters=[Parameter("k", "N·m", -5, 5)])
         def constant(q, dq, ref, params, memory):
             return (params.k, -params.k), memory
-    """))
+    """)
+    )
     path = controller_file(tmp_path, "lab_law_next_to_file:constant", "k = 2.0", robot="cicese")
     controller = load_controller(path, cicese)
     assert controller.torque((0.0, 0.0), (0.0, 0.0), Reference((0, 0), (0, 0), (0, 0)))[0] == (2.0, -2.0)
@@ -125,13 +137,15 @@ def test_an_entry_point_of_group_hil_laws_names_a_law(tmp_path, monkeypatch, cic
     """A tiny installed distribution: a module and a dist-info with an entry_points.txt."""
     site = tmp_path / "site"
     (site / "lab_laws_pkg").mkdir(parents=True)
-    (site / "lab_laws_pkg" / "__init__.py").write_text(textwrap.dedent("""
+    (site / "lab_laws_pkg" / "__init__.py").write_text(
+        textwrap.dedent("""
         from hil.laws import Parameter, law
 
         @law(space="joint", parameters=[Parameter("k", "N·m", 0, 5, default=1.0)])
         def push(q, dq, ref, params, memory):
             return (params.k, 0.0), memory
-    """))
+    """)
+    )
     info = site / "lab_laws-1.0.dist-info"
     info.mkdir()
     (info / "METADATA").write_text("Metadata-Version: 2.1\nName: lab-laws\nVersion: 1.0\n")
@@ -155,11 +169,19 @@ BAD_FILES = [
     ("user_law_samples:pd", "kp_n_per_m = -1.0", r"params\.kp_n_per_m: must be in \[0, 1e\+06\] N/m, got -1\.0"),
     ("user_law_samples:pd", "kp_n_per_m = nan", r"params\.kp_n_per_m: expected a finite number"),
     ("user_law_samples:pd", "kp_n_per_m = [1.0, 2.0]", r"params\.kp_n_per_m: expected a number"),
-    ("user_law_samples:pd", "kd_ns_per_m = 1.0", r"params\.kp_n_per_m: missing key: law 'user_law_samples:pd' needs "
-                                                  r"kp_n_per_m: a number in \[0, 1e\+06\] N/m, required"),
+    (
+        "user_law_samples:pd",
+        "kd_ns_per_m = 1.0",
+        r"params\.kp_n_per_m: missing key: law 'user_law_samples:pd' needs "
+        r"kp_n_per_m: a number in \[0, 1e\+06\] N/m, required",
+    ),
     ("user_law_samples:pd", "kp_n_per_m = 1.0\nki = 2.0", r"params\.ki: unknown key"),
     ("user_law_samples:integrating", "gain = [1.0, 2.0, 3.0]", r"params\.gain: expected 2 numbers, got 3"),
-    ("user_law_samples:integrating", "gain = [1.0, 20.0]", r"params\.gain\[1\]: must be in \[0, 10\] N·m/rad, got 20\.0"),
+    (
+        "user_law_samples:integrating",
+        "gain = [1.0, 20.0]",
+        r"params\.gain\[1\]: must be in \[0, 10\] N·m/rad, got 20\.0",
+    ),
 ]
 
 
@@ -174,8 +196,11 @@ def test_a_bad_law_or_parameter_names_the_file_and_the_key(tmp_path, scara, law,
 
 def test_a_module_that_fails_to_import_is_the_files_error(tmp_path, cicese):
     (tmp_path / "broken_lab_law.py").write_text("import no_such_dependency_xyz\n")
-    with pytest.raises(ConfigError, match="law: importing module 'broken_lab_law' failed: ModuleNotFoundError: "
-                                          "No module named 'no_such_dependency_xyz'"):
+    with pytest.raises(
+        ConfigError,
+        match="law: importing module 'broken_lab_law' failed: ModuleNotFoundError: "
+        "No module named 'no_such_dependency_xyz'",
+    ):
         load_controller(controller_file(tmp_path, "broken_lab_law:x", robot="cicese"), cicese)
     (tmp_path / "syntax_lab_law.py").write_text("def (:\n")
     with pytest.raises(ConfigError, match="law: importing module 'syntax_lab_law' failed: SyntaxError"):
@@ -189,14 +214,17 @@ def test_a_user_law_for_another_robot_is_a_pairing_error(tmp_path, cicese):
         load_controller(controller_file(tmp_path, "user_law_samples:pd"), cicese)
 
 
-@pytest.mark.parametrize("kwargs, message", [
-    (dict(name="robot", unit="", low=0, high=1), "not usable"),
-    (dict(name="2k", unit="", low=0, high=1), "not usable"),
-    (dict(name="k", unit="", low=1, high=0), "not an interval"),
-    (dict(name="k", unit="", low=0, high=1, default=2.0), "outside"),
-    (dict(name="k", unit="", low=0, high=1, default=(0.5, 0.5)), "must be a number"),
-    (dict(name="k", unit="", low=0, high=1, default=(0.5, 0.5, 0.5), per_joint=True), "expected one number or two"),
-])
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(name="robot", unit="", low=0, high=1), "not usable"),
+        (dict(name="2k", unit="", low=0, high=1), "not usable"),
+        (dict(name="k", unit="", low=1, high=0), "not an interval"),
+        (dict(name="k", unit="", low=0, high=1, default=2.0), "outside"),
+        (dict(name="k", unit="", low=0, high=1, default=(0.5, 0.5)), "must be a number"),
+        (dict(name="k", unit="", low=0, high=1, default=(0.5, 0.5, 0.5), per_joint=True), "expected one number or two"),
+    ],
+)
 def test_a_declaration_that_cannot_be_checked_is_refused_when_made(kwargs, message):
     with pytest.raises(ValueError, match=message):
         Parameter(**kwargs)
@@ -204,12 +232,18 @@ def test_a_declaration_that_cannot_be_checked_is_refused_when_made(kwargs, messa
 
 # -- the guard and the memory ----------------------------------------------------------------------
 
-@pytest.mark.parametrize("how, message", [
-    (1, "raised ZeroDivisionError: gain schedule divided by zero"),
-    (2, r"returned tau of 3 values \(tuple\); expected \(tau, memory\) with tau two joint torques"),
-])
+
+@pytest.mark.parametrize(
+    "how, message",
+    [
+        (1, "raised ZeroDivisionError: gain schedule divided by zero"),
+        (2, r"returned tau of 3 values \(tuple\); expected \(tau, memory\) with tau two joint torques"),
+    ],
+)
 def test_a_failing_step_is_a_law_error_naming_the_law(tmp_path, scara, how, message):
-    path = controller_file(tmp_path, "user_law_samples:misbehaving", f"kp_n_per_m = 1.0\nfail_at_cycle = 0\nhow = {how}")
+    path = controller_file(
+        tmp_path, "user_law_samples:misbehaving", f"kp_n_per_m = 1.0\nfail_at_cycle = 0\nhow = {how}"
+    )
     controller = load_controller(path, scara)
     ref = Reference((0.3, 0.2), (0.0, 0.0), (0.0, 0.0))
     with pytest.raises(LawError, match=f"law 'user_law_samples:misbehaving' of controller 'mine' {message}"):
@@ -219,22 +253,25 @@ def test_a_failing_step_is_a_law_error_naming_the_law(tmp_path, scara, how, mess
 
 
 def test_numpy_torques_come_back_as_two_floats(tmp_path, cicese):
-    (tmp_path / "numpy_lab_law.py").write_text(textwrap.dedent("""
+    (tmp_path / "numpy_lab_law.py").write_text(
+        textwrap.dedent("""
         import numpy as np
         from hil.laws import Parameter, law
 
         @law(space="joint", parameters=[Parameter("k", "", 0, 5)])
         def arr(q, dq, ref, params, memory):
             return np.array([params.k, 2 * params.k]), memory
-    """))
+    """)
+    )
     controller = load_controller(controller_file(tmp_path, "numpy_lab_law:arr", "k = 1.5", robot="cicese"), cicese)
     tau, _ = controller.torque((0.0, 0.0), (0.0, 0.0), Reference((0, 0), (0, 0), (0, 0)))
     assert tau == (1.5, 3.0) and all(type(v) is float for v in tau)
 
 
 def test_each_run_starts_from_a_fresh_copy_of_the_initial_memory(tmp_path, cicese):
-    controller = load_controller(controller_file(tmp_path, "user_law_samples:integrating", "gain = [0.5, 1.0]",
-                                                 robot="cicese"), cicese)
+    controller = load_controller(
+        controller_file(tmp_path, "user_law_samples:integrating", "gain = [0.5, 1.0]", robot="cicese"), cicese
+    )
     trajectory = load_trajectory(cicese.trajectory, 0.5)
     q0, dq0 = start_state(cicese.arm, trajectory, "hanging")
     first = summarise(cicese, controller, simulate(cicese, controller, trajectory, q0, dq0, 0.5, 0.0025, 4), 0.0025)
@@ -252,7 +289,10 @@ def test_budget_and_summary_are_for_user_laws_only(tmp_path, scara):
     timed = load_controller(controller_file(tmp_path, "user_law_samples:pd", extra="budget_s = 0.0002"), scara)
     assert budget_ns(timed, 0.001) == 200_000
     summary = law_summary(user)
-    assert summary["law"] == "user_law_samples:pd" and summary["params"] == {"kp_n_per_m": 20000.0, "kd_ns_per_m": 200.0}
+    assert summary["law"] == "user_law_samples:pd" and summary["params"] == {
+        "kp_n_per_m": 20000.0,
+        "kd_ns_per_m": 200.0,
+    }
     with pytest.raises(ConfigError, match="budget_s: must be positive"):
         load_controller(controller_file(tmp_path, "user_law_samples:pd", extra="budget_s = 0.0"), scara)
 
@@ -266,24 +306,31 @@ def test_params_repr_and_iteration():
 
 # -- every CLI that takes --controller refuses a bad one in one line, exit 2 -------------------------
 
+
 def _main(name: str):
     import importlib
 
     return importlib.import_module(f"hil.cli.{name}").main
 
 
-@pytest.mark.parametrize("cli, argv", [
-    ("simulate", ["--robot", "scara"]),
-    ("run", ["--rig", "scara", "--can", "virtual:no-such"]),
-    ("demo", ["--rig", "scara", "--in-process", "--no-record"]),
-    ("serve", ["--rig", "scara", "--in-process"]),
-    ("bench", ["controllers", "--no-write", "--batches", "1", "--cases", "1"]),
-])
-@pytest.mark.parametrize("law, params, key", [
-    ("no_such_module_xyz:law", "kp_n_per_m = 1.0", "law: no module 'no_such_module_xyz'"),
-    ("user_law_samples:no_parameters", "", "law: law 'user_law_samples:no_parameters' declares no parameters"),
-    ("user_law_samples:pd", "kp_n_per_m = 2e6", "params.kp_n_per_m: must be in [0, 1e+06] N/m"),
-])
+@pytest.mark.parametrize(
+    "cli, argv",
+    [
+        ("simulate", ["--robot", "scara"]),
+        ("run", ["--rig", "scara", "--can", "virtual:no-such"]),
+        ("demo", ["--rig", "scara", "--in-process", "--no-record"]),
+        ("serve", ["--rig", "scara", "--in-process"]),
+        ("bench", ["controllers", "--no-write", "--batches", "1", "--cases", "1"]),
+    ],
+)
+@pytest.mark.parametrize(
+    "law, params, key",
+    [
+        ("no_such_module_xyz:law", "kp_n_per_m = 1.0", "law: no module 'no_such_module_xyz'"),
+        ("user_law_samples:no_parameters", "", "law: law 'user_law_samples:no_parameters' declares no parameters"),
+        ("user_law_samples:pd", "kp_n_per_m = 2e6", "params.kp_n_per_m: must be in [0, 1e+06] N/m"),
+    ],
+)
 def test_every_cli_with_a_controller_refuses_a_bad_user_law_in_one_line(tmp_path, capsys, cli, argv, law, params, key):
     path = controller_file(tmp_path, law, params)
     status = _main(cli)([*argv, "--controller", str(path)])
@@ -294,7 +341,9 @@ def test_every_cli_with_a_controller_refuses_a_bad_user_law_in_one_line(tmp_path
 
 
 def test_hil_simulate_names_the_cycle_where_a_user_law_raised(tmp_path, capsys):
-    path = controller_file(tmp_path, "user_law_samples:misbehaving", "kp_n_per_m = 20000.0\nfail_at_cycle = 100\nhow = 1")
+    path = controller_file(
+        tmp_path, "user_law_samples:misbehaving", "kp_n_per_m = 20000.0\nfail_at_cycle = 100\nhow = 1"
+    )
     status = _main("simulate")(["--robot", "scara", "--duration", "0.5", "--controller", str(path)])
     err = capsys.readouterr().err.strip().splitlines()
     assert status == 1 and len(err) == 1, err

@@ -36,28 +36,48 @@ def controller_file(directory: Path, law: str, params: str, name: str = "mine") 
 
 
 def machine_free(result: dict) -> dict:
-    return {k: v for k, v in result.items()
-            if k not in ("wall_s", "compute_us_median", "rss_mb_start", "rss_mb_end", "emulator", "controller")
-            and "_us_" not in k and not k.startswith("deadline")}
+    return {
+        k: v
+        for k, v in result.items()
+        if k not in ("wall_s", "compute_us_median", "rss_mb_start", "rss_mb_end", "emulator", "controller")
+        and "_us_" not in k
+        and not k.startswith("deadline")
+    }
 
 
 def test_the_user_pd_in_lockstep_gives_the_built_in_pds_figures(tmp_path):
-    user, _, emulator = run_in_process(plan_run(resolve_rig("scara"), str(controller_file(tmp_path, "user_law_samples:pd", "")),
-                                                None, DURATION_S))
+    user, _, emulator = run_in_process(
+        plan_run(resolve_rig("scara"), str(controller_file(tmp_path, "user_law_samples:pd", "")), None, DURATION_S)
+    )
     built_in, _, _ = run_in_process(plan_run(resolve_rig("scara"), "pd", None, DURATION_S))
     assert user["stop_reason"] is None and user["controller"] == "mine"
     assert emulator["syncs"] == user["cycles"] + 1  # the one sample of the start check
     assert machine_free(user) == machine_free(built_in)  # the arm at rest on the SCARA's horizontal plane
 
 
-@pytest.mark.parametrize("how, kind, reason", [
-    (1, "law-error", r"control law stopped at t = 0\.1000 s \(cycle 100\): law 'user_law_samples:misbehaving' of "
-                     r"controller 'mine' raised ZeroDivisionError: gain schedule divided by zero"),
-    (2, "law-error", r"\(cycle 100\): law 'user_law_samples:misbehaving' of controller 'mine' returned tau of 3 values"),
-    (3, "non-finite-torque", r"control law returned torque \(nan, .*\) at t = 0\.1000 s \(cycle 100\)"),
-    (4, "law-overrun", r"control law 'mine' over its time budget at t = 0\.1020 s \(cycle 102\): \d+ µs > 500 µs, "
-                       r"3 evaluations in a row"),
-])
+@pytest.mark.parametrize(
+    "how, kind, reason",
+    [
+        (
+            1,
+            "law-error",
+            r"control law stopped at t = 0\.1000 s \(cycle 100\): law 'user_law_samples:misbehaving' of "
+            r"controller 'mine' raised ZeroDivisionError: gain schedule divided by zero",
+        ),
+        (
+            2,
+            "law-error",
+            r"\(cycle 100\): law 'user_law_samples:misbehaving' of controller 'mine' returned tau of 3 values",
+        ),
+        (3, "non-finite-torque", r"control law returned torque \(nan, .*\) at t = 0\.1000 s \(cycle 100\)"),
+        (
+            4,
+            "law-overrun",
+            r"control law 'mine' over its time budget at t = 0\.1020 s \(cycle 102\): \d+ µs > 500 µs, "
+            r"3 evaluations in a row",
+        ),
+    ],
+)
 def test_a_misbehaving_user_law_stops_the_run_safely_with_the_reason(tmp_path, how, kind, reason):
     # the law's memory counts the run's evaluations (each run, and the start check, from the initial 0)
     path = controller_file(tmp_path, "user_law_samples:misbehaving", f"fail_at_cycle = 100\nhow = {how}")
@@ -76,9 +96,12 @@ def test_a_law_that_fails_on_the_start_state_never_enables_the_drives(tmp_path):
     plan = plan_run(resolve_rig("scara"), str(path), None, DURATION_S)
     rig, bus, emulator_bus = cohosted_bus(plan.rig, plan.robot, plan.trajectory, plan.start)
     try:
-        with pytest.raises(DriveError, match=r"start refused: controller 'mine' on the start state q = \(.*\) rad: law "
-                                             r"'user_law_samples:misbehaving' of controller 'mine' raised RuntimeError: "
-                                             r"no good at rest"):
+        with pytest.raises(
+            DriveError,
+            match=r"start refused: controller 'mine' on the start state q = \(.*\) rad: law "
+            r"'user_law_samples:misbehaving' of controller 'mine' raised RuntimeError: "
+            r"no good at rest",
+        ):
             run_plan(replace(plan, rig=rig), bus)
         summary = bus.emulator.summary()
     finally:
@@ -89,17 +112,23 @@ def test_a_law_that_fails_on_the_start_state_never_enables_the_drives(tmp_path):
 
 def test_hil_demo_prints_the_safe_stop_of_a_user_law(tmp_path, capsys):
     path = controller_file(tmp_path, "user_law_samples:misbehaving", "fail_at_cycle = 50\nhow = 1")
-    assert demo_main(["--rig", "scara", "--in-process", "--no-record", "--json", "--duration", "0.2",
-                      "--controller", str(path)]) == 1
+    assert (
+        demo_main(
+            ["--rig", "scara", "--in-process", "--no-record", "--json", "--duration", "0.2", "--controller", str(path)]
+        )
+        == 1
+    )
     captured = capsys.readouterr()
     result = json.loads(captured.out)
     assert result["cycles"] == 50 and result["controller"] == "mine"
     assert captured.err.splitlines()[-1] == (
         "hil demo: safe stop: control law stopped at t = 0.0500 s (cycle 50): law 'user_law_samples:misbehaving' of "
-        "controller 'mine' raised ZeroDivisionError: gain schedule divided by zero")
+        "controller 'mine' raised ZeroDivisionError: gain schedule divided by zero"
+    )
 
 
 # -- the service ---------------------------------------------------------------------------------------
+
 
 def _service_helpers():
     """:class:`Service` and :func:`check_bumpless` of ``tests/service/test_service_zenoh.py``."""

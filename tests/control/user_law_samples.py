@@ -61,8 +61,7 @@ def misbehaving(q, dq, ref, params, memory):
     return tau, memory + 1
 
 
-@law(space="joint", parameters=[Parameter("gain", "N·m/rad", 0.0, 10.0, per_joint=True)],
-     initial_memory=[0.0, 0.0])
+@law(space="joint", parameters=[Parameter("gain", "N·m/rad", 0.0, 10.0, per_joint=True)], initial_memory=[0.0, 0.0])
 def integrating(q, dq, ref, params, memory):
     """τ = gain · Σ e (a mutable list as memory: each run must start from a fresh copy)."""
     memory[0] += ref.pos[0] - q[0]
@@ -72,10 +71,14 @@ def integrating(q, dq, ref, params, memory):
 
 def factory(robot):
     """A factory: the parameter's default depends on the robot's torque limit."""
-    return Law(space="joint", parameters=(
-        Parameter("scale", "", 0.0, 1.0, default=0.5),
-        Parameter("offset_nm", "N·m", -robot.torque_limit_nm[1], robot.torque_limit_nm[1], default=0.0),
-    ), step=lambda q, dq, ref, params, memory: ((params.scale, params.offset_nm), memory))
+    return Law(
+        space="joint",
+        parameters=(
+            Parameter("scale", "", 0.0, 1.0, default=0.5),
+            Parameter("offset_nm", "N·m", -robot.torque_limit_nm[1], robot.torque_limit_nm[1], default=0.0),
+        ),
+        step=lambda q, dq, ref, params, memory: ((params.scale, params.offset_nm), memory),
+    )
 
 
 def no_parameters(robot):

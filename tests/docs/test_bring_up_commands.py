@@ -8,7 +8,6 @@ import shlex
 from pathlib import Path
 
 import pytest
-
 from doc_pages import commands, parser_of
 
 PAGE = Path(__file__).resolve().parents[2] / "docs" / "bring-up.md"

@@ -9,7 +9,6 @@ from __future__ import annotations
 import shlex
 
 import pytest
-
 from doc_pages import (
     ROOT,
     anchors,
@@ -22,6 +21,7 @@ from doc_pages import (
     scratch_tree,
     slug,
 )
+
 from hil.cli import SUBCOMMANDS
 
 PAGES = pages()
@@ -31,8 +31,19 @@ COMMANDS = sorted({(page.relative_to(ROOT).as_posix(), c) for page in PAGES for 
 
 def test_the_pages_are_the_readers_questions() -> None:
     names = {p.relative_to(ROOT).as_posix() for p in PAGES}
-    assert {"README.md", "docs/drives.md", "docs/zenoh.md", "docs/safety.md", "docs/deployment.md", "docs/papers.md",
-            "docs/benchmarks.md", "docs/architecture.md", "docs/laws.md", "docs/batch.md", "docs/tuning.md"} <= names
+    assert {
+        "README.md",
+        "docs/drives.md",
+        "docs/zenoh.md",
+        "docs/safety.md",
+        "docs/deployment.md",
+        "docs/papers.md",
+        "docs/benchmarks.md",
+        "docs/architecture.md",
+        "docs/laws.md",
+        "docs/batch.md",
+        "docs/tuning.md",
+    } <= names
 
 
 @pytest.mark.parametrize("page", PAGES, ids=lambda p: p.relative_to(ROOT).as_posix())
@@ -80,46 +91,67 @@ def test_issue_tags_are_gone_from_headings() -> None:
 
 
 def test_slugs_follow_githubs_rules() -> None:
-    assert slug("Over the bus — `hil bench lockstep`, `hil bus-load`") == "over-the-bus--hil-bench-lockstep-hil-bus-load"
-    assert slug("An authenticated bench (TLS, passwords, access control)") == \
-        "an-authenticated-bench-tls-passwords-access-control"
-    assert slug("Frames (`drivers/hil_drive.dbc`, the one source of truth)") == \
-        "frames-drivershil_drivedbc-the-one-source-of-truth"
+    assert (
+        slug("Over the bus — `hil bench lockstep`, `hil bus-load`") == "over-the-bus--hil-bench-lockstep-hil-bus-load"
+    )
+    assert (
+        slug("An authenticated bench (TLS, passwords, access control)")
+        == "an-authenticated-bench-tls-passwords-access-control"
+    )
+    assert (
+        slug("Frames (`drivers/hil_drive.dbc`, the one source of truth)")
+        == "frames-drivershil_drivedbc-the-one-source-of-truth"
+    )
     assert anchors("# A\n## A\n```\n# not a heading\n```\n") == {"a", "a-1"}
 
 
 def test_a_broken_link_would_be_caught(tmp_path) -> None:
     (tmp_path / "other.md").write_text("# Some heading\n")
     page = tmp_path / "page.md"
-    text = ("# Here\n[fine](other.md#some-heading) [fine](#here) [web](https://example.org/x)\n"
-            "[gone](missing.md) [no anchor](other.md#nothing-like-it) [no local](#nowhere)\n"
-            "`[in code](missing.md)` is no link\n")
+    text = (
+        "# Here\n[fine](other.md#some-heading) [fine](#here) [web](https://example.org/x)\n"
+        "[gone](missing.md) [no anchor](other.md#nothing-like-it) [no local](#nowhere)\n"
+        "`[in code](missing.md)` is no link\n"
+    )
     assert len(broken_links(page, text)) == 3
 
 
-@pytest.mark.parametrize("command", [
-    "hil run --rig scara --no-such-option",              # an example its parser refuses
-    "hil run --duration -3",                             # a value out of range
-    "hil smulate --robot scara",                         # a subcommand that does not exist
-    "hil run [--rig NAME] [--no-such-option]",           # a synopsis naming an option that does not exist
-    "hil serve [--realtime|--lockstpe]",                 # … one of its alternatives
-    "hil drives scna --rig scara",                       # a hil drives action that does not exist
-    "hil faults run [N|NAME …] [--lits]",                # an option of a sub-parser
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        "hil run --rig scara --no-such-option",  # an example its parser refuses
+        "hil run --duration -3",  # a value out of range
+        "hil smulate --robot scara",  # a subcommand that does not exist
+        "hil run [--rig NAME] [--no-such-option]",  # a synopsis naming an option that does not exist
+        "hil serve [--realtime|--lockstpe]",  # … one of its alternatives
+        "hil drives scna --rig scara",  # a hil drives action that does not exist
+        "hil faults run [N|NAME …] [--lits]",  # an option of a sub-parser
+    ],
+)
 def test_a_wrong_command_would_be_caught(command: str) -> None:
     assert command_problem(command) is not None
 
 
-@pytest.mark.parametrize("command", [
-    "hil run --rig scara --duration 2", "hil serve [--realtime|--lockstep] [--[no-]lock-memory]",
-    "hil faults run [N|NAME …] [--list] [--json]", "hil drives scan --rig scara --watch 5",
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        "hil run --rig scara --duration 2",
+        "hil serve [--realtime|--lockstep] [--[no-]lock-memory]",
+        "hil faults run [N|NAME …] [--list] [--json]",
+        "hil drives scan --rig scara --watch 5",
+    ],
+)
 def test_a_right_command_passes(command: str) -> None:
     assert command_problem(command) is None
 
 
 def test_command_lines_of_a_page() -> None:
-    text = ("```sh\nsudo hil emulate --rig scara &   # background\nhil fault-proxy --controller-side a:b \\\n"
-            "    --drive-side c:d\nhil cmd: an error line\n```\nsee `hil report runs/x.mcap | head` and `hil.laws`\n")
-    assert command_lines(text) == ["hil emulate --rig scara", "hil fault-proxy --controller-side a:b --drive-side c:d",
-                                   "hil report runs/x.mcap"]
+    text = (
+        "```sh\nsudo hil emulate --rig scara &   # background\nhil fault-proxy --controller-side a:b \\\n"
+        "    --drive-side c:d\nhil cmd: an error line\n```\nsee `hil report runs/x.mcap | head` and `hil.laws`\n"
+    )
+    assert command_lines(text) == [
+        "hil emulate --rig scara",
+        "hil fault-proxy --controller-side a:b --drive-side c:d",
+        "hil report runs/x.mcap",
+    ]

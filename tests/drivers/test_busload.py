@@ -53,7 +53,12 @@ def test_dbc_reading_equals_cantools() -> None:
         (m.name, m.frame_id, m.length, m.senders[0]) for m in theirs.messages
     ]
     assert {name: m.dlc for name, m in ours.items()} == {
-        "SYNC": 1, "ENCODER": 6, "CURRENT_CMD": 4, "STATUS": 8, "DRIVE_CONTROL": 2, "VELOCITY": 6
+        "SYNC": 1,
+        "ENCODER": 6,
+        "CURRENT_CMD": 4,
+        "STATUS": 8,
+        "DRIVE_CONTROL": 2,
+        "VELOCITY": 6,
     }
 
 

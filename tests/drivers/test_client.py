@@ -152,19 +152,30 @@ MALFORMED = {
     "unknown-id-7ff": (lambda c, n: frame(0x7FF, bytes(6)), "unknown-id"),
     "unknown-id-current-cmd": (lambda c, n: frame(c[0].current_cmd_id, c[0].encode_current_cmd(1.0, 1)), "unknown-id"),
     "extended-id-of-encoder": (
-        lambda c, n: frame(c[0].encoder_id, c[0].encode_encoder(7, n, 0), is_extended_id=True), "unknown-id"),
+        lambda c, n: frame(c[0].encoder_id, c[0].encode_encoder(7, n, 0), is_extended_id=True),
+        "unknown-id",
+    ),
     "extended-id-of-status": (
-        lambda c, n: frame(c[0].status_id, c[0].encode_status(DriveState.FAULT, FaultCode.WATCHDOG, 0.0, 0, 0),
-                           is_extended_id=True), "unknown-id"),
+        lambda c, n: frame(
+            c[0].status_id, c[0].encode_status(DriveState.FAULT, FaultCode.WATCHDOG, 0.0, 0, 0), is_extended_id=True
+        ),
+        "unknown-id",
+    ),
     "extended-id-other": (lambda c, n: frame(0x1ABCDEF, bytes(6), is_extended_id=True), "unknown-id"),
-    "remote": (lambda c, n: can.Message(arbitration_id=c[0].encoder_id, is_extended_id=False,
-                                        is_remote_frame=True, dlc=6), "remote"),
+    "remote": (
+        lambda c, n: can.Message(arbitration_id=c[0].encoder_id, is_extended_id=False, is_remote_frame=True, dlc=6),
+        "remote",
+    ),
     "error-frame": (lambda c, n: can.Message(is_error_frame=True, dlc=0), "error-frame"),
     "reserved-status-bits": (_reserved_status_bits, "value"),
     "status-unknown-state": (
-        lambda c, n: frame(c[0].status_id, signed(c[0].status_id, struct.pack("<BBhHB", 3, 0, 0, 0, 0))), "value"),
+        lambda c, n: frame(c[0].status_id, signed(c[0].status_id, struct.pack("<BBhHB", 3, 0, 0, 0, 0))),
+        "value",
+    ),
     "status-unknown-fault": (
-        lambda c, n: frame(c[0].status_id, signed(c[0].status_id, struct.pack("<BBhHB", 2, 5, 0, 0, 0))), "value"),
+        lambda c, n: frame(c[0].status_id, signed(c[0].status_id, struct.pack("<BBhHB", 2, 5, 0, 0, 0))),
+        "value",
+    ),
 }
 
 
@@ -331,8 +342,12 @@ def test_an_unencodable_current_raises_and_sends_nothing_for_that_joint(client, 
 
 @pytest.mark.parametrize(
     ("command", "value"),
-    [(ControlCommand.ENABLE, 1), (ControlCommand.DISABLE, 2), (ControlCommand.CLEAR_FAULT, 3),
-     (ControlCommand.QUICK_STOP, 4)],
+    [
+        (ControlCommand.ENABLE, 1),
+        (ControlCommand.DISABLE, 2),
+        (ControlCommand.CLEAR_FAULT, 3),
+        (ControlCommand.QUICK_STOP, 4),
+    ],
 )
 def test_command_all_sends_drive_control_to_both_nodes(client, drives, command, value):
     client.command_all(command)
@@ -377,16 +392,22 @@ def test_wait_for_status_timeout_names_the_silent_nodes(client, drives, codecs, 
 def test_wait_for_status_timeout_names_foreign_nodes(client, drives):
     node5 = NodeCodec(5)
     drives.send(status_frame(node5))
-    with pytest.raises(DriveError, match=r"node 1 \(joint1\), node 2 \(joint2\) within 0\.1 s.*"
-                                         r"frames seen from nodes \[5\], which the rig does not have"):
+    with pytest.raises(
+        DriveError,
+        match=r"node 1 \(joint1\), node 2 \(joint2\) within 0\.1 s.*"
+        r"frames seen from nodes \[5\], which the rig does not have",
+    ):
         client.wait_for_status(0.1)
 
 
 def test_wait_for_status_timeout_names_the_states_when_not_ready(client, drives, codecs):
     drives.send(status_frame(codecs[0], DriveState.ENABLED))
     drives.send(status_frame(codecs[1], DriveState.DISABLED))
-    with pytest.raises(DriveError, match=r"did not reach the requested state within 0\.1 s "
-                                         r"\(node 1 enabled, node 2 disabled\)"):
+    with pytest.raises(
+        DriveError,
+        match=r"did not reach the requested state within 0\.1 s "
+        r"\(node 1 enabled, node 2 disabled\)",
+    ):
         client.wait_for_status(0.1, lambda status: status.state == DriveState.ENABLED)
 
 

@@ -45,10 +45,20 @@ def _sign(can_id: int, body: bytes) -> bytes:
 
 #: Nodes of the rig (1, 2), a node it does not have (3) and the last node id.
 _NODES = (1, 2, 3, 127)
-_CODES = (FunctionCode.ENCODER, FunctionCode.VELOCITY, FunctionCode.STATUS, FunctionCode.CURRENT_CMD,
-          FunctionCode.DRIVE_CONTROL)
-_LENGTHS = {FunctionCode.ENCODER: 6, FunctionCode.VELOCITY: 6, FunctionCode.STATUS: 8, FunctionCode.CURRENT_CMD: 4,
-            FunctionCode.DRIVE_CONTROL: 2}
+_CODES = (
+    FunctionCode.ENCODER,
+    FunctionCode.VELOCITY,
+    FunctionCode.STATUS,
+    FunctionCode.CURRENT_CMD,
+    FunctionCode.DRIVE_CONTROL,
+)
+_LENGTHS = {
+    FunctionCode.ENCODER: 6,
+    FunctionCode.VELOCITY: 6,
+    FunctionCode.STATUS: 8,
+    FunctionCode.CURRENT_CMD: 4,
+    FunctionCode.DRIVE_CONTROL: 2,
+}
 _CODE_OF = {int(code): code for code in _CODES}
 
 
@@ -57,8 +67,9 @@ def messages(draw: st.DrawFn) -> can.Message:
     """Anything a bus can deliver, weighted towards frames that get past the first checks:
     the protocol's ids, payloads with a good CRC, and whole valid frames for a recent SYNC."""
     protocol_id = st.builds(frame_id, st.sampled_from(_CODES), st.sampled_from(_NODES))
-    can_id = draw(st.one_of(protocol_id, st.just(int(FunctionCode.SYNC)), st.integers(0, 0x7FF),
-                            st.integers(0, 2**29 - 1)))
+    can_id = draw(
+        st.one_of(protocol_id, st.just(int(FunctionCode.SYNC)), st.integers(0, 0x7FF), st.integers(0, 2**29 - 1))
+    )
     code, node = _CODE_OF.get(can_id & ~0x7F), can_id & 0x7F
     data = draw(st.binary(max_size=16))
     if code is not None and draw(st.booleans()):
@@ -69,11 +80,16 @@ def messages(draw: st.DrawFn) -> can.Message:
         elif choice == 0 or codec is None:  # any body, good CRC
             data = _sign(can_id, draw(st.binary(min_size=_LENGTHS[code] - 1, max_size=_LENGTHS[code] - 1)))
         elif code == FunctionCode.ENCODER:
-            data = codec.encode_encoder(draw(st.integers(0, 2**24 - 1)), draw(st.integers(0, 3)), draw(st.integers(0, 15)))
+            data = codec.encode_encoder(
+                draw(st.integers(0, 2**24 - 1)), draw(st.integers(0, 3)), draw(st.integers(0, 15))
+            )
         elif code == FunctionCode.VELOCITY:
             data = codec.encode_velocity(draw(st.integers(-(2**31) + 1, 2**31 - 1)) * 1e-6, draw(st.integers(0, 3)))
         elif code == FunctionCode.STATUS:
-            data = _sign(can_id, bytes((draw(st.integers(0, 4)), draw(st.integers(0, 5)))) + draw(st.binary(min_size=5, max_size=5)))
+            data = _sign(
+                can_id,
+                bytes((draw(st.integers(0, 4)), draw(st.integers(0, 5)))) + draw(st.binary(min_size=5, max_size=5)),
+            )
         else:
             data = _sign(can_id, draw(st.binary(min_size=_LENGTHS[code] - 1, max_size=_LENGTHS[code] - 1)))
     flags = draw(st.sampled_from(["plain"] * 6 + ["extended", "error", "remote", "all"]))
@@ -93,14 +109,21 @@ def answers(draw: st.DrawFn, counter: int) -> can.Message:
     sync = draw(st.sampled_from([counter % 256] * 3 + [(counter - 1) % 256]))
     kind = draw(st.sampled_from(["encoder", "velocity", "status"]))
     if kind == "encoder":
-        return can.Message(arbitration_id=codec.encoder_id, is_extended_id=False,
-                           data=codec.encode_encoder(draw(st.integers(0, 2**24 - 1)), sync, draw(st.integers(0, 15))))
+        return can.Message(
+            arbitration_id=codec.encoder_id,
+            is_extended_id=False,
+            data=codec.encode_encoder(draw(st.integers(0, 2**24 - 1)), sync, draw(st.integers(0, 15))),
+        )
     if kind == "velocity":
-        return can.Message(arbitration_id=codec.velocity_id, is_extended_id=False,
-                           data=codec.encode_velocity(draw(st.integers(-(2**31) + 1, 2**31 - 1)) * 1e-6, sync))
+        return can.Message(
+            arbitration_id=codec.velocity_id,
+            is_extended_id=False,
+            data=codec.encode_velocity(draw(st.integers(-(2**31) + 1, 2**31 - 1)) * 1e-6, sync),
+        )
     state, fault = draw(st.sampled_from(list(DriveState))), draw(st.sampled_from(list(FaultCode)))
-    data = codec.encode_status(state, fault, draw(st.integers(-32767, 32767)) * 1e-3, draw(st.integers(0, 0xFFFF)),
-                               draw(st.integers(0, 300)))
+    data = codec.encode_status(
+        state, fault, draw(st.integers(-32767, 32767)) * 1e-3, draw(st.integers(0, 0xFFFF)), draw(st.integers(0, 300))
+    )
     return can.Message(arbitration_id=codec.status_id, is_extended_id=False, data=data)
 
 
@@ -125,8 +148,13 @@ def traffic(draw: st.DrawFn) -> list[tuple[can.Message, int]]:
 
 
 def _snapshot(client: DriveClient) -> tuple[Any, ...]:
-    return (list(client.counts), list(client.encoder_status), list(client.velocities), list(client.statuses),
-            client.fault_reported)
+    return (
+        list(client.counts),
+        list(client.encoder_status),
+        list(client.velocities),
+        list(client.statuses),
+        client.fault_reported,
+    )
 
 
 def test_any_frame_is_taken_or_counted_once_and_never_raises(property_settings, bus, rigs):
@@ -172,7 +200,9 @@ def test_any_frame_is_taken_or_counted_once_and_never_raises(property_settings, 
                 assert velocity.sync_counter == counter and client.velocities[index] == velocity.velocity_rad_s
             else:
                 assert can_id in status_index and not completed
-                assert client.statuses[status_index[can_id]] == client.codecs[status_index[can_id]].decode_status(msg.data)
+                assert client.statuses[status_index[can_id]] == client.codecs[status_index[can_id]].decode_status(
+                    msg.data
+                )
             seen.add("taken")
             if completed:
                 assert client.received[index]
@@ -184,4 +214,3 @@ def test_any_frame_is_taken_or_counted_once_and_never_raises(property_settings, 
         assert seen == {*FRAME_ERROR_KINDS, "taken"}, seen
     else:
         assert "taken" in seen and len(seen) >= 3, seen
-

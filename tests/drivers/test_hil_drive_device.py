@@ -10,6 +10,7 @@ from dataclasses import replace
 
 import pytest
 
+from drivers.hil_drive_device import EmulatedDrive
 from drivers.protocol import (
     ENCODER_MODULUS,
     ControlCommand,
@@ -19,10 +20,12 @@ from drivers.protocol import (
     NodeCodec,
 )
 from drivers.rig import JointDrive, Rig, load_rig
-from drivers.hil_drive_device import EmulatedDrive
 
 ENABLE, DISABLE, CLEAR, QUICK = (
-    ControlCommand.ENABLE, ControlCommand.DISABLE, ControlCommand.CLEAR_FAULT, ControlCommand.QUICK_STOP,
+    ControlCommand.ENABLE,
+    ControlCommand.DISABLE,
+    ControlCommand.CLEAR_FAULT,
+    ControlCommand.QUICK_STOP,
 )
 WATCHDOG_S = 0.020
 
@@ -125,13 +128,16 @@ def test_enable_resets_the_alive_expectation_and_zeroes_the_current(rig):
     assert drive.current_a == 1.5 and drive.rejected_total == 0
 
 
-@pytest.mark.parametrize("index, demand_a, applied_a, torque_nm", [
-    (0, 20.0, 16.65, 333.0),        # joint 1: 16.65 A · 0.2 N·m/A · 100
-    (0, -20.0, -16.65, -333.0),
-    (0, 16.65, 16.65, 333.0),       # at the limit exactly: not limited
-    (1, 10.0, 7.85, -157.0),        # joint 2: limit 7.85 A, motor mounted the other way round
-    (1, 1.0, 1.0, -20.0),
-])
+@pytest.mark.parametrize(
+    "index, demand_a, applied_a, torque_nm",
+    [
+        (0, 20.0, 16.65, 333.0),  # joint 1: 16.65 A · 0.2 N·m/A · 100
+        (0, -20.0, -16.65, -333.0),
+        (0, 16.65, 16.65, 333.0),  # at the limit exactly: not limited
+        (1, 10.0, 7.85, -157.0),  # joint 2: limit 7.85 A, motor mounted the other way round
+        (1, 1.0, 1.0, -20.0),
+    ],
+)
 def test_current_is_clipped_at_the_limit_and_flagged(rig, index, demand_a, applied_a, torque_nm):
     drive, codec = make(rig.joints[index])
     control(drive, codec, ENABLE)
@@ -207,7 +213,11 @@ def test_watchdog_trips_after_watchdog_s_without_a_valid_command(rig):
     assert drive.check_watchdog(10.0249) is False and drive.state is DriveState.ENABLED
     assert drive.check_watchdog(10.025) is True
     assert (drive.state, drive.fault, drive.current_a, drive.torque_nm) == (
-        DriveState.FAULT, FaultCode.WATCHDOG, 0.0, 0.0)
+        DriveState.FAULT,
+        FaultCode.WATCHDOG,
+        0.0,
+        0.0,
+    )
     assert drive.check_watchdog(11.0) is False  # trips once
 
 
@@ -276,7 +286,9 @@ def test_encoder_starts_at_home_count_and_wraps_modulo_2_24(rig):
     assert drive.encoder_count(q) == 150  # (250 + 2**24 − 100) mod 2**24
     frame = codec.decode_encoder(drive.on_sync(q, 42))
     assert (frame.count, frame.sync_counter) == (150, 42)
-    assert joint.joint_rad(frame.count - joint.home_count + ENCODER_MODULUS) == pytest.approx(q, abs=1 / joint.counts_per_rad)
+    assert joint.joint_rad(frame.count - joint.home_count + ENCODER_MODULUS) == pytest.approx(
+        q, abs=1 / joint.counts_per_rad
+    )
 
 
 def test_encoder_status_bits_and_command_staleness(rig):

@@ -17,6 +17,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from drivers.crc import crc8
+from drivers.hil_drive_device import WATCHDOG_SLACK_S, EmulatedDrive
 from drivers.protocol import (
     FRAME_ERROR_KINDS,
     ControlCommand,
@@ -27,7 +28,6 @@ from drivers.protocol import (
     alive_accepted,
 )
 from drivers.rig import JointDrive, load_rig
-from drivers.hil_drive_device import WATCHDOG_SLACK_S, EmulatedDrive
 
 WATCHDOG_S = 0.020
 
@@ -192,5 +192,18 @@ def test_any_payload_at_any_time_follows_the_state_machine(property_settings, jo
                 seen.add("refused")
 
     check()
-    assert seen >= {"dlc", "crc", "value", "stale", "repeated", "cmd taken", "ctl taken", "DISABLED", "ENABLED",
-                    "WATCHDOG", "QUICK_STOP", "current", "refused"}, seen
+    assert seen >= {
+        "dlc",
+        "crc",
+        "value",
+        "stale",
+        "repeated",
+        "cmd taken",
+        "ctl taken",
+        "DISABLED",
+        "ENABLED",
+        "WATCHDOG",
+        "QUICK_STOP",
+        "current",
+        "refused",
+    }, seen

@@ -129,9 +129,7 @@ def test_current_is_rounded_to_one_milliampere(current_a: float, raw: int) -> No
     assert NODE1.decode_current_cmd(data).current_a == raw * 0.001
 
 
-@pytest.mark.parametrize(
-    "current_a", [32.768, -32.768, 32.7676, 100.0, -1e9, math.nan, math.inf, -math.inf], ids=str
-)
+@pytest.mark.parametrize("current_a", [32.768, -32.768, 32.7676, 100.0, -1e9, math.nan, math.inf, -math.inf], ids=str)
 def test_current_that_does_not_fit_raises_value_error(current_a: float) -> None:
     with pytest.raises(ValueError, match="outside ±32.767 A"):
         NODE1.encode_current_cmd(current_a, 0)
@@ -265,8 +263,7 @@ def test_split_id_of_sync() -> None:
 
 @pytest.mark.parametrize(
     "can_id",
-    [0x000, 0x001, 0x07F, 0x081, 0x0FF, 0x100, 0x17F, 0x180, 0x200, 0x280, 0x300, 0x380, 0x400, 0x7FF, 0x800,
-     0x1181],
+    [0x000, 0x001, 0x07F, 0x081, 0x0FF, 0x100, 0x17F, 0x180, 0x200, 0x280, 0x300, 0x380, 0x400, 0x7FF, 0x800, 0x1181],
     ids=hex,
 )
 def test_split_id_of_an_unknown_id_is_kind_unknown_id(can_id: int) -> None:

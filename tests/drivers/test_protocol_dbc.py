@@ -115,7 +115,11 @@ def test_current_is_signed_16_bit_at_one_milliampere(db: Database, name: str) ->
 
 @pytest.mark.parametrize(
     ("message", "signal", "enum"),
-    [("STATUS", "state", DriveState), ("STATUS", "fault_code", FaultCode), ("DRIVE_CONTROL", "command", ControlCommand)],
+    [
+        ("STATUS", "state", DriveState),
+        ("STATUS", "fault_code", FaultCode),
+        ("DRIVE_CONTROL", "command", ControlCommand),
+    ],
 )
 def test_value_tables_equal_the_enums(db: Database, message: str, signal: str, enum: type[Any]) -> None:
     choices = db.get_message_by_name(message).get_signal_by_name(signal).choices
@@ -151,7 +155,12 @@ def test_current_cmd_both_ways(db: Database, node: int) -> None:
     def check(raw: int, alive: int) -> None:
         ours = codec.encode_current_cmd(raw * 0.001, alive)
         signals = cantools_decode(message, ours)
-        assert signals == {"current": raw * 0.001, "alive": alive, "reserved": 0, "crc": crc_of(codec.current_cmd_id, ours)}
+        assert signals == {
+            "current": raw * 0.001,
+            "alive": alive,
+            "reserved": 0,
+            "crc": crc_of(codec.current_cmd_id, ours),
+        }
         theirs = cantools_encode(message, codec.current_cmd_id, {"current": raw * 0.001, "alive": alive, "reserved": 0})
         assert theirs == ours
         assert codec.decode_current_cmd(theirs) == CurrentCommand(raw * 0.001, alive)

@@ -85,7 +85,11 @@ def valid_frames(draw: st.DrawFn, node: int | None = None) -> Frame:
         return codec.decode_velocity, codec.encode_velocity(raw * 1e-6, sync), VelocityFrame(raw * 1e-6, sync)
     if kind == "current_cmd":
         raw, alive = draw(st.integers(-32767, 32767)), draw(st.integers(0, 15))
-        return codec.decode_current_cmd, codec.encode_current_cmd(raw * 0.001, alive), CurrentCommand(raw * 0.001, alive)
+        return (
+            codec.decode_current_cmd,
+            codec.encode_current_cmd(raw * 0.001, alive),
+            CurrentCommand(raw * 0.001, alive),
+        )
     if kind == "encoder":
         count, sync = draw(st.integers(0, ENCODER_MODULUS - 1)), draw(st.integers(0, 255))
         status = draw(st.integers(0, 15))
@@ -148,12 +152,16 @@ def test_velocity_rounds_to_the_nearest_microradian_per_second(property_settings
 
 def test_encoder_count_and_sync_counter_wrap(property_settings):
     @property_settings
-    @given(node=NODE_IDS, count=st.integers(-(2**60), 2**60), sync=st.integers(-(2**40), 2**40),
-           status=st.integers(0, 15))
+    @given(
+        node=NODE_IDS, count=st.integers(-(2**60), 2**60), sync=st.integers(-(2**40), 2**40), status=st.integers(0, 15)
+    )
     def check(node: int, count: int, sync: int, status: int) -> None:
         codec = NodeCodec(node)
         assert codec.decode_encoder(codec.encode_encoder(count, sync, status)) == (
-            count % ENCODER_MODULUS, sync % 256, status)
+            count % ENCODER_MODULUS,
+            sync % 256,
+            status,
+        )
 
     check()
 
@@ -209,8 +217,10 @@ def test_encoders_give_a_frame_or_a_value_error(property_settings):
                 frame = codec.encode_status(state, fault, current_a, number, number)  # type: ignore[arg-type]
             except ValueError:
                 assert (
-                    not math.isfinite(current_a) or not 0 <= number <= 0xFFFF
-                    or state not in {int(s) for s in DriveState} or fault not in {int(f) for f in FaultCode}
+                    not math.isfinite(current_a)
+                    or not 0 <= number <= 0xFFFF
+                    or state not in {int(s) for s in DriveState}
+                    or fault not in {int(f) for f in FaultCode}
                 )
             else:
                 status = codec.decode_status(frame)  # saturated at ±32.767 A and 255 frames
@@ -411,8 +421,11 @@ def test_count_step_recovers_any_step_across_the_wrap(property_settings):
     half = ENCODER_MODULUS // 2
 
     @property_settings
-    @given(previous=st.integers(0, ENCODER_MODULUS - 1), step=st.integers(-half, half - 1),
-           count=st.integers(0, ENCODER_MODULUS - 1))
+    @given(
+        previous=st.integers(0, ENCODER_MODULUS - 1),
+        step=st.integers(-half, half - 1),
+        count=st.integers(0, ENCODER_MODULUS - 1),
+    )
     def check(previous: int, step: int, count: int) -> None:
         assert count_step(previous, (previous + step) % ENCODER_MODULUS) == step
         measured = count_step(previous, count)

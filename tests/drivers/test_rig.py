@@ -80,8 +80,12 @@ def test_approach_tables(scara: Rig, cicese: Rig, tmp_path: Path) -> None:
     path.write_text(tomli_w.dumps(data))
     assert load_rig(path).approach.policy == "direct"  # a rig file without the table starts as it always did
     data = _scara_data()
-    data["approach"] = {"policy": "refuse", "max_speed_rad_s": [1.0, 1.0], "max_accel_rad_s2": [1.0, 1.0],
-                        "refuse_beyond_rad": [0.2, 0.3]}
+    data["approach"] = {
+        "policy": "refuse",
+        "max_speed_rad_s": [1.0, 1.0],
+        "max_accel_rad_s2": [1.0, 1.0],
+        "refuse_beyond_rad": [0.2, 0.3],
+    }
     path.write_text(tomli_w.dumps(data))
     assert load_rig(path).approach.refuse_beyond_rad == (0.2, 0.3)
 
@@ -176,12 +180,24 @@ BAD = [
     ("unknown-bus-key", _set("bus.speed", 1), "bus.speed", "unknown key"),
     ("unknown-loop-key", _set("controller_loop.gain", 1), "controller_loop.gain", "unknown key"),
     ("unknown-emulator-key", _set("emulator.noise", 1), "emulator.noise", "unknown key"),
-    ("deadline-equals-period", _set("controller_loop.encoder_deadline_s", 0.001),
-     "controller_loop.encoder_deadline_s", "shorter than period_s"),
-    ("deadline-above-period", _set("controller_loop.encoder_deadline_s", 0.002),
-     "controller_loop.encoder_deadline_s", "shorter than period_s"),
-    ("cutoff-at-nyquist", _set("controller_loop.velocity_cutoff_hz", 500.0),
-     "controller_loop.velocity_cutoff_hz", "Nyquist"),
+    (
+        "deadline-equals-period",
+        _set("controller_loop.encoder_deadline_s", 0.001),
+        "controller_loop.encoder_deadline_s",
+        "shorter than period_s",
+    ),
+    (
+        "deadline-above-period",
+        _set("controller_loop.encoder_deadline_s", 0.002),
+        "controller_loop.encoder_deadline_s",
+        "shorter than period_s",
+    ),
+    (
+        "cutoff-at-nyquist",
+        _set("controller_loop.velocity_cutoff_hz", 500.0),
+        "controller_loop.velocity_cutoff_hz",
+        "Nyquist",
+    ),
     ("watchdog-below-period", _set("watchdog_s", 0.0005), "watchdog_s", "at least one period"),
     ("home-count-2-24", _set("joints[0].home_count", 2**24), "joints[0].home_count", "below 2**24"),
     ("home-count-negative", _set("joints[0].home_count", -1), "joints[0].home_count", "at least 0"),
@@ -191,23 +207,48 @@ BAD = [
     ("missing-bus", _delete("bus"), "bus", "missing key"),
     ("missing-period", _delete("period_s"), "period_s", "missing key"),
     ("bad-timing", _set("timing", "fast"), "timing", "lockstep, realtime"),
-    ("bad-estimator", _set("controller_loop.velocity_estimator", "kalman"),
-     "controller_loop.velocity_estimator", "must be one of"),
+    (
+        "bad-estimator",
+        _set("controller_loop.velocity_estimator", "kalman"),
+        "controller_loop.velocity_estimator",
+        "must be one of",
+    ),
     ("bad-approach-policy", _set("approach.policy", "jump"), "approach.policy", "must be one of"),
     ("approach-speed-missing", _delete_in("approach", "max_speed_rad_s"), "approach.max_speed_rad_s", "missing key"),
     ("approach-speed-zero", _set("approach.max_speed_rad_s", [0.0, 1.0]), "approach.max_speed_rad_s[0]", "positive"),
-    ("approach-accel-nan", _set("approach.max_accel_rad_s2", [1.0, math.nan]), "approach.max_accel_rad_s2[1]", "finite"),
-    ("approach-speed-beyond-supervisor", _set("approach.max_speed_rad_s", [1.0, 6.0]), "approach.max_speed_rad_s",
-     "velocity_limit_rad_s"),
+    (
+        "approach-accel-nan",
+        _set("approach.max_accel_rad_s2", [1.0, math.nan]),
+        "approach.max_accel_rad_s2[1]",
+        "finite",
+    ),
+    (
+        "approach-speed-beyond-supervisor",
+        _set("approach.max_speed_rad_s", [1.0, 6.0]),
+        "approach.max_speed_rad_s",
+        "velocity_limit_rad_s",
+    ),
     ("approach-tolerance-one", _set("approach.tolerance_rad", [0.001]), "approach.tolerance_rad", "2"),
     ("approach-settle-negative", _set("approach.settle_s", -0.1), "approach.settle_s", "not be negative"),
     ("approach-settle-long", _set("approach.settle_s", 61.0), "approach.settle_s", "at most 60 s"),
-    ("approach-refuse-without-distance", _set("approach.policy", "refuse"), "approach.refuse_beyond_rad",
-     "missing key"),
-    ("approach-refuse-within-tolerance", _refuse_at([0.0005, 0.5]), "approach.refuse_beyond_rad",
-     "must exceed tolerance_rad"),
-    ("approach-distance-without-refuse", _set("approach.refuse_beyond_rad", [0.5, 0.5]),
-     "approach.refuse_beyond_rad", "policy \"refuse\" only"),
+    (
+        "approach-refuse-without-distance",
+        _set("approach.policy", "refuse"),
+        "approach.refuse_beyond_rad",
+        "missing key",
+    ),
+    (
+        "approach-refuse-within-tolerance",
+        _refuse_at([0.0005, 0.5]),
+        "approach.refuse_beyond_rad",
+        "must exceed tolerance_rad",
+    ),
+    (
+        "approach-distance-without-refuse",
+        _set("approach.refuse_beyond_rad", [0.5, 0.5]),
+        "approach.refuse_beyond_rad",
+        'policy "refuse" only',
+    ),
     ("unknown-approach-key", _set("approach.speed", 1), "approach.speed", "unknown key"),
 ]
 
@@ -321,9 +362,12 @@ def test_with_ideal_sensors(name: str) -> None:
         assert (after.home_count, after.home_rad) == (0, q)  # homed at the start pose
         assert after.joint_rad(after.counts_from_home(q + 0.01)) == pytest.approx(q + 0.01, abs=1e-15)
         # Only the encoder resolution and home change; the torque path is untouched.
-        assert dataclasses.replace(
-            after, counts_per_motor_rev=before.counts_per_motor_rev, home_count=before.home_count, home_rad=0.0
-        ) == before
+        assert (
+            dataclasses.replace(
+                after, counts_per_motor_rev=before.counts_per_motor_rev, home_count=before.home_count, home_rad=0.0
+            )
+            == before
+        )
         assert ideal.config_crc(after) != rig.config_crc(before)  # both ends must be given the same
     assert (ideal.emulator.encoder_noise_counts, ideal.emulator.encoder_latency_cycles) == (0.0, 0)
     assert (ideal.loop.velocity_estimator, ideal.loop.velocity_cutoff_hz) == ("bdf2", 0.0)
@@ -337,10 +381,18 @@ def test_joint_drive_is_frozen(scara: Rig) -> None:
         joint.node_id = 5  # type: ignore[misc]
 
 
-@pytest.mark.parametrize("key, old, new, message", [
-    ("emulator.encoder_latency_cycles", "encoder_latency_cycles = 0", "encoder_latency_cycles = 1001", "at most 1000"),
-    ("period_s", "period_s = 0.001 ", "period_s = 0.00001 ", "at least 0.0001 s"),
-])
+@pytest.mark.parametrize(
+    "key, old, new, message",
+    [
+        (
+            "emulator.encoder_latency_cycles",
+            "encoder_latency_cycles = 0",
+            "encoder_latency_cycles = 1001",
+            "at most 1000",
+        ),
+        ("period_s", "period_s = 0.001 ", "period_s = 0.00001 ", "at least 0.0001 s"),
+    ],
+)
 def test_bounds_that_would_exhaust_the_emulator_are_refused(tmp_path, key, old, new, message):
     text = rig_path("scara").read_text()
     assert old in text

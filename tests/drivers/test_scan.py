@@ -15,9 +15,9 @@ import pytest
 from drivers.registry import protocol
 from drivers.rig import Rig, load_rig
 from drivers.scan import FoundDrive
+from hil_common.robots import load_robot
 from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
 from plant_emulator.emulator import Emulator
-from hil_common.robots import load_robot
 
 RIGS = {"hil-drive": "scara", "cia402": "scara-cia402", "odrive": "scara-odrive"}
 LISTEN_S = 0.25
@@ -33,8 +33,9 @@ class Bench:
         self.emulator = Emulator(emulated, load_robot(emulated.robot), self.emulator_bus, (1.0, -1.0), (0.0, 0.0))
         if boot_first:  # the drives' boot-ups went out before the scan's bus existed
             self.emulator.poll(0.0)
-        self.bus = CoHostedBus(LeanVirtualBus(channel=channel),
-                               emulator_turn(self.emulator, self.emulator_bus, emulated.period_s))
+        self.bus = CoHostedBus(
+            LeanVirtualBus(channel=channel), emulator_turn(self.emulator, self.emulator_bus, emulated.period_s)
+        )
 
     def scan(self, rig: Rig | None, name: str, probe: bool = False) -> dict[int, FoundDrive]:
         scanner = protocol(name).scanner()
@@ -90,12 +91,18 @@ def test_every_drive_of_the_rig_found_and_matching(bench: Callable[..., Bench], 
         assert found[node].fault == "none"
 
 
-@pytest.mark.parametrize("name, state, identity", [
-    ("hil-drive", "disabled", "config CRC 0x"),
-    ("cia402", "pre-operational, switch on disabled", "type 0x00020192, vendor 0x000004A1, product 0x00402001, "
-                                                      "revision 0x00010000, serial 1001"),
-    ("odrive", "idle", "hw 4.4.58, fw 0.6.10, protocol 2"),
-])
+@pytest.mark.parametrize(
+    "name, state, identity",
+    [
+        ("hil-drive", "disabled", "config CRC 0x"),
+        (
+            "cia402",
+            "pre-operational, switch on disabled",
+            "type 0x00020192, vendor 0x000004A1, product 0x00402001, revision 0x00010000, serial 1001",
+        ),
+        ("odrive", "idle", "hw 4.4.58, fw 0.6.10, protocol 2"),
+    ],
+)
 def test_what_each_protocol_reports(bench: Callable[..., Bench], name: str, state: str, identity: str) -> None:
     rig = load_rig(RIGS[name])
     node1 = bench(rig).scan(rig, name)[1]
@@ -116,11 +123,14 @@ def test_a_silent_drive_is_missing(bench: Callable[..., Bench], name: str) -> No
     assert found[2].differences == ("no answer from node 2 (joint2)",)
 
 
-@pytest.mark.parametrize("name, difference", [
-    ("hil-drive", "configuration CRC 0x"),
-    ("cia402", "serial number 0x1018:04 (identity) is 0x0000270F, the rig gives 0x000003E9"),
-    ("odrive", "hardware 3.6.56 (rig: 4.4.58)"),
-])
+@pytest.mark.parametrize(
+    "name, difference",
+    [
+        ("hil-drive", "configuration CRC 0x"),
+        ("cia402", "serial number 0x1018:04 (identity) is 0x0000270F, the rig gives 0x000003E9"),
+        ("odrive", "hardware 3.6.56 (rig: 4.4.58)"),
+    ],
+)
 def test_a_wrong_identity_is_a_mismatch(bench: Callable[..., Bench], name: str, difference: str) -> None:
     rig = load_rig(RIGS[name])
     found = bench(_wrong_identity(rig)).scan(rig, name)
@@ -133,8 +143,11 @@ def test_a_wrong_identity_is_a_mismatch(bench: Callable[..., Bench], name: str, 
 def test_a_foreign_node_is_listed_and_the_rigs_missing(bench: Callable[..., Bench], name: str) -> None:
     rig = load_rig(RIGS[name])
     found = bench(_move_node(rig, 1, 5)).scan(rig, name)
-    assert [(n, f.expected, f.joint) for n, f in found.items()] == [(1, "yes", "joint1"), (2, "missing", "joint2"),
-                                                                    (5, "no", None)]
+    assert [(n, f.expected, f.joint) for n, f in found.items()] == [
+        (1, "yes", "joint1"),
+        (2, "missing", "joint2"),
+        (5, "no", None),
+    ]
 
 
 @pytest.mark.parametrize("name", RIGS)

@@ -31,7 +31,9 @@ def test_computed_torque_beats_the_papers_laws_in_steady_state_on_the_cicese_arm
     assert ct["start"] == "hanging" and ct["duration_s"] == 10.0
     for j in (0, 1):
         # t >= 5 s: below both papers' laws on both joints (0.030 / 0.015 deg here)
-        assert ct["rms_joint_error_ss_deg"][j] < min(pdff["rms_joint_error_ss_deg"][j], sfc["rms_joint_error_ss_deg"][j])
+        assert ct["rms_joint_error_ss_deg"][j] < min(
+            pdff["rms_joint_error_ss_deg"][j], sfc["rms_joint_error_ss_deg"][j]
+        )
         assert ct["rms_joint_error_ss_deg"][j] < 0.05
         # overall, the 90° start dominates: the same order as the papers' laws (12.7 / 13.9 deg)
         assert ct["rms_joint_error_deg"][j] < 1.2 * max(pdff["rms_joint_error_deg"][j], sfc["rms_joint_error_deg"][j])
@@ -70,8 +72,23 @@ def test_a_recorded_run_of_a_user_law_names_it_and_reports_the_controllers_figur
     from hil.recording.reader import read_recording
     from hil.report.build import build_report
 
-    assert demo_main(["--rig", "scara", "--controller", str(IMPEDANCE), "--in-process", "--duration", "1.0",
-                      "--out", str(tmp_path), "--json"]) == 0
+    assert (
+        demo_main(
+            [
+                "--rig",
+                "scara",
+                "--controller",
+                str(IMPEDANCE),
+                "--in-process",
+                "--duration",
+                "1.0",
+                "--out",
+                str(tmp_path),
+                "--json",
+            ]
+        )
+        == 0
+    )
     result = json.loads(capsys.readouterr().out.splitlines()[-1])
     (run,) = read_recording(result["recording"]).runs
     assert run.start is not None

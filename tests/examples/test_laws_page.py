@@ -9,8 +9,8 @@ import shlex
 from pathlib import Path
 
 import pytest
-
 from doc_pages import commands, parser_of
+
 from hil.cli.simulate import main as simulate_main
 
 PAGE = Path(__file__).resolve().parents[2] / "docs" / "laws.md"
@@ -44,7 +44,7 @@ def blocks(text: str) -> list[tuple[int, str, str]]:
             if opened is None:
                 opened = (offset, line[3:].strip(), offset + len(line))
             else:
-                found.append((opened[0], opened[1], text[opened[2]:offset]))
+                found.append((opened[0], opened[1], text[opened[2] : offset]))
                 opened = None
         offset += len(line)
     return found
@@ -63,8 +63,11 @@ def test_the_pages_law_simulates_to_the_pages_numbers(tmp_path, capsys):
     (lab / "my-law.toml").write_text(block_after("the controller file `my-law.toml`", "toml"))
     assert simulate_main(["--robot", "cicese", "--controller", str(lab / "my-law.toml")]) == 0
     row = [line for line in capsys.readouterr().out.splitlines() if line.startswith("pd-g ")]
-    printed = [line for line in block_after("hil simulate --robot cicese --controller lab/my-law.toml", "").splitlines()
-               if line.startswith("pd-g ")]
+    printed = [
+        line
+        for line in block_after("hil simulate --robot cicese --controller lab/my-law.toml", "").splitlines()
+        if line.startswith("pd-g ")
+    ]
     assert len(row) == 1 and len(printed) == 1
     # every figure but the machine's (law µs, wall s)
     assert row[0].split()[:-2] == printed[0].split()[:-2]

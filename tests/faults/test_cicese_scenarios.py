@@ -31,7 +31,9 @@ def test_the_switch_goes_to_a_law_of_the_rigs_robot():
 
 def test_joint_space_runs_are_compared_on_their_joint_figures():
     assert figures({"max_error_m": None, "rms_joint_error_deg": [0.1, 0.2], "peak_torque_nm": [1.0, 2.0]}) == [
-        "rms_joint_error_deg", "peak_torque_nm"]
+        "rms_joint_error_deg",
+        "peak_torque_nm",
+    ]
 
 
 @pytest.mark.parametrize("rig", ("scara", "scara-odrive", *RIGS))
@@ -39,10 +41,13 @@ def test_the_scara_and_cicese_rigs_are_accepted(rig):
     assert refusal(load_rig(rig)) is None
 
 
-@pytest.mark.parametrize("fixture, words", [
-    ("cicese-no-safety.toml", ("no [safety] table",)),
-    ("other-robot-rig.toml", ("robot 'cicese-payload'", "scara and cicese")),
-])
+@pytest.mark.parametrize(
+    "fixture, words",
+    [
+        ("cicese-no-safety.toml", ("no [safety] table",)),
+        ("other-robot-rig.toml", ("robot 'cicese-payload'", "scara and cicese")),
+    ],
+)
 def test_a_rig_the_scenarios_are_not_derived_for_is_refused_saying_why(fixture, words):
     why = refusal(load_rig(FIXTURES / fixture))
     assert why is not None and all(word in why for word in words), why
@@ -51,8 +56,11 @@ def test_a_rig_the_scenarios_are_not_derived_for_is_refused_saying_why(fixture, 
 def _run(rig: str, number: int) -> None:
     outcome = run_one(select([str(number)])[0], rig, None)
     print(format_table([outcome]))
-    assert outcome.status in ("pass", "n/a"), (outcome.observation.failed_checks, outcome.observation.observed,
-                                               outcome.observation.details.get("traceback"))
+    assert outcome.status in ("pass", "n/a"), (
+        outcome.observation.failed_checks,
+        outcome.observation.observed,
+        outcome.observation.details.get("traceback"),
+    )
     # (a pass holds at least one check: the "ends safe" measurements of 5 and 7 on protocols
     # without a counter or CRC hold just that one)
 

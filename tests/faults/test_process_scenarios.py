@@ -17,9 +17,9 @@ from hil.faults.catalogue import SCENARIOS
 from hil.faults.process_scenarios import emulator_summary, judge_silenced, watchdog_limit_s
 from hil.faults.runner import run_one
 from hil.faults.scenarios import Observation
+from hil_common.robots import load_robot
 from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus, emulator_turn
 from plant_emulator.emulator import Emulator
-from hil_common.robots import load_robot
 
 RIGS = ("scara", "scara-cia402", "scara-odrive")
 _channels = itertools.count()
@@ -38,8 +38,9 @@ def _silenced_summary(rig: Rig) -> tuple[dict, float]:
         return time.monotonic() + shift[0]
 
     emulator_bus = LeanVirtualBus(channel=channel)
-    emulator = Emulator(rig, load_robot(rig.robot), emulator_bus, (0.3, -1.2), (0.0, 0.0), timing="lockstep",
-                        clock=clock)
+    emulator = Emulator(
+        rig, load_robot(rig.robot), emulator_bus, (0.3, -1.2), (0.0, 0.0), timing="lockstep", clock=clock
+    )
     bus = CoHostedBus(LeanVirtualBus(channel=channel), emulator_turn(emulator, emulator_bus, rig.period_s, clock))
     try:
         emulator.poll(0.0)
@@ -104,7 +105,7 @@ def test_the_judge_fails_a_late_a_foreign_a_repeated_or_a_resumed_fault():
 
 def test_the_summary_is_the_last_json_object_on_the_emulators_stdout():
     summary = {"rig": "scara", "drives": [], "faults": []}
-    assert emulator_summary(f"noise\n{{\"not\": \"it\"}}\n{json.dumps(summary)}\n") == summary
+    assert emulator_summary(f'noise\n{{"not": "it"}}\n{json.dumps(summary)}\n') == summary
     with pytest.raises(ValueError, match="no JSON summary"):
         emulator_summary("hil emulate: interrupted\n{broken\n")
 

@@ -23,13 +23,22 @@ def roles(rig: str):  # type: ignore[no-untyped-def]
     return frame_roles(load_rig(rig))
 
 
-@pytest.mark.parametrize("rig, role, node, ids", [
-    ("scara", "encoder", 1, {0x181}), ("scara", "sync", None, {0x080}), ("scara", "current-cmd", 2, {0x202}),
-    ("scara-cia402", "sample", 1, {0x181}), ("scara-cia402", "command", 2, {0x202}),
-    ("scara-cia402", "status", 1, {0x701, 0x081}), ("scara-cia402", "watchdog-feed", None, {0x764}),
-    ("scara-odrive", "sample", 1, {0x29}), ("scara-odrive", "sample-request", 1, {0x29}),
-    ("scara-odrive", "command", 2, {0x4E}), ("scara-odrive", "status", 1, {0x21}),
-])
+@pytest.mark.parametrize(
+    "rig, role, node, ids",
+    [
+        ("scara", "encoder", 1, {0x181}),
+        ("scara", "sync", None, {0x080}),
+        ("scara", "current-cmd", 2, {0x202}),
+        ("scara-cia402", "sample", 1, {0x181}),
+        ("scara-cia402", "command", 2, {0x202}),
+        ("scara-cia402", "status", 1, {0x701, 0x081}),
+        ("scara-cia402", "watchdog-feed", None, {0x764}),
+        ("scara-odrive", "sample", 1, {0x29}),
+        ("scara-odrive", "sample-request", 1, {0x29}),
+        ("scara-odrive", "command", 2, {0x4E}),
+        ("scara-odrive", "status", 1, {0x21}),
+    ],
+)
 def test_each_protocol_names_its_frames_by_role(rig, role, node, ids):
     found = roles(rig).ids(role, node)
     assert found is not None and (found >= ids if node is None else found == ids)
@@ -51,12 +60,15 @@ def test_a_frame_a_protocol_does_not_have_is_refused_naming_it():
         FaultProxy([parse_fault("drop:frame=encoder,node=64")], roles=roles("scara-odrive"))
 
 
-@pytest.mark.parametrize("rig, before, after", [
-    # cia402 TPDO1: statusword 0x1237 (operation enabled, remote, follows), position actual INT32 0 → 10 000
-    ("scara-cia402", "371200000000", "371210270000"),
-    # odrive Get_Encoder_Estimates: pos 0 → 10 000 counts / 4096 = 2.44140625 turns (float32), vel 0
-    ("scara-odrive", "0000000000000000", "00401c4000000000"),
-])
+@pytest.mark.parametrize(
+    "rig, before, after",
+    [
+        # cia402 TPDO1: statusword 0x1237 (operation enabled, remote, follows), position actual INT32 0 → 10 000
+        ("scara-cia402", "371200000000", "371210270000"),
+        # odrive Get_Encoder_Estimates: pos 0 → 10 000 counts / 4096 = 2.44140625 turns (float32), vel 0
+        ("scara-odrive", "0000000000000000", "00401c4000000000"),
+    ],
+)
 def test_encoder_jump_rewrites_the_position_field_of_each_protocol(rig, before, after):
     r = roles(rig)
     p = FaultProxy([parse_fault("encoder-jump:node=1,counts=10000")], roles=r)
@@ -73,19 +85,28 @@ def test_cia402_position_wraps_as_int32():
     assert r.position.read(1, data) == -(2**31) + 5
 
 
-@pytest.mark.parametrize("rig, bits, expected", [
-    # of 2000 corrupted samples of joint 1: rejected, caught by the 0.05-rad jump limit, accepted
-    # (with a position error / other fields only); the largest accepted error [rad]
-    ("scara", 1, (2000, 0, 0, 0, 0, 0.0)),
-    ("scara-cia402", 1, (130, 847, 1023, 481, 542, 0.03142)),
-    ("scara-cia402", 3, (325, 1398, 277, 243, 34, 0.04712)),
-    ("scara-odrive", 1, (0, 388, 1612, 609, 1003, 0.03142)),
-    ("scara-odrive", 3, (0, 1022, 978, 759, 219, 0.04712)),
-])
+@pytest.mark.parametrize(
+    "rig, bits, expected",
+    [
+        # of 2000 corrupted samples of joint 1: rejected, caught by the 0.05-rad jump limit, accepted
+        # (with a position error / other fields only); the largest accepted error [rad]
+        ("scara", 1, (2000, 0, 0, 0, 0, 0.0)),
+        ("scara-cia402", 1, (130, 847, 1023, 481, 542, 0.03142)),
+        ("scara-cia402", 3, (325, 1398, 277, 243, 34, 0.04712)),
+        ("scara-odrive", 1, (0, 388, 1612, 609, 1003, 0.03142)),
+        ("scara-odrive", 3, (0, 1022, 978, 759, 219, 0.04712)),
+    ],
+)
 def test_the_corruption_census_of_each_protocol(rig, bits, expected):
     c = census(rig, bits=bits, frames=2000, q_range_rad=(0.5, 2.3))
-    got = (c["rejected"], c["caught"], c["accepted"], c["accepted_moved"], c["accepted_other"],
-           round(c["accepted_max_rad"], 5))
+    got = (
+        c["rejected"],
+        c["caught"],
+        c["accepted"],
+        c["accepted_moved"],
+        c["accepted_other"],
+        round(c["accepted_max_rad"], 5),
+    )
     assert got == expected
     assert c["accepted_max_rad"] <= c["jump_limit_rad"]
 
@@ -93,11 +114,18 @@ def test_the_corruption_census_of_each_protocol(rig, bits, expected):
 _BY_NUMBER = {s.number: s for s in SCENARIOS}
 
 
-@pytest.mark.parametrize("rig, number", [
-    ("scara-cia402", 2), ("scara-cia402", 7), ("scara-cia402", 13),
-    ("scara-odrive", 4), ("scara-odrive", 7), ("scara-odrive", 12),
-    ("scara-odrive", 2),
-])
+@pytest.mark.parametrize(
+    "rig, number",
+    [
+        ("scara-cia402", 2),
+        ("scara-cia402", 7),
+        ("scara-cia402", 13),
+        ("scara-odrive", 4),
+        ("scara-odrive", 7),
+        ("scara-odrive", 12),
+        ("scara-odrive", 2),
+    ],
+)
 def test_scenarios_on_cia402_and_odrive(rig, number):
     outcome = run_one(_BY_NUMBER[number], rig, None)
     print(format_table([outcome]))

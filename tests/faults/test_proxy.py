@@ -15,9 +15,9 @@ import can
 import pytest
 
 from drivers.protocol import ENCODER_MODULUS, FrameError, FunctionCode, NodeCodec, encode_sync
-from hil_common import CONFIG_DIR
 from hil.faults.bus_faults import CAN_ERR_BUSOFF, CAN_ERR_RESTARTED, ERROR_CLASSES, KINDS
 from hil.faults.proxy import TO_CONTROLLER, TO_DRIVES, Emission, FaultProxy, ProxyPump
+from hil_common import CONFIG_DIR
 from hil_common.fault_spec import FaultSpecError, load_fault_file, parse_fault
 
 N1, N2 = NodeCodec(1), NodeCodec(2)
@@ -56,8 +56,12 @@ def cycle(p: FaultProxy, k: int, now_s: float) -> list[Emission]:
     """One lockstep cycle k: SYNC k out, node 1's and node 2's ENCODER (count 1000+k) back,
     node 1's command out; everything the proxy sends, with :meth:`FaultProxy.due` after each."""
     out = []
-    for msg, direction in ((sync(k), TO_DRIVES), (encoder(N1, 1000 + k, k), TO_CONTROLLER),
-                           (encoder(N2, 2000 + k, k), TO_CONTROLLER), (command(N1, alive=k % 16), TO_DRIVES)):
+    for msg, direction in (
+        (sync(k), TO_DRIVES),
+        (encoder(N1, 1000 + k, k), TO_CONTROLLER),
+        (encoder(N2, 2000 + k, k), TO_CONTROLLER),
+        (command(N1, alive=k % 16), TO_DRIVES),
+    ):
         out += p.on_frame(msg, direction, now_s)
         out += p.due(now_s)
     return out
@@ -65,14 +69,18 @@ def cycle(p: FaultProxy, k: int, now_s: float) -> list[Emission]:
 
 # -- no fault ----------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("msg", [
-    sync(7),
-    encoder(N1, 123456, 7),
-    frame(0x7FF, bytes(8)),
-    frame(0x1ABCDEF0, b"\x01\x02", is_extended_id=True),
-    can.Message(arbitration_id=0x181, is_extended_id=False, is_remote_frame=True, dlc=6),
-    can.Message(arbitration_id=0x123, is_extended_id=False, is_fd=True, bitrate_switch=True, data=bytes(range(12))),
-])
+
+@pytest.mark.parametrize(
+    "msg",
+    [
+        sync(7),
+        encoder(N1, 123456, 7),
+        frame(0x7FF, bytes(8)),
+        frame(0x1ABCDEF0, b"\x01\x02", is_extended_id=True),
+        can.Message(arbitration_id=0x181, is_extended_id=False, is_remote_frame=True, dlc=6),
+        can.Message(arbitration_id=0x123, is_extended_id=False, is_fd=True, bitrate_switch=True, data=bytes(range(12))),
+    ],
+)
 @pytest.mark.parametrize("direction", [TO_DRIVES, TO_CONTROLLER])
 def test_without_faults_every_frame_is_forwarded_unchanged_as_a_new_object(msg, direction):
     p = proxy()
@@ -82,7 +90,12 @@ def test_without_faults_every_frame_is_forwarded_unchanged_as_a_new_object(msg, 
     assert sent is not msg and sent.equals(msg, timestamp_delta=None, check_channel=False)
     assert p.due(10.0) == [] and p.next_due_s() is None
     assert p.summary()["directions"][direction] == {
-        "received": 1, "forwarded": 1, "injected": 0, "blocked": 0, "error_frames_received": 0}
+        "received": 1,
+        "forwarded": 1,
+        "injected": 0,
+        "blocked": 0,
+        "error_frames_received": 0,
+    }
 
 
 def test_received_error_frames_are_counted_not_forwarded():
@@ -111,25 +124,28 @@ TRAFFIC = [  # (frame, direction) of one cycle with two drives
 ALL_IDS = [msg.arbitration_id for msg, _ in TRAFFIC]
 
 
-@pytest.mark.parametrize("spec, dropped", [
-    ("drop", ALL_IDS),
-    ("drop:frame=any", ALL_IDS),
-    ("drop:frame=sync", [0x080]),
-    ("drop:frame=encoder", [0x181, 0x182]),
-    ("drop:frame=encoder,node=2", [0x182]),
-    ("drop:node=1", [0x181, 0x381, 0x201, 0x301]),
-    ("drop:frame=current-cmd", [0x201, 0x202]),
-    ("drop:frame=status", [0x282]),
-    ("drop:frame=drive-control", [0x301]),
-    ("drop:frame=velocity", [0x381]),
-    ("drop:id=0x202", [0x202]),
-    ("drop:id=0x182,frame=encoder,node=2", [0x182]),
-    ("drop:direction=to-drives", [0x080, 0x201, 0x202, 0x301]),
-    ("drop:direction=to-controller,node=2", [0x182, 0x282]),
-    ("drop:direction=to-controller,frame=sync", []),
-    ("silence:node=2", [0x182, 0x282]),
-    ("silence:node=1", [0x181, 0x381]),
-])
+@pytest.mark.parametrize(
+    "spec, dropped",
+    [
+        ("drop", ALL_IDS),
+        ("drop:frame=any", ALL_IDS),
+        ("drop:frame=sync", [0x080]),
+        ("drop:frame=encoder", [0x181, 0x182]),
+        ("drop:frame=encoder,node=2", [0x182]),
+        ("drop:node=1", [0x181, 0x381, 0x201, 0x301]),
+        ("drop:frame=current-cmd", [0x201, 0x202]),
+        ("drop:frame=status", [0x282]),
+        ("drop:frame=drive-control", [0x301]),
+        ("drop:frame=velocity", [0x381]),
+        ("drop:id=0x202", [0x202]),
+        ("drop:id=0x182,frame=encoder,node=2", [0x182]),
+        ("drop:direction=to-drives", [0x080, 0x201, 0x202, 0x301]),
+        ("drop:direction=to-controller,node=2", [0x182, 0x282]),
+        ("drop:direction=to-controller,frame=sync", []),
+        ("silence:node=2", [0x182, 0x282]),
+        ("silence:node=1", [0x181, 0x381]),
+    ],
+)
 def test_drop_removes_exactly_the_frames_its_filter_matches(spec, dropped):
     p = proxy(spec)
     out = [e for msg, direction in TRAFFIC for e in p.on_frame(msg, direction, 0.0)]
@@ -138,24 +154,32 @@ def test_drop_removes_exactly_the_frames_its_filter_matches(spec, dropped):
 
 
 def test_extended_ids_match_only_frame_any():
-    assert ids(proxy("drop:id=0x181").on_frame(frame(0x181, bytes(6), is_extended_id=True), TO_CONTROLLER, 0)) == [0x181]
+    assert ids(proxy("drop:id=0x181").on_frame(frame(0x181, bytes(6), is_extended_id=True), TO_CONTROLLER, 0)) == [
+        0x181
+    ]
     assert proxy("drop").on_frame(frame(0x181, bytes(6), is_extended_id=True), TO_CONTROLLER, 0) == []
 
 
 def _selected(p: FaultProxy, frames: int) -> list[int]:
     """Which of ``frames`` numbered frames a drop removed."""
-    kept = {int.from_bytes(e.msg.data, "little")
-            for k in range(frames) for e in p.on_frame(frame(0x123, k.to_bytes(4, "little")), TO_DRIVES, 0.0)}
+    kept = {
+        int.from_bytes(e.msg.data, "little")
+        for k in range(frames)
+        for e in p.on_frame(frame(0x123, k.to_bytes(4, "little")), TO_DRIVES, 0.0)
+    }
     return [k for k in range(frames) if k not in kept]
 
 
-@pytest.mark.parametrize("spec, dropped", [
-    ("drop:burst=3", [0, 1, 2]),
-    ("drop:every=4", [0, 4, 8, 12]),
-    ("drop:burst=2,every=5", [0, 1, 5, 6, 10, 11, 15]),
-    ("drop:burst=1,every=1", list(range(16))),
-    ("drop:p=0", []),
-])
+@pytest.mark.parametrize(
+    "spec, dropped",
+    [
+        ("drop:burst=3", [0, 1, 2]),
+        ("drop:every=4", [0, 4, 8, 12]),
+        ("drop:burst=2,every=5", [0, 1, 5, 6, 10, 11, 15]),
+        ("drop:burst=1,every=1", list(range(16))),
+        ("drop:p=0", []),
+    ],
+)
 def test_burst_and_every_count_matching_frames(spec, dropped):
     assert _selected(proxy(spec), 16) == dropped
 
@@ -167,8 +191,12 @@ def test_burst_counts_only_matching_frames_while_active():
         p.on_frame(command(N1), TO_DRIVES, now_s)  # another id: not counted
         seen += [N1.decode_encoder(e.msg.data).count for e in p.on_frame(encoder(N1, k), TO_CONTROLLER, now_s)]
     assert seen == [0, 1, 4, 5]
-    assert p.summary()["faults"][0] == {"kind": "drop", "source": "--fault 'drop:frame=encoder,node=1,at_s=1.0,burst=2'",
-                                        "matched": 4, "dropped": 2}
+    assert p.summary()["faults"][0] == {
+        "kind": "drop",
+        "source": "--fault 'drop:frame=encoder,node=1,at_s=1.0,burst=2'",
+        "matched": 4,
+        "dropped": 2,
+    }
 
 
 def test_p_is_seeded_per_fault_and_about_right():
@@ -181,6 +209,7 @@ def test_p_is_seeded_per_fault_and_about_right():
 
 
 # -- triggers ----------------------------------------------------------------------------------
+
 
 def test_at_s_and_duration_s_bound_a_half_open_window():
     p = proxy("drop:at_s=1.0,duration_s=0.5")
@@ -206,12 +235,15 @@ def test_at_sync_ignores_wall_time_and_syncs_towards_the_controller():
 
 def test_a_fault_dropping_syncs_does_not_shift_another_faults_at_sync():
     p = proxy("drop:frame=sync,burst=2", "drop:frame=encoder,at_sync=2,burst=1")
-    counts = [[N1.decode_encoder(e.msg.data).count for e in cycle(p, k, 0.0) if e.msg.arbitration_id == 0x181]
-              for k in range(1, 4)]
+    counts = [
+        [N1.decode_encoder(e.msg.data).count for e in cycle(p, k, 0.0) if e.msg.arbitration_id == 0x181]
+        for k in range(1, 4)
+    ]
     assert counts == [[1001], [], [1003]]
 
 
 # -- kinds -------------------------------------------------------------------------------------
+
 
 def test_delay_releases_each_frame_at_its_time_and_later_frames_overtake():
     p = proxy("delay:frame=encoder,node=1,delay_s=0.002")
@@ -232,11 +264,14 @@ def test_duplicate_sends_copies_right_after():
     assert p.summary()["faults"][0]["duplicated"] == 2
 
 
-@pytest.mark.parametrize("spec, order", [
-    ("reorder:frame=encoder", [2, 1, 4, 3, 6, 5]),
-    ("reorder:frame=encoder,burst=1", [2, 1, 3, 4, 5, 6]),
-    ("reorder:frame=encoder,every=3", [2, 1, 3, 5, 4, 6]),
-])
+@pytest.mark.parametrize(
+    "spec, order",
+    [
+        ("reorder:frame=encoder", [2, 1, 4, 3, 6, 5]),
+        ("reorder:frame=encoder,burst=1", [2, 1, 3, 4, 5, 6]),
+        ("reorder:frame=encoder,every=3", [2, 1, 3, 5, 4, 6]),
+    ],
+)
 def test_reorder_swaps_a_held_frame_with_the_next_matching_one(spec, order):
     p = proxy(spec)
     out = []
@@ -276,16 +311,24 @@ def test_corrupt_is_deterministic_given_the_seed():
 
 def test_corrupt_leaves_frames_without_payload_alone():
     p = proxy("corrupt")
-    assert len(p.on_frame(can.Message(arbitration_id=0x181, is_extended_id=False, is_remote_frame=True, dlc=6),
-                          TO_CONTROLLER, 0.0)) == 1
+    assert (
+        len(
+            p.on_frame(
+                can.Message(arbitration_id=0x181, is_extended_id=False, is_remote_frame=True, dlc=6), TO_CONTROLLER, 0.0
+            )
+        )
+        == 1
+    )
     assert p.summary()["faults"][0]["no_payload"] == 1
 
 
 def test_spoof_resends_the_payload_under_a_foreign_or_another_nodes_id():
     p = proxy("spoof:frame=encoder,node=1,as_id=0x183", "spoof:frame=encoder,node=2,as_id=0x181")
     one, two = encoder(N1, 77, 3), encoder(N2, 88, 3)
-    assert wire(p.on_frame(one, TO_CONTROLLER, 0.0)) == [(0.0, TO_CONTROLLER, 0x181, bytes(one.data)),
-                                                         (0.0, TO_CONTROLLER, 0x183, bytes(one.data))]
+    assert wire(p.on_frame(one, TO_CONTROLLER, 0.0)) == [
+        (0.0, TO_CONTROLLER, 0x181, bytes(one.data)),
+        (0.0, TO_CONTROLLER, 0x183, bytes(one.data)),
+    ]
     out = p.on_frame(two, TO_CONTROLLER, 0.0)
     assert ids(out) == [0x182, 0x181]
     with pytest.raises(FrameError) as caught:  # the CRC covers the id: not node 1's frame
@@ -300,25 +343,34 @@ def test_spoof_then_drop_replaces_the_original():
     assert ids(p.on_frame(encoder(N2, 1), TO_CONTROLLER, 0.0)) == [0x181]
 
 
-@pytest.mark.parametrize("offset, count, expected", [
-    (100, 5, 105),
-    (-10, 5, ENCODER_MODULUS - 5),  # wraps like the 24-bit field
-    (1 << 20, ENCODER_MODULUS - 1, (1 << 20) - 1),
-])
+@pytest.mark.parametrize(
+    "offset, count, expected",
+    [
+        (100, 5, 105),
+        (-10, 5, ENCODER_MODULUS - 5),  # wraps like the 24-bit field
+        (1 << 20, ENCODER_MODULUS - 1, (1 << 20) - 1),
+    ],
+)
 def test_encoder_jump_rewrites_the_count_with_a_valid_crc(offset, count, expected):
     p = proxy(f"encoder-jump:node=1,counts={offset}")
     (out,) = p.on_frame(encoder(N1, count, sync_counter=9, status=0x5), TO_CONTROLLER, 0.0)
     assert tuple(N1.decode_encoder(out.msg.data)) == (expected, 9, 0x5)
     (other,) = p.on_frame(encoder(N2, count), TO_CONTROLLER, 0.0)
     assert N2.decode_encoder(other.msg.data).count == count
-    assert p.summary()["faults"][0] == {"kind": "encoder-jump", "source": f"--fault 'encoder-jump:node=1,counts={offset}'",
-                                        "matched": 1, "rewritten": 1, "undecodable": 0}
+    assert p.summary()["faults"][0] == {
+        "kind": "encoder-jump",
+        "source": f"--fault 'encoder-jump:node=1,counts={offset}'",
+        "matched": 1,
+        "rewritten": 1,
+        "undecodable": 0,
+    }
 
 
 def test_encoder_freeze_holds_the_last_count_forwarded_before_it():
     p = proxy("encoder-freeze:node=1,at_sync=3,duration_syncs=3")
-    counts = [N1.decode_encoder(e.msg.data) for k in range(1, 8) for e in cycle(p, k, 0.0)
-              if e.msg.arbitration_id == 0x181]
+    counts = [
+        N1.decode_encoder(e.msg.data) for k in range(1, 8) for e in cycle(p, k, 0.0) if e.msg.arbitration_id == 0x181
+    ]
     assert [c.count for c in counts] == [1001, 1002, 1002, 1002, 1002, 1006, 1007]
     assert [c.sync_counter for c in counts] == [1, 2, 3, 4, 5, 6, 7]  # only the count is frozen
 
@@ -335,8 +387,10 @@ def test_babble_injects_at_its_rate_within_its_window():
     p = proxy("babble:rate_hz=1000,at_s=0.010,duration_s=0.0035,direction=to-drives")
     assert p.next_due_s() == pytest.approx(0.010)
     out = p.due(0.0115)
-    assert wire(out) == [(pytest.approx(0.010), TO_DRIVES, 0x001, bytes(8)),
-                         (pytest.approx(0.011), TO_DRIVES, 0x001, (1).to_bytes(8, "little"))]
+    assert wire(out) == [
+        (pytest.approx(0.010), TO_DRIVES, 0x001, bytes(8)),
+        (pytest.approx(0.011), TO_DRIVES, 0x001, (1).to_bytes(8, "little")),
+    ]
     assert ids(p.due(1.0)) == [0x001, 0x001]  # 0.012 and 0.013; 0.014 is past the window
     assert p.next_due_s() is None
     assert all(e.msg.dlc == 8 and not e.msg.is_extended_id for e in out)
@@ -351,7 +405,11 @@ def test_babble_from_at_sync_starts_at_that_syncs_arrival():
     p.on_frame(sync(2), TO_DRIVES, 1.25)
     assert p.next_due_s() == 1.25
     assert [(e.at_s, e.direction) for e in p.due(1.265)] == [
-        (1.25, TO_DRIVES), (1.25, TO_CONTROLLER), (pytest.approx(1.26), TO_DRIVES), (pytest.approx(1.26), TO_CONTROLLER)]
+        (1.25, TO_DRIVES),
+        (1.25, TO_CONTROLLER),
+        (pytest.approx(1.26), TO_DRIVES),
+        (pytest.approx(1.26), TO_CONTROLLER),
+    ]
     p.on_frame(sync(3), TO_DRIVES, 1.275)  # the window ends here
     assert [e.at_s for e in p.due(2.0)] == [pytest.approx(1.27)] * 2
     assert p.next_due_s() is None
@@ -376,7 +434,9 @@ def test_bus_off_blocks_everything_both_ways_and_reports_like_socketcan():
     assert p.next_due_s() == 1.0
     out = p.due(1.0)
     assert [(e.direction, e.msg.arbitration_id, e.msg.is_error_frame, bytes(e.msg.data)) for e in out] == [
-        (TO_DRIVES, CAN_ERR_BUSOFF, True, bytes(8)), (TO_CONTROLLER, CAN_ERR_BUSOFF, True, bytes(8))]
+        (TO_DRIVES, CAN_ERR_BUSOFF, True, bytes(8)),
+        (TO_CONTROLLER, CAN_ERR_BUSOFF, True, bytes(8)),
+    ]
     assert CAN_ERR_BUSOFF == 0x40
     assert p.on_frame(encoder(N1, 1), TO_CONTROLLER, 1.5) == []
     assert p.on_frame(command(N1), TO_DRIVES, 2.9) == []
@@ -389,8 +449,12 @@ def test_bus_off_blocks_everything_both_ways_and_reports_like_socketcan():
     # babble at 1.0 .. 2.9 (20 ticks) each way, plus the SYNC delayed into the bus-off and a command
     assert summary["directions"][TO_DRIVES]["blocked"] == 20 + 2
     assert summary["directions"][TO_CONTROLLER]["blocked"] == 20 + 1  # and an ENCODER
-    assert summary["faults"][2] == {"kind": "bus-off", "source": "--fault 'bus-off:at_s=1.0,duration_s=2.0'",
-                                    "injected": 4, "blocked": 43}
+    assert summary["faults"][2] == {
+        "kind": "bus-off",
+        "source": "--fault 'bus-off:at_s=1.0,duration_s=2.0'",
+        "injected": 4,
+        "blocked": 43,
+    }
 
 
 def test_faults_apply_in_order_each_to_what_the_last_left():
@@ -400,8 +464,14 @@ def test_faults_apply_in_order_each_to_what_the_last_left():
 
 
 def test_the_same_seed_gives_the_same_frames():
-    faults = ("drop:p=0.1", "corrupt:p=0.1,bits=3", "delay:p=0.2,delay_s=0.0003", "duplicate:p=0.05",
-              "reorder:frame=encoder,p=0.2", "babble:rate_hz=2000,at_sync=10,duration_syncs=5")
+    faults = (
+        "drop:p=0.1",
+        "corrupt:p=0.1,bits=3",
+        "delay:p=0.2,delay_s=0.0003",
+        "duplicate:p=0.05",
+        "reorder:frame=encoder,p=0.2",
+        "babble:rate_hz=2000,at_sync=10,duration_syncs=5",
+    )
 
     def run(seed: int) -> list[tuple[float, str, int, bytes]]:
         p = proxy(*faults, seed=seed)
@@ -411,53 +481,75 @@ def test_the_same_seed_gives_the_same_frames():
 
 
 def test_the_summary_is_json_ready():
-    p = proxy("drop:p=0.5", "silence:node=1", "encoder-jump:node=1,counts=1", "encoder-freeze:node=1", "delay:delay_s=1", "spoof:as_id=1",
-              "babble", "error-frames", "bus-off:at_s=5")
+    p = proxy(
+        "drop:p=0.5",
+        "silence:node=1",
+        "encoder-jump:node=1,counts=1",
+        "encoder-freeze:node=1",
+        "delay:delay_s=1",
+        "spoof:as_id=1",
+        "babble",
+        "error-frames",
+        "bus-off:at_s=5",
+    )
     for k in range(3):
         cycle(p, k, 0.0)
     p.due(0.1)
     assert [f["kind"] for f in json.loads(json.dumps(p.summary()))["faults"]] == [
-        "drop", "silence", "encoder-jump", "encoder-freeze", "delay", "spoof", "babble", "error-frames", "bus-off"]
+        "drop",
+        "silence",
+        "encoder-jump",
+        "encoder-freeze",
+        "delay",
+        "spoof",
+        "babble",
+        "error-frames",
+        "bus-off",
+    ]
 
 
 # -- bad specs ---------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("text, key", [
-    ("nope", "unknown fault kind 'nope'"),
-    ("drop:frm=sync", "frm: unknown key"),
-    ("drop:direction=up", "direction:"),
-    ("drop:p=2", "p:"),
-    ("drop:p=-0.1", "p:"),
-    ("drop:frame=syncs", "frame:"),
-    ("drop:node=0", "node:"),
-    ("drop:node=128", "node:"),
-    ("drop:id=0x800", "id:"),
-    ("drop:frame=sync,node=1", "node:"),
-    ("drop:id=0x181,frame=status", "id:"),
-    ("drop:id=0x181,node=2", "id:"),
-    ("drop:burst=0", "burst:"),
-    ("drop:burst=3,every=2", "burst:"),
-    ("drop:at_s=-1", "at_s:"),
-    ("drop:duration_s=0", "duration_s:"),
-    ("drop:at_s=1,at_sync=2", "at_sync:"),
-    ("drop:at_sync=2,duration_s=1", "duration_s:"),
-    ("drop:duration_syncs=2", "duration_syncs:"),
-    ("delay", "delay_s: required"),
-    ("delay:delay_s=fast", "delay_s:"),
-    ("duplicate:copies=0", "copies:"),
-    ("corrupt:bits=0", "bits:"),
-    ("spoof", "as_id: required"),
-    ("spoof:as_id=0x1000", "as_id:"),
-    ("babble:rate_hz=0", "rate_hz:"),
-    ("babble:frame=sync", "frame: unknown key"),
-    ("error-frames:class=loud", "class:"),
-    ("bus-off:p=0.5", "p: unknown key"),
-    ("encoder-jump:counts=5", "node: required"),
-    ("encoder-jump:node=1", "counts: required"),
-    ("encoder-jump:node=1,counts=0", "counts:"),
-    ("encoder-freeze:node=1,direction=to-drives", "direction: unknown key"),
-    ("silence:node=1,frame=status", "frame: unknown key"),
-])
+
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        ("nope", "unknown fault kind 'nope'"),
+        ("drop:frm=sync", "frm: unknown key"),
+        ("drop:direction=up", "direction:"),
+        ("drop:p=2", "p:"),
+        ("drop:p=-0.1", "p:"),
+        ("drop:frame=syncs", "frame:"),
+        ("drop:node=0", "node:"),
+        ("drop:node=128", "node:"),
+        ("drop:id=0x800", "id:"),
+        ("drop:frame=sync,node=1", "node:"),
+        ("drop:id=0x181,frame=status", "id:"),
+        ("drop:id=0x181,node=2", "id:"),
+        ("drop:burst=0", "burst:"),
+        ("drop:burst=3,every=2", "burst:"),
+        ("drop:at_s=-1", "at_s:"),
+        ("drop:duration_s=0", "duration_s:"),
+        ("drop:at_s=1,at_sync=2", "at_sync:"),
+        ("drop:at_sync=2,duration_s=1", "duration_s:"),
+        ("drop:duration_syncs=2", "duration_syncs:"),
+        ("delay", "delay_s: required"),
+        ("delay:delay_s=fast", "delay_s:"),
+        ("duplicate:copies=0", "copies:"),
+        ("corrupt:bits=0", "bits:"),
+        ("spoof", "as_id: required"),
+        ("spoof:as_id=0x1000", "as_id:"),
+        ("babble:rate_hz=0", "rate_hz:"),
+        ("babble:frame=sync", "frame: unknown key"),
+        ("error-frames:class=loud", "class:"),
+        ("bus-off:p=0.5", "p: unknown key"),
+        ("encoder-jump:counts=5", "node: required"),
+        ("encoder-jump:node=1", "counts: required"),
+        ("encoder-jump:node=1,counts=0", "counts:"),
+        ("encoder-freeze:node=1,direction=to-drives", "direction: unknown key"),
+        ("silence:node=1,frame=status", "frame: unknown key"),
+    ],
+)
 def test_bad_specs_raise_naming_the_fault_and_the_key(text, key):
     with pytest.raises(FaultSpecError) as caught:
         proxy(text)
@@ -479,8 +571,7 @@ def test_every_kind_is_documented_in_the_cli_help():
 def test_the_example_scenario_loads():
     specs = load_fault_file(CONFIG_DIR / "faults" / "bus-drop-encoder.toml")
     p = FaultProxy(specs)
-    lost = [k for k in range(1, 1200)
-            if not any(e.msg.arbitration_id == 0x181 for e in cycle(p, k, 0.0))]
+    lost = [k for k in range(1, 1200) if not any(e.msg.arbitration_id == 0x181 for e in cycle(p, k, 0.0))]
     assert lost == [500, 501, 502] + list(range(1000, 1200, 10))
 
 
@@ -551,9 +642,11 @@ def test_pump_forwards_both_ways_unchanged(make_rig):
     at_drives = receive(rig.drive, len(downstream))
     at_controller = receive(rig.controller, len(upstream))
     assert [(m.arbitration_id, m.is_extended_id, bytes(m.data)) for m in at_drives] == [
-        (m.arbitration_id, m.is_extended_id, bytes(m.data)) for m in downstream]
+        (m.arbitration_id, m.is_extended_id, bytes(m.data)) for m in downstream
+    ]
     assert [(m.arbitration_id, bytes(m.data)) for m in at_controller] == [
-        (m.arbitration_id, bytes(m.data)) for m in upstream]
+        (m.arbitration_id, bytes(m.data)) for m in upstream
+    ]
     summary = rig.pump.summary()
     assert summary["directions"][TO_DRIVES]["sent"] == 4 and summary["directions"][TO_CONTROLLER]["sent"] == 3
 
@@ -565,7 +658,8 @@ def test_pump_drop_removes_exactly_the_matching_frames(make_rig):
         rig.drive.send(encoder(N2, k, k))
     got = receive(rig.controller, 50 - 9)
     assert [N1.decode_encoder(m.data).count for m in got if m.arbitration_id == 0x181] == [
-        k for k in range(25) if k % 10 >= 3]
+        k for k in range(25) if k % 10 >= 3
+    ]
     assert [N2.decode_encoder(m.data).count for m in got if m.arbitration_id == 0x182] == list(range(25))
     assert rig.pump.summary()["faults"][0]["dropped"] == 9
 
@@ -577,7 +671,8 @@ def test_pump_corrupt_frames_fail_the_crc_and_jumped_ones_decode(make_rig):
         rig.drive.send(encoder(N2, 7000 + k, k))
     got = receive(rig.controller, 20)
     assert [N1.decode_encoder(m.data) for m in got if m.arbitration_id == 0x181] == [
-        (4000 + k, k, 1) for k in range(10)]
+        (4000 + k, k, 1) for k in range(10)
+    ]
     corrupted = [m for m in got if m.arbitration_id == 0x182]
     assert len(corrupted) == 10
     for msg in corrupted:
@@ -598,8 +693,9 @@ def test_pump_releases_delayed_frames_on_time(make_rig):
 
 
 def test_pump_injects_babble_and_bus_off_error_frames(make_rig):
-    rig = make_rig("babble:id=0x005,rate_hz=200,duration_s=0.05,direction=to-drives",
-                   "bus-off:at_s=0.1,direction=to-controller")
+    rig = make_rig(
+        "babble:id=0x005,rate_hz=200,duration_s=0.05,direction=to-drives", "bus-off:at_s=0.1,direction=to-controller"
+    )
     babble = receive(rig.drive, 10, timeout_s=1.0)
     assert [m.arbitration_id for m in babble] == [0x005] * 10
     (bus_off,) = receive(rig.controller, 1, timeout_s=1.0)

@@ -25,8 +25,11 @@ def test_the_suite_has_the_eighteen_scenarios_of_the_issue_in_order():
 def test_scenario(scenario):
     outcome = run_one(scenario, "scara", None)
     print(format_table([outcome]))
-    assert outcome.status == "pass", (outcome.observation.failed_checks, outcome.observation.observed,
-                                      outcome.observation.details.get("traceback"))
+    assert outcome.status == "pass", (
+        outcome.observation.failed_checks,
+        outcome.observation.observed,
+        outcome.observation.details.get("traceback"),
+    )
     assert len(outcome.observation.checks) >= 2
 
 
@@ -51,8 +54,9 @@ def test_a_failed_check_fails_the_row_and_an_exception_is_an_error_row():
     assert run_one(replace(SCENARIOS[1], body=failing), "scara", None).status == "FAIL"
     row = run_one(replace(SCENARIOS[1], body=broken), "scara", None)
     assert row.status == "error" and row.observation.observed == "RuntimeError: boom"
-    assert "failed: something that did not hold" in format_table([run_one(replace(SCENARIOS[1], body=failing),
-                                                                           "scara", None)])
+    assert "failed: something that did not hold" in format_table(
+        [run_one(replace(SCENARIOS[1], body=failing), "scara", None)]
+    )
 
 
 def test_the_cli_lists_and_selects_and_refuses_an_unknown_scenario(capsys):

@@ -20,8 +20,16 @@ def test_the_fault_plan_is_seeded_and_spread_over_the_run():
     assert plan == plan_faults(600.0, (3.0, 6.0), seed=1) and plan != plan_faults(600.0, (3.0, 6.0), seed=2)
     gaps = [b.at_s - a.at_s for a, b in zip(plan, plan[1:])]
     assert 3.0 <= min(gaps) and max(gaps) <= 6.0 and plan[-1].at_s <= 598.0 and len(plan) >= 100
-    assert {f.spec.split(":")[0] for f in plan} == {"encoder-freeze", "encoder-jump", "drive-fault", "drive-silent",
-                                                    "corrupt", "drop", "error-frames", "bus-off"}
+    assert {f.spec.split(":")[0] for f in plan} == {
+        "encoder-freeze",
+        "encoder-jump",
+        "drive-fault",
+        "drive-silent",
+        "corrupt",
+        "drop",
+        "error-frames",
+        "bus-off",
+    }
 
 
 @pytest.mark.soak

@@ -47,7 +47,9 @@ def test_membership_values_match_the_fuzzy_engine(mf: str) -> None:
 
 @pytest.mark.parametrize("mf", ["trimf", "gbellmf"])
 def test_membership_gradient_matches_finite_differences(mf: str) -> None:
-    params = np.array([[0.2, 0.45, 0.9], [0.1, 0.5, 0.7]]) if mf == "trimf" else np.array([[0.3, 1.7, 0.4], [0.2, 2.5, 0.8]])
+    params = (
+        np.array([[0.2, 0.45, 0.9], [0.1, 0.5, 0.7]]) if mf == "trimf" else np.array([[0.3, 1.7, 0.4], [0.2, 2.5, 0.8]])
+    )
     x = np.linspace(0.0123, 0.9871, 53)
     assert np.min(np.abs(x[:, None] - params.ravel()[None, :])) > 1e-4  # away from the trimf kinks
     _, derivative = membership_gradient(mf, params, x)
@@ -64,7 +66,9 @@ def test_membership_gradient_matches_finite_differences(mf: str) -> None:
 
 def test_initial_premises_are_genfis1s() -> None:
     tri = initial_premises("trimf", 3, 0.0, np.pi / 2)
-    np.testing.assert_allclose(tri, [[-np.pi / 4, 0, np.pi / 4], [0, np.pi / 4, np.pi / 2], [np.pi / 4, np.pi / 2, 3 * np.pi / 4]])
+    np.testing.assert_allclose(
+        tri, [[-np.pi / 4, 0, np.pi / 4], [0, np.pi / 4, np.pi / 2], [np.pi / 4, np.pi / 2, 3 * np.pi / 4]]
+    )
     x = np.linspace(0.0, np.pi / 2, 101)
     np.testing.assert_allclose(anfis.membership("trimf", tri, x).sum(axis=0), 1.0)
     bell = initial_premises("gbellmf", 3, 0.295, 0.495)

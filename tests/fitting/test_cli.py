@@ -8,9 +8,9 @@ from typing import Any
 
 import pytest
 
-from hil_common import CONFIG_DIR
 from hil.cli.fit_maps import main
 from hil.fuzzy.maps import load_map
+from hil_common import CONFIG_DIR
 
 LOWCOST = CONFIG_DIR / "fuzzy" / "bjinv_lowcost_tables11-14.toml"
 TRANSCRIBED = [

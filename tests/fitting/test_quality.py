@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hil_common import CONFIG_DIR
 from hil.fitting.quality import PAPER_ERRORS, assess, element_rms, match_paper, psi, psi_norm
 from hil.fitting.workspace import PAPER_WORKSPACE, exact_matrices, to_polar
+from hil_common import CONFIG_DIR
 from hil_common.robots import load_robot
 
 TRANSCRIBED = {

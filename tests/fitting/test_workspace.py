@@ -10,12 +10,12 @@ import pytest
 from hil.fitting.workspace import (
     PAPER_WORKSPACE,
     Workspace,
-    to_polar,
     exact_matrices,
     inputs_of,
     polar_grid,
     random_points,
     range_of,
+    to_polar,
 )
 from hil_common.models import KinematicsError
 from hil_common.robots import load_robot

@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 import tomli_w
 
-from hil_common.config import ConfigError
 from hil.fitting.quality import element_rms
 from hil.fuzzy.maps import ELEMENTS, FuzzyMatrixMap, Workspace, dumps_map, load_map, to_polar, write_map
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError
+from hil_common.config import ConfigError
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs" / "fuzzy"
 JT = CONFIGS / "jt_table6.toml"

@@ -26,9 +26,9 @@ import numpy as np
 import pytest
 import tomli_w
 
-from hil_common.config import ConfigError, load_toml
 from hil.fuzzy.sectorial import LABELS, SectorialFuzzy, load_sectorial, sectorial_mfs
 from hil.fuzzy.takagi_sugeno import FuzzyInput, MembershipFunction, TakagiSugeno
+from hil_common.config import ConfigError, load_toml
 
 CONFIG = Path(__file__).resolve().parents[2] / "configs" / "controllers" / "sfc-ff.toml"
 JOINTS = load_sectorial(load_toml(CONFIG).table("sfc"))

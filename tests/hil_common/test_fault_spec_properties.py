@@ -103,7 +103,8 @@ def test_any_fault_text_gives_a_spec_or_a_fault_spec_error(property_settings):
 
 
 _WORDS = st.from_regex(r"[a-z][a-z./_-]{0,15}", fullmatch=True).filter(
-    lambda w: w.lower() not in ("true", "false", "nan", "inf", "infinity"))
+    lambda w: w.lower() not in ("true", "false", "nan", "inf", "infinity")
+)
 _WRITTEN = st.one_of(
     st.booleans().map(lambda b: (b, str(b).lower())),
     st.integers(-(10**300), 10**300).map(lambda i: (i, str(i))),
@@ -144,17 +145,63 @@ def test_a_kind_ending_in_a_line_break_is_refused():
 
 #: Specs each consumer takes (the emulator's first, then the proxy's): the seeds of the edits below.
 _GOOD = [
-    "encoder-freeze:joint=1,at_s=2.0,duration_s=0.5", "encoder-jump:joint=2,counts=-0x10", "drive-fault:joint=1",
-    "drive-silent:joint=2,at_s=1", "drop:direction=to-controller,frame=encoder,node=1,at_sync=500,burst=3",
-    "drop:p=0.1", "delay:delay_s=0.01", "duplicate:copies=2", "reorder", "corrupt:bits=3", "spoof:as_id=0x181",
-    "babble:rate_hz=100", "error-frames", "bus-off", "silence:node=1", "encoder-freeze:node=1",
+    "encoder-freeze:joint=1,at_s=2.0,duration_s=0.5",
+    "encoder-jump:joint=2,counts=-0x10",
+    "drive-fault:joint=1",
+    "drive-silent:joint=2,at_s=1",
+    "drop:direction=to-controller,frame=encoder,node=1,at_sync=500,burst=3",
+    "drop:p=0.1",
+    "delay:delay_s=0.01",
+    "duplicate:copies=2",
+    "reorder",
+    "corrupt:bits=3",
+    "spoof:as_id=0x181",
+    "babble:rate_hz=100",
+    "error-frames",
+    "bus-off",
+    "silence:node=1",
+    "encoder-freeze:node=1",
     "encoder-jump:node=2,counts=100",
 ]
 #: Keys and words the consumers read, to edit the seeds with.
-_REAL_KEYS = ["joint", "at_s", "duration_s", "counts", "direction", "frame", "node", "p", "at_sync",
-              "duration_syncs", "burst", "every", "delay_s", "copies", "bits", "as_id", "id", "rate_hz", "class"]
-_REAL_WORDS = ["to-controller", "to-drives", "both", "any", "encoder", "status", "sync", "current-cmd",
-               "drive-control", "velocity", "bus-error", "passive", "warning", "no-ack", "bus-off"]
+_REAL_KEYS = [
+    "joint",
+    "at_s",
+    "duration_s",
+    "counts",
+    "direction",
+    "frame",
+    "node",
+    "p",
+    "at_sync",
+    "duration_syncs",
+    "burst",
+    "every",
+    "delay_s",
+    "copies",
+    "bits",
+    "as_id",
+    "id",
+    "rate_hz",
+    "class",
+]
+_REAL_WORDS = [
+    "to-controller",
+    "to-drives",
+    "both",
+    "any",
+    "encoder",
+    "status",
+    "sync",
+    "current-cmd",
+    "drive-control",
+    "velocity",
+    "bus-error",
+    "passive",
+    "warning",
+    "no-ack",
+    "bus-off",
+]
 
 
 @st.composite
@@ -166,8 +213,27 @@ def consumer_texts(draw: st.DrawFn) -> str:
     values = st.one_of(
         st.sampled_from(_REAL_WORDS),
         st.integers(-3, 200).map(str),
-        st.sampled_from(["0", "-1", "1e400", "nan", "inf", "-0.0", "1e-300", "0.5", "9" * 400, "0x7ff", "0x800",
-                         "true", "2.5", "60.0001", "1e308", "3", "128"]),
+        st.sampled_from(
+            [
+                "0",
+                "-1",
+                "1e400",
+                "nan",
+                "inf",
+                "-0.0",
+                "1e-300",
+                "0.5",
+                "9" * 400,
+                "0x7ff",
+                "0x800",
+                "true",
+                "2.5",
+                "60.0001",
+                "1e308",
+                "3",
+                "128",
+            ]
+        ),
         _VALUE_TEXT.filter(lambda v: v.strip() and "," not in v),
     )
     for _ in range(draw(st.integers(0, 3))):
@@ -204,8 +270,15 @@ def test_a_spec_given_to_either_consumer_is_taken_or_a_fault_spec_error(property
 # -- scenario files ---------------------------------------------------------------------------------
 
 _TOML_VALUES = st.recursive(
-    st.one_of(st.booleans(), st.integers(), st.integers(-(10**400), 10**400), st.floats(allow_nan=True),
-              st.text(alphabet=st.characters(exclude_categories=["Cs"]), max_size=10), st.datetimes(), st.dates()),
+    st.one_of(
+        st.booleans(),
+        st.integers(),
+        st.integers(-(10**400), 10**400),
+        st.floats(allow_nan=True),
+        st.text(alphabet=st.characters(exclude_categories=["Cs"]), max_size=10),
+        st.datetimes(),
+        st.dates(),
+    ),
     lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=6), inner, max_size=3),
     max_leaves=6,
 )
@@ -237,7 +310,7 @@ def scenario_files(draw: st.DrawFn) -> bytes:
     if choice == 1:
         text = draw(st.sampled_from(seeds)).encode()
         cut = draw(st.integers(0, len(text)))
-        return text[:cut] + draw(st.binary(max_size=8)) + text[cut + draw(st.integers(0, 3)):]
+        return text[:cut] + draw(st.binary(max_size=8)) + text[cut + draw(st.integers(0, 3)) :]
     document: dict[str, Any] = {}
     if draw(st.booleans()):
         document["description"] = draw(st.text(max_size=20) | _TOML_VALUES)
@@ -270,4 +343,3 @@ def test_any_scenario_file_gives_specs_or_a_config_error(property_settings, tmp_
             read_every_value(spec)
 
     check()
-

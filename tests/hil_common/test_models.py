@@ -13,9 +13,8 @@ import tomllib
 import numpy as np
 import pytest
 
-from hil_common.models import KinematicsError, Rk4Integrator, TwoLinkArm
+from hil_common.models import KinematicsError, Rk4Integrator, TwoLinkArm, cicese, scara
 from hil_common.robots import Robot, load_robot
-from hil_common.models import cicese, scara
 
 
 def raw_parameters(robot: Robot) -> dict[str, float]:

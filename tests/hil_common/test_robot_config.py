@@ -10,9 +10,9 @@ import pytest
 
 from hil_common import CONFIG_DIR
 from hil_common.config import ConfigError
-from hil_common.robots import Robot, load_robot
 from hil_common.models.cicese import CiceseParams
 from hil_common.models.scara import ScaraParams
+from hil_common.robots import Robot, load_robot
 
 ROBOT_NAMES = ("scara", "cicese")
 
@@ -134,8 +134,12 @@ BAD_EDITS = [
     ("no-trajectory-file", replace("trajectory", '"nowhere.toml"'), "defaults.trajectory", "no such file"),
     # finite, but squared beyond the float range (was an OverflowError out of the model)
     ("huge-length", replace("l1_m", "1e308"), "parameters", "coefficients are not finite"),
-    ("huge-inertias", lambda text: replace("i1_kgm2", "1.7e308")(replace("i2_kgm2", "1.7e308")(text)), "parameters",
-     "coefficients are not finite"),  # their sum overflows to inf, silently
+    (
+        "huge-inertias",
+        lambda text: replace("i1_kgm2", "1.7e308")(replace("i2_kgm2", "1.7e308")(text)),
+        "parameters",
+        "coefficients are not finite",
+    ),  # their sum overflows to inf, silently
     ("integer-beyond-float", replace("m1_kg", "1" + "0" * 400), "parameters.m1_kg", "integer of 1329 bits"),
 ]
 

@@ -7,17 +7,16 @@ from dataclasses import replace
 import can
 import pytest
 
-from drivers.client import DriveClient, DriveError, RigMismatchError
+from drivers.client import CONTROLLER_FILTERS, DriveClient, DriveError, RigMismatchError
 from drivers.protocol import ControlCommand, DriveState, FunctionCode
-from drivers.client import CONTROLLER_FILTERS
 from hil.control.base import Controller
 from hil.loop.controller_loop import ControllerLoop
 from hil.loop.session import plan_run, resolve_rig, run_in_process, run_plan
 from hil.loop.timing import TIMING_KEYS
 from hil.run.metrics import RESULT_KEYS
 from hil.run.record import summarise
-from hil.sim.simulate import simulate
 from hil.run.start import start_state
+from hil.sim.simulate import simulate
 from plant_emulator.cohosted import CoHostedBus, LeanVirtualBus
 from plant_emulator.emulator import Emulator
 
@@ -57,19 +56,28 @@ def test_lockstep_is_deterministic(scara_plan):
 
 @pytest.mark.parametrize(
     ("rig_name", "controller", "duration_s"),
-    [("scara", "pd", 1.0), ("scara", "pd-mbt", 1.0), ("scara", "pd-fm-lowcost", 1.0), ("cicese", "sfc-ff", 6.0),
-     ("cicese", "pd-ff", 6.0)],
+    [
+        ("scara", "pd", 1.0),
+        ("scara", "pd-mbt", 1.0),
+        ("scara", "pd-fm-lowcost", 1.0),
+        ("cicese", "sfc-ff", 6.0),
+        ("cicese", "pd-ff", 6.0),
+    ],
 )
 def test_ideal_sensors_reproduce_the_simulation(rig_name, controller, duration_s):
     plan = plan_run(resolve_rig(rig_name), controller, None, duration_s, ideal_sensors=True)
     rig = plan.rig
     lockstep, _, _ = run_in_process(plan)
     q0, dq0 = start_state(plan.robot.arm, plan.trajectory, plan.start)
-    series = simulate(plan.robot, plan.controller, plan.trajectory, q0, dq0, duration_s, rig.period_s,
-                      plan.robot.integrator_substeps)
+    series = simulate(
+        plan.robot, plan.controller, plan.trajectory, q0, dq0, duration_s, rig.period_s, plan.robot.integrator_substeps
+    )
     simulated = summarise(plan.robot, plan.controller, series, rig.period_s)
-    keys = (["max_error_m", "rms_error_m", "var_error_m2", "peak_torque_nm"] if rig_name == "scara"
-            else ["rms_joint_error_deg", "rms_joint_error_ss_deg", "peak_torque_nm"])
+    keys = (
+        ["max_error_m", "rms_error_m", "var_error_m2", "peak_torque_nm"]
+        if rig_name == "scara"
+        else ["rms_joint_error_deg", "rms_joint_error_ss_deg", "peak_torque_nm"]
+    )
     assert lockstep["velocity_source"] == "drive" and lockstep["stop_reason"] is None
     for key in keys:
         assert lockstep[key] == pytest.approx(simulated[key], rel=0.01), key
@@ -108,12 +116,16 @@ def cohosted(plan, wrap=lambda bus: bus, emulator_rig=None):
     plan = replace(plan, rig=rig)
     q0, dq0 = start_state(plan.robot.arm, plan.trajectory, plan.start)
     emulator = Emulator(emulator_rig or rig, plan.robot, LeanVirtualBus(channel=channel), q0, dq0)
-    bus = wrap(CoHostedBus(LeanVirtualBus(channel=channel), lambda: emulator.poll(0.0), can_filters=list(CONTROLLER_FILTERS)))
+    bus = wrap(
+        CoHostedBus(LeanVirtualBus(channel=channel), lambda: emulator.poll(0.0), can_filters=list(CONTROLLER_FILTERS))
+    )
     return plan, emulator, bus
 
 
 def test_missing_encoder_frames_stop_the_run_safely(scara_plan):
-    plan = replace(scara_plan, rig=replace(scara_plan.rig, loop=replace(scara_plan.rig.loop, lockstep_deadline_s=0.002)))
+    plan = replace(
+        scara_plan, rig=replace(scara_plan.rig, loop=replace(scara_plan.rig.loop, lockstep_deadline_s=0.002))
+    )
     plan, emulator, bus = cohosted(plan, lambda bus: DroppingBus(bus, node=2, after=300))
     result, outcome = run_plan(plan, bus)
     assert "5 ENCODER frames in a row missing from drive node 2 (joint2)" in result["stop_reason"]
@@ -137,7 +149,9 @@ def test_a_rig_that_disagrees_is_refused_before_enabling(scara_plan):
     other = replace(scara_plan.rig.joints[1], counts_per_motor_rev=2048)
     emulator_rig = replace(scara_plan.rig, joints=(scara_plan.rig.joints[0], other))
     plan, emulator, bus = cohosted(scara_plan, emulator_rig=emulator_rig)
-    with pytest.raises(RigMismatchError, match=r"drive node 2 \(joint2\) reports configuration CRC 0x[0-9A-F]{4} but rig"):
+    with pytest.raises(
+        RigMismatchError, match=r"drive node 2 \(joint2\) reports configuration CRC 0x[0-9A-F]{4} but rig"
+    ):
         run_plan(plan, bus)
     assert emulator.syncs == 0 and [d.state for d in emulator.drives] == [DriveState.DISABLED] * 2
 
@@ -182,8 +196,11 @@ def test_drives_under_other_node_ids_are_named_at_start(scara_plan):
     emulator_rig = replace(scara_plan.rig, joints=joints)
     rig = replace(scara_plan.rig, loop=replace(scara_plan.rig.loop, startup_timeout_s=0.3))
     plan, emulator, bus = cohosted(replace(scara_plan, rig=rig), emulator_rig=replace(emulator_rig, loop=rig.loop))
-    with pytest.raises(DriveError, match=r"no STATUS from drive node 1 \(joint1\), node 2 \(joint2\).*"
-                                         r"frames seen from nodes \[3, 4\], which the rig does not have"):
+    with pytest.raises(
+        DriveError,
+        match=r"no STATUS from drive node 1 \(joint1\), node 2 \(joint2\).*"
+        r"frames seen from nodes \[3, 4\], which the rig does not have",
+    ):
         run_plan(plan, bus)
     assert emulator.syncs == 0
 
@@ -248,7 +265,7 @@ def test_realtime_velocity_is_held_over_a_sync_whose_send_was_slow():
         assert tuple(dq[k]) == tuple(dq[k - 1])  # held, not differentiated over a span 0.4 ms off
         # the next sample spans two periods from the last good one: no spike (taken over the
         # SYNC times as read, the two were 0.34 and 0.78 rad/s where the arm moved at 0.48)
-        assert abs(dq[k + 1] - dq[k - 1]).max() < 0.05 + 0.1 * abs(dq[k - 1]).max(), dq[k - 2:k + 3]
+        assert abs(dq[k + 1] - dq[k - 1]).max() < 0.05 + 0.1 * abs(dq[k - 1]).max(), dq[k - 2 : k + 3]
 
 
 def test_run_json_has_every_key_of_simulate_json_in_the_same_order(scara_plan):
@@ -256,9 +273,14 @@ def test_run_json_has_every_key_of_simulate_json_in_the_same_order(scara_plan):
     import subprocess
     import sys
 
-    simulated = json.loads(subprocess.run(
-        [sys.executable, "-m", "hil", "simulate", "--controller", "pd-fm-lowcost", "--duration", "0.1", "--json"],
-        capture_output=True, text=True, check=True).stdout)
+    simulated = json.loads(
+        subprocess.run(
+            [sys.executable, "-m", "hil", "simulate", "--controller", "pd-fm-lowcost", "--duration", "0.1", "--json"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+    )
     result, _, _ = run_in_process(plan_run(resolve_rig("scara"), "pd-fm-lowcost", None, 0.1))
     assert list(result)[: len(simulated)] == list(simulated)
     assert result["map_psi_max"] == pytest.approx(simulated["map_psi_max"])

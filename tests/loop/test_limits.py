@@ -30,12 +30,15 @@ def test_a_state_inside_every_limit_passes():
     assert g.frames(0, 0, 0, False) is None
 
 
-@pytest.mark.parametrize("q, kind, joint", [
-    ((3.5, -1.2), "position", 0),
-    ((1.0, 0.1), "position", 1),         # q2 ≥ 0 leaves the elbow-right branch
-    ((1.0, -0.06), "workspace", None),   # r = 0.49996 m, beyond 0.495 m
-    ((1.0, -2.69), None, None),          # r = 0.111 m: folded, but inside
-])
+@pytest.mark.parametrize(
+    "q, kind, joint",
+    [
+        ((3.5, -1.2), "position", 0),
+        ((1.0, 0.1), "position", 1),  # q2 ≥ 0 leaves the elbow-right branch
+        ((1.0, -0.06), "workspace", None),  # r = 0.49996 m, beyond 0.495 m
+        ((1.0, -2.69), None, None),  # r = 0.111 m: folded, but inside
+    ],
+)
 def test_the_workspace(q, kind, joint):
     violation = measured(guard(), q=q, q_previous=q)
     if kind is None:
@@ -67,7 +70,11 @@ def test_an_angle_that_stands_still_under_torque_is_a_frozen_encoder():
     g = guard()  # below the torque threshold, or moving: never
     assert all(measured(g, tau=(4.9, 2.9)) is None for _ in range(3 * window))
     # one count of the SCARA's encoder (1.5e-5 rad) per cycle is motion
-    assert all(measured(g, q=(Q[0] + 1.5e-5 * i, Q[1]), q_previous=(Q[0] + 1.5e-5 * max(0, i - 1), Q[1]), tau=(50.0, 0.0)) is None for i in range(3 * window))
+    assert all(
+        measured(g, q=(Q[0] + 1.5e-5 * i, Q[1]), q_previous=(Q[0] + 1.5e-5 * max(0, i - 1), Q[1]), tau=(50.0, 0.0))
+        is None
+        for i in range(3 * window)
+    )
 
 
 def test_the_frozen_check_subtracts_gravity_on_the_vertical_arm():

@@ -12,16 +12,26 @@ import pytest
 
 from hil.loop import realtime
 from hil.loop.realtime import (
-    DEFAULT_PRIORITY, SPIN_NS, RealtimeChoice, RealtimeLimits, choose_realtime, describe_realtime, query_limits,
-    realtime_thread, sleep_until, spin_window_ns,
+    DEFAULT_PRIORITY,
+    SPIN_NS,
+    RealtimeChoice,
+    RealtimeLimits,
+    choose_realtime,
+    describe_realtime,
+    query_limits,
+    realtime_thread,
+    sleep_until,
+    spin_window_ns,
 )
 
 ROOT = RealtimeLimits(cap_sys_nice=True, cap_ipc_lock=True, rtprio_limit=0, memlock_limit_bytes=8 << 20, fifo_max=99)
 USER = RealtimeLimits(cap_sys_nice=False, cap_ipc_lock=False, rtprio_limit=0, memlock_limit_bytes=8 << 20, fifo_max=99)
-LIMITS_CONF = RealtimeLimits(cap_sys_nice=False, cap_ipc_lock=False, rtprio_limit=95, memlock_limit_bytes=None,
-                             fifo_max=99)
-LOW_RTPRIO = RealtimeLimits(cap_sys_nice=False, cap_ipc_lock=False, rtprio_limit=20, memlock_limit_bytes=8 << 20,
-                            fifo_max=99)
+LIMITS_CONF = RealtimeLimits(
+    cap_sys_nice=False, cap_ipc_lock=False, rtprio_limit=95, memlock_limit_bytes=None, fifo_max=99
+)
+LOW_RTPRIO = RealtimeLimits(
+    cap_sys_nice=False, cap_ipc_lock=False, rtprio_limit=20, memlock_limit_bytes=8 << 20, fifo_max=99
+)
 NO_FIFO = RealtimeLimits(cap_sys_nice=True, cap_ipc_lock=True, rtprio_limit=0, memlock_limit_bytes=None, fifo_max=0)
 
 FIFO_PERMITTED = query_limits().max_priority >= DEFAULT_PRIORITY
@@ -56,41 +66,58 @@ def test_choice(realtime_run, priority, lock, limits, taken, locked, refused):
         assert "/etc/security/limits.conf" in choice.how_to
 
 
-@pytest.mark.parametrize(("realtime_run", "priority", "message"), [
-    (True, 100, "--rt-priority must be 0..99 (0: normal priority)"),
-    (True, -1, "--rt-priority must be 0..99 (0: normal priority)"),
-    (False, 50, "--rt-priority 50 is for realtime runs (this one is lockstep: give --realtime)"),
-])
+@pytest.mark.parametrize(
+    ("realtime_run", "priority", "message"),
+    [
+        (True, 100, "--rt-priority must be 0..99 (0: normal priority)"),
+        (True, -1, "--rt-priority must be 0..99 (0: normal priority)"),
+        (False, 50, "--rt-priority 50 is for realtime runs (this one is lockstep: give --realtime)"),
+    ],
+)
 def test_refused_arguments(realtime_run, priority, message):
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)").replace(".", r"\.")):
         choose_realtime(realtime_run, priority, None, ROOT)
 
 
-@pytest.mark.parametrize(("limits", "priority", "lock", "line"), [
-    (ROOT, None, None, "realtime: SCHED_FIFO 50 on the loop's thread, memory locked"),
-    (ROOT, 0, None, "realtime: normal priority, memory not locked (--rt-priority 0)"),
-    (LIMITS_CONF, 70, False, "realtime: SCHED_FIFO 70 on the loop's thread, memory not locked"),
-    (USER, None, None,
-     "realtime: normal priority, memory not locked (SCHED_FIFO needs root, CAP_SYS_NICE or RLIMIT_RTPRIO ≥ 1 (here "
-     "RLIMIT_RTPRIO 0, no CAP_SYS_NICE)); to allow it: sudo setcap cap_sys_nice,cap_ipc_lock+ep /py, or `rtprio 50` "
-     "and `memlock unlimited` for the user in /etc/security/limits.conf (then `ulimit -r` says 50, `ulimit -l` "
-     "unlimited); --rt-priority 0 to run at normal priority on purpose"),
-    (LOW_RTPRIO, None, None,
-     "realtime: SCHED_FIFO 20 on the loop's thread, memory not locked (50 lowered to RLIMIT_RTPRIO 20; mlockall needs "
-     "CAP_IPC_LOCK or an unlimited RLIMIT_MEMLOCK (here 8 MB)); to allow it: sudo setcap cap_sys_nice,cap_ipc_lock+ep "
-     "/py, or `rtprio 50` and `memlock unlimited` for the user in /etc/security/limits.conf (then `ulimit -r` says "
-     "50, `ulimit -l` unlimited); --rt-priority 0 to run at normal priority on purpose"),
-])
+@pytest.mark.parametrize(
+    ("limits", "priority", "lock", "line"),
+    [
+        (ROOT, None, None, "realtime: SCHED_FIFO 50 on the loop's thread, memory locked"),
+        (ROOT, 0, None, "realtime: normal priority, memory not locked (--rt-priority 0)"),
+        (LIMITS_CONF, 70, False, "realtime: SCHED_FIFO 70 on the loop's thread, memory not locked"),
+        (
+            USER,
+            None,
+            None,
+            "realtime: normal priority, memory not locked (SCHED_FIFO needs root, CAP_SYS_NICE or RLIMIT_RTPRIO ≥ 1 (here "
+            "RLIMIT_RTPRIO 0, no CAP_SYS_NICE)); to allow it: sudo setcap cap_sys_nice,cap_ipc_lock+ep /py, or `rtprio 50` "
+            "and `memlock unlimited` for the user in /etc/security/limits.conf (then `ulimit -r` says 50, `ulimit -l` "
+            "unlimited); --rt-priority 0 to run at normal priority on purpose",
+        ),
+        (
+            LOW_RTPRIO,
+            None,
+            None,
+            "realtime: SCHED_FIFO 20 on the loop's thread, memory not locked (50 lowered to RLIMIT_RTPRIO 20; mlockall needs "
+            "CAP_IPC_LOCK or an unlimited RLIMIT_MEMLOCK (here 8 MB)); to allow it: sudo setcap cap_sys_nice,cap_ipc_lock+ep "
+            "/py, or `rtprio 50` and `memlock unlimited` for the user in /etc/security/limits.conf (then `ulimit -r` says "
+            "50, `ulimit -l` unlimited); --rt-priority 0 to run at normal priority on purpose",
+        ),
+    ],
+)
 def test_the_one_line_when_the_os_grants_what_was_chosen(limits, priority, lock, line):
     choice = choose_realtime(True, priority, lock, limits, python="/py")
     assert describe_realtime(choice, choice.priority, choice.lock_memory) == line
 
 
 def test_the_line_when_the_kernel_refuses_what_the_limits_allow():
-    line = describe_realtime(choose_realtime(True, None, None, ROOT), 0, True,
-                             ("SCHED_FIFO 50 refused: [Errno 1] Operation not permitted",))
-    assert line.startswith("realtime: normal priority, memory locked (SCHED_FIFO 50 refused: [Errno 1] Operation "
-                           "not permitted); to allow it: sudo setcap")
+    line = describe_realtime(
+        choose_realtime(True, None, None, ROOT), 0, True, ("SCHED_FIFO 50 refused: [Errno 1] Operation not permitted",)
+    )
+    assert line.startswith(
+        "realtime: normal priority, memory locked (SCHED_FIFO 50 refused: [Errno 1] Operation "
+        "not permitted); to allow it: sudo setcap"
+    )
     assert "\n" not in line
 
 
@@ -112,19 +139,24 @@ def test_a_refused_priority_leaves_the_thread_as_it_was(monkeypatch):
     monkeypatch.setattr(realtime.os, "sched_setscheduler", refusing_os_query)
     with realtime_thread(RealtimeChoice(DEFAULT_PRIORITY, False)) as taken:
         assert taken.priority == 0
-        assert taken.line.startswith("realtime: normal priority, memory not locked (SCHED_FIFO 50 refused: "
-                                     "[Errno 1] Operation not permitted (in a container")
+        assert taken.line.startswith(
+            "realtime: normal priority, memory not locked (SCHED_FIFO 50 refused: "
+            "[Errno 1] Operation not permitted (in a container"
+        )
     assert os.sched_getscheduler(0) == os.SCHED_OTHER
 
 
-@pytest.mark.parametrize(("policy", "spin"), [
-    (os.SCHED_OTHER, SPIN_NS),
-    (os.SCHED_FIFO, 0),
-    (os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, 0),
-    (os.SCHED_RR, 0),
-    (os.SCHED_BATCH, SPIN_NS),
-    (None, SPIN_NS),
-])
+@pytest.mark.parametrize(
+    ("policy", "spin"),
+    [
+        (os.SCHED_OTHER, SPIN_NS),
+        (os.SCHED_FIFO, 0),
+        (os.SCHED_FIFO | os.SCHED_RESET_ON_FORK, 0),
+        (os.SCHED_RR, 0),
+        (os.SCHED_BATCH, SPIN_NS),
+        (None, SPIN_NS),
+    ],
+)
 def test_spin_only_at_normal_priority(policy, spin):
     assert spin_window_ns(policy) == spin
 

@@ -13,8 +13,17 @@ from drivers.registry import PROTOCOLS
 ROOT = Path(__file__).resolve().parents[2]
 
 #: The protocol modules: hil-drive's flat modules and the packages of the others.
-PROTOCOL_MODULES = ("drivers.protocol", "drivers.client", "drivers.crc", "drivers.hil_drive_bus", "drivers.busload",
-                    "drivers.cia402", "drivers.odrive", "drivers.hil_drive_emulated", "drivers.hil_drive_device")
+PROTOCOL_MODULES = (
+    "drivers.protocol",
+    "drivers.client",
+    "drivers.crc",
+    "drivers.hil_drive_bus",
+    "drivers.busload",
+    "drivers.cia402",
+    "drivers.odrive",
+    "drivers.hil_drive_emulated",
+    "drivers.hil_drive_device",
+)
 
 
 def imports_of(path: Path) -> set[str]:
@@ -28,11 +37,17 @@ def imports_of(path: Path) -> set[str]:
     return names
 
 
-@pytest.mark.parametrize("path", sorted((ROOT / "hil/loop").glob("*.py")) + sorted((ROOT / "hil/service").glob("*.py")),
-                         ids=lambda p: str(p.relative_to(ROOT)))
+@pytest.mark.parametrize(
+    "path",
+    sorted((ROOT / "hil/loop").glob("*.py")) + sorted((ROOT / "hil/service").glob("*.py")),
+    ids=lambda p: str(p.relative_to(ROOT)),
+)
 def test_the_loop_and_the_service_import_no_protocol_module(path: Path) -> None:
-    offending = {name for name in imports_of(path)
-                 if any(name == module or name.startswith(module + ".") for module in PROTOCOL_MODULES)}
+    offending = {
+        name
+        for name in imports_of(path)
+        if any(name == module or name.startswith(module + ".") for module in PROTOCOL_MODULES)
+    }
     assert not offending, f"{path.relative_to(ROOT)} imports {sorted(offending)}"
 
 

@@ -36,16 +36,24 @@ def moving(rig_name: str, policy: str = "move", **changes: Any) -> Rig:
     return replace(rig, approach=replace(rig.approach, policy=policy, **changes))
 
 
-def run_with_telemetry(plan: RunPlan, inbox: deque[LoopRequest] | None = None,
-                       ) -> tuple[dict[str, Any], LoopOutcome, list[tuple[Any, ...]], list[tuple[Any, ...]], dict[str, Any]]:
+def run_with_telemetry(
+    plan: RunPlan,
+    inbox: deque[LoopRequest] | None = None,
+) -> tuple[dict[str, Any], LoopOutcome, list[tuple[Any, ...]], list[tuple[Any, ...]], dict[str, Any]]:
     """The loop over the co-hosted emulator with service hooks: result, outcome, telemetry
     tuples, events and the emulator's summary."""
     rig, bus, emulator_bus = cohosted_bus(plan.rig, plan.robot, plan.trajectory, plan.start)
     samples: deque[tuple[Any, ...]] = deque()
     events: list[tuple[Any, ...]] = []
-    hooks = ServiceHooks(run_number=1, samples=samples, inbox=inbox if inbox is not None else deque(),
-                         end_of_run="disable", blend_cycles=50, on_trajectory_end=lambda outcome: None,
-                         on_event=lambda kind, message, level="info", **data: events.append((kind, message, data)))
+    hooks = ServiceHooks(
+        run_number=1,
+        samples=samples,
+        inbox=inbox if inbox is not None else deque(),
+        end_of_run="disable",
+        blend_cycles=50,
+        on_trajectory_end=lambda outcome: None,
+        on_event=lambda kind, message, level="info", **data: events.append((kind, message, data)),
+    )
     try:
         loop = ControllerLoop(rig, plan.robot, plan.controller, plan.trajectory, bus, plan.duration_s, False, hooks)
         outcome = loop.run()
@@ -93,9 +101,10 @@ def test_an_on_trajectory_start_publishes_no_approach_sample():
 # -- starts far away: the approach -----------------------------------------------------------
 
 
-@pytest.mark.parametrize(("rig_name", "controller", "duration_s"),
-                         [("scara", "pd-fm-lowcost", 1.0), ("scara", "pd-mbt", 1.0), ("cicese", "sfc-ff", 1.0),
-                          ("cicese", "pd-ff", 1.0)])
+@pytest.mark.parametrize(
+    ("rig_name", "controller", "duration_s"),
+    [("scara", "pd-fm-lowcost", 1.0), ("scara", "pd-mbt", 1.0), ("cicese", "sfc-ff", 1.0), ("cicese", "pd-ff", 1.0)],
+)
 def test_a_far_start_approaches_first_and_trips_no_limit(rig_name, controller, duration_s):
     rig = moving(rig_name)
     plan = plan_run(rig, controller, None, duration_s, FAR[rig_name])
@@ -104,7 +113,11 @@ def test_a_far_start_approaches_first_and_trips_no_limit(rig_name, controller, d
     approach = result["approach"]
     n = approach["cycles"]
     assert approach["policy"] == "move" and n == math.ceil(approach["duration_s"] / rig.period_s - 1e-9)
-    assert approach["move_s"] + approach["settle_s"] <= approach["duration_s"] < approach["move_s"] + 0.2 + 2 * rig.period_s
+    assert (
+        approach["move_s"] + approach["settle_s"]
+        <= approach["duration_s"]
+        < approach["move_s"] + 0.2 + 2 * rig.period_s
+    )
     for j in (0, 1):
         assert approach["peak_speed_rad_s"][j] <= rig.approach.max_speed_rad_s[j] * (1 + 1e-12)
         assert approach["peak_accel_rad_s2"][j] <= rig.approach.max_accel_rad_s2[j] * (1 + 1e-12)
@@ -158,8 +171,15 @@ def test_a_stop_in_the_approach_holds_where_the_arm_is_with_no_trajectory_cycle(
         if kind == "approach":  # the first sample decided: stop at the next cycle boundary
             inbox.append(LoopRequest("stop"))
 
-    hooks = ServiceHooks(run_number=1, samples=samples, inbox=inbox, end_of_run="hold", blend_cycles=50,
-                         on_trajectory_end=on_trajectory_end, on_event=on_event)
+    hooks = ServiceHooks(
+        run_number=1,
+        samples=samples,
+        inbox=inbox,
+        end_of_run="hold",
+        blend_cycles=50,
+        on_trajectory_end=on_trajectory_end,
+        on_event=on_event,
+    )
     try:
         outcome = ControllerLoop(rig, plan.robot, plan.controller, plan.trajectory, bus, 1.0, False, hooks).run()
     finally:
@@ -235,23 +255,35 @@ def reachable_poses(rig_name: str, controller: str) -> st.SearchStrategy[tuple[f
         def reachable(q: tuple[float, float]) -> bool:
             x = arm.forward_kinematics(q)
             r, angle = math.hypot(*x), math.atan2(x[1], x[0])
-            inside_maps = all(m.workspace.angle_min_rad + 0.02 <= angle <= m.workspace.angle_max_rad - 0.02
-                              and m.workspace.radius_min_m + 0.01 <= r <= m.workspace.radius_max_m - 0.01 for m in maps)
-            return (radius[0] + 0.01 <= r <= radius[1] - 0.01 and abs(math.sin(q[1])) >= plan.robot.min_abs_sin_q2 + margin
-                    and inside_maps)
+            inside_maps = all(
+                m.workspace.angle_min_rad + 0.02 <= angle <= m.workspace.angle_max_rad - 0.02
+                and m.workspace.radius_min_m + 0.01 <= r <= m.workspace.radius_max_m - 0.01
+                for m in maps
+            )
+            return (
+                radius[0] + 0.01 <= r <= radius[1] - 0.01
+                and abs(math.sin(q[1])) >= plan.robot.min_abs_sin_q2 + margin
+                and inside_maps
+            )
 
         poses = poses.filter(reachable)
     return poses
 
 
-@pytest.mark.parametrize(("rig_name", "controller"),
-                         [("scara", "pd-mbt"), ("scara", "pd-fm-lowcost"), ("cicese", "sfc-ff")])
+@pytest.mark.parametrize(
+    ("rig_name", "controller"), [("scara", "pd-mbt"), ("scara", "pd-fm-lowcost"), ("cicese", "sfc-ff")]
+)
 def test_from_random_reachable_poses_no_supervisor_limit_trips(rig_name, controller):
     rig = moving(rig_name)
     seen: list[dict[str, Any]] = []
 
-    @settings(max_examples=15, derandomize=True, database=None, deadline=None,
-              suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+    @settings(
+        max_examples=15,
+        derandomize=True,
+        database=None,
+        deadline=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+    )
     @given(q0=reachable_poses(rig_name, controller))
     def check(q0: tuple[float, float]) -> None:
         plan = plan_run(rig, controller, None, 0.2, f"{q0[0]!r},{q0[1]!r}")

@@ -19,8 +19,25 @@ KEYS = RigKeys(RIG)
 
 
 def encoded(run: int, cycle: int) -> bytes:
-    return state.encode(run, cycle, 0, cycle * 1e-3, 0, 0, 0, 0, (0.1, 0.2), (0.0, 0.0), (math.nan, math.nan),
-                        (0.3, 0.2), (0.3, 0.2), (0.001, 0.002), (1.0, 2.0), (0.1, 0.2), (False, True))
+    return state.encode(
+        run,
+        cycle,
+        0,
+        cycle * 1e-3,
+        0,
+        0,
+        0,
+        0,
+        (0.1, 0.2),
+        (0.0, 0.0),
+        (math.nan, math.nan),
+        (0.3, 0.2),
+        (0.3, 0.2),
+        (0.001, 0.002),
+        (1.0, 2.0),
+        (0.1, 0.2),
+        (False, True),
+    )
 
 
 def drain_until(feed: RigFeed, model: MonitorState, done: Any, timeout_s: float = 3.0) -> None:

@@ -20,30 +20,64 @@ NAN2 = (math.nan, math.nan)
 def sample(cycle: int, run: int = 1, operational: bool = True, **fields: Any) -> dict[str, Any]:
     """A decoded state sample with round numbers."""
     s: dict[str, Any] = dict(
-        run=run, cycle=cycle, phase=0, t_s=cycle * 1e-3, stamp_ns=0, lateness_ns=31_000, compute_ns=14_000,
-        latency_ns=123_000, q_rad=(math.pi / 4, -math.pi / 2), dq_rad_s=(0.1, -0.2),
-        q_d_rad=NAN2 if operational else (0.8, -1.5), x_m=(0.3, 0.2), x_d_m=(0.3, 0.2) if operational else NAN2,
-        error=(0.0012, -0.0005), tau_nm=(1.25, -0.5), current_a=(0.375, -0.125), saturated=(False, False),
+        run=run,
+        cycle=cycle,
+        phase=0,
+        t_s=cycle * 1e-3,
+        stamp_ns=0,
+        lateness_ns=31_000,
+        compute_ns=14_000,
+        latency_ns=123_000,
+        q_rad=(math.pi / 4, -math.pi / 2),
+        dq_rad_s=(0.1, -0.2),
+        q_d_rad=NAN2 if operational else (0.8, -1.5),
+        x_m=(0.3, 0.2),
+        x_d_m=(0.3, 0.2) if operational else NAN2,
+        error=(0.0012, -0.0005),
+        tau_nm=(1.25, -0.5),
+        current_a=(0.375, -0.125),
+        saturated=(False, False),
     )
     s.update(fields)
     return s
 
 
 STATUS = {
-    "rig": "scara", "mode": "running", "holding": False, "controller": "pd-mbt", "space": "operational",
-    "trajectory": "bertol-wave", "run": 1, "cycle": 0, "t_s": 0.0, "end_of_run": "hold", "timing": "realtime",
+    "rig": "scara",
+    "mode": "running",
+    "holding": False,
+    "controller": "pd-mbt",
+    "space": "operational",
+    "trajectory": "bertol-wave",
+    "run": 1,
+    "cycle": 0,
+    "t_s": 0.0,
+    "end_of_run": "hold",
+    "timing": "realtime",
     "stop_reason": None,
     "drives": [
         {"node": 1, "joint": "shoulder", "state": "enabled", "fault": "none", "current_a": 0.375, "seen": True},
         {"node": 2, "joint": "elbow", "state": "fault", "fault": "overcurrent", "current_a": None, "seen": True},
     ],
-    "bad_frames": {"crc": 7, "dlc": 0}, "encoder_misses": [0, 4], "stamp_ns": 1,
+    "bad_frames": {"crc": 7, "dlc": 0},
+    "encoder_misses": [0, 4],
+    "stamp_ns": 1,
 }
 
 STATS = {
-    "window_s": 1.0, "cycles": 1000, "lateness_us_p50": 12.0, "lateness_us_p99": 81.0, "lateness_us_max": 250.0,
-    "compute_us_p50": 15.0, "compute_us_max": 41.0, "deadline_misses": 3, "bus_load_fraction": 0.234,
-    "bus_frames_per_s": 3000.0, "telemetry_published": 1000, "telemetry_dropped": 2, "telemetry_dropped_total": 9,
+    "window_s": 1.0,
+    "cycles": 1000,
+    "lateness_us_p50": 12.0,
+    "lateness_us_p99": 81.0,
+    "lateness_us_max": 250.0,
+    "compute_us_p50": 15.0,
+    "compute_us_max": 41.0,
+    "deadline_misses": 3,
+    "bus_load_fraction": 0.234,
+    "bus_frames_per_s": 3000.0,
+    "telemetry_published": 1000,
+    "telemetry_dropped": 2,
+    "telemetry_dropped_total": 9,
     "stamp_ns": 1,
 }
 
@@ -118,13 +152,16 @@ def test_joint_space_error_in_degrees_per_joint():
     assert row(text, "joint 2 ", after="tracking error") == ["joint 2", "-2.000", "2.000", "2.000"]
 
 
-@pytest.mark.parametrize(("q_d", "x_d", "space", "expected"), [
-    (NAN2, (0.3, 0.2), None, "operational"),
-    ((0.1, 0.2), NAN2, None, "joint"),
-    (NAN2, NAN2, "joint", "joint"),
-    ((0.1, 0.2), (0.3, 0.2), "operational", "operational"),
-    (NAN2, NAN2, None, None),
-])
+@pytest.mark.parametrize(
+    ("q_d", "x_d", "space", "expected"),
+    [
+        (NAN2, (0.3, 0.2), None, "operational"),
+        ((0.1, 0.2), NAN2, None, "joint"),
+        (NAN2, NAN2, "joint", "joint"),
+        ((0.1, 0.2), (0.3, 0.2), "operational", "operational"),
+        (NAN2, NAN2, None, None),
+    ],
+)
 def test_error_space_from_the_nan_reference_else_the_status(q_d, x_d, space, expected):
     status = {"space": space} if space else None
     assert error_space(sample(0, q_d_rad=q_d, x_d_m=x_d), status) == expected
@@ -180,8 +217,16 @@ def test_footer_counts_samples_rate_gaps_and_refresh_time(model):
 @pytest.mark.parametrize("width", [80, WIDE - 1, WIDE, 200])
 def test_every_part_is_there_at_any_width(model, width):
     text = text_of(model, width=width)
-    for part in ("RUNNING", "joints (latest sample)", "tracking error [mm]", "loop timing", "drives (status)",
-                 "emulator DEAD", "elbow overcurrent", "received 200 samples"):
+    for part in (
+        "RUNNING",
+        "joints (latest sample)",
+        "tracking error [mm]",
+        "loop timing",
+        "drives (status)",
+        "emulator DEAD",
+        "elbow overcurrent",
+        "received 200 samples",
+    ):
         assert part in text, (width, part)
     assert max(len(line) for line in text.splitlines()) <= width
 

@@ -28,9 +28,18 @@ FRAMES = [
 @pytest.mark.parametrize("msg", FRAMES)
 @pytest.mark.parametrize("is_rx", [True, False])
 def test_copy_message_is_the_constructors_copy(msg: can.Message, is_rx: bool) -> None:
-    expected = can.Message(timestamp=3.25, arbitration_id=msg.arbitration_id, is_extended_id=msg.is_extended_id,
-                           is_remote_frame=msg.is_remote_frame, is_error_frame=msg.is_error_frame, dlc=msg.dlc,
-                           data=bytes(msg.data), channel="chan", is_rx=is_rx, check=False)
+    expected = can.Message(
+        timestamp=3.25,
+        arbitration_id=msg.arbitration_id,
+        is_extended_id=msg.is_extended_id,
+        is_remote_frame=msg.is_remote_frame,
+        is_error_frame=msg.is_error_frame,
+        dlc=msg.dlc,
+        data=bytes(msg.data),
+        channel="chan",
+        is_rx=is_rx,
+        check=False,
+    )
     copy = copy_message(msg, 3.25, "chan", is_rx)
     for name in SLOTS:  # every slot set (an unset one raises AttributeError), to the same value and type
         assert getattr(copy, name) == getattr(expected, name), name
@@ -52,8 +61,24 @@ def test_filter_table_passes_what_python_can_passes(filters: list[dict[str, Any]
     bus = CoHostedBus(can.Bus(interface="virtual", channel="filter-table"), lambda: None, can_filters=filters)
     try:
         for can_id, extended in itertools.product(
-                (0x000, 0x080, 0x100, 0x181, 0x182, 0x185, 0x186, 0x1FF, 0x281, 0x381, 0x481, 0x7FF,
-                 0x1FFFF000, 0x1FFFFFFF), (False, True)):
+            (
+                0x000,
+                0x080,
+                0x100,
+                0x181,
+                0x182,
+                0x185,
+                0x186,
+                0x1FF,
+                0x281,
+                0x381,
+                0x481,
+                0x7FF,
+                0x1FFFF000,
+                0x1FFFFFFF,
+            ),
+            (False, True),
+        ):
             if not extended and can_id > 0x7FF:
                 continue
             msg = can.Message(arbitration_id=can_id, is_extended_id=extended)
@@ -71,13 +96,15 @@ def test_a_waiting_receive_gives_the_cohosted_node_turns() -> None:
 
     def answer() -> None:  # the co-hosted node: echo every request with id + 0x80
         while (request := node_bus.recv(0.0)) is not None:
-            node_bus.send(can.Message(arbitration_id=request.arbitration_id + 0x80, is_extended_id=False,
-                                      data=request.data))
+            node_bus.send(
+                can.Message(arbitration_id=request.arbitration_id + 0x80, is_extended_id=False, data=request.data)
+            )
 
     bus = CoHostedBus(LeanVirtualBus(channel=channel), answer)
     try:  # the request goes out on the controller's own bus, from another thread
-        timer = threading.Timer(0.05, lambda: bus.send(can.Message(arbitration_id=0x601, is_extended_id=False,
-                                                                    data=bytes(8))))
+        timer = threading.Timer(
+            0.05, lambda: bus.send(can.Message(arbitration_id=0x601, is_extended_id=False, data=bytes(8)))
+        )
         started = time.monotonic()
         timer.start()
         reply = bus.recv(2.0)

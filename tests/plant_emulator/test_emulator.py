@@ -27,9 +27,9 @@ from drivers.protocol import (
     encode_sync,
 )
 from drivers.rig import Rig, load_rig
-from plant_emulator.emulator import Emulator
 from hil_common.models.integrator import Rk4Integrator
 from hil_common.robots import Robot, load_robot
+from plant_emulator.emulator import Emulator
 
 _CHANNELS = itertools.count()
 Q0 = (0.5, -1.0)
@@ -67,8 +67,11 @@ class Bench:
         self.emulator_bus.shutdown()
 
     def send(self, arbitration_id: int, data: bytes, poll: bool = True, **flags: Any) -> None:
-        self.controller.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False) if not flags
-                             else can.Message(arbitration_id=arbitration_id, data=data, **flags))
+        self.controller.send(
+            can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+            if not flags
+            else can.Message(arbitration_id=arbitration_id, data=data, **flags)
+        )
         if poll:
             self.emulator.poll(0.0)
 
@@ -93,10 +96,17 @@ class Bench:
         return out
 
     def encoders(self) -> list[EncoderFrame]:
-        return [c.decode_encoder(m.data) for m in self.frames() for c in self.codecs if m.arbitration_id == c.encoder_id]
+        return [
+            c.decode_encoder(m.data) for m in self.frames() for c in self.codecs if m.arbitration_id == c.encoder_id
+        ]
 
     def statuses(self) -> dict[int, StatusFrame]:
-        return {c.node: c.decode_status(m.data) for m in self.frames() for c in self.codecs if m.arbitration_id == c.status_id}
+        return {
+            c.node: c.decode_status(m.data)
+            for m in self.frames()
+            for c in self.codecs
+            if m.arbitration_id == c.status_id
+        }
 
     def torques(self, currents_a: tuple[float, float]) -> tuple[float, float]:
         return _torques(self.rig, self.robot, currents_a)
@@ -180,7 +190,14 @@ def test_state_changes_and_refused_enable_send_status_at_once(bench):
     summary = b.emulator.summary()
     assert summary["refused_commands"] == 1 and summary["drives"][0]["refused_commands"] == 1
     assert summary["faults"] == [
-        {"joint": "joint1", "node": 1, "fault": "quick_stop", "watchdog": False, "plant_time_s": 0.0, "monotonic_s": T0_S}
+        {
+            "joint": "joint1",
+            "node": 1,
+            "fault": "quick_stop",
+            "watchdog": False,
+            "plant_time_s": 0.0,
+            "monotonic_s": T0_S,
+        }
     ]
 
 
@@ -340,8 +357,9 @@ def test_realtime_frames_take_effect_at_their_timestamp_however_late_they_are_ha
             return can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False, timestamp=stamp)
 
         for codec in codecs:
-            emulator.handle(frame(codec.drive_control_id, codec.encode_drive_control(ControlCommand.ENABLE), 0.0),
-                            clock())
+            emulator.handle(
+                frame(codec.drive_control_id, codec.encode_drive_control(ControlCommand.ENABLE), 0.0), clock()
+            )
         for codec, current in zip(codecs, (2.0, 0.0)):
             emulator.handle(frame(codec.current_cmd_id, codec.encode_current_cmd(current, 0), 0.0), clock())
         clock.advance(0.0029)
@@ -354,8 +372,12 @@ def test_realtime_frames_take_effect_at_their_timestamp_however_late_they_are_ha
         q, dq = _hand(robot, q, dq, _torques(rig, robot, (-3.0, 1.0)), [0.0005])
         assert emulator.plant_time_s == pytest.approx(0.0025)
         assert emulator.q_rad == pytest.approx(q, abs=1e-12)  # handled as it came: 2e-5 rad off
-        counts = [codec.decode_encoder(m.data).count for m in iter(lambda: controller.recv(0.0), None)
-                  for codec in codecs if m.arbitration_id == codec.encoder_id]
+        counts = [
+            codec.decode_encoder(m.data).count
+            for m in iter(lambda: controller.recv(0.0), None)
+            for codec in codecs
+            if m.arbitration_id == codec.encoder_id
+        ]
         assert counts == [emulator.drives[i].encoder_count(q[i]) for i in range(2)]
     finally:
         bus.shutdown()
@@ -419,8 +441,18 @@ BAD_FRAMES = [
     # (name, message, node counter or None for the bus, kind)
     ("cmd wrong dlc", dict(arbitration_id=0x201, data=_GOOD_CMD[:3]), 1, "dlc"),
     ("cmd bad crc", dict(arbitration_id=0x201, data=_GOOD_CMD[:3] + bytes((_GOOD_CMD[3] ^ 1,))), 1, "crc"),
-    ("cmd of node 2 sent to node 1", dict(arbitration_id=0x201, data=NodeCodec(2).encode_current_cmd(5.0, 9)), 1, "crc"),
-    ("cmd reserved bits", dict(arbitration_id=0x201, data=_with_crc(0x201, _GOOD_CMD[:2] + bytes((0x19,)))), 1, "value"),
+    (
+        "cmd of node 2 sent to node 1",
+        dict(arbitration_id=0x201, data=NodeCodec(2).encode_current_cmd(5.0, 9)),
+        1,
+        "crc",
+    ),
+    (
+        "cmd reserved bits",
+        dict(arbitration_id=0x201, data=_with_crc(0x201, _GOOD_CMD[:2] + bytes((0x19,)))),
+        1,
+        "value",
+    ),
     ("cmd repeated alive", dict(arbitration_id=0x201, data=N1.encode_current_cmd(5.0, 0)), 1, "repeated"),
     ("cmd stale alive", dict(arbitration_id=0x201, data=N1.encode_current_cmd(5.0, 12)), 1, "stale"),
     ("control wrong dlc", dict(arbitration_id=0x301, data=_GOOD_CTL[:1]), 1, "dlc"),
@@ -429,7 +461,12 @@ BAD_FRAMES = [
     ("sync wrong dlc", dict(arbitration_id=0x080, data=bytes(2)), None, "dlc"),
     ("sync empty", dict(arbitration_id=0x080, data=b""), None, "dlc"),
     ("unknown id", dict(arbitration_id=0x123, data=bytes(4)), None, "unknown-id"),
-    ("node not in the rig", dict(arbitration_id=0x205, data=NodeCodec(5).encode_current_cmd(5.0, 9)), None, "unknown-id"),
+    (
+        "node not in the rig",
+        dict(arbitration_id=0x205, data=NodeCodec(5).encode_current_cmd(5.0, 9)),
+        None,
+        "unknown-id",
+    ),
     ("extended id", dict(arbitration_id=0x201, data=_GOOD_CMD, is_extended_id=True), None, "unknown-id"),
     ("encoder of node 1", dict(arbitration_id=0x181, data=N1.encode_encoder(5, 0, 0)), None, "unknown-id"),
     ("error frame", dict(arbitration_id=0x201, data=_GOOD_CMD, is_error_frame=True), None, "error-frame"),
@@ -538,8 +575,15 @@ def test_next_timeout_is_bounded_by_period_status_and_watchdog(bench):
     assert b.emulator.next_timeout_s() == pytest.approx(0.001)
     b.clock.advance(0.0996)
     assert b.emulator.next_timeout_s() == pytest.approx(0.0004)  # the next STATUS, before a period
-    slow = bench(rig=replace(b.rig, period_s=0.5, watchdog_s=0.5, status_period_s=1.0,
-                             emulator=replace(b.rig.emulator, lockstep_wall_watchdog_s=0.5)))
+    slow = bench(
+        rig=replace(
+            b.rig,
+            period_s=0.5,
+            watchdog_s=0.5,
+            status_period_s=1.0,
+            emulator=replace(b.rig.emulator, lockstep_wall_watchdog_s=0.5),
+        )
+    )
     slow.emulator.poll(0.0)
     slow.control(ControlCommand.ENABLE)
     slow.clock.advance(0.2)
@@ -574,11 +618,22 @@ def test_lockstep_throughput_of_the_emulator_alone(scara):
     emulator = Emulator(scara[0], scara[1], bus, Q0, (0.0, 0.0), clock=FakeClock())
     codecs = [NodeCodec(j.node_id) for j in scara[0].joints]
     for c in codecs:
-        emulator.handle(can.Message(arbitration_id=c.drive_control_id, data=c.encode_drive_control(ControlCommand.ENABLE),
-                                    is_extended_id=False), T0_S)
+        emulator.handle(
+            can.Message(
+                arbitration_id=c.drive_control_id,
+                data=c.encode_drive_control(ControlCommand.ENABLE),
+                is_extended_id=False,
+            ),
+            T0_S,
+        )
     syncs = [can.Message(arbitration_id=0x80, data=encode_sync(k), is_extended_id=False) for k in range(256)]
-    cmds = [[can.Message(arbitration_id=c.current_cmd_id, data=c.encode_current_cmd(1.0, k), is_extended_id=False)
-             for k in range(16)] for c in codecs]
+    cmds = [
+        [
+            can.Message(arbitration_id=c.current_cmd_id, data=c.encode_current_cmd(1.0, k), is_extended_id=False)
+            for k in range(16)
+        ]
+        for c in codecs
+    ]
     started = time.perf_counter()
     for k in range(20_000):
         emulator.handle(syncs[k & 255], T0_S)
@@ -597,8 +652,8 @@ def test_lockstep_with_exact_state_feedback_reproduces_the_offline_simulation(be
     import numpy as np
 
     from hil.control import load_controller
-    from hil.sim.simulate import simulate
     from hil.run.start import start_state
+    from hil.sim.simulate import simulate
     from hil.trajectories import load_trajectory
 
     rig, robot = scara

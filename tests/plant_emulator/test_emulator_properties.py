@@ -23,8 +23,8 @@ from hypothesis import strategies as st
 from drivers.crc import crc8
 from drivers.protocol import FRAME_ERROR_KINDS, ControlCommand, DriveState, FunctionCode, NodeCodec, frame_id
 from drivers.rig import Rig, load_rig
-from plant_emulator.emulator import Emulator
 from hil_common.robots import Robot, load_robot
+from plant_emulator.emulator import Emulator
 
 _channels = itertools.count()
 Q0 = (0.5, -1.0)
@@ -85,12 +85,20 @@ def messages(draw: st.DrawFn) -> can.Message:
         can_id = codec.current_cmd_id
         data = other.encode_current_cmd(draw(st.integers(-32767, 32767)) * 1e-3, draw(st.integers(0, 15)))
     else:
-        can_id = draw(st.sampled_from((codec.current_cmd_id, codec.drive_control_id, codec.encoder_id,
-                                       codec.status_id, 0x080)) | st.integers(0, 0x7FF) | st.integers(0, 2**29 - 1))
+        can_id = draw(
+            st.sampled_from((codec.current_cmd_id, codec.drive_control_id, codec.encoder_id, codec.status_id, 0x080))
+            | st.integers(0, 0x7FF)
+            | st.integers(0, 2**29 - 1)
+        )
         data = draw(st.binary(max_size=16))
     flags = draw(st.sampled_from(["plain"] * 7 + ["extended", "error", "remote"]))
-    return can.Message(arbitration_id=can_id, is_extended_id=flags == "extended" or can_id > 0x7FF,
-                       is_error_frame=flags == "error", is_remote_frame=flags == "remote", data=data)
+    return can.Message(
+        arbitration_id=can_id,
+        is_extended_id=flags == "extended" or can_id > 0x7FF,
+        is_error_frame=flags == "error",
+        is_remote_frame=flags == "remote",
+        data=data,
+    )
 
 
 def _rejected(emulator: Emulator) -> tuple[dict[str, int], list[dict[str, int]]]:
@@ -102,13 +110,19 @@ def test_any_frame_at_any_time_is_handled_or_counted_once(property_settings, bus
     seen: set[str] = set()  # what the frames reached: the property is only as good as they are
 
     @property_settings
-    @given(setup=st.sampled_from(setups),
-           frames=st.lists(st.tuples(messages(), st.sampled_from([0.0, 1e-4, 1e-3, 1e-3, 5e-3, 0.021])),
-                           min_size=1, max_size=30))
+    @given(
+        setup=st.sampled_from(setups),
+        frames=st.lists(
+            st.tuples(messages(), st.sampled_from([0.0, 1e-4, 1e-3, 1e-3, 5e-3, 0.021])), min_size=1, max_size=30
+        ),
+    )
     def check(setup: tuple[Rig, str], frames: list[tuple[can.Message, float]]) -> None:
         rig, timing = setup
-        routes = {frame_id(FunctionCode.SYNC, 0)} | {frame_id(code, j.node_id) for j in rig.joints
-                                                    for code in (FunctionCode.CURRENT_CMD, FunctionCode.DRIVE_CONTROL)}
+        routes = {frame_id(FunctionCode.SYNC, 0)} | {
+            frame_id(code, j.node_id)
+            for j in rig.joints
+            for code in (FunctionCode.CURRENT_CMD, FunctionCode.DRIVE_CONTROL)
+        }
         limits = [j.current_limit_a for j in rig.joints]
         clock = FakeClock()
         emulator = Emulator(rig, robot, bus, Q0, (0.0, 0.0), timing=timing, clock=clock)

@@ -17,6 +17,7 @@ from typing import Any, Iterator
 import can
 import pytest
 
+from drivers.hil_drive_device import EmulatedDrive
 from drivers.protocol import (
     ENCODER_MODULUS,
     ControlCommand,
@@ -33,10 +34,9 @@ from drivers.protocol import (
 from drivers.rig import Rig, load_rig
 from hil.cli.emulate import build_parser, fault_schedule, format_summary, main
 from hil_common.fault_spec import FaultSpec, FaultSpecError, parse_fault
-from drivers.hil_drive_device import EmulatedDrive
+from hil_common.robots import Robot, load_robot
 from plant_emulator.emulator import Emulator
 from plant_emulator.faults import KINDS, EmulatorFaults, InjectedFault
-from hil_common.robots import Robot, load_robot
 
 _CHANNELS = itertools.count()
 Q0 = (0.5, -1.0)
@@ -62,8 +62,15 @@ class FakeClock:
 class Bench:
     """One emulator (optionally with faults) and the controller's end of its virtual bus."""
 
-    def __init__(self, rig: Rig, robot: Robot, faults: Any = None, dq0: tuple[float, float] = MOVING,
-                 timing: str = "lockstep", **kwargs: Any) -> None:
+    def __init__(
+        self,
+        rig: Rig,
+        robot: Robot,
+        faults: Any = None,
+        dq0: tuple[float, float] = MOVING,
+        timing: str = "lockstep",
+        **kwargs: Any,
+    ) -> None:
         channel = f"test-faults-{next(_CHANNELS)}"
         self.clock = FakeClock()
         self.controller = can.Bus(interface="virtual", channel=channel)
@@ -71,8 +78,9 @@ class Bench:
         if faults is None and "no_keyword" in kwargs:
             self.emulator = Emulator(rig, robot, self.emulator_bus, Q0, dq0, timing=timing, clock=self.clock)
         else:
-            self.emulator = Emulator(rig, robot, self.emulator_bus, Q0, dq0, timing=timing, clock=self.clock,
-                                     faults=faults)
+            self.emulator = Emulator(
+                rig, robot, self.emulator_bus, Q0, dq0, timing=timing, clock=self.clock, faults=faults
+            )
         self.codecs = [NodeCodec(j.node_id) for j in rig.joints]
         self.alive = 0
         self.received: list[can.Message] = []
@@ -156,8 +164,11 @@ def _count(b: Bench, frames: list[can.Message], index: int) -> int:
 
 def test_an_emulator_without_faults_answers_byte_identically(bench, scara):
     # Noise, latency and VELOCITY frames on, so the random stream and every frame kind count.
-    rig = replace(scara[0], velocity_source="drive",
-                  emulator=replace(scara[0].emulator, encoder_noise_counts=3.0, encoder_latency_cycles=2))
+    rig = replace(
+        scara[0],
+        velocity_source="drive",
+        emulator=replace(scara[0].emulator, encoder_noise_counts=3.0, encoder_latency_cycles=2),
+    )
     runs = [
         bench(rig=rig, no_keyword=True),  # as every existing caller builds it
         bench(rig=rig, faults=None),
@@ -201,7 +212,11 @@ def test_encoder_freeze_keeps_the_count_in_valid_frames_then_follows_again(bench
         assert _count(faulty, frames, 1) == _count(twin, honest, 1)  # the other joint is untouched
     assert stuck != _count(twin, twin.sync(30), 0)  # the arm did move meanwhile
     (record,) = faulty.injected()
-    assert record["kind"] == "encoder-freeze" and (record["joint"], record["joint_name"], record["node"]) == (1, "joint1", 1)
+    assert record["kind"] == "encoder-freeze" and (record["joint"], record["joint_name"], record["node"]) == (
+        1,
+        "joint1",
+        1,
+    )
     assert record["fired_plant_time_s"] == pytest.approx(0.010) and record["ended_plant_time_s"] == pytest.approx(0.020)
     assert record["fired_monotonic_s"] == pytest.approx(T0_S + 0.011)  # the 11th SYNC's
     assert faulty.emulator.summary()["faults"] == []  # a sensor fault is no drive fault
@@ -265,8 +280,14 @@ def test_drive_fault_trips_at_its_plant_time_and_clear_fault_then_enable_recover
     assert b.encoder(frames, 1).status & EncoderStatus.FAULT
     assert b.emulator.drives[1].torque_nm == 0.0 and b.emulator.drives[0].state is DriveState.ENABLED
     assert b.emulator.summary()["faults"] == [
-        {"joint": "joint2", "node": 2, "fault": "internal", "watchdog": False, "plant_time_s": pytest.approx(0.005),
-         "monotonic_s": pytest.approx(T0_S + 0.006)}
+        {
+            "joint": "joint2",
+            "node": 2,
+            "fault": "internal",
+            "watchdog": False,
+            "plant_time_s": pytest.approx(0.005),
+            "monotonic_s": pytest.approx(T0_S + 0.006),
+        }
     ]
     b.command((1.0, 1.0))
     assert b.emulator.drives[1].current_a == 0.0  # a faulted drive applies nothing
@@ -275,7 +296,9 @@ def test_drive_fault_trips_at_its_plant_time_and_clear_fault_then_enable_recover
     b.control(ControlCommand.CLEAR_FAULT, 1)
     b.control(ControlCommand.ENABLE, 1)
     assert [(s.state, s.fault) for s in b.statuses(b.frames(), 1)] == [
-        (DriveState.DISABLED, FaultCode.NONE), (DriveState.ENABLED, FaultCode.NONE)]
+        (DriveState.DISABLED, FaultCode.NONE),
+        (DriveState.ENABLED, FaultCode.NONE),
+    ]
     b.command((1.0, 2.0))
     assert b.emulator.drives[1].current_a == 2.0
     for k in range(6, 10):  # a one-shot: it does not come back
@@ -299,7 +322,9 @@ def test_drive_fault_in_realtime_trips_at_its_own_instant(bench):
     b.emulator.poll(0.0)
     assert [(s.state, s.fault) for s in b.statuses(b.frames(), 0)][0] == (DriveState.FAULT, FaultCode.INTERNAL)
     (record,) = b.injected()
-    assert record["fired_plant_time_s"] == pytest.approx(0.05) and record["fired_monotonic_s"] == pytest.approx(T0_S + 0.05)
+    assert record["fired_plant_time_s"] == pytest.approx(0.05) and record["fired_monotonic_s"] == pytest.approx(
+        T0_S + 0.05
+    )
     assert b.emulator.plant_time_s == pytest.approx(0.2)
 
 
@@ -336,7 +361,12 @@ def test_drive_silent_sends_nothing_ignores_commands_and_trips_its_own_watchdog(
             frames = b.frames()
             assert b.statuses(frames, 0) == [] and len(b.statuses(frames, 1)) == 1
     drive1, drive2 = b.emulator.drives
-    assert (drive1.state, drive1.fault, drive1.current_a, drive1.torque_nm) == (DriveState.FAULT, FaultCode.WATCHDOG, 0.0, 0.0)
+    assert (drive1.state, drive1.fault, drive1.current_a, drive1.torque_nm) == (
+        DriveState.FAULT,
+        FaultCode.WATCHDOG,
+        0.0,
+        0.0,
+    )
     assert drive1.rejected_total == 0  # lost, not rejected: the drive never saw them
     assert (drive2.state, drive2.current_a) == (DriveState.ENABLED, 1.0)
     (trip,) = b.emulator.summary()["faults"]
@@ -372,12 +402,14 @@ def test_a_silent_drive_at_0_never_sends_its_first_status(bench):
 
 
 def test_every_kind_is_validated_with_its_keys():
-    faults = EmulatorFaults([
-        parse_fault("encoder-freeze:joint=1,at_s=1.5,duration_s=0.25"),
-        parse_fault("encoder-jump:joint=2,counts=-0x10"),
-        parse_fault("drive-fault:joint=2,at_s=3"),
-        parse_fault("drive-silent:joint=1,at_s=2,duration_s=1"),
-    ])
+    faults = EmulatorFaults(
+        [
+            parse_fault("encoder-freeze:joint=1,at_s=1.5,duration_s=0.25"),
+            parse_fault("encoder-jump:joint=2,counts=-0x10"),
+            parse_fault("drive-fault:joint=2,at_s=3"),
+            parse_fault("drive-silent:joint=1,at_s=2,duration_s=1"),
+        ]
+    )
     assert set(KINDS) == {f.kind for f in faults}
     assert list(faults) == [
         InjectedFault("encoder-freeze", 1, 1.5, 0.25, 0, "--fault 'encoder-freeze:joint=1,at_s=1.5,duration_s=0.25'"),
@@ -386,30 +418,40 @@ def test_every_kind_is_validated_with_its_keys():
         InjectedFault("drive-silent", 1, 2.0, 1.0, 0, "--fault 'drive-silent:joint=1,at_s=2,duration_s=1'"),
     ]
     assert [(e.time_s, e.starts, e.fault) for e in faults.events] == [
-        (0.0, True, 1), (1.5, True, 0), (1.75, False, 0), (2.0, True, 3), (3.0, False, 3), (3.0, True, 2)]
+        (0.0, True, 1),
+        (1.5, True, 0),
+        (1.75, False, 0),
+        (2.0, True, 3),
+        (3.0, False, 3),
+        (3.0, True, 2),
+    ]
 
 
 def test_at_the_same_instant_an_end_comes_before_a_start():
-    faults = EmulatorFaults([parse_fault("encoder-freeze:joint=1,at_s=1,duration_s=1"),
-                             parse_fault("encoder-freeze:joint=1,at_s=2")][::-1])
+    faults = EmulatorFaults(
+        [parse_fault("encoder-freeze:joint=1,at_s=1,duration_s=1"), parse_fault("encoder-freeze:joint=1,at_s=2")][::-1]
+    )
     assert [(e.time_s, e.starts) for e in faults.events] == [(1.0, True), (2.0, False), (2.0, True)]
 
 
-@pytest.mark.parametrize("text, key, words", [
-    ("bogus:joint=1", "", "unknown fault kind 'bogus'"),
-    ("encoder-freeze:joint=1,speed=3", "speed", "unknown key"),
-    ("encoder-freeze:joint=3", "joint", "at most 2"),
-    ("encoder-freeze:joint=0", "joint", "at least 1"),
-    ("encoder-freeze", "joint", "required"),
-    ("encoder-freeze:joint=1.0", "joint", "integer"),
-    ("drive-silent:joint=1,duration_s=-1", "duration_s", "at least 0"),
-    ("drive-silent:joint=1,duration_s=0", "duration_s", "positive"),
-    ("encoder-freeze:joint=1,at_s=-0.5", "at_s", "at least 0"),
-    ("encoder-jump:joint=1", "counts", "required"),
-    ("encoder-jump:joint=1,counts=1.5", "counts", "integer"),
-    ("drive-fault:joint=1,duration_s=1", "duration_s", "unknown key"),
-    ("encoder-jump:joint=2,counts=5,at_s=fast", "at_s", "number"),
-])
+@pytest.mark.parametrize(
+    "text, key, words",
+    [
+        ("bogus:joint=1", "", "unknown fault kind 'bogus'"),
+        ("encoder-freeze:joint=1,speed=3", "speed", "unknown key"),
+        ("encoder-freeze:joint=3", "joint", "at most 2"),
+        ("encoder-freeze:joint=0", "joint", "at least 1"),
+        ("encoder-freeze", "joint", "required"),
+        ("encoder-freeze:joint=1.0", "joint", "integer"),
+        ("drive-silent:joint=1,duration_s=-1", "duration_s", "at least 0"),
+        ("drive-silent:joint=1,duration_s=0", "duration_s", "positive"),
+        ("encoder-freeze:joint=1,at_s=-0.5", "at_s", "at least 0"),
+        ("encoder-jump:joint=1", "counts", "required"),
+        ("encoder-jump:joint=1,counts=1.5", "counts", "integer"),
+        ("drive-fault:joint=1,duration_s=1", "duration_s", "unknown key"),
+        ("encoder-jump:joint=2,counts=5,at_s=fast", "at_s", "number"),
+    ],
+)
 def test_a_bad_spec_raises_naming_the_fault_and_the_key(text, key, words):
     with pytest.raises(FaultSpecError) as raised:
         EmulatorFaults([parse_fault(text)])
@@ -423,7 +465,9 @@ def test_a_bad_table_names_the_file_and_the_fault(tmp_path):
     from hil_common.fault_spec import load_fault_file
 
     path = tmp_path / "x.toml"
-    path.write_text('[[fault]]\nkind = "encoder-freeze"\njoint = 1\n\n[[fault]]\nkind = "drive-silent"\njoint = 2\nduraton_s = 1\n')
+    path.write_text(
+        '[[fault]]\nkind = "encoder-freeze"\njoint = 1\n\n[[fault]]\nkind = "drive-silent"\njoint = 2\nduraton_s = 1\n'
+    )
     with pytest.raises(FaultSpecError, match=r"x\.toml: fault\[1\]: duraton_s: unknown key"):
         EmulatorFaults(load_fault_file(path))
 
@@ -434,8 +478,14 @@ def test_the_emulator_validates_specs_against_the_rig(scara):
         with pytest.raises(FaultSpecError, match="joint"):
             Emulator(scara[0], scara[1], bus, Q0, (0.0, 0.0), faults=[parse_fault("drive-fault:joint=3")])
         with pytest.raises(ValueError, match="3 joints"):
-            Emulator(scara[0], scara[1], bus, Q0, (0.0, 0.0),
-                     faults=EmulatorFaults([FaultSpec("drive-fault", {"joint": 3}, "test")], joints=3))
+            Emulator(
+                scara[0],
+                scara[1],
+                bus,
+                Q0,
+                (0.0, 0.0),
+                faults=EmulatorFaults([FaultSpec("drive-fault", {"joint": 3}, "test")], joints=3),
+            )
     finally:
         bus.shutdown()
 
@@ -457,12 +507,15 @@ def _one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
     return err
 
 
-@pytest.mark.parametrize("extra, words", [
-    (["--fault", "bogus"], "unknown fault kind 'bogus'"),
-    (["--fault", "encoder-freeze:joint=1", "--fault", "drive-silent:joint=3"], "joint: must be at most 2"),
-    (["--fault", "encoder-jump:joint=1,counts"], "'counts' is not key=value"),
-    (["--faults", "/nonexistent/faults.toml"], "/nonexistent/faults.toml"),
-])
+@pytest.mark.parametrize(
+    "extra, words",
+    [
+        (["--fault", "bogus"], "unknown fault kind 'bogus'"),
+        (["--fault", "encoder-freeze:joint=1", "--fault", "drive-silent:joint=3"], "joint: must be at most 2"),
+        (["--fault", "encoder-jump:joint=1,counts"], "'counts' is not key=value"),
+        (["--faults", "/nonexistent/faults.toml"], "/nonexistent/faults.toml"),
+    ],
+)
 def test_hil_emulate_refuses_a_bad_fault_with_one_line_exit_2(capsys, extra, words):
     channel = f"virtual:test-faults-cli-{next(_CHANNELS)}"
     assert main(["--rig", "scara", "--can", channel, "--no-zenoh", *extra]) == 2
@@ -474,22 +527,43 @@ def test_hil_emulate_injects_the_faults_it_is_given(capsys, monkeypatch):
 
     monkeypatch.setattr(Emulator, "serve", lambda self, should_stop: None)  # the first poll only
     channel = f"virtual:test-faults-cli-{next(_CHANNELS)}"
-    assert main(["--rig", "scara", "--can", channel, "--no-zenoh", "--json",
-                 "--fault", "drive-fault:joint=1", "--fault", "drive-silent:joint=2,at_s=1"]) == 0
+    assert (
+        main(
+            [
+                "--rig",
+                "scara",
+                "--can",
+                channel,
+                "--no-zenoh",
+                "--json",
+                "--fault",
+                "drive-fault:joint=1",
+                "--fault",
+                "drive-silent:joint=2,at_s=1",
+            ]
+        )
+        == 0
+    )
     captured = capsys.readouterr()
     assert "2 injected faults" in captured.err.splitlines()[0]
     summary = json.loads(captured.out)
     assert [(f["kind"], f["joint"], f["fired_plant_time_s"]) for f in summary["injected_faults"]] == [
-        ("drive-fault", 1, 0.0), ("drive-silent", 2, None)]
+        ("drive-fault", 1, 0.0),
+        ("drive-silent", 2, None),
+    ]
     assert [(d["state"], d["fault"]) for d in summary["drives"]] == [("fault", "internal"), ("disabled", "none")]
 
 
 def test_hil_emulate_schedules_file_faults_then_command_line_faults():
-    args = build_parser().parse_args(["--rig", "scara", "--faults", "configs/faults/encoder-freeze.toml",
-                                      "--fault", "drive-fault:joint=2,at_s=4"])
+    args = build_parser().parse_args(
+        ["--rig", "scara", "--faults", "configs/faults/encoder-freeze.toml", "--fault", "drive-fault:joint=2,at_s=4"]
+    )
     faults = fault_schedule(args, 2)
     assert [(f.kind, f.joint, f.at_s) for f in faults] == [
-        ("encoder-freeze", 1, 2.0), ("encoder-freeze", 2, 3.0), ("drive-fault", 2, 4.0)]
+        ("encoder-freeze", 1, 2.0),
+        ("encoder-freeze", 2, 3.0),
+        ("drive-fault", 2, 4.0),
+    ]
 
 
 def test_the_summary_table_lists_injected_faults(bench):
@@ -497,7 +571,10 @@ def test_the_summary_table_lists_injected_faults(bench):
     for k in range(4):
         b.sync(k)
     text = format_summary(b.emulator.summary())
-    assert "injected: drive-silent on joint1 (node 1) at_s 0: fired at plant time 0.0000 s, ended at 0.0020 s, 0 frames lost" in text
+    assert (
+        "injected: drive-silent on joint1 (node 1) at_s 0: fired at plant time 0.0000 s, ended at 0.0020 s, 0 frames lost"
+        in text
+    )
     assert "injected: encoder-jump -7 counts on joint2 (node 2) at_s 5: not reached" in text
 
 
@@ -507,7 +584,9 @@ def test_the_cohosted_emulator_takes_faults(scara):
 
     rig, robot = scara
     trajectory = load_trajectory(robot.trajectory)
-    _, bus, emulator_bus = cohosted_bus(rig, robot, trajectory, robot.start, faults=[parse_fault("drive-fault:joint=2")])
+    _, bus, emulator_bus = cohosted_bus(
+        rig, robot, trajectory, robot.start, faults=[parse_fault("drive-fault:joint=2")]
+    )
     try:
         codec = NodeCodec(rig.joints[1].node_id)
         statuses = []

@@ -23,27 +23,70 @@ def _event(kind: str, **data: object) -> bytes:
     return messages.dumps(messages.event(kind, kind, 1_000, **data))
 
 
-def write_recording(path: Path, cycles: range | list[int] = range(N), run: int = 1, start: bool = True,
-                    end: bool = True, hold: int = 0, recording_meta: bool = True) -> Path:
+def write_recording(
+    path: Path,
+    cycles: range | list[int] = range(N),
+    run: int = 1,
+    start: bool = True,
+    end: bool = True,
+    hold: int = 0,
+    recording_meta: bool = True,
+) -> Path:
     cycles = list(cycles)
     with RecordingWriter(path) as writer:
         if recording_meta:
-            writer.add_metadata("recording", {"rig": "rigr", "config": "absent: no answer on hil/rigr/config within 1 s"})
+            writer.add_metadata(
+                "recording", {"rig": "rigr", "config": "absent: no answer on hil/rigr/config within 1 s"}
+            )
         if start:
-            writer.write_zenoh(KEYS.events, _event("run-start", run=run, robot="scara", controller="pd", space="operational",
-                                                   trajectory="t", period_s=0.001, timing="realtime"), "application/json", 1)
+            writer.write_zenoh(
+                KEYS.events,
+                _event(
+                    "run-start",
+                    run=run,
+                    robot="scara",
+                    controller="pd",
+                    space="operational",
+                    trajectory="t",
+                    period_s=0.001,
+                    timing="realtime",
+                ),
+                "application/json",
+                1,
+            )
         for i, k in enumerate(cycles):
             writer.write_zenoh(KEYS.state, synthetic_sample(run, k, 0.001, 10 + k), state.BINARY_ENCODING, 10 + i)
             if i % 1000 == 0:
                 writer.write_zenoh(KEYS.status, status_message("rigr", run, k, 5), "application/json", 10 + i)
                 writer.write_zenoh(KEYS.stats, stats_message(1000, 5), "application/json", 10 + i)
         if end:
-            writer.write_zenoh(KEYS.events, _event("run-end", run=run, result={"cycles": len(cycles), "max_error_m": 1.0}),
-                               "application/json", 10 + len(cycles))
+            writer.write_zenoh(
+                KEYS.events,
+                _event("run-end", run=run, result={"cycles": len(cycles), "max_error_m": 1.0}),
+                "application/json",
+                10 + len(cycles),
+            )
         last = cycles[-1] if cycles else -1
         for h in range(hold):
-            payload = state.encode(run, last + 1 + h, state.PHASE_HOLD, 0.0, 0, 0, 0, 0, (0, 0), (0, 0), (math.nan,) * 2,
-                                   (0, 0), (0, 0), (0, 0), (0, 0), (0, 0), (False, False))
+            payload = state.encode(
+                run,
+                last + 1 + h,
+                state.PHASE_HOLD,
+                0.0,
+                0,
+                0,
+                0,
+                0,
+                (0, 0),
+                (0, 0),
+                (math.nan,) * 2,
+                (0, 0),
+                (0, 0),
+                (0, 0),
+                (0, 0),
+                (0, 0),
+                (False, False),
+            )
             writer.write_zenoh(KEYS.state, payload, state.BINARY_ENCODING, 20 + len(cycles) + h)
         writer.add_metadata("recording-end", {"state_samples": len(cycles) + hold})
     return path
@@ -73,7 +116,10 @@ def test_a_closed_recording_reads_through_its_summary_with_arrays_per_run(full):
     assert run.continuity is not None and run.continuity.hold_samples == 20
     assert len(recording.status) == 3 and len(recording.stats) == 3 and recording.stats[0].message["cycles"] == 1000
     assert [e.message["kind"] for e in recording.events] == ["run-start", "run-end"]
-    assert recording.metadata["run-1"]["period_s"] == 0.001 and recording.metadata["recording-end"]["state_samples"] == N + 20
+    assert (
+        recording.metadata["run-1"]["period_s"] == 0.001
+        and recording.metadata["recording-end"]["state_samples"] == N + 20
+    )
     assert recording.missing == ["the controller's config answer is absent: no answer on hil/rigr/config within 1 s"]
 
 
@@ -145,8 +191,9 @@ def test_a_recording_begun_during_a_run_says_which_cycles_it_lacks(tmp_path):
 
 
 def test_without_run_events_or_recorder_metadata_each_absence_is_named(tmp_path):
-    recording = read_recording(write_recording(tmp_path / "bare.mcap", range(100), start=False, end=False,
-                                               recording_meta=False))
+    recording = read_recording(
+        write_recording(tmp_path / "bare.mcap", range(100), start=False, end=False, recording_meta=False)
+    )
     (run,) = recording.runs
     assert run.start is None and run.end is None and run.result is None and run.expected_trajectory_samples is None
     assert any("no run-end event (the run had not ended" in m for m in run.missing)
@@ -159,7 +206,9 @@ def test_runs_are_separated_by_run_number(tmp_path):
     with RecordingWriter(path) as writer:
         for run in (1, 2):
             for k in range(50):
-                writer.write_zenoh(KEYS.state, synthetic_sample(run, k, 0.001, k), state.BINARY_ENCODING, run * 1000 + k)
+                writer.write_zenoh(
+                    KEYS.state, synthetic_sample(run, k, 0.001, k), state.BINARY_ENCODING, run * 1000 + k
+                )
     recording = read_recording(path)
     assert [r.run for r in recording.runs] == [1, 2]
     assert all(len(r.state) == 50 and r.state["cycle"].tolist() == list(range(50)) for r in recording.runs)

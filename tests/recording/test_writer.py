@@ -15,15 +15,19 @@ import can
 import pytest
 import zenoh
 from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
 from mcap.records import Message
+from mcap.stream_reader import StreamReader
 
 from hil.recording.continuity import Continuity
 from hil.recording.reader import read_recording
 from hil.recording.recorder import Recorder, RecorderOptions
 from hil.recording.synthetic import stats_message, status_message, synthetic_sample
 from hil.recording.writer import (
-    CHUNK_SIZE, RecordingExistsError, RecordingWriteError, RecordingWriter, metadata_values,
+    CHUNK_SIZE,
+    RecordingExistsError,
+    RecordingWriteError,
+    RecordingWriter,
+    metadata_values,
 )
 from hil.telemetry import messages, state
 from hil.telemetry.keys import RigKeys
@@ -36,7 +40,9 @@ def _event(kind: str, stamp_ns: int, **data: object) -> bytes:
     return messages.dumps(messages.event(kind, kind, stamp_ns, **data))
 
 
-def _read_all(path: Path) -> tuple[dict[str, tuple[str, str, str]], dict[str, list[tuple[int, int, int, bytes]]], dict[str, dict[str, str]]]:
+def _read_all(
+    path: Path,
+) -> tuple[dict[str, tuple[str, str, str]], dict[str, list[tuple[int, int, int, bytes]]], dict[str, dict[str, str]]]:
     """topic → (schema name, schema encoding, message encoding); topic → messages; metadata."""
     channels: dict[str, tuple[str, str, str]] = {}
     msgs: dict[str, list[tuple[int, int, int, bytes]]] = {}
@@ -45,7 +51,9 @@ def _read_all(path: Path) -> tuple[dict[str, tuple[str, str, str]], dict[str, li
         for schema, channel, message in reader.iter_messages():
             assert schema is not None
             channels.setdefault(channel.topic, (schema.name, schema.encoding, channel.message_encoding))
-            msgs.setdefault(channel.topic, []).append((message.log_time, message.publish_time, message.sequence, message.data))
+            msgs.setdefault(channel.topic, []).append(
+                (message.log_time, message.publish_time, message.sequence, message.data)
+            )
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     return channels, msgs, metadata
 
@@ -54,8 +62,14 @@ def test_every_kind_of_sample_gets_its_channel_schema_and_times(tmp_path):
     path = tmp_path / "w.mcap"
     payloads = [synthetic_sample(3, k, 0.001, 5_000_000 + k * 1_000_000) for k in range(5)]
     with RecordingWriter(path) as writer:
-        writer.write_zenoh(KEYS.events, _event("run-start", 4_000_000_123, run=3, robot="scara", controller="pd",
-                                               space="operational", period_s=0.001), messages.JSON_ENCODING, 100)
+        writer.write_zenoh(
+            KEYS.events,
+            _event(
+                "run-start", 4_000_000_123, run=3, robot="scara", controller="pd", space="operational", period_s=0.001
+            ),
+            messages.JSON_ENCODING,
+            100,
+        )
         for k, payload in enumerate(payloads):
             writer.write_zenoh(KEYS.state, payload, state.BINARY_ENCODING, 1000 + k)
         writer.write_zenoh(KEYS.status, status_message("rigw", 3, 4, 77), messages.JSON_ENCODING, 2000)
@@ -72,7 +86,9 @@ def test_every_kind_of_sample_gets_its_channel_schema_and_times(tmp_path):
     }
     states = msgs[KEYS.state]
     assert [json.loads(data) for *_, data in states] == [state.to_json_dict(state.decode(p)) for p in payloads]
-    assert [(log, pub, seq) for log, pub, seq, _ in states] == [(1000 + k, 5_000_000 + k * 1_000_000, k) for k in range(5)]
+    assert [(log, pub, seq) for log, pub, seq, _ in states] == [
+        (1000 + k, 5_000_000 + k * 1_000_000, k) for k in range(5)
+    ]
     # an event's publish time is its own timestamp; status and stats use their stamp_ns
     assert msgs[KEYS.events][0][:2] == (100, 4_000_000_123)
     assert msgs[KEYS.status][0][:2] == (2000, 77) and msgs[KEYS.stats][0][:2] == (2001, 88)
@@ -228,14 +244,22 @@ def test_overwriting_writers_in_threads_leave_one_whole_file(tmp_path):
 
 def test_metadata_values_are_json_text():
     assert metadata_values({"s": "pd", "f": 0.5, "l": [1, 2], "d": {"kp": math.inf}, "n": None}) == {
-        "s": '"pd"', "f": "0.5", "l": "[1,2]", "d": '{"kp":null}', "n": "null",
+        "s": '"pd"',
+        "f": "0.5",
+        "l": "[1,2]",
+        "d": '{"kp":null}',
+        "n": "null",
     }
 
 
 @pytest.mark.parametrize(
     ("cycles", "phases", "expected"),
     [
-        ([0, 1, 2, 3], [0, 0, 0, 1], dict(samples=4, gaps=0, missing=0, out_of_order=0, trajectory_samples=3, hold_samples=1)),
+        (
+            [0, 1, 2, 3],
+            [0, 0, 0, 1],
+            dict(samples=4, gaps=0, missing=0, out_of_order=0, trajectory_samples=3, hold_samples=1),
+        ),
         ([0, 1, 5, 6, 9], [0] * 5, dict(samples=5, gaps=2, missing=5, out_of_order=0, last_cycle=9)),
         ([0, 2, 1, 3], [0] * 4, dict(samples=4, gaps=1, missing=1, out_of_order=1)),
         ([0, 1, 1, 2], [0] * 4, dict(samples=4, gaps=0, missing=0, out_of_order=1)),
@@ -275,8 +299,13 @@ def test_recorder_records_zenoh_and_can_keeps_config_and_is_alive(tmp_path, zeno
     a CAN frame sent on a virtual bus recorded with its data, state continuous."""
     hub: zenoh.Session = hub_session  # type: ignore[assignment]
     keys = RigKeys("rigc")
-    answer = {"rig": {"name": "rigc", "period_s": 0.001}, "robot": "scara", "controller": "pd",
-              "gains": {"kp": [1.0, 2.0]}, "trajectory": "circle"}
+    answer = {
+        "rig": {"name": "rigc", "period_s": 0.001},
+        "robot": "scara",
+        "controller": "pd",
+        "gains": {"kp": [1.0, 2.0]},
+        "trajectory": "circle",
+    }
 
     def on_query(query: zenoh.Query) -> None:
         query.reply(keys.config, json.dumps(answer))
@@ -295,8 +324,12 @@ def test_recorder_records_zenoh_and_can_keeps_config_and_is_alive(tmp_path, zeno
         assert ready.wait(10.0)
         pub = hub.declare_publisher(keys.state, encoding=zenoh.Encoding(state.BINARY_ENCODING))
         assert _wait(lambda: pub.matching_status.matching)
-        assert _wait(lambda: [str(r.ok.key_expr) for r in hub.liveliness().get(keys.alive_token("*"), timeout=1.0)
-                              if r.ok] == [keys.alive_token("recorder")])
+        assert _wait(
+            lambda: (
+                [str(r.ok.key_expr) for r in hub.liveliness().get(keys.alive_token("*"), timeout=1.0) if r.ok]
+                == [keys.alive_token("recorder")]
+            )
+        )
         for k in range(200):
             pub.put(synthetic_sample(1, k, 0.001, k))
         sender.send(can.Message(arbitration_id=0x181, data=bytes([1, 2, 3, 4]), is_extended_id=False))

@@ -19,8 +19,11 @@ ACCEPTED = [
     ("start", b"  \n ", {}),  # whitespace only: no payload
     ("start", b'{"trajectory": "bertol-wave"}', {"trajectory": "bertol-wave"}),
     ("start", b'{"controller": "pd-mbt", "duration_s": 2}', {"controller": "pd-mbt", "duration_s": 2}),
-    ("start", b'{"trajectory": "kelly-joint", "controller": "pd-ff", "duration_s": 0.5}',
-     {"trajectory": "kelly-joint", "controller": "pd-ff", "duration_s": 0.5}),
+    (
+        "start",
+        b'{"trajectory": "kelly-joint", "controller": "pd-ff", "duration_s": 0.5}',
+        {"trajectory": "kelly-joint", "controller": "pd-ff", "duration_s": 0.5},
+    ),
     ("stop", b"", {}),
     ("stop", b"{}", {}),
     ("estop", b"", {}),
@@ -31,7 +34,11 @@ ACCEPTED = [
     ("set-gains", b'{"kp_per_s": 10}', {"kp_per_s": 10}),
     ("set-gains", b'{"kp_nm_per_rad": [100, 50.5]}', {"kp_nm_per_rad": [100, 50.5]}),
     ("set-trajectory", b'{"trajectory": "bertol-wave"}', {"trajectory": "bertol-wave"}),
-    ("set-trajectory", b'{"trajectory": "bertol-wave", "duration_s": 1e-3}', {"trajectory": "bertol-wave", "duration_s": 1e-3}),
+    (
+        "set-trajectory",
+        b'{"trajectory": "bertol-wave", "duration_s": 1e-3}',
+        {"trajectory": "bertol-wave", "duration_s": 1e-3},
+    ),
 ]
 
 

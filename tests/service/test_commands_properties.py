@@ -26,7 +26,9 @@ from hil_common.robots import load_robot
 _VERBS = st.one_of(st.sampled_from(VERBS), st.text(max_size=20), st.sampled_from([v.upper() for v in VERBS]))
 _KEYS = st.sampled_from(["trajectory", "controller", "duration_s", "reason", "kp_per_s", "kp_nm_per_rad", "x", ""])
 _NUMBERS = st.one_of(
-    st.integers(), st.integers(-(10**400), 10**400), st.floats(allow_nan=True, allow_infinity=True),
+    st.integers(),
+    st.integers(-(10**400), 10**400),
+    st.floats(allow_nan=True, allow_infinity=True),
     st.sampled_from([0, -0.0, 1e-300, 5e-324, 1e308, 2**63, 10**400, -(10**400)]),
 )
 _JSON = st.recursive(
@@ -37,8 +39,12 @@ _JSON = st.recursive(
 
 
 def _is_duration(value: Any) -> bool:
-    return (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-            and 0 < value <= MAX_DURATION_S)
+    return (
+        isinstance(value, (int, float))
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+        and 0 < value <= MAX_DURATION_S
+    )
 
 
 def refused_or_checked(verb: str, payload: bytes) -> Command | None:
@@ -62,10 +68,33 @@ def test_arbitrary_bytes_give_a_command_or_a_command_error(property_settings):
 
 
 #: Values a schema must refuse or take: beyond every range, of every wrong type.
-_AWKWARD = st.sampled_from([
-    10**400, -(10**400), 2**1000, 0, -0.0, -1, 5e-324, 1e308, math.nan, math.inf, -math.inf, True, False, None,
-    "", " ", "\n", "x", "2", [], [1], {}, {"a": 1},
-])
+_AWKWARD = st.sampled_from(
+    [
+        10**400,
+        -(10**400),
+        2**1000,
+        0,
+        -0.0,
+        -1,
+        5e-324,
+        1e308,
+        math.nan,
+        math.inf,
+        -math.inf,
+        True,
+        False,
+        None,
+        "",
+        " ",
+        "\n",
+        "x",
+        "2",
+        [],
+        [1],
+        {},
+        {"a": 1},
+    ]
+)
 
 
 @st.composite
@@ -149,8 +178,12 @@ def test_json_nested_beyond_the_parsers_limit_is_a_command_error(payload):
 def controllers() -> list[Controller]:
     """A controller of each kind of tunable gains (scalar, per joint) and one without."""
     scara, cicese = load_robot("scara"), load_robot("cicese")
-    return [load_controller("pd", scara), load_controller("pd-mbt", scara), load_controller("pd-ff", cicese),
-            load_controller("sfc-ff", cicese)]
+    return [
+        load_controller("pd", scara),
+        load_controller("pd-mbt", scara),
+        load_controller("pd-ff", cicese),
+        load_controller("sfc-ff", cicese),
+    ]
 
 
 @st.composite

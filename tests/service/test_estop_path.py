@@ -45,10 +45,15 @@ def send(bench: Bench, verb: str, payload: Any = None, timeout_s: float = 15.0, 
     """A query as ``hil cmd`` sends it (timeout in the attachment); returns zenoh's handler."""
     body = raw if raw is not None else json.dumps(payload or {}).encode()
     priority = zenoh.Priority.REAL_TIME if verb == "estop" else zenoh.Priority.INTERACTIVE_HIGH
-    return bench.client.get(RigKeys(bench.rig.name).command(verb), payload=body, timeout=timeout_s,
-                            attachment=json.dumps({"timeout_s": timeout_s}),
-                            consolidation=zenoh.ConsolidationMode.NONE,
-                            congestion_control=zenoh.CongestionControl.BLOCK, priority=priority)
+    return bench.client.get(
+        RigKeys(bench.rig.name).command(verb),
+        payload=body,
+        timeout=timeout_s,
+        attachment=json.dumps({"timeout_s": timeout_s}),
+        consolidation=zenoh.ConsolidationMode.NONE,
+        congestion_control=zenoh.CongestionControl.BLOCK,
+        priority=priority,
+    )
 
 
 def replies(handler: Any) -> list[dict[str, Any]]:
@@ -84,6 +89,7 @@ def never_enabled_after(bench: Bench, since: int) -> bool:
 
 
 # -- the estop is never held up --------------------------------------------------------------
+
 
 def test_estop_while_a_start_is_being_checked_is_answered_at_once_and_the_start_is_refused(bench, monkeypatch):
     checking, checked = threading.Event(), threading.Event()
@@ -137,8 +143,12 @@ def test_estop_while_a_controller_file_is_being_loaded_stops_the_run_at_once(ben
 
 def test_every_one_of_200_concurrent_commands_gets_one_reply_and_the_estop_reaches_the_loop(bench):
     start_running(bench)
-    kinds = [("set-gains", {"kp_per_s": 100.0}), ("start", None), ("set-trajectory", {"trajectory": "bertol-wave"}),
-             ("set-controller", {"controller": "pd-fm-lowcost"})]
+    kinds = [
+        ("set-gains", {"kp_per_s": 100.0}),
+        ("start", None),
+        ("set-trajectory", {"trajectory": "bertol-wave"}),
+        ("set-controller", {"controller": "pd-fm-lowcost"}),
+    ]
     flood = [send(bench, *kinds[i % len(kinds)]) for i in range(200)]
     sent_ns = time.monotonic_ns()
     reply, took = estop(bench, "flood")
@@ -163,12 +173,16 @@ def test_estop_when_idle_is_answered_with_the_zero_current_and_latches(bench):
 
 # -- deadlines -------------------------------------------------------------------------------
 
+
 def test_a_start_whose_sender_gave_up_is_never_carried_out(bench):
     runs = bench.service.run_number
     got = replies(send(bench, "start", {"duration_s": 120}, timeout_s=0.3))  # the check takes longer
     assert got == []  # the client gave up
-    refusal = bench.wait("the service's refusal", lambda: [e for e in bench.events_of("command")
-                                                          if e["data"]["verb"] == "start"], timeout_s=60.0)
+    refusal = bench.wait(
+        "the service's refusal",
+        lambda: [e for e in bench.events_of("command") if e["data"]["verb"] == "start"],
+        timeout_s=60.0,
+    )
     assert not refusal[0]["data"]["ok"]
     assert "deadline passed while the trajectory was being checked" in refusal[0]["data"]["reason"]
     time.sleep(0.2)
@@ -188,8 +202,10 @@ def test_a_command_queued_past_its_deadline_is_refused_unapplied(bench, monkeypa
     late = send(bench, "set-trajectory", {"trajectory": "bertol-wave", "duration_s": 5}, timeout_s=0.5)
     assert replies(late) == []  # its sender gave up while the first was loading
     assert replies(first)[0]["ok"]
-    refusal = bench.wait("the late command's refusal", lambda: [e for e in bench.events_of("command")
-                                                               if e["data"]["verb"] == "set-trajectory"])
+    refusal = bench.wait(
+        "the late command's refusal",
+        lambda: [e for e in bench.events_of("command") if e["data"]["verb"] == "set-trajectory"],
+    )
     assert "deadline passed while it was queued" in refusal[0]["data"]["reason"]
     assert bench.service.trajectory.duration_s == 20.0  # not applied
 
@@ -217,12 +233,16 @@ def test_a_full_command_queue_answers_busy_at_once(bench, monkeypatch):
 
 # -- what an estop accepts and echoes ---------------------------------------------------------
 
-@pytest.mark.parametrize("raw", [
-    json.dumps({"reason": "x" * 10_000}).encode(),  # over the 4096-byte limit of other commands
-    b"\xff\xfe not json",
-    b"[1, 2]",
-    json.dumps({"reason": "line one\nline two \x1b[31mred\x1b[0m"}).encode(),
-])
+
+@pytest.mark.parametrize(
+    "raw",
+    [
+        json.dumps({"reason": "x" * 10_000}).encode(),  # over the 4096-byte limit of other commands
+        b"\xff\xfe not json",
+        b"[1, 2]",
+        json.dumps({"reason": "line one\nline two \x1b[31mred\x1b[0m"}).encode(),
+    ],
+)
 def test_an_estop_is_never_refused_and_echoes_only_printable_text(bench, raw):
     got = replies(send(bench, "estop", raw=raw))
     assert len(got) == 1 and got[0]["ok"] and got[0]["mode"] == "estop"
@@ -233,6 +253,7 @@ def test_an_estop_is_never_refused_and_echoes_only_printable_text(bench, raw):
 
 
 # -- the pieces ------------------------------------------------------------------------------
+
 
 def test_a_request_is_withdrawn_until_committed_and_a_start_only_commits_before_enable():
     queued = LoopRequest("stop")
@@ -250,15 +271,18 @@ class _Query:
         self.attachment = None if attachment is None else zenoh.ZBytes(attachment)
 
 
-@pytest.mark.parametrize(("attachment", "timeout_s"), [
-    (b'{"timeout_s": 2}', 2.0),
-    (b'{"timeout_s": 0.5}', 0.5),
-    (None, controller_service.COMMAND_TIMEOUT_S / DEADLINE_SHARE),
-    (b"garbage", controller_service.COMMAND_TIMEOUT_S / DEADLINE_SHARE),
-    (b'{"timeout_s": -1}', controller_service.COMMAND_TIMEOUT_S / DEADLINE_SHARE),
-    (b'{"timeout_s": 1e308}', controller_service.COMMAND_TIMEOUT_S / DEADLINE_SHARE),
-    (f'{{"timeout_s": {MAX_TIMEOUT_S}}}'.encode(), MAX_TIMEOUT_S),
-    (b'{"timeout_s": true}', controller_service.COMMAND_TIMEOUT_S / DEADLINE_SHARE),
-])
+@pytest.mark.parametrize(
+    ("attachment", "timeout_s"),
+    [
+        (b'{"timeout_s": 2}', 2.0),
+        (b'{"timeout_s": 0.5}', 0.5),
+        (None, controller_service.COMMAND_TIMEOUT_S / DEADLINE_SHARE),
+        (b"garbage", controller_service.COMMAND_TIMEOUT_S / DEADLINE_SHARE),
+        (b'{"timeout_s": -1}', controller_service.COMMAND_TIMEOUT_S / DEADLINE_SHARE),
+        (b'{"timeout_s": 1e308}', controller_service.COMMAND_TIMEOUT_S / DEADLINE_SHARE),
+        (f'{{"timeout_s": {MAX_TIMEOUT_S}}}'.encode(), MAX_TIMEOUT_S),
+        (b'{"timeout_s": true}', controller_service.COMMAND_TIMEOUT_S / DEADLINE_SHARE),
+    ],
+)
 def test_the_deadline_is_a_share_of_the_senders_timeout(attachment, timeout_s):
     assert deadline_of(_Query(attachment), 1_000) == 1_000 + int(DEADLINE_SHARE * timeout_s * 1e9)  # type: ignore[arg-type]

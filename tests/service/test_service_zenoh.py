@@ -36,14 +36,14 @@ from hil.control.base import Controller
 from hil.control.gains import gains_of, with_gains
 from hil.loop.controller_loop import torque_limits
 from hil.loop.session import cohosted_bus, resolve_rig
+from hil.run.start import start_state
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
-from hil.run.start import start_state
 from hil.telemetry import messages, state
 from hil.telemetry.keys import RigKeys
 from hil.trajectories import load_trajectory
-from plant_emulator.cohosted import LeanVirtualBus
 from hil_common.robots import load_robot
+from plant_emulator.cohosted import LeanVirtualBus
 
 STATS_NAMES = [name for name, _, _ in messages.STATS_KEYS]
 LONG_S = 30.0  # the trajectory of runs that a command must reach mid-run [s]
@@ -67,8 +67,14 @@ class Service:
         Replace the rig's encoders and velocity estimate by ideal ones (noise-free torques).
     """
 
-    def __init__(self, hub: zenoh.Session, client: zenoh.Session, rig_name: str = "scara", duration_s: float = 1.0,
-                 ideal_sensors: bool = False) -> None:
+    def __init__(
+        self,
+        hub: zenoh.Session,
+        client: zenoh.Session,
+        rig_name: str = "scara",
+        duration_s: float = 1.0,
+        ideal_sensors: bool = False,
+    ) -> None:
         rig = resolve_rig(rig_name)
         self.robot = load_robot(rig.robot)
         self.trajectory = load_trajectory(self.robot.trajectory, duration_s)
@@ -151,7 +157,9 @@ class Service:
         self.drain()
         return self.status[-1]
 
-    def wait_status(self, what: str, ready: Callable[[dict[str, Any]], bool], timeout_s: float = WAIT_S) -> dict[str, Any]:
+    def wait_status(
+        self, what: str, ready: Callable[[dict[str, Any]], bool], timeout_s: float = WAIT_S
+    ) -> dict[str, Any]:
         """The first status published from now on that satisfies ``ready``."""
         self.drain()
         seen = len(self.status)
@@ -192,8 +200,9 @@ class Service:
         return config
 
     def alive(self) -> list[str]:
-        return sorted(str(r.ok.key_expr) for r in self.client.liveliness().get(self.keys.alive, timeout=2.0)
-                      if r.ok is not None)
+        return sorted(
+            str(r.ok.key_expr) for r in self.client.liveliness().get(self.keys.alive, timeout=2.0) if r.ok is not None
+        )
 
     def start_and_wait_running(self, payload: bytes | str = b"") -> dict[str, Any]:
         reply = self.cmd("start", payload)
@@ -207,8 +216,13 @@ class Service:
         codec = NodeCodec(node)
         bus = LeanVirtualBus(channel=self.rig.bus.channel)
         try:
-            bus.send(can.Message(arbitration_id=codec.drive_control_id, is_extended_id=False,
-                                 data=codec.encode_drive_control(ControlCommand.QUICK_STOP)))
+            bus.send(
+                can.Message(
+                    arbitration_id=codec.drive_control_id,
+                    is_extended_id=False,
+                    data=codec.encode_drive_control(ControlCommand.QUICK_STOP),
+                )
+            )
         finally:
             bus.shutdown()
 
@@ -258,7 +272,10 @@ def make_service(hub_session: zenoh.Session, client_session: zenoh.Session) -> I
 
 # -- the checks every run gets -----------------------------------------------------------------
 
-def check_state(svc: Service, run: int, trajectory_cycles: int | None = None) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+
+def check_state(
+    svc: Service, run: int, trajectory_cycles: int | None = None
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """Check run ``run``'s state samples; returns its phase-0 and phase-1 samples.
 
     - cycle indices continuous from 0 (lockstep telemetry is lossless), through the hold;
@@ -273,8 +290,10 @@ def check_state(svc: Service, run: int, trajectory_cycles: int | None = None) ->
     """
     if trajectory_cycles is None:
         trajectory_cycles = svc.run_end(run)["data"]["result"]["cycles"]
-    svc.wait(f"{trajectory_cycles} samples of run {run}",
-             lambda: len(svc.samples(run, state.PHASE_TRAJECTORY)) >= trajectory_cycles)
+    svc.wait(
+        f"{trajectory_cycles} samples of run {run}",
+        lambda: len(svc.samples(run, state.PHASE_TRAJECTORY)) >= trajectory_cycles,
+    )
     samples = svc.samples(run)
     assert samples, f"no state samples of run {run}"
     cycles = [s["cycle"] for s in samples]
@@ -357,8 +376,12 @@ def check_refused(svc: Service, verb: str, payload: bytes | str, reason: str) ->
     assert reason in reply["reason"], reply["reason"]
     assert reply["mode"] == mode_before[0]
     assert (svc.service.mode, svc.service.holding) == mode_before
-    event = svc.wait(f"the command event of {verb}", lambda: [
-        e for e in svc.events_of("command") if e["data"]["verb"] == verb and e["data"]["reason"] == reply["reason"]])[-1]
+    event = svc.wait(
+        f"the command event of {verb}",
+        lambda: [
+            e for e in svc.events_of("command") if e["data"]["verb"] == verb and e["data"]["reason"] == reply["reason"]
+        ],
+    )[-1]
     assert event["data"]["ok"] is False and event["level"] == messages.LEVELS["warning"]
     assert reply["reason"] in event["message"]
     # events are published in order: had the mode changed, its event would be in by now
@@ -367,6 +390,7 @@ def check_refused(svc: Service, verb: str, payload: bytes | str, reason: str) ->
 
 
 # -- idle: heartbeats, config, liveliness ------------------------------------------------------
+
 
 def test_an_idle_service_heartbeats_answers_config_and_is_alive(make_service):
     svc = make_service("scara")
@@ -377,7 +401,11 @@ def test_an_idle_service_heartbeats_answers_config_and_is_alive(make_service):
     status = svc.last_status()
     assert set(status) >= set(messages.STATUS_SCHEMA["required"])
     assert (status["rig"], status["mode"], status["holding"], status["run"]) == ("scara", "idle", False, 0)
-    assert (status["controller"], status["space"], status["trajectory"]) == ("pd-fm-lowcost", "operational", "bertol-wave")
+    assert (status["controller"], status["space"], status["trajectory"]) == (
+        "pd-fm-lowcost",
+        "operational",
+        "bertol-wave",
+    )
     assert (status["cycle"], status["t_s"], status["stop_reason"]) == (None, None, None)
     assert (status["end_of_run"], status["timing"]) == ("hold", "lockstep")
     assert [(d["node"], d["joint"]) for d in status["drives"]] == [(1, "joint1"), (2, "joint2")]
@@ -388,7 +416,7 @@ def test_an_idle_service_heartbeats_answers_config_and_is_alive(make_service):
     counts = (len(svc.status), len(svc.stats), len(svc.events))
     time.sleep(2.5)
     svc.drain()
-    statuses, stats = svc.status[counts[0]:], svc.stats[counts[1]:]
+    statuses, stats = svc.status[counts[0] :], svc.stats[counts[1] :]
     assert 2 <= len(statuses) <= 3 and 2 <= len(stats) <= 3
     assert all(mode_of(s) == ("idle", False) for s in statuses)
     for s in stats:
@@ -406,7 +434,11 @@ def test_an_idle_service_heartbeats_answers_config_and_is_alive(make_service):
     assert (config["robot"], config["controller"], config["space"]) == ("scara", "pd-fm-lowcost", "operational")
     assert config["gains"] == {"kp_per_s": 100.0, "kd_ns_per_m": 200.0}
     assert (config["trajectory"], config["duration_s"], config["period_s"], config["timing"]) == (
-        "bertol-wave", 1.0, 0.001, "lockstep")
+        "bertol-wave",
+        1.0,
+        0.001,
+        "lockstep",
+    )
     assert config["controller_description"]
 
     assert svc.alive() == ["hil/scara/alive/controller"]
@@ -416,6 +448,7 @@ def test_an_idle_service_heartbeats_answers_config_and_is_alive(make_service):
 
 
 # -- a run, on every key -----------------------------------------------------------------------
+
 
 def test_a_run_publishes_state_status_stats_and_events(make_service):
     svc = make_service("scara", duration_s=1.0)
@@ -440,9 +473,19 @@ def test_a_run_publishes_state_status_stats_and_events(make_service):
     positions = [kinds.index(e) for e in expected]
     assert positions == sorted(positions)
     start = svc.events_of("run-start")[0]["data"]
-    assert start == {"run": 1, "rig": "scara", "robot": "scara", "controller": "pd-fm-lowcost", "space": "operational",
-                     "trajectory": "bertol-wave", "duration_s": 1.0, "period_s": 0.001, "timing": "lockstep",
-                     "gains": {"kp_per_s": 100.0, "kd_ns_per_m": 200.0}, "end_of_run": "hold"}
+    assert start == {
+        "run": 1,
+        "rig": "scara",
+        "robot": "scara",
+        "controller": "pd-fm-lowcost",
+        "space": "operational",
+        "trajectory": "bertol-wave",
+        "duration_s": 1.0,
+        "period_s": 0.001,
+        "timing": "lockstep",
+        "gains": {"kp_per_s": 100.0, "kd_ns_per_m": 200.0},
+        "end_of_run": "hold",
+    }
     command = [e for e in svc.events_of("command") if e["data"]["verb"] == "start"][0]
     assert command["data"]["ok"] is True and command["data"]["reason"] is None
     run_end = svc.run_end(1)
@@ -454,7 +497,10 @@ def test_a_run_publishes_state_status_stats_and_events(make_service):
     assert modes[0] == ("idle", False) and ("idle", True) in modes
     assert set(modes) <= {("idle", False), ("enabling", False), ("running", False), ("idle", True)}
     assert [(e["data"]["mode"], e["data"].get("holding")) for e in svc.events_of("mode")][1:] == [
-        ("enabling", False), ("running", False), ("idle", True)]
+        ("enabling", False),
+        ("running", False),
+        ("idle", True),
+    ]
     holding_status = svc.last_status()
     assert holding_status["run"] == 1 and holding_status["cycle"] is not None  # the last sample published
     assert holding_status["t_s"] == pytest.approx(holding_status["cycle"] * 0.001)
@@ -489,7 +535,9 @@ def test_a_run_publishes_state_status_stats_and_events(make_service):
 def stop_to_hold(svc: Service, run: int = 1) -> int:
     """``stop`` mid-run: the arm held where it is, under control; returns the cycle it stopped at."""
     reply = svc.cmd("stop")
-    assert reply["ok"] and re.fullmatch(r"stopped at t = [0-9.]+ s, holding the position under control", reply["message"])
+    assert reply["ok"] and re.fullmatch(
+        r"stopped at t = [0-9.]+ s, holding the position under control", reply["message"]
+    )
     assert reply["mode"] == "idle"  # (holding)
     svc.wait_status("holding", lambda s: mode_of(s) == ("idle", True))
     stopped_at = round(float(re.search(r"t = ([0-9.]+) s", reply["message"]).group(1)) / svc.rig.period_s)
@@ -524,8 +572,12 @@ def test_start_and_set_trajectory_are_refused_while_running(make_service):
     svc.start_and_wait_running()
     check_refused(svc, "start", b"", "already running run 1: stop first")
     check_refused(svc, "start", b'{"controller": "pd"}', "already running run 1: stop first")
-    check_refused(svc, "set-trajectory", b'{"trajectory": "bertol-wave", "duration_s": 1}',
-                  "cannot change the trajectory of a run: stop first")
+    check_refused(
+        svc,
+        "set-trajectory",
+        b'{"trajectory": "bertol-wave", "duration_s": 1}',
+        "cannot change the trajectory of a run: stop first",
+    )
     assert svc.config()["duration_s"] == LONG_S
     stopped_at = stop_to_hold(svc)
     # holding counts as a run too: no new trajectory until the drives are disabled
@@ -558,7 +610,9 @@ def test_shutdown_ends_a_run_or_a_hold_and_disables_the_drives(make_service, hol
     else:
         assert re.fullmatch(r"run 1 stopped by command at t = [0-9.]+ s: \d+ cycles", end["message"])
     tracking, _ = check_state(svc, 1)
-    assert 0 < len(tracking) < LONG_CYCLES and check_result(svc, 1, tracking)["stop_reason"].startswith("stopped by command")
+    assert 0 < len(tracking) < LONG_CYCLES and check_result(svc, 1, tracking)["stop_reason"].startswith(
+        "stopped by command"
+    )
     assert mode_of(svc.status[-1]) == ("idle", False)  # the last status, at close
 
 
@@ -586,9 +640,16 @@ IDLE_REFUSALS = [
     ("set-controller", b'{"controller": "no-such-law"}', "no-such-law"),
     ("set-trajectory", b'{"trajectory": "no-such-trajectory"}', "no-such-trajectory"),
     # a joint-space trajectory for an operational-space law
-    ("set-trajectory", b'{"trajectory": "kelly-joint"}',
-     "controller pd-fm-lowcost works in operational space but trajectory kelly-joint is in joint space"),
-    ("start", b'{"trajectory": "kelly-joint"}', "works in operational space but trajectory kelly-joint is in joint space"),
+    (
+        "set-trajectory",
+        b'{"trajectory": "kelly-joint"}',
+        "controller pd-fm-lowcost works in operational space but trajectory kelly-joint is in joint space",
+    ),
+    (
+        "start",
+        b'{"trajectory": "kelly-joint"}',
+        "works in operational space but trajectory kelly-joint is in joint space",
+    ),
 ]
 
 
@@ -613,11 +674,17 @@ def test_refused_commands_leave_the_mode_as_it_was_and_say_why(make_service):
     assert reply["gains"] == {"kp_per_s": 100.0, "kd_ns_per_m": 200.0}
     reply = svc.cmd("set-gains", b'{"kp_per_s": 80}')
     assert reply["ok"] and reply["gains"] == {"kp_per_s": 80.0, "kd_ns_per_m": 200.0}
-    controller_events = svc.wait("controller events", lambda: len(svc.events_of("controller")) >= 2 and svc.events_of("controller"))
+    controller_events = svc.wait(
+        "controller events", lambda: len(svc.events_of("controller")) >= 2 and svc.events_of("controller")
+    )
     assert controller_events[-1]["data"] == {"controller": "pd-mbt", "gains": {"kp_per_s": 80.0, "kd_ns_per_m": 200.0}}
     config = svc.config()
     assert (config["controller"], config["gains"], config["trajectory"], config["duration_s"]) == (
-        "pd-mbt", {"kp_per_s": 80.0, "kd_ns_per_m": 200.0}, "bertol-wave", 0.5)
+        "pd-mbt",
+        {"kp_per_s": 80.0, "kd_ns_per_m": 200.0},
+        "bertol-wave",
+        0.5,
+    )
     status = svc.wait_status("pd-mbt", lambda s: s["controller"] == "pd-mbt")
     assert mode_of(status) == ("idle", False)
     svc.start_and_wait_running()
@@ -628,6 +695,7 @@ def test_refused_commands_leave_the_mode_as_it_was_and_say_why(make_service):
 
 
 # -- fault and estop ---------------------------------------------------------------------------
+
 
 def test_a_drive_fault_refuses_start_until_cleared(make_service):
     svc = make_service("scara", duration_s=LONG_S)
@@ -650,7 +718,11 @@ def test_a_drive_fault_refuses_start_until_cleared(make_service):
     assert svc.last_status()["mode"] == "fault"
 
     reply = svc.cmd("clear-fault")
-    assert (reply["ok"], reply["message"], reply["mode"]) == (True, "fault cleared, drives disabled; start when ready", "idle")
+    assert (reply["ok"], reply["message"], reply["mode"]) == (
+        True,
+        "fault cleared, drives disabled; start when ready",
+        "idle",
+    )
     svc.wait_status("idle", lambda s: mode_of(s) == ("idle", False) and s["stop_reason"] is None)
     svc.wait_drives("disabled")
     svc.start_and_wait_running(b'{"duration_s": 0.5}')
@@ -703,6 +775,7 @@ def test_estop_from_running_and_from_holding_disables_the_drives(make_service):
 
 # -- bumpless switches -------------------------------------------------------------------------
 
+
 def check_bumpless(svc: Service, old: Controller, new: Controller, reply: dict[str, Any]) -> dict[str, float]:
     """The switch's torques, recomputed from the samples: exactly the blend of both laws, and no
     step larger than the bound the blend allows.
@@ -727,8 +800,9 @@ def check_bumpless(svc: Service, old: Controller, new: Controller, reply: dict[s
     ~0.01 N·m, the jump ~1 N·m).
     """
     blend = round(svc.rig.service.switch_blend_s / svc.rig.period_s)
-    match = re.fullmatch(rf"switched to {re.escape(new.name)} at t = ([0-9.]+) s \(blended over (\d+) cycles\)",
-                         reply["message"])
+    match = re.fullmatch(
+        rf"switched to {re.escape(new.name)} at t = ([0-9.]+) s \(blended over (\d+) cycles\)", reply["message"]
+    )
     assert match, reply["message"]
     assert int(match.group(2)) == blend == 50
     s = round(float(match.group(1)) / svc.rig.period_s)
@@ -737,7 +811,7 @@ def check_bumpless(svc: Service, old: Controller, new: Controller, reply: dict[s
     samples = svc.samples(1)
     assert [x["cycle"] for x in samples] == list(range(len(samples)))
     assert s > 1, "switched before the first cycle"
-    assert all(x["phase"] == state.PHASE_TRAJECTORY for x in samples[:s + after + 1]), "switched after the trajectory"
+    assert all(x["phase"] == state.PHASE_TRAJECTORY for x in samples[: s + after + 1]), "switched after the trajectory"
     lim = torque_limits(svc.rig, svc.robot)
 
     def law(controller: Controller, x: dict[str, Any]) -> tuple[float, float]:
@@ -803,11 +877,16 @@ def test_set_gains_mid_run_switches_without_a_torque_jump(make_service):
 
 # -- the CICESE arm (joint space) --------------------------------------------------------------
 
+
 def test_the_cicese_arm_runs_in_joint_space_and_holds(make_service):
     svc = make_service("cicese", duration_s=1.0)
     status = svc.last_status()
     assert (status["rig"], status["controller"], status["space"], status["trajectory"]) == (
-        "cicese", "sfc-ff", "joint", "kelly-joint")
+        "cicese",
+        "sfc-ff",
+        "joint",
+        "kelly-joint",
+    )
     check_refused(svc, "set-gains", b'{"kp_nm_per_rad": [1, 1]}', "controller sfc-ff has no tunable gains")
     check_refused(svc, "start", b'{"controller": "pd-mbt"}', "has gains for robot 'scara', not 'cicese'")
     check_refused(svc, "set-trajectory", b'{"trajectory": "bertol-wave"}', "sfc-ff works in joint space")

@@ -11,7 +11,6 @@ from typing import Any
 import numpy as np
 import pytest
 
-from hil_common.config import load_toml
 from hil.control import load_controller, operational
 from hil.control.base import Controller
 from hil.control.joint import SfcFeedforwardParams
@@ -21,11 +20,12 @@ from hil.control.vectorised.fuzzy import population_evaluator
 from hil.fuzzy.sectorial import load_sectorial
 from hil.fuzzy.takagi_sugeno import FuzzyDomainError, FuzzyInput, MembershipFunction, TakagiSugeno
 from hil.run import metrics
-from hil.sim.batch import simulate_population
 from hil.run.record import summarise
-from hil.sim.simulate import SimulationError, simulate
 from hil.run.start import TrajectoryError, start_state
+from hil.sim.batch import simulate_population
+from hil.sim.simulate import SimulationError, simulate
 from hil.trajectories import load_trajectory
+from hil_common.config import load_toml
 from hil_common.robots import Robot, load_robot
 
 #: Relative agreement of every figure (issue 14).
@@ -66,7 +66,9 @@ def _sfc_member(base: Controller, scale: float) -> Controller:
             output_nm=tuple(v * scale for v in sfc.output_nm),
         )
         phis.append(scaled.compile())
-    params = SfcFeedforwardParams(arm=base.params.arm, phi=(phis[0], phis[1]), viscous_nms_per_rad=base.params.viscous_nms_per_rad)
+    params = SfcFeedforwardParams(
+        arm=base.params.arm, phi=(phis[0], phis[1]), viscous_nms_per_rad=base.params.viscous_nms_per_rad
+    )
     return dataclasses.replace(base, name=f"sfc-ff[x{scale}]", params=params)
 
 
@@ -79,20 +81,30 @@ def population(robot: Robot, name: str) -> list[Controller]:
         return [base] + [_gains(base, kp_per_s=kp, kd_ns_per_m=kd) for kp, kd in ((40.0, 120.0), (160.0, 420.0))]
     if name == "pd-fm-lowcost":  # and members of the other map set: one law, maps of two kinds
         other = load_controller("pd-fm-accurate", robot)
-        return [base, _gains(base, kp_per_s=60.0, kd_ns_per_m=150.0), other, _gains(other, kp_per_s=150.0, kd_ns_per_m=90.0)]
+        return [
+            base,
+            _gains(base, kp_per_s=60.0, kd_ns_per_m=150.0),
+            other,
+            _gains(other, kp_per_s=150.0, kd_ns_per_m=90.0),
+        ]
     if name == "pd-ff":
-        return [base] + [_gains(base, kp_nm_per_rad=kp, kv_nms_per_rad=kv)
-                         for kp, kv in (((30.0, 12.0), (5.0, 1.5)), ((140.0, 80.0), (20.0, 9.0)))]
+        return [base] + [
+            _gains(base, kp_nm_per_rad=kp, kv_nms_per_rad=kv)
+            for kp, kv in (((30.0, 12.0), (5.0, 1.5)), ((140.0, 80.0), (20.0, 9.0)))
+        ]
     assert name == "sfc-ff"
     return [base, _sfc_member(base, 0.6), _sfc_member(base, 1.7)]
 
 
 LAWS = [("scara", name) for name in ("pd", "pd-mbt", "pd-fm-accurate", "pd-fm-lowcost", "slotine-li")] + [
-    ("cicese", "pd-ff"), ("cicese", "sfc-ff")]
+    ("cicese", "pd-ff"),
+    ("cicese", "sfc-ff"),
+]
 
 
-def run_both(robot_name: str, controllers: list[Controller], duration_s: float,
-             **kwargs: Any) -> tuple[list[dict[str, Any]], list[dict[str, Any] | str]]:
+def run_both(
+    robot_name: str, controllers: list[Controller], duration_s: float, **kwargs: Any
+) -> tuple[list[dict[str, Any]], list[dict[str, Any] | str]]:
     """Batch results and, per member, its scalar summary (or its SimulationError's text)."""
     robot = load_robot(robot_name)
     trajectory = load_trajectory(robot.trajectory)
@@ -158,7 +170,9 @@ def test_a_failing_member_reports_the_scalar_reason_and_the_others_go_on():
     batch, scalar = run_both("cicese", members, 0.1)
     assert scalar[1] == "stopped at t = 0.0400 s (cycle 16): law returned torque (-inf, 61.7295706146904)"
     assert batch[1]["error"] == scalar[1] and batch[1]["cycle"] == 16 and batch[1]["time_s"] == pytest.approx(0.04)
-    assert batch[1]["rms_joint_error_deg"] is None and list(batch[1])[: len(metrics.RESULT_KEYS)] == list(metrics.RESULT_KEYS)
+    assert batch[1]["rms_joint_error_deg"] is None and list(batch[1])[: len(metrics.RESULT_KEYS)] == list(
+        metrics.RESULT_KEYS
+    )
     for j in (0, 2):
         assert "error" not in batch[j]
         assert_agrees(batch[j], scalar[j])  # type: ignore[arg-type]
@@ -230,8 +244,15 @@ def test_members_without_a_form_run_in_forked_workers_in_order():
 
 def test_population_fuzzy_evaluation_marks_only_the_members_outside_the_map():
     # Two triangles with a gap between them: no rule fires for 1 < x < 2.
-    ts = TakagiSugeno((FuzzyInput("x", (MembershipFunction("trimf", (-1.0, 0.0, 1.0)),
-                                         MembershipFunction("trimf", (2.0, 3.0, 4.0)))),), 0, ((1.0,), (5.0,)))
+    ts = TakagiSugeno(
+        (
+            FuzzyInput(
+                "x", (MembershipFunction("trimf", (-1.0, 0.0, 1.0)), MembershipFunction("trimf", (2.0, 3.0, 4.0)))
+            ),
+        ),
+        0,
+        ((1.0,), (5.0,)),
+    )
     scalar = ts.compile()
     x = np.array([0.5, 1.5, 2.5, -0.25])
     with np.errstate(invalid="ignore"):

@@ -9,8 +9,8 @@ import pytest
 
 from hil.control import load_controller
 from hil.run.record import summarise
-from hil.sim.simulate import SimulationError, simulate
 from hil.run.start import TrajectoryError, check_reachable, check_start, start_state
+from hil.sim.simulate import SimulationError, simulate
 from hil.trajectories import BertolWave, load_trajectory
 from hil_common.robots import load_robot
 
@@ -21,7 +21,9 @@ def run_paper_task(robot_name: str, controller_name: str, duration_s: float | No
     duration = duration_s or trajectory.duration_s
     controller = load_controller(controller_name, robot)
     q0, dq0 = start_state(robot.arm, trajectory, robot.start)
-    series = simulate(robot, controller, trajectory, q0, dq0, duration, robot.control_period_s, robot.integrator_substeps)
+    series = simulate(
+        robot, controller, trajectory, q0, dq0, duration, robot.control_period_s, robot.integrator_substeps
+    )
     return summarise(robot, controller, series, robot.control_period_s)
 
 

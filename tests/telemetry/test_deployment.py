@@ -21,13 +21,13 @@ from typing import Any
 
 import pytest
 import zenoh
+from hil_process import HilProcess
 
 from hil.cli.cmd import main as cmd_main
-from hil_process import HilProcess
-from hil.cli.router import main as router_main, multicast_warning
+from hil.cli.router import main as router_main
+from hil.cli.router import multicast_warning
 from hil.telemetry.deployment import USERS, DeploymentError, make_deployment
 from hil.telemetry.zenoh_session import ZenohSetupError, close_session, load_config, open_session
-
 
 needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="the openssl command makes the certificates")
 
@@ -44,13 +44,23 @@ def json_of(path: Path, key: str) -> Any:
 
 # -- the deployment's files ---------------------------------------------------------------------
 
+
 @needs_openssl
 def test_a_deployment_is_private_files_and_zenoh_configs_without_scouting(tmp_path, tls_endpoint):
     made = make_deployment(tmp_path / "bench", tls_endpoint)
     endpoint = made.endpoint
     names = sorted(p.name for p in made.directory.iterdir())
-    assert names == ["ca-cert.pem", "operator.json5", "passwords.txt", "reader.json5", "recorder.json5",
-                     "router-cert.pem", "router-key.pem", "router.json5", "service.json5"]  # no CA key: thrown away
+    assert names == [
+        "ca-cert.pem",
+        "operator.json5",
+        "passwords.txt",
+        "reader.json5",
+        "recorder.json5",
+        "router-cert.pem",
+        "router-key.pem",
+        "router.json5",
+        "service.json5",
+    ]  # no CA key: thrown away
     for name in names:  # the key, the passwords and the configs (which hold passwords): the owner's only
         mode = stat.S_IMODE((made.directory / name).stat().st_mode)
         assert name.endswith("-cert.pem") or mode == 0o600, (name, oct(mode))
@@ -69,21 +79,32 @@ def test_a_deployment_is_private_files_and_zenoh_configs_without_scouting(tmp_pa
         assert json_of(path, "transport/link/tls/root_ca_certificate") == str(made.ca_certificate)
         assert re.search(r"@[A-Z]+@|^//@", path.read_text(), re.MULTILINE) is None  # all filled in
     for path in (made.router, *made.clients.values()):
-        assert json_of(path, "scouting/multicast/enabled") is False and json_of(path, "scouting/gossip/enabled") is False
+        assert (
+            json_of(path, "scouting/multicast/enabled") is False and json_of(path, "scouting/gossip/enabled") is False
+        )
 
-    verified = subprocess.run(["openssl", "verify", "-CAfile", str(made.ca_certificate),
-                               str(made.directory / "router-cert.pem")], capture_output=True, text=True)
+    verified = subprocess.run(
+        ["openssl", "verify", "-CAfile", str(made.ca_certificate), str(made.directory / "router-cert.pem")],
+        capture_output=True,
+        text=True,
+    )
     assert verified.returncode == 0, verified.stderr
-    text = subprocess.run(["openssl", "x509", "-noout", "-ext", "subjectAltName", "-in",
-                           str(made.directory / "router-cert.pem")], capture_output=True, text=True).stdout
+    text = subprocess.run(
+        ["openssl", "x509", "-noout", "-ext", "subjectAltName", "-in", str(made.directory / "router-cert.pem")],
+        capture_output=True,
+        text=True,
+    ).stdout
     assert "IP Address:127.0.0.1" in text and "DNS:localhost" in text
 
 
-@pytest.mark.parametrize(("endpoint", "reason"), [
-    ("tcp/127.0.0.1:7447", "is not tls/HOST:PORT"),
-    ("tls/127.0.0.1", "is not tls/HOST:PORT"),
-    ("tls/0.0.0.0:7447", "not a wildcard address"),
-])
+@pytest.mark.parametrize(
+    ("endpoint", "reason"),
+    [
+        ("tcp/127.0.0.1:7447", "is not tls/HOST:PORT"),
+        ("tls/127.0.0.1", "is not tls/HOST:PORT"),
+        ("tls/0.0.0.0:7447", "not a wildcard address"),
+    ],
+)
 def test_a_deployment_needs_a_tls_endpoint_the_clients_can_reach(tmp_path, endpoint, reason):
     with pytest.raises(DeploymentError, match=reason):
         make_deployment(tmp_path, endpoint)
@@ -115,6 +136,7 @@ def test_make_deployment_on_the_command_line_and_never_over_existing_files(tmp_p
 
 # -- the bench running --------------------------------------------------------------------------
 
+
 @pytest.fixture
 def processes() -> Iterator[list[HilProcess]]:
     """Processes a test starts; whatever still runs at its end is terminated, then killed."""
@@ -139,9 +161,12 @@ class Watcher:
         self.status: list[tuple[float, dict[str, Any]]] = []
         self.events: list[dict[str, Any]] = []
         self._subscribers = [
-            session.declare_subscriber("hil/scara/status", lambda s: self.status.append(
-                (time.monotonic(), json.loads(s.payload.to_bytes())))),
-            session.declare_subscriber("hil/scara/events", lambda s: self.events.append(json.loads(s.payload.to_bytes()))),
+            session.declare_subscriber(
+                "hil/scara/status", lambda s: self.status.append((time.monotonic(), json.loads(s.payload.to_bytes())))
+            ),
+            session.declare_subscriber(
+                "hil/scara/events", lambda s: self.events.append(json.loads(s.payload.to_bytes()))
+            ),
         ]
 
     def wait_for_mode(self, mode: str, after_s: float, timeout_s: float = 5.0) -> dict[str, Any]:
@@ -160,15 +185,17 @@ class Watcher:
 
 
 @needs_openssl
-def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flows(tmp_path, tls_endpoint, processes,
-                                                                                  capsys):
+def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flows(
+    tmp_path, tls_endpoint, processes, capsys
+):
     begun = time.monotonic()
     made = make_deployment(tmp_path / "bench", tls_endpoint)
     reader_config, operator_config = str(made.clients["reader"]), str(made.clients["operator"])
     router = HilProcess("router", "--zenoh-config", str(made.router))
     processes.append(router)
-    assert router.wait_for(r"^hil router: ready") == (f"hil router: ready, listening on {made.endpoint} ({made.router}); "
-                                                      "logging refusals")
+    assert router.wait_for(r"^hil router: ready") == (
+        f"hil router: ready, listening on {made.endpoint} ({made.router}); logging refusals"
+    )
     assert len(router.lines) == 1  # no warning (multicast scouting is off)
     served = HilProcess("serve", "--in-process", "--rig", "scara", "--zenoh-config", str(made.clients["service"]))
     processes.append(served)
@@ -193,11 +220,16 @@ def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flow
             assert time.monotonic() - t0 < 3.0  # dropped at the router: zenoh ends the query at once
             captured = capsys.readouterr()
             assert captured.out == ""
-            assert captured.err == (f"hil cmd: no controller answering on hil/scara/cmd/{verb}: the query got no reply "
-                                    "at all (no queryable there, or a router's access control refused it: "
-                                    "see the router's log)\n")
-            router.wait_for(rf"^hil router: denied: user reader \(session [0-9a-f]{{8}}\): "
-                            rf"Query \(ingress\) on hil/scara/cmd/{verb}$", since=since)
+            assert captured.err == (
+                f"hil cmd: no controller answering on hil/scara/cmd/{verb}: the query got no reply "
+                "at all (no queryable there, or a router's access control refused it: "
+                "see the router's log)\n"
+            )
+            router.wait_for(
+                rf"^hil router: denied: user reader \(session [0-9a-f]{{8}}\): "
+                rf"Query \(ingress\) on hil/scara/cmd/{verb}$",
+                since=since,
+            )
         # ... nor may it pose as the controller: its telemetry and its queryable go nowhere
         impostor = open_session(load_config(made.clients["reader"]), "impostor")
         try:
@@ -205,8 +237,9 @@ def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flow
             impostor.put("hil/scara/status", json.dumps({"mode": "spoofed", "run": 0}))
             router.wait_for(r"^hil router: denied: user reader .*: Put \(ingress\) on hil/scara/status$", since=since)
             impostor.declare_queryable("hil/scara/cmd/*", lambda query: None)
-            router.wait_for(r"^hil router: denied: user reader .*: Declare Queryable \(ingress\) on hil/scara/cmd/\*$",
-                            since=since)
+            router.wait_for(
+                r"^hil router: denied: user reader .*: Declare Queryable \(ingress\) on hil/scara/cmd/\*$", since=since
+            )
         finally:
             close_session(impostor)
         refused_at = time.monotonic()
@@ -216,9 +249,11 @@ def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flow
 
         # (b) wrong password, unknown user, no credentials: no session at all
         bad = tmp_path / "bad.json5"
-        for key, value, refusal in [("transport/auth/usrpwd/password", '"not-the-password"', "wrong password"),
-                                    ("transport/auth/usrpwd/user", '"intruder"', "unknown user"),
-                                    ("transport/auth/usrpwd", "{}", "no user name and password given")]:
+        for key, value, refusal in [
+            ("transport/auth/usrpwd/password", '"not-the-password"', "wrong password"),
+            ("transport/auth/usrpwd/user", '"intruder"', "unknown user"),
+            ("transport/auth/usrpwd", "{}", "no user name and password given"),
+        ]:
             config = load_config(made.clients["reader"])
             config.insert_json5(key, value)
             with pytest.raises(ZenohSetupError, match=r"cannot open the Zenoh session: Unable to connect"):
@@ -240,8 +275,10 @@ def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flow
         config.insert_json5("transport/link/tls/root_ca_certificate", "null")  # the system's CAs instead
         with pytest.raises(ZenohSetupError, match="Unable to connect"):
             open_session(config)
-        router.wait_for(r"^hil router: a client broke off the TLS handshake \(received fatal alert: UnknownCA: "
-                        r"it does not trust the router's certificate\)$")
+        router.wait_for(
+            r"^hil router: a client broke off the TLS handshake \(received fatal alert: UnknownCA: "
+            r"it does not trust the router's certificate\)$"
+        )
         timings["intruders"] = time.monotonic() - begun
 
         # (d) the operator's start runs; its stop is obeyed; the reader and the recorder saw it all
@@ -278,10 +315,11 @@ def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flow
     assert served.stop() == 0
     assert router.stop() == 0
     denials = [line for line in router.lines if line.startswith("hil router: denied:")]
-    assert [line.split(": ", 3)[3] for line in denials] == [
-        "Query (ingress) on hil/scara/cmd/start"] * 2 + ["Query (ingress) on hil/scara/cmd/clear-fault",
-                                                         "Put (ingress) on hil/scara/status",
-                                                         "Declare Queryable (ingress) on hil/scara/cmd/*"]
+    assert [line.split(": ", 3)[3] for line in denials] == ["Query (ingress) on hil/scara/cmd/start"] * 2 + [
+        "Query (ingress) on hil/scara/cmd/clear-fault",
+        "Put (ingress) on hil/scara/status",
+        "Declare Queryable (ingress) on hil/scara/cmd/*",
+    ]
     assert all(" user reader " in line for line in denials), denials
     assert all(line.startswith("hil router: ") for line in router.lines), router.lines  # zenoh's lines all read
     timings["total"] = time.monotonic() - begun
@@ -294,6 +332,7 @@ def test_a_router_config_that_leaves_multicast_scouting_on_is_warned_about(tmp_p
     config.write_text('{mode: "router", listen: {endpoints: ["tcp/127.0.0.1:7447"]}}')  # zenoh's default: on
     assert multicast_warning(load_config(config), str(config)) == (
         f"{config} leaves multicast scouting on: peers that find each other that way can talk around this router "
-        "and its access control (scouting/multicast/enabled: false)")
+        "and its access control (scouting/multicast/enabled: false)"
+    )
     config.write_text('{mode: "router", scouting: {multicast: {enabled: false}}}')
     assert multicast_warning(load_config(config), str(config)) is None

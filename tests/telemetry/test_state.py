@@ -16,13 +16,44 @@ from hil.telemetry import state
 PAGE = Path(__file__).resolve().parents[2] / "docs" / "zenoh.md"
 
 SAMPLE = dict(
-    run=3, cycle=2**40 + 5, phase=1, t_s=12.345, stamp_ns=-7, lateness_ns=123_456, compute_ns=17_000, latency_ns=61_000,
-    q=(0.1, -0.2), dq=(1.5, -2.5), q_d=(math.nan, math.nan), x=(0.5, 0.25), x_d=(0.51, 0.26), error=(0.01, 0.01),
-    tau=(100.0, -50.0), current=(5.0, -2.5), saturated=(True, False),
+    run=3,
+    cycle=2**40 + 5,
+    phase=1,
+    t_s=12.345,
+    stamp_ns=-7,
+    lateness_ns=123_456,
+    compute_ns=17_000,
+    latency_ns=61_000,
+    q=(0.1, -0.2),
+    dq=(1.5, -2.5),
+    q_d=(math.nan, math.nan),
+    x=(0.5, 0.25),
+    x_d=(0.51, 0.26),
+    error=(0.01, 0.01),
+    tau=(100.0, -50.0),
+    current=(5.0, -2.5),
+    saturated=(True, False),
 )
 
-ZENOH_TYPE = tuple[UInt32, UInt64, UInt8, float, Int64, Int64, UInt32, UInt32, list[float], list[float], list[float],
-                   list[float], list[float], list[float], list[float], list[float], list[bool]]
+ZENOH_TYPE = tuple[
+    UInt32,
+    UInt64,
+    UInt8,
+    float,
+    Int64,
+    Int64,
+    UInt32,
+    UInt32,
+    list[float],
+    list[float],
+    list[float],
+    list[float],
+    list[float],
+    list[float],
+    list[float],
+    list[float],
+    list[bool],
+]
 
 
 def encoded() -> bytes:
@@ -43,11 +74,20 @@ def test_zenoh_ext_deserializes_the_payload_and_serializes_the_same_bytes():
     values = z_deserialize(ZENOH_TYPE, zenoh.ZBytes(payload))
     assert values[1] == 2**40 + 5 and values[8] == [0.1, -0.2] and values[16] == [True, False]
     s = SAMPLE
-    again = z_serialize((
-        UInt32(s["run"]), UInt64(s["cycle"]), UInt8(s["phase"]), s["t_s"], Int64(s["stamp_ns"]), Int64(s["lateness_ns"]),
-        UInt32(s["compute_ns"]), UInt32(s["latency_ns"]), *[list(s[k]) for k in ("q", "dq", "q_d", "x", "x_d", "error", "tau", "current")],
-        list(s["saturated"]),
-    ))
+    again = z_serialize(
+        (
+            UInt32(s["run"]),
+            UInt64(s["cycle"]),
+            UInt8(s["phase"]),
+            s["t_s"],
+            Int64(s["stamp_ns"]),
+            Int64(s["lateness_ns"]),
+            UInt32(s["compute_ns"]),
+            UInt32(s["latency_ns"]),
+            *[list(s[k]) for k in ("q", "dq", "q_d", "x", "x_d", "error", "tau", "current")],
+            list(s["saturated"]),
+        )
+    )
     assert again.to_bytes() == payload
 
 
@@ -65,19 +105,29 @@ def test_json_form_round_trips_with_nan_as_null():
     assert state.decode_payload(encoded(), state.BINARY_ENCODING)["cycle"] == sample["cycle"]
 
 
-@pytest.mark.parametrize("payload, words", [
-    (b"", "0 bytes"), (bytes(183), "183 bytes"), (bytes(185), "185 bytes"),
-    (bytes(state.SIZE), "sequence length 0"),
-])
+@pytest.mark.parametrize(
+    "payload, words",
+    [
+        (b"", "0 bytes"),
+        (bytes(183), "183 bytes"),
+        (bytes(185), "185 bytes"),
+        (bytes(state.SIZE), "sequence length 0"),
+    ],
+)
 def test_bad_binary_payloads_are_refused_with_the_reason(payload, words):
     with pytest.raises(state.StateDecodeError, match=words):
         state.decode(payload)
 
 
-@pytest.mark.parametrize("change, words", [
-    ({"cycle": "7"}, "cycle: expected an integer"), ({"q_rad": [1.0]}, "q_rad: expected a list of 2"),
-    ({"saturated": [1, 0]}, "saturated: expected true/false"), ({"t_s": "x"}, "t_s: expected a number"),
-])
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"cycle": "7"}, "cycle: expected an integer"),
+        ({"q_rad": [1.0]}, "q_rad: expected a list of 2"),
+        ({"saturated": [1, 0]}, "saturated: expected true/false"),
+        ({"t_s": "x"}, "t_s: expected a number"),
+    ],
+)
 def test_bad_json_samples_name_the_field(change, words):
     data = json.loads(state.encode_json(state.decode(encoded())))
     data.update(change)

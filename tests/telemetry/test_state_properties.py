@@ -19,22 +19,47 @@ from hil.telemetry import state
 
 _FLOATS = st.floats(allow_nan=True, allow_infinity=True)
 _PAIRS = st.tuples(_FLOATS, _FLOATS)
-_INTS = {"u8": st.integers(0, 2**8 - 1), "u32": st.integers(0, 2**32 - 1), "u64": st.integers(0, 2**64 - 1),
-         "i64": st.integers(-(2**63), 2**63 - 1)}
+_INTS = {
+    "u8": st.integers(0, 2**8 - 1),
+    "u32": st.integers(0, 2**32 - 1),
+    "u64": st.integers(0, 2**64 - 1),
+    "i64": st.integers(-(2**63), 2**63 - 1),
+}
 
 #: Keyword arguments of :func:`state.encode`, over the whole range of every field (the timing
 #: fields beyond 32 bits, which the encoder saturates).
-SAMPLES = st.fixed_dictionaries({
-    "run": _INTS["u32"], "cycle": _INTS["u64"], "phase": _INTS["u8"], "t_s": _FLOATS,
-    "stamp_ns": _INTS["i64"], "lateness_ns": _INTS["i64"],
-    "compute_ns": st.integers(0, 2**40), "latency_ns": st.integers(0, 2**40),
-    "q": _PAIRS, "dq": _PAIRS, "q_d": _PAIRS, "x": _PAIRS, "x_d": _PAIRS, "error": _PAIRS, "tau": _PAIRS,
-    "current": _PAIRS, "saturated": st.tuples(st.booleans(), st.booleans()),
-})
+SAMPLES = st.fixed_dictionaries(
+    {
+        "run": _INTS["u32"],
+        "cycle": _INTS["u64"],
+        "phase": _INTS["u8"],
+        "t_s": _FLOATS,
+        "stamp_ns": _INTS["i64"],
+        "lateness_ns": _INTS["i64"],
+        "compute_ns": st.integers(0, 2**40),
+        "latency_ns": st.integers(0, 2**40),
+        "q": _PAIRS,
+        "dq": _PAIRS,
+        "q_d": _PAIRS,
+        "x": _PAIRS,
+        "x_d": _PAIRS,
+        "error": _PAIRS,
+        "tau": _PAIRS,
+        "current": _PAIRS,
+        "saturated": st.tuples(st.booleans(), st.booleans()),
+    }
+)
 
 #: encode()'s argument name of each field.
-_ARGUMENT = {"q_rad": "q", "dq_rad_s": "dq", "q_d_rad": "q_d", "x_m": "x", "x_d_m": "x_d", "tau_nm": "tau",
-             "current_a": "current"}
+_ARGUMENT = {
+    "q_rad": "q",
+    "dq_rad_s": "dq",
+    "q_d_rad": "q_d",
+    "x_m": "x",
+    "x_d_m": "x_d",
+    "tau_nm": "tau",
+    "current_a": "current",
+}
 
 
 def same(a: Any, b: Any) -> bool:
@@ -83,8 +108,10 @@ def test_the_json_form_round_trips_with_non_finite_numbers_as_null(property_sett
 def test_arbitrary_bytes_decode_or_raise_state_decode_error(property_settings):
     # Lengths around the sample's, and exactly its: only then are the pair length bytes checked.
     @property_settings
-    @given(payload=st.binary(max_size=400) | st.binary(min_size=state.SIZE, max_size=state.SIZE),
-           encoding=st.sampled_from([state.BINARY_ENCODING, state.JSON_ENCODING, "", "text/plain"]) | st.text(max_size=30))
+    @given(
+        payload=st.binary(max_size=400) | st.binary(min_size=state.SIZE, max_size=state.SIZE),
+        encoding=st.sampled_from([state.BINARY_ENCODING, state.JSON_ENCODING, "", "text/plain"]) | st.text(max_size=30),
+    )
     def check(payload: bytes, encoding: str) -> None:
         for decode in (state.decode, lambda p: state.decode_payload(p, encoding)):
             try:
@@ -127,10 +154,26 @@ _JSON = st.recursive(
 
 
 #: Field values a decoder must refuse: beyond every range, of a wrong type or length.
-_AWKWARD = st.sampled_from([
-    10**400, -(10**400), 2**64, -1, [0.0, 10**400], [10**400, None], [None, None], [True, 1], [1, True], "1", [],
-    [1.0], [1.0, 2.0, 3.0], 1.5, None, True,
-])
+_AWKWARD = st.sampled_from(
+    [
+        10**400,
+        -(10**400),
+        2**64,
+        -1,
+        [0.0, 10**400],
+        [10**400, None],
+        [None, None],
+        [True, 1],
+        [1, True],
+        "1",
+        [],
+        [1.0],
+        [1.0, 2.0, 3.0],
+        1.5,
+        None,
+        True,
+    ]
+)
 
 
 @st.composite
@@ -162,8 +205,11 @@ def test_arbitrary_json_values_decode_or_raise_state_decode_error(property_setti
     check()
 
 
-@pytest.mark.parametrize("payload", [b"[" * 100_000, b"1" * 5000, b'{"run": ' + b"9" * 5000 + b"}"],
-                         ids=["nested-too-deep", "integer-too-long", "field-too-long"])
+@pytest.mark.parametrize(
+    "payload",
+    [b"[" * 100_000, b"1" * 5000, b'{"run": ' + b"9" * 5000 + b"}"],
+    ids=["nested-too-deep", "integer-too-long", "field-too-long"],
+)
 def test_json_beyond_the_parsers_limits_is_a_state_decode_error(payload):
     # json.loads raises RecursionError and a plain ValueError (more than 4300 digits) here.
     with pytest.raises(state.StateDecodeError, match="not JSON"):
@@ -172,11 +218,31 @@ def test_json_beyond_the_parsers_limits_is_a_state_decode_error(payload):
 
 def test_an_integer_beyond_the_float_range_in_a_float_field_is_a_state_decode_error():
     # Found by the long run: float() of a 400-digit JSON integer raised OverflowError.
-    sample = state.to_json_dict(state.decode(state.encode(**{
-        "run": 1, "cycle": 0, "phase": 0, "t_s": 0.0, "stamp_ns": 0, "lateness_ns": 0, "compute_ns": 0,
-        "latency_ns": 0, "q": (0.0, 0.0), "dq": (0.0, 0.0), "q_d": (0.0, 0.0), "x": (0.0, 0.0),
-        "x_d": (0.0, 0.0), "error": (0.0, 0.0), "tau": (0.0, 0.0), "current": (0.0, 0.0),
-        "saturated": (False, False)})))
+    sample = state.to_json_dict(
+        state.decode(
+            state.encode(
+                **{
+                    "run": 1,
+                    "cycle": 0,
+                    "phase": 0,
+                    "t_s": 0.0,
+                    "stamp_ns": 0,
+                    "lateness_ns": 0,
+                    "compute_ns": 0,
+                    "latency_ns": 0,
+                    "q": (0.0, 0.0),
+                    "dq": (0.0, 0.0),
+                    "q_d": (0.0, 0.0),
+                    "x": (0.0, 0.0),
+                    "x_d": (0.0, 0.0),
+                    "error": (0.0, 0.0),
+                    "tau": (0.0, 0.0),
+                    "current": (0.0, 0.0),
+                    "saturated": (False, False),
+                }
+            )
+        )
+    )
     sample["q_rad"] = [None, 10**400]
     with pytest.raises(state.StateDecodeError, match="q_rad: expected a number or null, got an integer of 1329 bits"):
         state.decode_payload(json.dumps(sample).encode(), state.JSON_ENCODING)

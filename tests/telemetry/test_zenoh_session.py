@@ -12,10 +12,15 @@ import time
 import pytest
 import zenoh
 
-from hil_common.config import ConfigError
 from hil.telemetry.zenoh_session import (
-    CONNECT, LISTEN, ZenohSetupError, default_config, load_config, open_session,
+    CONNECT,
+    LISTEN,
+    ZenohSetupError,
+    default_config,
+    load_config,
+    open_session,
 )
+from hil_common.config import ConfigError
 
 
 def test_default_configs_stay_on_loopback_without_multicast(zenoh_endpoint):
@@ -54,8 +59,9 @@ def test_config_files_are_zenohs_own_and_errors_name_the_file(tmp_path):
 
 
 def test_hil_router_carries_samples_between_two_clients(zenoh_endpoint):
-    router = subprocess.Popen([sys.executable, "-m", "hil", "router", "--listen", zenoh_endpoint],
-                              stderr=subprocess.PIPE, text=True)
+    router = subprocess.Popen(
+        [sys.executable, "-m", "hil", "router", "--listen", zenoh_endpoint], stderr=subprocess.PIPE, text=True
+    )
     try:
         assert router.stderr is not None
         assert router.stderr.readline().startswith("hil router: ready")

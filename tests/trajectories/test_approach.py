@@ -33,10 +33,12 @@ def sampled(move: JointApproach, step_s: float = 1e-4) -> tuple[np.ndarray, np.n
 
 @pytest.mark.parametrize(
     ("start", "target"),
-    [((2.8, -2.4), (0.6936, -1.3523)),  # far, joint 1 speed-limited (a cruise)
-     ((0.70, -1.30), (0.6936, -1.3523)),  # short: acceleration-limited, no cruise
-     ((0.0, 0.0), (math.pi / 2, math.pi / 2)),  # the CICESE arm hanging, to q_d(0)
-     ((1.0, 2.0), (1.0, -1.0))],  # one joint still
+    [
+        ((2.8, -2.4), (0.6936, -1.3523)),  # far, joint 1 speed-limited (a cruise)
+        ((0.70, -1.30), (0.6936, -1.3523)),  # short: acceleration-limited, no cruise
+        ((0.0, 0.0), (math.pi / 2, math.pi / 2)),  # the CICESE arm hanging, to q_d(0)
+        ((1.0, 2.0), (1.0, -1.0)),
+    ],  # one joint still
 )
 def test_limits_continuity_and_the_end(start, target):
     move = plan_joint_approach(start, target, SPEED, ACCEL)
@@ -45,8 +47,10 @@ def test_limits_continuity_and_the_end(start, target):
         assert np.max(np.abs(dq[:, j])) <= SPEED[j] * (1 + 1e-12)
         assert np.max(np.abs(ddq[:, j])) <= ACCEL[j] * (1 + 1e-12)
     # one joint at its limit: the fastest move of this shape
-    assert max(max(p / s for p, s in zip(move.peak_speed_rad_s, SPEED)),
-               max(p / a for p, a in zip(move.peak_accel_rad_s2, ACCEL))) == pytest.approx(1.0)
+    assert max(
+        max(p / s for p, s in zip(move.peak_speed_rad_s, SPEED)),
+        max(p / a for p, a in zip(move.peak_accel_rad_s2, ACCEL)),
+    ) == pytest.approx(1.0)
     # velocity and acceleration continuous: steps over 0.1 ms bounded by the jerk π·A/T_a
     step = t[1] - t[0]
     assert np.max(np.abs(np.diff(dq, axis=0))) <= max(ACCEL) * step * 1.001

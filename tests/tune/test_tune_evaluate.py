@@ -6,16 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil_common import CONFIG_DIR
-from hil_common.config import Table, load_toml
 from hil.control import load_controller
 from hil.run.record import summarise
-from hil.sim.simulate import simulate
 from hil.run.start import start_state
+from hil.sim.simulate import simulate
 from hil.trajectories import load_trajectory
 from hil.tune.evaluate import EvalSpec, evaluate_chunk, torque_figures
 from hil.tune.executors import InProcess, chunks
 from hil.tune.space import read_space
+from hil_common import CONFIG_DIR
+from hil_common.config import Table, load_toml
 from hil_common.robots import load_robot
 
 DURATION_S = 0.5
@@ -26,10 +26,19 @@ def _spec(controller: str, parameters: dict[str, list[float]], scalar: bool = Fa
     document = load_toml(path).data
     space = read_space(Table({"parameters": parameters}, "space.toml"), document, str(path))
     robot = load_robot("cicese")
-    return EvalSpec(robot="cicese", controller_document=document, controller_path=str(path), space=space,
-                    trajectory=str(robot.trajectory), duration_s=DURATION_S, period_s=robot.control_period_s,
-                    substeps=robot.integrator_substeps, start="hanging", scalar_figures=scalar,
-                    vectorise=not scalar)
+    return EvalSpec(
+        robot="cicese",
+        controller_document=document,
+        controller_path=str(path),
+        space=space,
+        trajectory=str(robot.trajectory),
+        duration_s=DURATION_S,
+        period_s=robot.control_period_s,
+        substeps=robot.integrator_substeps,
+        start="hanging",
+        scalar_figures=scalar,
+        vectorise=not scalar,
+    )
 
 
 @pytest.mark.parametrize("scalar", [False, True], ids=["batch", "scalar"])
@@ -44,8 +53,9 @@ def test_a_candidate_is_its_controller_file_simulated(tmp_path, scalar):
     controller = load_controller(tmp_path / "c.toml", robot)
     trajectory = load_trajectory(robot.trajectory, DURATION_S)
     q0, dq0 = start_state(robot.arm, trajectory, "hanging")
-    run = simulate(robot, controller, trajectory, q0, dq0, DURATION_S, robot.control_period_s,
-                   robot.integrator_substeps)
+    run = simulate(
+        robot, controller, trajectory, q0, dq0, DURATION_S, robot.control_period_s, robot.integrator_substeps
+    )
     expected = summarise(robot, controller, run, robot.control_period_s)
     # the scalar path is simulate itself; the batch path agrees to 1e-9 (hil.sim.batch's promise)
     tolerance = 0.0 if scalar else 1e-9
@@ -55,7 +65,8 @@ def test_a_candidate_is_its_controller_file_simulated(tmp_path, scalar):
     assert other["rms_joint_error_deg"] != result["rms_joint_error_deg"]  # a member is its own candidate
     if scalar:  # max |q~| of a joint-space run: only the scalar run gives it (objective max_error)
         assert result["max_joint_error_deg"] == pytest.approx(
-            np.degrees(np.abs(run.reference - run.position)).max(axis=0), rel=1e-12)
+            np.degrees(np.abs(run.reference - run.position)).max(axis=0), rel=1e-12
+        )
     else:
         assert "max_joint_error_deg" not in result
 
@@ -86,6 +97,7 @@ def test_chunks_keep_order_and_cover_the_population():
 def test_in_process_executor_equals_the_chunk_function():
     spec = _spec("pd-ff", {"gains.kp_nm_per_rad[1]": [1, 150]})
     candidates = [[30.0], [60.0]]
+
     def timeless(results):
         return [{k: v for k, v in r.items() if k != "compute_us_median"} for r in results]
 

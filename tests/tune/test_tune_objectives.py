@@ -15,8 +15,12 @@ JOINT_RESULT = {
     "peak_torque_nm": [150.0, 15.0],
     "torque_variation_nm": [1000.0, 200.0],
 }
-OPERATIONAL_RESULT = {"rms_error_m": 0.004, "max_error_m": 0.006, "peak_torque_nm": [14.0, 9.0],
-                      "torque_variation_nm": [3.0, 2.0]}
+OPERATIONAL_RESULT = {
+    "rms_error_m": 0.004,
+    "max_error_m": 0.006,
+    "peak_torque_nm": [14.0, 9.0],
+    "torque_variation_nm": [3.0, 2.0],
+}
 
 
 def test_joint_space_figures():
@@ -36,13 +40,16 @@ def test_a_failed_member_gets_the_penalty_on_every_objective():
     assert objective_values(nan_result, ("peak_torque",), "joint") == [PENALTY]
 
 
-@pytest.mark.parametrize(("names", "space", "duration", "words"), [
-    (("speed",), "joint", 10.0, "unknown objective 'speed'"),
-    (("ss_rms_error",), "operational", 20.0, "joint-space figure"),
-    (("ss_rms_error",), "joint", 4.0, "longer than 5 s"),
-    (("rms_error", "rms_error"), "joint", 10.0, "named twice"),
-    ((), "joint", 10.0, "no objective"),
-])
+@pytest.mark.parametrize(
+    ("names", "space", "duration", "words"),
+    [
+        (("speed",), "joint", 10.0, "unknown objective 'speed'"),
+        (("ss_rms_error",), "operational", 20.0, "joint-space figure"),
+        (("ss_rms_error",), "joint", 4.0, "longer than 5 s"),
+        (("rms_error", "rms_error"), "joint", 10.0, "named twice"),
+        ((), "joint", 10.0, "no objective"),
+    ],
+)
 def test_impossible_objectives_are_named(names, space, duration, words):
     assert words in (check_objectives(names, space, duration) or "")
 

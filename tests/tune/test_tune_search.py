@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from hil_common import CONFIG_DIR
-from hil_common.config import Table, load_toml
 from hil.tune import search
 from hil.tune.evaluate import EvalSpec
 from hil.tune.objectives import PENALTY
 from hil.tune.space import read_space
+from hil_common import CONFIG_DIR
+from hil_common.config import Table, load_toml
 
 PD_FF = CONFIG_DIR / "controllers" / "pd-ff.toml"
 OPTIMUM = np.array([70.0, 40.0])
@@ -44,11 +44,24 @@ class Analytic:
 
 def _spec() -> EvalSpec:
     document = load_toml(PD_FF).data
-    space = read_space(Table({"parameters": {"gains.kp_nm_per_rad[0]": [5.0, 200.0],
-                                             "gains.kp_nm_per_rad[1]": [1.0, 150.0]}}, "s.toml"),
-                       document, str(PD_FF))
-    return EvalSpec(robot="cicese", controller_document=document, controller_path=str(PD_FF), space=space,
-                    trajectory="kelly-joint", duration_s=1.0, period_s=0.0025, substeps=16, start="hanging")
+    space = read_space(
+        Table(
+            {"parameters": {"gains.kp_nm_per_rad[0]": [5.0, 200.0], "gains.kp_nm_per_rad[1]": [1.0, 150.0]}}, "s.toml"
+        ),
+        document,
+        str(PD_FF),
+    )
+    return EvalSpec(
+        robot="cicese",
+        controller_document=document,
+        controller_path=str(PD_FF),
+        space=space,
+        trajectory="kelly-joint",
+        duration_s=1.0,
+        period_s=0.0025,
+        substeps=16,
+        start="hanging",
+    )
 
 
 def _run(objectives, generations, seed=3, checkpoint=None, interrupt_after=None):

@@ -8,12 +8,12 @@ import re
 
 import pytest
 
-from hil_common import CONFIG_DIR
 from hil.control import load_controller
 from hil.run.record import summarise
-from hil.sim.simulate import simulate
 from hil.run.start import start_state
+from hil.sim.simulate import simulate
 from hil.trajectories import load_trajectory
+from hil_common import CONFIG_DIR
 from hil_common.robots import load_robot
 
 
@@ -26,7 +26,8 @@ def test_a_tuned_file_reaches_the_objective_of_its_provenance(name):
     controller = load_controller(path, robot)
     trajectory = load_trajectory(robot.trajectory)
     q0, dq0 = start_state(robot.arm, trajectory, "hanging")
-    run = simulate(robot, controller, trajectory, q0, dq0, trajectory.duration_s, robot.control_period_s,
-                   robot.integrator_substeps)
+    run = simulate(
+        robot, controller, trajectory, q0, dq0, trajectory.duration_s, robot.control_period_s, robot.integrator_substeps
+    )
     rms = summarise(robot, controller, run, robot.control_period_s)["rms_joint_error_deg"]
     assert math.sqrt((rms[0] ** 2 + rms[1] ** 2) / 2) == pytest.approx(float(stated.group(1)), abs=1e-4)

@@ -84,8 +84,15 @@ class SlotineLiStack:
             return replace(self, kp=self.kp[keep], kd=self.kd[keep])
         jt = tuple(self.jt_functions[k] for k in keep)
         bjinv = tuple(self.bjinv_functions[k] for k in keep)
-        return replace(self, kp=self.kp[keep], kd=self.kd[keep], jt=population_evaluator(jt),
-                       bjinv=population_evaluator(bjinv), jt_functions=jt, bjinv_functions=bjinv)
+        return replace(
+            self,
+            kp=self.kp[keep],
+            kd=self.kd[keep],
+            jt=population_evaluator(jt),
+            bjinv=population_evaluator(bjinv),
+            jt_functions=jt,
+            bjinv_functions=bjinv,
+        )
 
 
 def _measure(arm: PopulationArm, q: Array, dq: Array) -> tuple[Array, Array, Array, Array, Matrix]:
@@ -97,8 +104,9 @@ def _measure(arm: PopulationArm, q: Array, dq: Array) -> tuple[Array, Array, Arr
     return j21, -j11, j11 * dq1 + j12 * dq2, j21 * dq1 + j22 * dq2, jac
 
 
-def _sigma_and_xr(x: Array, y: Array, vx_m: Array, vy_m: Array, ref: Reference, kp: Array,
-                  kd: Array) -> tuple[Array, Array, Array, Array]:
+def _sigma_and_xr(
+    x: Array, y: Array, vx_m: Array, vy_m: Array, ref: Reference, kp: Array, kd: Array
+) -> tuple[Array, Array, Array, Array]:
     """kd·σ [N] and ẍ_r [m/s²] per axis, as the scalar ``_sigma_and_xr``."""
     vx, vy = ref.vel[0] - vx_m, ref.vel[1] - vy_m
     force_x = kd * (vx + kp * (ref.pos[0] - x))
@@ -204,5 +212,6 @@ def stack_pd_fm(params_list: Sequence[operational.SlotineLiParams]) -> SlotineLi
     bjinv = tuple(p.bjinv_map for p in params_list if p.bjinv_map is not None)
     if len(jt) != len(params_list) or len(bjinv) != len(params_list):
         raise ValueError("pd-fm members need both maps (jt_map and bjinv_map)")
-    return SlotineLiStack(population_arm(params_list), kp, kd, population_evaluator(jt), population_evaluator(bjinv),
-                          jt, bjinv)
+    return SlotineLiStack(
+        population_arm(params_list), kp, kd, population_evaluator(jt), population_evaluator(bjinv), jt, bjinv
+    )

@@ -28,8 +28,13 @@ class StandInPlant(PlantPort):
     moves at constant velocity, plant time advanced one period per sample in lockstep (after
     the first), the torques of each sample recorded."""
 
-    def __init__(self, rig: Rig, q_rad: Sequence[float] = (0.3, -1.2), dq_rad_s: Sequence[float] = (0.0, 0.0),
-                 lockstep: bool = True) -> None:
+    def __init__(
+        self,
+        rig: Rig,
+        q_rad: Sequence[float] = (0.3, -1.2),
+        dq_rad_s: Sequence[float] = (0.0, 0.0),
+        lockstep: bool = True,
+    ) -> None:
         self.rig = rig
         self.q = list(q_rad)
         self.dq = list(dq_rad_s)
@@ -91,8 +96,15 @@ class ServedDrives:
         The stand-in plant's timing.
     """
 
-    def __init__(self, rig: Rig, channel: str, lockstep: bool = True, wall_watchdog_s: float | None = None,
-                 q_rad: Sequence[float] = (0.3, -1.2), dq_rad_s: Sequence[float] = (0.0, 0.0)) -> None:
+    def __init__(
+        self,
+        rig: Rig,
+        channel: str,
+        lockstep: bool = True,
+        wall_watchdog_s: float | None = None,
+        q_rad: Sequence[float] = (0.3, -1.2),
+        dq_rad_s: Sequence[float] = (0.0, 0.0),
+    ) -> None:
         self.bus = can.Bus(interface="virtual", channel=channel)
         self.plant = StandInPlant(rig, q_rad, dq_rad_s, lockstep)
         self.drives = EmulatedCia402Drives(rig, self.plant, self.bus.send, wall_watchdog_s)
@@ -124,8 +136,14 @@ class CoHosted:
     the controller's bus runs the drives' turn around its receives (no thread, deterministic
     in lockstep; canopen's Notifier thread runs it during configuration)."""
 
-    def __init__(self, rig: Rig, lockstep: bool = True, wall_watchdog_s: float | None = None,
-                 q_rad: Sequence[float] = (0.3, -1.2), dq_rad_s: Sequence[float] = (0.0, 0.0)) -> None:
+    def __init__(
+        self,
+        rig: Rig,
+        lockstep: bool = True,
+        wall_watchdog_s: float | None = None,
+        q_rad: Sequence[float] = (0.3, -1.2),
+        dq_rad_s: Sequence[float] = (0.0, 0.0),
+    ) -> None:
         from plant_emulator.cohosted import CoHostedBus
 
         channel = new_channel()

@@ -75,12 +75,21 @@ def test_torque_resolution_and_nan(rig, hosted):
         bus.write([math.nan, 0.0])
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda s: s.store.__setitem__((0x1000, 0), 0x00020191), r"device type 0x1000 \(device type\) is 0x00020191 \(profile 401\), not a CiA 402 drive"),
-    (lambda s: s.store.__setitem__((0x1018, 4), 999), r"serial number 0x1018:04 .* 0x000003E7"),
-    (lambda s: s.store.__setitem__((0x6502, 0), 0x1AD & ~0x200), r"supported drive modes 0x6502 .* 0x000001AD lack cyclic synchronous torque"),
-    (lambda s: s.store.__setitem__((0x6076, 0), 400), r"rated torque .* 400 mN·m, the rig gives 500"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (
+            lambda s: s.store.__setitem__((0x1000, 0), 0x00020191),
+            r"device type 0x1000 \(device type\) is 0x00020191 \(profile 401\), not a CiA 402 drive",
+        ),
+        (lambda s: s.store.__setitem__((0x1018, 4), 999), r"serial number 0x1018:04 .* 0x000003E7"),
+        (
+            lambda s: s.store.__setitem__((0x6502, 0), 0x1AD & ~0x200),
+            r"supported drive modes 0x6502 .* 0x000001AD lack cyclic synchronous torque",
+        ),
+        (lambda s: s.store.__setitem__((0x6076, 0), 400), r"rated torque .* 400 mN·m, the rig gives 500"),
+    ],
+)
 def test_a_drive_that_is_not_the_rigs_is_refused(rig, hosted, change, message):
     slave = hosted.drives.drives[1]
     original = slave.store.reset
@@ -98,8 +107,11 @@ def test_an_sdo_refused_names_node_object_and_abort_text(rig, hosted):
     slave = hosted.drives.drives[0]
     slave.store.od[0x6007].max = 0  # this drive takes no abort connection option 1
     try:
-        with pytest.raises(DriveError, match=r"drive node 1 \(joint1\): SDO download of 1 to 0x6007 \(abort connection\) "
-                                             r"refused, abort 0x06090031 \(value of parameter written too high"):
+        with pytest.raises(
+            DriveError,
+            match=r"drive node 1 \(joint1\): SDO download of 1 to 0x6007 \(abort connection\) "
+            r"refused, abort 0x06090031 \(value of parameter written too high",
+        ):
             Cia402Bus(hosted.bus, rig).configure(2.0)
     finally:
         slave.store.od[0x6007].max = 3

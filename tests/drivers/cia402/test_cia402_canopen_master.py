@@ -92,13 +92,16 @@ def test_canopen_master_configures_remaps_enables_and_reads_tpdos(master_and_dri
         network.sync.stop()
 
 
-@pytest.mark.parametrize("index, sub, value, code", [
-    (0x6041, 0, 1, 0x06010002),  # read-only
-    (0x2345, 0, 1, 0x06020000),  # no such object
-    (0x1018, 7, 1, 0x06090011),  # no such sub-index
-    (0x6007, 0, 9, 0x06090031),  # above the EDS's HighLimit
-    (0x1A00, 1, 0x60640020, 0x08000022),  # a valid PDO's mapping
-])
+@pytest.mark.parametrize(
+    "index, sub, value, code",
+    [
+        (0x6041, 0, 1, 0x06010002),  # read-only
+        (0x2345, 0, 1, 0x06020000),  # no such object
+        (0x1018, 7, 1, 0x06090011),  # no such sub-index
+        (0x6007, 0, 9, 0x06090031),  # above the EDS's HighLimit
+        (0x1A00, 1, 0x60640020, 0x08000022),  # a valid PDO's mapping
+    ],
+)
 def test_refused_writes_abort_with_the_right_code(master_and_drives, index, sub, value, code):
     _, network, _ = master_and_drives
     node = network.add_node(1, str(GENERIC_SERVO_EDS))

@@ -13,8 +13,12 @@ import pytest
 
 
 def demo(rig: str, duration_s: float) -> dict:
-    done = subprocess.run([str(Path(sys.executable).with_name("hil")), "demo", "--rig", rig, "--json", "--duration",
-                           str(duration_s)], capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [str(Path(sys.executable).with_name("hil")), "demo", "--rig", rig, "--json", "--duration", str(duration_s)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr
     return json.loads(done.stdout)
 

@@ -39,9 +39,14 @@ def test_sync_heartbeat_nmt_golden_bytes():
     assert c.decode_nmt(b"\x01\x00") == (1, 0)
 
 
-@pytest.mark.parametrize("data, kind", [
-    (b"\x00", "value"), (b"\xf1", "value"), (b"\x01\x02", "dlc"),
-])
+@pytest.mark.parametrize(
+    "data, kind",
+    [
+        (b"\x00", "value"),
+        (b"\xf1", "value"),
+        (b"\x01\x02", "dlc"),
+    ],
+)
 def test_bad_sync_refused(data, kind):
     with pytest.raises(c.FrameError) as error:
         c.decode_sync(data)
@@ -54,7 +59,7 @@ def test_pdo_golden_bytes():
     assert (rpdo.cob_id, tpdo1.cob_id, tpdo2.cob_id) == (0x202, 0x182, 0x282)
     assert (rpdo.dlc, tpdo1.dlc, tpdo2.dlc) == (4, 8, 4)
     assert c.PdoCodec(rpdo).encode(0x000F, -1234) == bytes([0x0F, 0x00, 0x2E, 0xFB])
-    assert c.PdoCodec(tpdo1).encode(0x1237, -123456789, 321) == bytes.fromhex("3712" "eb32a4f8" "4101")
+    assert c.PdoCodec(tpdo1).encode(0x1237, -123456789, 321) == bytes.fromhex("3712eb32a4f84101")
     assert c.PdoCodec(tpdo2).decode(bytes.fromhex("cd810100")) == (98765,)
     assert [o.entry for o in tpdo1.objects] == [0x60410010, 0x60640020, 0x60770010]
 
@@ -120,8 +125,14 @@ def test_codec_matches_canopen_pdo_maps(velocity, torque_actual):
                 pdo.add_variable(mapped.index, mapped.subindex, mapped.bits)
             codec = c.PdoCodec(layout)
             for sample in samples:
-                values = {0x6040: sample[0], 0x6071: sample[1], 0x6041: sample[2], 0x6064: sample[3],
-                          0x606C: sample[4], 0x6077: sample[5]}
+                values = {
+                    0x6040: sample[0],
+                    0x6071: sample[1],
+                    0x6041: sample[2],
+                    0x6064: sample[3],
+                    0x606C: sample[4],
+                    0x6077: sample[5],
+                }
                 ours = codec.encode(*(values[o.index] for o in layout.objects))
                 for mapped in layout.objects:
                     pdo[mapped.index].raw = values[mapped.index]
@@ -161,8 +172,7 @@ def test_enable_path_and_fault_reset_edge():
     assert next_state(State.FAULT, 0x00, 0x0F) is State.FAULT
     assert next_state(State.SWITCH_ON_DISABLED, 0, 0x0F) is State.SWITCH_ON_DISABLED  # no shortcut
     assert next_state(State.READY_TO_SWITCH_ON, 0, 0x0F) is State.OPERATION_ENABLED  # 3 + 4
-    words = {"shutdown": 0x06, "switch on": 0x07, "enable operation": 0x0F, "disable voltage": 0x00,
-             "quick stop": 0x02}
+    words = {"shutdown": 0x06, "switch on": 0x07, "enable operation": 0x0F, "disable voltage": 0x00, "quick stop": 0x02}
     assert {command.value for _, command in NEXT_STATE} == set(words)
     assert all(command_of(word).value == name for name, word in words.items())
 
@@ -202,8 +212,10 @@ DECODERS = {
     "heartbeat": c.decode_heartbeat,
     "nmt": c.decode_nmt,
     "emcy": decode_emcy,
-    **{layout.name: c.PdoCodec(layout).decode
-       for layout in c.cyclic_mapping(1, True, True).rpdos + c.cyclic_mapping(1, True, True).tpdos},
+    **{
+        layout.name: c.PdoCodec(layout).decode
+        for layout in c.cyclic_mapping(1, True, True).rpdos + c.cyclic_mapping(1, True, True).tpdos
+    },
 }
 
 

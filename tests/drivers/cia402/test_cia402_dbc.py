@@ -37,21 +37,38 @@ def rig() -> Rig:
 def variant(rig: Rig, **settings: object) -> Rig:
     """``rig`` with other cia402 settings (and the drives' velocity with ``velocity_source``)."""
     velocity = settings.pop("velocity_source", rig.velocity_source)
-    return replace(rig, velocity_source=velocity,
-                   drive=replace(rig.drive, settings=replace(rig.drive.settings, **settings)))
+    return replace(
+        rig, velocity_source=velocity, drive=replace(rig.drive, settings=replace(rig.drive.settings, **settings))
+    )
 
 
 def test_every_frame_of_the_rig_is_declared_once_with_its_cob_id(rig):
     db = database(rig)
     ids = {m.name: m.frame_id for m in db.messages}
     assert ids == {
-        "NMT": 0x000, "SYNC": 0x080, "EMCY_joint1": 0x081, "EMCY_joint2": 0x082,
-        "TPDO1_joint1": 0x181, "TPDO1_joint2": 0x182, "RPDO1_joint1": 0x201, "RPDO1_joint2": 0x202,
-        "SDO_TX_joint1": 0x581, "SDO_TX_joint2": 0x582, "SDO_RX_joint1": 0x601, "SDO_RX_joint2": 0x602,
-        "HEARTBEAT_joint1": 0x701, "HEARTBEAT_joint2": 0x702, "HEARTBEAT_Controller": 0x764,
+        "NMT": 0x000,
+        "SYNC": 0x080,
+        "EMCY_joint1": 0x081,
+        "EMCY_joint2": 0x082,
+        "TPDO1_joint1": 0x181,
+        "TPDO1_joint2": 0x182,
+        "RPDO1_joint1": 0x201,
+        "RPDO1_joint2": 0x202,
+        "SDO_TX_joint1": 0x581,
+        "SDO_TX_joint2": 0x582,
+        "SDO_RX_joint1": 0x601,
+        "SDO_RX_joint2": 0x602,
+        "HEARTBEAT_joint1": 0x701,
+        "HEARTBEAT_joint2": 0x702,
+        "HEARTBEAT_Controller": 0x764,
     }
     assert {m.name: m.length for m in db.messages if "PDO" in m.name or m.name == "SYNC"} == {
-        "SYNC": 0, "TPDO1_joint1": 6, "TPDO1_joint2": 6, "RPDO1_joint1": 4, "RPDO1_joint2": 4}
+        "SYNC": 0,
+        "TPDO1_joint1": 6,
+        "TPDO1_joint2": 6,
+        "RPDO1_joint1": 4,
+        "RPDO1_joint2": 4,
+    }
     assert db.get_message_by_name("TPDO1_joint1").senders == ["joint1"]
     assert db.get_message_by_name("RPDO1_joint2").signals[1].receivers == ["joint2"]
 
@@ -60,12 +77,14 @@ def test_the_text_pins_the_layout_and_the_joint_scaling(rig):
     text = rig_dbc(rig)
     # 4096 increments per motor rev, gear 100: 65 190 increments per joint rad; rated 0.5 N·m ×
     # gear 100: 0.05 N·m per ‰ at the joint, joint 2 mounted the other way round
-    assert ' SG_ position_actual : 16|32@1- (1.5339807878856413e-05,0) ' in text
+    assert " SG_ position_actual : 16|32@1- (1.5339807878856413e-05,0) " in text
     assert ' SG_ target_torque : 16|16@1- (0.05,0) [-1638.4|1638.3500000000001] "Nm" joint1\n' in text
-    assert ' SG_ target_torque : 16|16@1- (-0.05,0) ' in text
+    assert " SG_ target_torque : 16|16@1- (-0.05,0) " in text
     assert "BO_ 1892 HEARTBEAT_Controller: 1 Controller\n" in text
-    assert 'VAL_ 513 controlword 0 "disable_voltage" 2 "quick_stop" 6 "shutdown" 7 "switch_on" 15 "enable_operation" ' \
-           '128 "fault_reset" ;' in text
+    assert (
+        'VAL_ 513 controlword 0 "disable_voltage" 2 "quick_stop" 6 "shutdown" 7 "switch_on" 15 "enable_operation" '
+        '128 "fault_reset" ;' in text
+    )
 
 
 @pytest.mark.parametrize("node, word, permille", [(1, 0x000F, -1234), (2, 0x0006, 6660), (1, 0x0000, -32768)])
@@ -73,7 +92,10 @@ def test_an_rpdo_of_the_codec_decodes_to_its_permille_and_joint_torque(rig, node
     db = database(rig)
     codec = PdoCodec(cyclic_mapping(node, False, False).rpdos[0])
     data = codec.encode(word, permille)
-    assert db.decode_message(0x200 + node, data, scaling=False, decode_choices=False) == {"controlword": word, "target_torque": permille}
+    assert db.decode_message(0x200 + node, data, scaling=False, decode_choices=False) == {
+        "controlword": word,
+        "target_torque": permille,
+    }
     joint = rig.joints[node - 1]
     assert db.decode_message(0x200 + node, data)["target_torque"] == pytest.approx(joint.direction * permille * 0.05)
     assert db.encode_message(0x200 + node, {"controlword": word, "target_torque": permille}, scaling=False) == data
@@ -86,7 +108,10 @@ def test_a_tpdo_of_the_codec_decodes_to_its_increments_and_the_joint_angle(rig, 
     db = database(rig)
     codec = PdoCodec(cyclic_mapping(node, False, False).tpdos[0])
     data = codec.encode(0x1237, counts)
-    assert db.decode_message(0x180 + node, data, scaling=False, decode_choices=False) == {"statusword": 0x1237, "position_actual": counts}
+    assert db.decode_message(0x180 + node, data, scaling=False, decode_choices=False) == {
+        "statusword": 0x1237,
+        "position_actual": counts,
+    }
     joint = rig.joints[node - 1]
     q = db.decode_message(0x180 + node, data)["position_actual"]
     assert q == pytest.approx(joint.joint_rad(counts - joint.home_count), rel=1e-12, abs=1e-12)
@@ -98,9 +123,14 @@ def test_the_optional_objects_and_the_sync_counter_follow_the_settings(rig):
     mapping = cyclic_mapping(2, True, True)
     tpdo1, tpdo2 = (PdoCodec(layout) for layout in mapping.tpdos)
     assert db.decode_message(0x182, tpdo1.encode(0x1237, -5, 321), scaling=False, decode_choices=False) == {
-        "statusword": 0x1237, "position_actual": -5, "torque_actual": 321}
+        "statusword": 0x1237,
+        "position_actual": -5,
+        "torque_actual": 321,
+    }
     assert db.decode_message(0x182, tpdo1.encode(0x1237, -5, 321))["torque_actual"] == pytest.approx(-321 * 0.05)
-    assert db.decode_message(0x282, tpdo2.encode(65190))["velocity_actual"] == pytest.approx(-65190 / other.joints[1].counts_per_rad)
+    assert db.decode_message(0x282, tpdo2.encode(65190))["velocity_actual"] == pytest.approx(
+        -65190 / other.joints[1].counts_per_rad
+    )
     assert db.decode_message(0x080, encode_sync(7)) == {"counter": 7}
     assert database(rig).decode_message(0x080, encode_sync()) == {}
 
@@ -135,7 +165,10 @@ def test_every_frame_of_a_closed_loop_decodes_to_the_runs_torques_and_positions(
         tap.shutdown()
     assert result["stop_reason"] is None and result["cycles"] == 100
     db = database(rig)
-    decoded = [(msg.arbitration_id, db.decode_message(msg.arbitration_id, msg.data, scaling=False, decode_choices=False)) for msg in frames]
+    decoded = [
+        (msg.arbitration_id, db.decode_message(msg.arbitration_id, msg.data, scaling=False, decode_choices=False))
+        for msg in frames
+    ]
     names = {db.get_message_by_frame_id(i).name for i, _ in decoded}
     assert {"NMT", "SYNC", "SDO_RX_joint1", "SDO_TX_joint2", "HEARTBEAT_Controller", "HEARTBEAT_joint1"} <= names
     syncs = sum(i == 0x080 for i, _ in decoded)
@@ -166,4 +199,5 @@ def test_hil_drives_dbc_prints_the_rigs_dbc_and_refuses_a_protocol_without_one(c
     assert main(["--rig", "scara-odrive"]) == 2
     assert capsys.readouterr().err.strip() == (
         "hil drives dbc: error: rig scara-odrive: protocol 'odrive' has no DBC to export (there is one for cia402, "
-        "hil-drive; odrive's own CANSimple DBC ships with the odrive-can package)")
+        "hil-drive; odrive's own CANSimple DBC ships with the odrive-can package)"
+    )

@@ -55,8 +55,11 @@ def test_a_drive_whose_heartbeat_stops_is_a_fault(running):
     rig, hosted, bus = running
     # lockstep: a host stall stalls both ends, so the wall-clock limit is the rig's lockstep one
     assert rig.timing == "lockstep"
-    assert bus.heartbeat_timeout_s == max(rig.drive.settings.drive_heartbeat_timeout_s,
-                                          rig.emulator.lockstep_wall_watchdog_s) == 1.0
+    assert (
+        bus.heartbeat_timeout_s
+        == max(rig.drive.settings.drive_heartbeat_timeout_s, rig.emulator.lockstep_wall_watchdog_s)
+        == 1.0
+    )
     hosted.drives.silent[1] = True
     until = time.monotonic() + bus.heartbeat_timeout_s + 0.02
     while time.monotonic() < until:  # the loop runs on (its heartbeat keeps drive 1 content)
@@ -81,8 +84,9 @@ def test_emcy_is_a_named_fault(running):
     hosted.emulator_bus.send(can.Message(arbitration_id=0x81, is_extended_id=False, data=encode_emcy(0x4310, 0x09)))
     bus.read(10.0)
     assert bus.fault_reported
-    assert bus.drive_faults() == ["drive node 1 (joint1) fault: EMCY 0x4310 excess temperature, drive, "
-                                  "error register generic, temperature"]
+    assert bus.drive_faults() == [
+        "drive node 1 (joint1) fault: EMCY 0x4310 excess temperature, drive, error register generic, temperature"
+    ]
     assert bus.drive_status()[0].fault_code == 0x4310
 
 

@@ -66,8 +66,14 @@ class StandInBroadcastManagerBus(VirtualBus):
         self.sender = VirtualBus(channel=channel)
         self.tasks: list[StandInBcmTask] = []
 
-    def _send_periodic_internal(self, msgs: Any, period: float, duration: float | None = None,
-                                autostart: bool = True, modifier_callback: Any = None) -> Any:
+    def _send_periodic_internal(
+        self,
+        msgs: Any,
+        period: float,
+        duration: float | None = None,
+        autostart: bool = True,
+        modifier_callback: Any = None,
+    ) -> Any:
         task = StandInBcmTask(self.sender, msgs, period, autostart)
         self.tasks.append(task)
         return task
@@ -83,15 +89,26 @@ def kernel_rig(**settings: Any) -> Rig:
     """scara-cia402 in realtime at 50 Hz with SYNC from the kernel (heartbeats and watchdog
     slowed to match)."""
     rig = cia402_rig()
-    drive = replace(rig.drive, settings=replace(rig.drive.settings, sync_source="kernel", controller_heartbeat_s=0.05,
-                                                **settings))
-    return replace(rig, timing="realtime", period_s=PERIOD_S, watchdog_s=0.5, drive=drive,
-                   loop=replace(rig.loop, encoder_deadline_s=PERIOD_S))
+    drive = replace(
+        rig.drive, settings=replace(rig.drive.settings, sync_source="kernel", controller_heartbeat_s=0.05, **settings)
+    )
+    return replace(
+        rig,
+        timing="realtime",
+        period_s=PERIOD_S,
+        watchdog_s=0.5,
+        drive=drive,
+        loop=replace(rig.loop, encoder_deadline_s=PERIOD_S),
+    )
 
 
 def test_the_setting_is_read_and_checked(tmp_path):
     assert load_rig("scara-cia402").drive.settings.sync_source == "loop"
-    text = (load_rig("scara-cia402").path).read_text().replace("sync_cob_id = 0x80", 'sync_cob_id = 0x80\nsync_source = "bcm"')
+    text = (
+        (load_rig("scara-cia402").path)
+        .read_text()
+        .replace("sync_cob_id = 0x80", 'sync_cob_id = 0x80\nsync_source = "bcm"')
+    )
     (tmp_path / "bad.toml").write_text(text)
     with pytest.raises(ConfigError, match=r"bad.toml: drive.sync_source: must be one of loop, kernel; got 'bcm'"):
         load_rig(str(tmp_path / "bad.toml"))
@@ -108,8 +125,11 @@ def test_only_realtime_takes_the_kernels_sync_and_its_filter_lets_sync_through()
 def test_a_bus_without_a_periodic_sender_of_its_own_is_refused():
     bus = can.Bus(interface="virtual", channel=new_channel())
     try:
-        with pytest.raises(DriveError, match=r'drive.sync_source = "kernel" needs an interface that sends periodic '
-                                             r"frames itself \(socketcan's broadcast manager\); VirtualBus would"):
+        with pytest.raises(
+            DriveError,
+            match=r'drive.sync_source = "kernel" needs an interface that sends periodic '
+            r"frames itself \(socketcan's broadcast manager\); VirtualBus would",
+        ):
             Cia402Bus(bus, kernel_rig())
     finally:
         bus.shutdown()
@@ -138,7 +158,9 @@ def test_reads_follow_the_periodic_sync_which_zero_stops(overflow):
                 drives.write([0.0, 0.0])
             assert task.starts == 1 and task.period == PERIOD_S and {m.arbitration_id for m in task.messages} == {0x080}
             # the first cycle's SYNC is read()'s (counter 4), the kernel's 1, 2, ... follow it
-            assert [bytes(m.data) for m in task.messages] == ([b""] if not overflow else [b"\x01", b"\x02", b"\x03", b"\x04"])
+            assert [bytes(m.data) for m in task.messages] == (
+                [b""] if not overflow else [b"\x01", b"\x02", b"\x03", b"\x04"]
+            )
             drives.zero()  # stops the task, then its own SYNC
             assert task.stopped
             stopped = time.time()  # the frames carry wall-clock stamps

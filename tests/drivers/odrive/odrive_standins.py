@@ -19,8 +19,13 @@ from drivers.rig import Rig
 class StandInPlant(PlantPort):
     """A stand-in PlantPort: a fixed pose, plant time one period per sample in lockstep."""
 
-    def __init__(self, rig: Rig, lockstep: bool = True, q_rad: Sequence[float] = (0.5, -1.0),
-                 dq_rad_s: Sequence[float] = (0.25, -0.5)) -> None:
+    def __init__(
+        self,
+        rig: Rig,
+        lockstep: bool = True,
+        q_rad: Sequence[float] = (0.5, -1.0),
+        dq_rad_s: Sequence[float] = (0.25, -0.5),
+    ) -> None:
         self._lockstep = lockstep
         self.period_s = rig.period_s
         self.samples = 0
@@ -89,7 +94,6 @@ class StandInBus(can.BusABC):
         super().__init__(channel="stand-in")
         self._is_shutdown = True  # nothing to release: python-can need not warn at collection
 
-
     def _from_axes(self, msg: can.Message) -> None:
         if self.mangle is not None:
             msg = self.mangle(msg)
@@ -114,4 +118,3 @@ class StandInBus(can.BusABC):
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
         return self.recv(timeout), True
-

@@ -11,6 +11,7 @@ from dataclasses import replace
 
 import can
 import pytest
+from odrive_standins import StandInBus
 
 from drivers.busload import rig_bus_load, worst_case_frame_bits
 from drivers.interface import DriveError, RigMismatchError
@@ -19,7 +20,6 @@ from drivers.odrive.bus import OdriveBus
 from drivers.odrive.codec import AxisError, AxisState, CmdId
 from drivers.odrive.settings import OdriveAxisSettings
 from drivers.rig import Rig, load_rig
-from odrive_standins import StandInBus
 
 
 @pytest.fixture
@@ -35,8 +35,9 @@ def started(rig: Rig, **kwargs: object) -> tuple[OdriveBus, StandInBus]:
 
 
 def cmds(frames: list[can.Message]) -> list[tuple[int, str, bool]]:
-    return [(*divmod(m.arbitration_id, 32)[:1], CmdId(m.arbitration_id & 31).frame_name, m.is_remote_frame)
-            for m in frames]
+    return [
+        (*divmod(m.arbitration_id, 32)[:1], CmdId(m.arbitration_id & 31).frame_name, m.is_remote_frame) for m in frames
+    ]
 
 
 def test_configure_checks_identity_sets_torque_control_and_leaves_the_axes_idle(rig: Rig) -> None:
@@ -70,13 +71,17 @@ def test_one_lockstep_cycle_is_two_rtrs_two_answers_two_torques(rig: Rig) -> Non
     reading = drives.read(link.clock() + 0.25)
     assert link.plant.samples == samples + 1
     assert reading.fresh == [True, True] and reading.age_s == [0.0, 0.0]
-    assert reading.position_rad == pytest.approx([math.floor(rig.joints[0].counts_from_home(0.5)) / rig.joints[0].counts_per_rad,
-                                                  -1.0], abs=2e-5)
+    assert reading.position_rad == pytest.approx(
+        [math.floor(rig.joints[0].counts_from_home(0.5)) / rig.joints[0].counts_per_rad, -1.0], abs=2e-5
+    )
     assert reading.velocity_rad_s is None  # velocity_source = "encoder"
     currents = drives.write([100.0, -1000.0])
     assert [(node, name, rtr) for node, name, rtr in cmds(link.sent)] == [
-        (1, "Get_Encoder_Estimates", True), (2, "Get_Encoder_Estimates", True),
-        (1, "Set_Input_Torque", False), (2, "Set_Input_Torque", False)]
+        (1, "Get_Encoder_Estimates", True),
+        (2, "Get_Encoder_Estimates", True),
+        (1, "Set_Input_Torque", False),
+        (2, "Set_Input_Torque", False),
+    ]
     assert [m.dlc for m in link.sent] == [8, 8, 4, 4]
     assert codec.decode_set_input_torque(link.sent[2].data) == pytest.approx(1.0)  # 100 N·m / gear 100
     assert codec.decode_set_input_torque(link.sent[3].data) == pytest.approx(157.0 / 100.0)  # saturated, direction -1
@@ -104,8 +109,11 @@ def test_an_axis_in_error_is_refused_naming_its_errors(rig: Rig) -> None:
     link = StandInBus(rig)
     link.axes.drives[1].error(AxisError.DC_BUS_UNDER_VOLTAGE)
     drives = OdriveBus(link, rig, clock=link.clock)
-    with pytest.raises(DriveError, match=r"ODrive node 2 \(joint2\) is in error: active errors DC_BUS_UNDER_VOLTAGE, "
-                                         r"disarm reason none \(idle\); clear the errors"):
+    with pytest.raises(
+        DriveError,
+        match=r"ODrive node 2 \(joint2\) is in error: active errors DC_BUS_UNDER_VOLTAGE, "
+        r"disarm reason none \(idle\); clear the errors",
+    ):
         drives.configure(2.0)
     drives.clear_fault(2.0)
     drives.configure(2.0)
@@ -113,8 +121,12 @@ def test_an_axis_in_error_is_refused_naming_its_errors(rig: Rig) -> None:
 
 def test_a_wrong_identity_is_refused_naming_node_and_versions(rig: Rig) -> None:
     settings = rig.drive.settings
-    other = replace(rig, drive=replace(rig.drive, settings=replace(
-        settings, joints=(settings.joints[0], OdriveAxisSettings(hw_version=(5, 2, 0))))))
+    other = replace(
+        rig,
+        drive=replace(
+            rig.drive, settings=replace(settings, joints=(settings.joints[0], OdriveAxisSettings(hw_version=(5, 2, 0))))
+        ),
+    )
     link = StandInBus(other)  # the axes report hardware 5.2.0 on joint 2
     drives = OdriveBus(link, rig, clock=link.clock)
     with pytest.raises(RigMismatchError, match=r"ODrive node 2 \(joint2\) reports hardware 5\.2\.0 \(rig: 4\.4\.58\)"):
@@ -129,7 +141,9 @@ def test_silence_names_the_axes_that_did_not_answer(rig: Rig) -> None:
     link = StandInBus(rig)
     link.axes.silent[0] = True
     drives = OdriveBus(link, rig, clock=link.clock)
-    with pytest.raises(DriveError, match=r"no heartbeat from ODrive node 1 \(joint1\) within 0\.5 s on socketcan:vcan0"):
+    with pytest.raises(
+        DriveError, match=r"no heartbeat from ODrive node 1 \(joint1\) within 0\.5 s on socketcan:vcan0"
+    ):
         drives.configure(0.5)
 
 
@@ -162,8 +176,10 @@ def test_a_watchdog_trip_shows_in_the_next_heartbeat_by_name(rig: Rig) -> None:
         if drives.fault_reported:
             break
         link.clock.now_s += 0.001
-    assert drives.drive_faults() == ["ODrive node 1 (joint1) fault: WATCHDOG_TIMER_EXPIRED (idle)",
-                                     "ODrive node 2 (joint2) fault: WATCHDOG_TIMER_EXPIRED (idle)"]
+    assert drives.drive_faults() == [
+        "ODrive node 1 (joint1) fault: WATCHDOG_TIMER_EXPIRED (idle)",
+        "ODrive node 2 (joint2) fault: WATCHDOG_TIMER_EXPIRED (idle)",
+    ]
     assert all(s.in_fault and s.fault_code == int(AxisError.WATCHDOG_TIMER_EXPIRED) for s in drives.drive_status())
     drives.disable(0.5)
     drives.clear_fault(0.5)
@@ -186,9 +202,11 @@ def test_a_frame_of_the_wrong_length_is_counted_and_not_used(rig: Rig) -> None:
     reading = drives.read(link.clock() + 0.01)
     assert reading.fresh == [True, False] and reading.position_rad[1] == good[1] and reading.age_s[1] > 0
     assert drives.health.rejected["dlc"] == 1 and drives.health.corrupted == 1
-    link.mangle = lambda msg: can.Message(arbitration_id=msg.arbitration_id, is_extended_id=False,
-                                          data=b"\x00\x00\xc0\x7f" + bytes(4)) \
-        if msg.arbitration_id & 31 == CmdId.GET_ENCODER_ESTIMATES else msg  # NaN position
+    link.mangle = lambda msg: (
+        can.Message(arbitration_id=msg.arbitration_id, is_extended_id=False, data=b"\x00\x00\xc0\x7f" + bytes(4))
+        if msg.arbitration_id & 31 == CmdId.GET_ENCODER_ESTIMATES
+        else msg
+    )  # NaN position
     reading = drives.read(link.clock() + 0.01)
     assert reading.fresh == [False, False] and drives.health.rejected["value"] == 2
 
@@ -207,8 +225,13 @@ def test_a_late_answer_is_taken_as_not_fresh_and_the_next_cycle_is_its_own(rig: 
 
 def test_frames_of_other_nodes_are_foreign(rig: Rig) -> None:
     drives, link = started(rig)
-    link.queue.append(can.Message(arbitration_id=codec.arbitration_id(9, CmdId.HEARTBEAT), is_extended_id=False,
-                                  data=codec.encode_heartbeat(0, AxisState.IDLE)))
+    link.queue.append(
+        can.Message(
+            arbitration_id=codec.arbitration_id(9, CmdId.HEARTBEAT),
+            is_extended_id=False,
+            data=codec.encode_heartbeat(0, AxisState.IDLE),
+        )
+    )
     drives.discard_pending()
     assert drives.health.foreign_nodes == {9} and drives.health.rejected["unknown-id"] == 1
 

@@ -18,7 +18,16 @@ from hypothesis import strategies as st
 
 from drivers.odrive import codec
 from drivers.odrive.bench import codec_cases
-from drivers.odrive.codec import AxisError, AxisState, CmdId, ControlMode, FrameError, InputMode, ProcedureResult, Version
+from drivers.odrive.codec import (
+    AxisError,
+    AxisState,
+    CmdId,
+    ControlMode,
+    FrameError,
+    InputMode,
+    ProcedureResult,
+    Version,
+)
 from hil.bench.codec import TARGET_NS, time_ns
 
 PAYLOADS = st.binary(min_size=0, max_size=8)
@@ -38,14 +47,17 @@ def test_golden_bytes() -> None:
     assert codec.encode_set_input_torque(1.5) == bytes.fromhex("0000c03f")
     assert codec.encode_set_input_torque(-0.0) == bytes.fromhex("00000080")
     assert codec.encode_encoder_estimates(1.0, -2.0) == bytes.fromhex("0000803f000000c0")
-    assert codec.encode_heartbeat(int(AxisError.WATCHDOG_TIMER_EXPIRED), AxisState.IDLE,
-                                  ProcedureResult.DISARMED, False) == bytes.fromhex("0000000101030000")
-    assert codec.encode_heartbeat(0, AxisState.CLOSED_LOOP_CONTROL, ProcedureResult.SUCCESS, True) == \
-        bytes.fromhex("0000000008000100")
+    assert codec.encode_heartbeat(
+        int(AxisError.WATCHDOG_TIMER_EXPIRED), AxisState.IDLE, ProcedureResult.DISARMED, False
+    ) == bytes.fromhex("0000000101030000")
+    assert codec.encode_heartbeat(0, AxisState.CLOSED_LOOP_CONTROL, ProcedureResult.SUCCESS, True) == bytes.fromhex(
+        "0000000008000100"
+    )
     assert codec.encode_set_axis_state(AxisState.CLOSED_LOOP_CONTROL) == bytes.fromhex("0800000000000000")
     assert codec.encode_set_axis_state(AxisState.IDLE) == bytes.fromhex("0100000000000000")
-    assert codec.encode_set_controller_mode(ControlMode.TORQUE_CONTROL, InputMode.PASSTHROUGH) == \
-        bytes.fromhex("0100000001000000")
+    assert codec.encode_set_controller_mode(ControlMode.TORQUE_CONTROL, InputMode.PASSTHROUGH) == bytes.fromhex(
+        "0100000001000000"
+    )
     assert codec.encode_version(Version(2, 4, 4, 58, 0, 6, 10, 0)) == bytes.fromhex("0204043a00060a00")
     assert codec.encode_error(0x02000000, 0x01000000) == bytes.fromhex("0000000200000001")
     assert codec.encode_clear_errors() == b"\x00"
@@ -61,24 +73,29 @@ def test_error_names_are_odrives() -> None:
 # -- refusals ------------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize(("decode", "data", "kind", "text"), [
-    (codec.decode_heartbeat, bytes(7), "dlc", "Heartbeat: 7 data bytes, expected 8"),
-    (codec.decode_heartbeat, bytes.fromhex("0000000063000000"), "value", "axis state 99"),
-    (codec.decode_heartbeat, bytes.fromhex("0000000001630000"), "value", "procedure result 99"),
-    (codec.decode_encoder_estimates, bytes(4), "dlc", "Get_Encoder_Estimates: 4 data bytes"),
-    (codec.decode_encoder_estimates, struct.pack("<ff", math.nan, 0.0), "value", "position nan"),
-    (codec.decode_encoder_estimates, struct.pack("<ff", 0.0, math.inf), "value", "velocity inf"),
-    (codec.decode_set_input_torque, bytes(5), "dlc", "Set_Input_Torque: 5 data bytes, expected 4 or 8"),
-    (codec.decode_set_input_torque, struct.pack("<f", -math.inf), "value", "torque -inf"),
-    (codec.decode_set_axis_state, bytes.fromhex("0f000000"), "value", "requested state 15"),
-    (codec.decode_set_axis_state, bytes(2), "dlc", "Set_Axis_State"),
-    (codec.decode_set_controller_mode, bytes.fromhex("0400000001000000"), "value", "control mode 4"),
-    (codec.decode_version, bytes(6), "dlc", "Get_Version: 6 data bytes"),
-    (codec.decode_error, bytes(4), "dlc", "Get_Error: 4 data bytes"),
-    (codec.decode_clear_errors, bytes(2), "dlc", "Clear_Errors"),
-    (codec.decode_clear_errors, b"\x02", "value", "Identify 2"),
-])
-def test_bad_frames_are_refused_naming_the_frame(decode: Callable[[bytes], Any], data: bytes, kind: str, text: str) -> None:
+@pytest.mark.parametrize(
+    ("decode", "data", "kind", "text"),
+    [
+        (codec.decode_heartbeat, bytes(7), "dlc", "Heartbeat: 7 data bytes, expected 8"),
+        (codec.decode_heartbeat, bytes.fromhex("0000000063000000"), "value", "axis state 99"),
+        (codec.decode_heartbeat, bytes.fromhex("0000000001630000"), "value", "procedure result 99"),
+        (codec.decode_encoder_estimates, bytes(4), "dlc", "Get_Encoder_Estimates: 4 data bytes"),
+        (codec.decode_encoder_estimates, struct.pack("<ff", math.nan, 0.0), "value", "position nan"),
+        (codec.decode_encoder_estimates, struct.pack("<ff", 0.0, math.inf), "value", "velocity inf"),
+        (codec.decode_set_input_torque, bytes(5), "dlc", "Set_Input_Torque: 5 data bytes, expected 4 or 8"),
+        (codec.decode_set_input_torque, struct.pack("<f", -math.inf), "value", "torque -inf"),
+        (codec.decode_set_axis_state, bytes.fromhex("0f000000"), "value", "requested state 15"),
+        (codec.decode_set_axis_state, bytes(2), "dlc", "Set_Axis_State"),
+        (codec.decode_set_controller_mode, bytes.fromhex("0400000001000000"), "value", "control mode 4"),
+        (codec.decode_version, bytes(6), "dlc", "Get_Version: 6 data bytes"),
+        (codec.decode_error, bytes(4), "dlc", "Get_Error: 4 data bytes"),
+        (codec.decode_clear_errors, bytes(2), "dlc", "Clear_Errors"),
+        (codec.decode_clear_errors, b"\x02", "value", "Identify 2"),
+    ],
+)
+def test_bad_frames_are_refused_naming_the_frame(
+    decode: Callable[[bytes], Any], data: bytes, kind: str, text: str
+) -> None:
     with pytest.raises(FrameError, match=text.replace("(", r"\(")) as caught:
         decode(data)
     assert caught.value.kind == kind
@@ -157,7 +174,10 @@ def test_floats_round_trip_at_float32(name: str, property_settings: Any) -> None
         if name == "Set_Input_Torque":
             assert codec.decode_set_input_torque(codec.encode_set_input_torque(value)) == as_float32
         else:
-            assert codec.decode_encoder_estimates(codec.encode_encoder_estimates(value, -value)) == (as_float32, -as_float32)
+            assert codec.decode_encoder_estimates(codec.encode_encoder_estimates(value, -value)) == (
+                as_float32,
+                -as_float32,
+            )
 
     check()
 

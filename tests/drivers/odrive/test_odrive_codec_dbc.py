@@ -96,7 +96,11 @@ def test_enums_are_the_dbcs_choices(db: Database) -> None:
     assert choices(heartbeat, "Procedure_Result") == {int(r): r.name for r in ProcedureResult}
     assert choices(heartbeat, "Axis_Error") == {int(e): name for name, e in AxisError.__members__.items()}
     errors = message(db, 0, CmdId.GET_ERROR)
-    assert choices(errors, "Active_Errors") == choices(errors, "Disarm_Reason") == {int(e): name for name, e in AxisError.__members__.items()}
+    assert (
+        choices(errors, "Active_Errors")
+        == choices(errors, "Disarm_Reason")
+        == {int(e): name for name, e in AxisError.__members__.items()}
+    )
     modes = message(db, 0, CmdId.SET_CONTROLLER_MODE)
     assert choices(modes, "Control_Mode") == {int(m): m.name for m in ControlMode}
     assert choices(modes, "Input_Mode") == {int(m): m.name for m in InputMode}
@@ -114,12 +118,21 @@ def both_ways(msg: Message, signals: dict[str, Any], ours: bytes) -> dict[str, A
 
 
 @settings(settings.get_profile("odrive-dbc"))
-@given(node=st.sampled_from(NODES), error=U32, state=st.sampled_from(AxisState),
-       result=st.sampled_from(ProcedureResult), done=st.booleans())
+@given(
+    node=st.sampled_from(NODES),
+    error=U32,
+    state=st.sampled_from(AxisState),
+    result=st.sampled_from(ProcedureResult),
+    done=st.booleans(),
+)
 def test_heartbeat(db: Database, node: int, error: int, state: AxisState, result: ProcedureResult, done: bool) -> None:
     ours = codec.encode_heartbeat(error, state, result, done)
-    signals = {"Axis_Error": error, "Axis_State": int(state), "Procedure_Result": int(result),
-               "Trajectory_Done_Flag": int(done)}
+    signals = {
+        "Axis_Error": error,
+        "Axis_State": int(state),
+        "Procedure_Result": int(result),
+        "Trajectory_Done_Flag": int(done),
+    }
     assert both_ways(message(db, node, CmdId.HEARTBEAT), signals, ours) == signals
     assert codec.decode_heartbeat(ours) == (error, state, result, done)
 
@@ -128,7 +141,9 @@ def test_heartbeat(db: Database, node: int, error: int, state: AxisState, result
 @given(node=st.sampled_from(NODES), pos=FLOATS, vel=FLOATS)
 def test_encoder_estimates(db: Database, node: int, pos: float, vel: float) -> None:
     ours = codec.encode_encoder_estimates(pos, vel)
-    decoded = both_ways(message(db, node, CmdId.GET_ENCODER_ESTIMATES), {"Pos_Estimate": pos, "Vel_Estimate": vel}, ours)
+    decoded = both_ways(
+        message(db, node, CmdId.GET_ENCODER_ESTIMATES), {"Pos_Estimate": pos, "Vel_Estimate": vel}, ours
+    )
     assert (decoded["Pos_Estimate"], decoded["Vel_Estimate"]) == codec.decode_encoder_estimates(ours) == (pos, vel)
 
 
@@ -148,7 +163,8 @@ def test_set_input_torque_is_the_dbcs_frame_truncated_to_its_signal(db: Database
 def test_set_axis_state(db: Database, node: int, state: AxisState) -> None:
     ours = codec.encode_set_axis_state(state)
     assert both_ways(message(db, node, CmdId.SET_AXIS_STATE), {"Axis_Requested_State": int(state)}, ours) == {
-        "Axis_Requested_State": int(state)}
+        "Axis_Requested_State": int(state)
+    }
     assert codec.decode_set_axis_state(ours) is state
 
 
@@ -167,11 +183,16 @@ def test_set_controller_mode(db: Database, node: int, control: ControlMode, inpu
 def test_get_version(db: Database, node: int, fields: tuple[int, ...]) -> None:
     version = Version(*fields)
     ours = codec.encode_version(version)
-    signals = {"Protocol_Version": version.protocol_version, "Hw_Version_Major": version.hw_version_major,
-               "Hw_Version_Minor": version.hw_version_minor, "Hw_Version_Variant": version.hw_version_variant,
-               "Fw_Version_Major": version.fw_version_major, "Fw_Version_Minor": version.fw_version_minor,
-               "Fw_Version_Revision": version.fw_version_revision,
-               "Fw_Version_Unreleased": version.fw_version_unreleased}
+    signals = {
+        "Protocol_Version": version.protocol_version,
+        "Hw_Version_Major": version.hw_version_major,
+        "Hw_Version_Minor": version.hw_version_minor,
+        "Hw_Version_Variant": version.hw_version_variant,
+        "Fw_Version_Major": version.fw_version_major,
+        "Fw_Version_Minor": version.fw_version_minor,
+        "Fw_Version_Revision": version.fw_version_revision,
+        "Fw_Version_Unreleased": version.fw_version_unreleased,
+    }
     assert both_ways(message(db, node, CmdId.GET_VERSION), signals, ours) == signals
     assert codec.decode_version(ours) == version
 
@@ -189,7 +210,9 @@ def test_get_error(db: Database, node: int, active: int, disarm: int) -> None:
 @pytest.mark.parametrize("identify", [False, True])
 def test_clear_errors(db: Database, node: int, identify: bool) -> None:
     ours = codec.encode_clear_errors(identify)
-    assert both_ways(message(db, node, CmdId.CLEAR_ERRORS), {"Identify": int(identify)}, ours) == {"Identify": int(identify)}
+    assert both_ways(message(db, node, CmdId.CLEAR_ERRORS), {"Identify": int(identify)}, ours) == {
+        "Identify": int(identify)
+    }
     assert codec.decode_clear_errors(ours) is identify
 
 
@@ -224,16 +247,25 @@ def test_the_056_dbc_differs_where_it_matters(db: Database, db_056: Database) ->
     assert "Axis0_Get_Version" not in names_056  # no identity check on 0.5
     assert "Axis0_Get_Motor_Error" in names_056 and "Axis0_Get_Error" not in names_056  # 0x003
     heartbeat_056 = db_056.get_message_by_name("Axis0_Heartbeat")
-    assert {s.name for s in heartbeat_056.signals} == {"Axis_Error", "Axis_State", "Motor_Error_Flag",
-                                                       "Encoder_Error_Flag", "Controller_Error_Flag",
-                                                       "Trajectory_Done_Flag"}
-    watchdog_056 = {int(v) for v, n in (heartbeat_056.get_signal_by_name("Axis_Error").choices or {}).items()
-                    if str(n) == "WATCHDOG_TIMER_EXPIRED"}
+    assert {s.name for s in heartbeat_056.signals} == {
+        "Axis_Error",
+        "Axis_State",
+        "Motor_Error_Flag",
+        "Encoder_Error_Flag",
+        "Controller_Error_Flag",
+        "Trajectory_Done_Flag",
+    }
+    watchdog_056 = {
+        int(v)
+        for v, n in (heartbeat_056.get_signal_by_name("Axis_Error").choices or {}).items()
+        if str(n) == "WATCHDOG_TIMER_EXPIRED"
+    }
     assert watchdog_056 == {0x800} != {int(AxisError.WATCHDOG_TIMER_EXPIRED)}
     assert db_056.get_message_by_name("Axis0_Clear_Errors").length == 0
     assert message(db, 0, CmdId.CLEAR_ERRORS).length == 1
     for name in ("Get_Encoder_Estimates", "Set_Input_Torque", "Set_Axis_State", "Set_Controller_Mode"):
         old, new = db_056.get_message_by_name(f"Axis0_{name}"), db.get_message_by_name(f"Axis0_{name}")
         assert old.frame_id == new.frame_id and old.length == new.length
-        assert [(s.name, s.start, s.length, s.is_float) for s in old.signals] == \
-               [(s.name, s.start, s.length, s.is_float) for s in new.signals]
+        assert [(s.name, s.start, s.length, s.is_float) for s in old.signals] == [
+            (s.name, s.start, s.length, s.is_float) for s in new.signals
+        ]

@@ -7,8 +7,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+
 import can
 import pytest
+from odrive_standins import StandInPlant
 
 from drivers.odrive import codec
 from drivers.odrive.axis import TRANSITIONS
@@ -16,7 +18,6 @@ from drivers.odrive.codec import AxisError, AxisState, CmdId, ControlMode, Input
 from drivers.odrive.emulated import EmulatedOdriveAxes
 from drivers.rig import Rig, load_rig
 from hil_common.config import ConfigError
-from odrive_standins import StandInPlant
 
 
 @pytest.fixture
@@ -35,14 +36,25 @@ class Axes:
 
     def frame(self, index: int, cmd: CmdId, data: bytes = b"", now_s: float = 0.0, remote: bool = False) -> None:
         node = self.rig.joints[index].node_id
-        self.axes.handle(can.Message(arbitration_id=codec.arbitration_id(node, cmd), is_extended_id=False,
-                                     data=None if remote else data, is_remote_frame=remote,
-                                     dlc=8 if remote else len(data)), now_s)
+        self.axes.handle(
+            can.Message(
+                arbitration_id=codec.arbitration_id(node, cmd),
+                is_extended_id=False,
+                data=None if remote else data,
+                is_remote_frame=remote,
+                dlc=8 if remote else len(data),
+            ),
+            now_s,
+        )
 
     def arm(self, now_s: float = 0.0) -> None:
         for index in range(2):
-            self.frame(index, CmdId.SET_CONTROLLER_MODE,
-                       codec.encode_set_controller_mode(ControlMode.TORQUE_CONTROL, InputMode.PASSTHROUGH), now_s)
+            self.frame(
+                index,
+                CmdId.SET_CONTROLLER_MODE,
+                codec.encode_set_controller_mode(ControlMode.TORQUE_CONTROL, InputMode.PASSTHROUGH),
+                now_s,
+            )
             self.frame(index, CmdId.SET_AXIS_STATE, codec.encode_set_axis_state(AxisState.CLOSED_LOOP_CONTROL), now_s)
 
     def taken(self) -> list[tuple[int, int, bytes]]:
@@ -132,7 +144,7 @@ def test_an_error_is_left_by_clear_errors_only_and_then_rearming(rig: Rig) -> No
     emu.frame(1, CmdId.SET_AXIS_STATE, codec.encode_set_axis_state(AxisState.CLOSED_LOOP_CONTROL))
     assert not axis.enabled and axis.refused_requests == 1  # disarmed: Clear_Errors first
     emu.frame(1, CmdId.GET_ERROR, remote=True)
-    (node, cmd, data), = emu.taken()
+    ((node, cmd, data),) = emu.taken()
     assert (node, cmd) == (2, CmdId.GET_ERROR)
     assert codec.decode_error(data) == (int(AxisError.ESTOP_REQUESTED), int(AxisError.ESTOP_REQUESTED))
     emu.frame(1, CmdId.CLEAR_ERRORS, codec.encode_clear_errors())
@@ -197,7 +209,7 @@ def test_a_silent_axis_neither_receives_nor_sends_but_the_plant_is_still_sampled
 def test_identity_answers_the_rigs_versions(rig: Rig) -> None:
     emu = Axes(rig)
     emu.frame(1, CmdId.GET_VERSION, remote=True)
-    (_, _, data), = emu.taken()
+    ((_, _, data),) = emu.taken()
     version = codec.decode_version(data)
     assert version.fw_version == (0, 6, 10) and version.hw_version == (4, 4, 58) and version.protocol_version == 2
 
@@ -213,8 +225,12 @@ def test_bad_frames_are_counted_never_acted_on(rig: Rig) -> None:
     emu.frame(0, CmdId.SET_INPUT_POS, bytes(8))
     emu.frame(0, CmdId.HEARTBEAT, bytes(8))  # another device under node 1's id
     emu.frame(0, CmdId.SET_INPUT_TORQUE, remote=True)
-    emu.axes.handle(can.Message(arbitration_id=codec.arbitration_id(9, CmdId.SET_INPUT_TORQUE), is_extended_id=False,
-                                data=bytes(4)), 0.0)
+    emu.axes.handle(
+        can.Message(
+            arbitration_id=codec.arbitration_id(9, CmdId.SET_INPUT_TORQUE), is_extended_id=False, data=bytes(4)
+        ),
+        0.0,
+    )
     emu.axes.handle(can.Message(arbitration_id=0x02E, is_extended_id=True, data=bytes(4)), 0.0)
     emu.axes.handle(can.Message(is_error_frame=True), 0.0)
     assert axis.torque_nm == pytest.approx(100.0) and axis.enabled
@@ -228,8 +244,12 @@ def test_realtime_frames_arrive_first_and_cyclic_estimates_go_out_on_their_own(r
     assert emu.plant.arrivals == 1
     emu.axes.housekeeping(5.0)
     sent = emu.taken()
-    assert sorted((n, c) for n, c, _ in sent) == [(1, CmdId.HEARTBEAT), (1, CmdId.GET_ENCODER_ESTIMATES),
-                                                  (2, CmdId.HEARTBEAT), (2, CmdId.GET_ENCODER_ESTIMATES)]
+    assert sorted((n, c) for n, c, _ in sent) == [
+        (1, CmdId.HEARTBEAT),
+        (1, CmdId.GET_ENCODER_ESTIMATES),
+        (2, CmdId.HEARTBEAT),
+        (2, CmdId.GET_ENCODER_ESTIMATES),
+    ]
     assert emu.axes.next_due_s() == pytest.approx(5.001)
     emu.axes.housekeeping(5.001)
     assert [(n, c) for n, c, _ in emu.taken()] == [(1, CmdId.GET_ENCODER_ESTIMATES), (2, CmdId.GET_ENCODER_ESTIMATES)]
