@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import socket
+from collections.abc import Iterator
+from typing import Any
+
 import pytest
+from hypothesis import HealthCheck, settings
 
 from hil_common.robots import Robot, load_robot
 
@@ -18,9 +23,6 @@ def robot(request: pytest.FixtureRequest) -> Robot:
 
 
 # -- telemetry: real Zenoh sessions over loopback (multicast scouting off, free ports) --------
-
-import socket
-from collections.abc import Iterator
 
 
 def free_tcp_port() -> int:
@@ -63,9 +65,6 @@ def client_session(zenoh_endpoint: str, hub_session: object) -> Iterator[object]
 
 # -- property tests: one definition, a few hundred examples by default, 10 000 with -m long ----
 
-from typing import Any
-
-from hypothesis import HealthCheck, settings
 
 #: Examples per property in the default run, and in the long run (``pytest -m long``).
 DEFAULT_EXAMPLES = 300

@@ -464,7 +464,7 @@ BREAKS: dict[str, Callable[[str], bytes]] = {
     "not-utf8": lambda text: b"\xff" + text.encode(),
     "not-toml": lambda text: text.encode()[: len(text) // 2] + b"\n[[[",
     "huge-integer": lambda text: re.sub(
-        r"(?m)^(\w+ *= *)-?\d[\d._eE+-]*", lambda m: m[1] + "9" * 400, text, 1
+        r"(?m)^(\w+ *= *)-?\d[\d._eE+-]*", lambda m: m[1] + "9" * 400, text, count=1
     ).encode(),
     "nested-too-deep": lambda text: text.encode() + b"\nzz = " + b"[" * 3000 + b"]" * 3000,
     "odd-key": lambda text: text.encode() + b'\n"line\\nbreak" = 1\n',

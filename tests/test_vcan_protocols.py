@@ -76,7 +76,10 @@ def vm_rig(name: str, directory: Path, **changes: object) -> Path:
     for key, value in {**VM_TIMEOUTS_S, **changes}.items():
         new = json.dumps(value) if isinstance(value, str) else repr(value)
         text, n = re.subn(
-            rf"^({key}\s*=\s*)(\"[^\"]*\"|[0-9.e_x]+)", lambda m: m.group(1) + new, text, flags=re.MULTILINE
+            rf"^({key}\s*=\s*)(\"[^\"]*\"|[0-9.e_x]+)",
+            lambda m: m.group(1) + new,  # noqa: B023 (called in this iteration)
+            text,
+            flags=re.MULTILINE,
         )
         assert n == 1 or key in VM_TIMEOUTS_S, key
     assert "lockstep_deadline_s = 5.0" in text

@@ -300,7 +300,7 @@ class Cia402Bus(DriveBus):
         if self._kernel_sync and self._sync_task is None:
             self._make_kernel_sync()
             self._send_heartbeat(self.clock())
-        for i, joint in enumerate(self.rig.joints):
+        for i in range(len(self.rig.joints)):
             self._sdo_write(i, Obj.TARGET_TORQUE, 0, _I16.pack(0), deadline)
             state = self._read_state(i, deadline - self.clock())
             if state in FAULT_STATES:

@@ -79,6 +79,11 @@ def _timed(function: Any, *args: Any, **kwargs: Any) -> float:
     return time.perf_counter() - started
 
 
+def _scalar_run(robot: Any, controller: Any, trajectory: Any, q0: Any, dq0: Any, timing: Any) -> None:
+    """One member's run as the scalar path does it: simulate, then summarise."""
+    summarise(robot, controller, simulate(robot, controller, trajectory, q0, dq0, *timing), timing[1])
+
+
 def benchmark_batch(repeats: int = 3, population: int = POPULATION, duration_s: float | None = None) -> dict[str, Any]:
     """Runs per minute of every paper controller's task, vectorised and scalar.
 
@@ -107,13 +112,7 @@ def benchmark_batch(repeats: int = 3, population: int = POPULATION, duration_s: 
                     walls[f"vectorised_{workers}"].append(
                         _timed(simulate_population, robot, members, trajectory, q0, dq0, *timing, workers=workers)
                     )
-                walls["scalar"].append(
-                    _timed(
-                        lambda: summarise(
-                            robot, controller, simulate(robot, controller, trajectory, q0, dq0, *timing), timing[1]
-                        )
-                    )
-                )
+                walls["scalar"].append(_timed(_scalar_run, robot, controller, trajectory, q0, dq0, timing))
             medians = {key: statistics.median(values) for key, values in walls.items()}
             runs[name] = {
                 "robot": robot_name,

@@ -202,7 +202,6 @@ def controller_from_table(top: Table, robot: Robot) -> Controller:
 
     Errors name ``top``'s path and the key, as for a file; see :func:`load_controller`.
     """
-    path = top.path
     name = top.string("name")
     law_name = top.string("law")
     robot_name = top.string("robot")

@@ -301,7 +301,7 @@ def zenoh_link_lost(rig: str) -> Observation:
             publisher = bench.service.publisher
             assert publisher is not None
             kill_at = fault_cycle(rig)
-            bench.wait(f"cycle {kill_at}", lambda: (publisher.last_cycle or 0) >= kill_at)
+            bench.wait(f"cycle {kill_at}", lambda: (publisher.last_cycle or 0) >= kill_at)  # noqa: B023 (called in this iteration)
             router.kill()
             killed = time.monotonic()
             if policy == "continue":
@@ -317,7 +317,7 @@ def zenoh_link_lost(rig: str) -> Observation:
                 )
                 lines.append(f"continue: {cycles} cycles, longest {busy_ms:.1f} ms")
             else:
-                bench.wait("the hold after the loss", lambda: bench.service.holding, 10.0)
+                bench.wait("the hold after the loss", lambda: bench.service.holding, 10.0)  # noqa: B023 (called in this iteration)
                 held = time.monotonic() - killed
                 obs.check(
                     "stop: the run stopped into the hold (drives still under control)",

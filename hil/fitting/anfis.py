@@ -572,16 +572,16 @@ def _epoch(
 
 
 def _partial(g_rule: FloatArray, grades: Sequence[FloatArray], k: int) -> FloatArray:
-    """Σ over rules using MF j of input k of g_r · Π_{l≠k} μ_l: shape (m_k, N)."""
+    """Σ over rules using MF j of input k of g_r · Π_{m≠k} μ_m: shape (m_k, N)."""
     n = len(grades)
     acc = g_rule
-    for l, g in enumerate(grades):
-        if l == k:
+    for m, g in enumerate(grades):
+        if m == k:
             continue
         shape = [1] * n + [g.shape[1]]
-        shape[l] = g.shape[0]
+        shape[m] = g.shape[0]
         acc = acc * g.reshape(shape)
-    axes = tuple(l for l in range(n) if l != k)
+    axes = tuple(m for m in range(n) if m != k)
     return acc.sum(axis=axes) if axes else acc
 
 

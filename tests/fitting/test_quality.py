@@ -60,7 +60,7 @@ def test_assess_reports_the_worst_point() -> None:
 
 
 def test_paper_setups_match_themselves() -> None:
-    for key, reference in PAPER_ERRORS.items():
+    for reference in PAPER_ERRORS.values():
         assert match_paper(reference.matrix, dict(reference.specs)) is reference
     lowcost = dict(PAPER_ERRORS["paper-lowcost"].specs)
     assert lowcost["11"].n_mfs == (3, 2) and lowcost["22"].n_mfs == (2, 2)

@@ -36,11 +36,11 @@ def read_every_value(spec: FaultSpec) -> None:
     may come out, and only values of the asked type."""
     for key in [*spec.params, "missing"]:
         for read in (
-            lambda: spec.number(key),
-            lambda: spec.number(key, 0.5, minimum=0.0, maximum=1.0),
-            lambda: spec.integer(key),
-            lambda: spec.integer(key, 1, minimum=1, maximum=127),
-            lambda: spec.choice(key, ["to-controller", "to-drives"]),
+            lambda: spec.number(key),  # noqa: B023 (called in this iteration)
+            lambda: spec.number(key, 0.5, minimum=0.0, maximum=1.0),  # noqa: B023 (called in this iteration)
+            lambda: spec.integer(key),  # noqa: B023 (called in this iteration)
+            lambda: spec.integer(key, 1, minimum=1, maximum=127),  # noqa: B023 (called in this iteration)
+            lambda: spec.choice(key, ["to-controller", "to-drives"]),  # noqa: B023 (called in this iteration)
         ):
             try:
                 value = read()

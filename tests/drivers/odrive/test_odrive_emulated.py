@@ -166,7 +166,7 @@ def test_internal_trip_and_unsupported_states(rig: Rig) -> None:
 
 def test_lockstep_samples_once_per_cycle_at_the_first_axis_rtr(rig: Rig) -> None:
     emu = Axes(rig)
-    for cycle in range(3):
+    for _cycle in range(3):
         emu.frame(0, CmdId.GET_ENCODER_ESTIMATES, remote=True)
         emu.frame(1, CmdId.GET_ENCODER_ESTIMATES, remote=True)
     assert emu.plant.samples == 3 and emu.plant.time_s == pytest.approx(2 * rig.period_s)
