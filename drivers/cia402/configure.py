@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from typing import Any
 
 import can
@@ -58,6 +59,11 @@ from drivers.rig import JointDrive, Rig
 
 #: The Notifier's receive timeout [s]: how long stopping it may take.
 NOTIFIER_TIMEOUT_S = 0.01
+#: How long stopping the Notifier may wait for its thread [s]; the caller's thread takes the bus
+#: over only after it (a slow machine can take far longer than NOTIFIER_TIMEOUT_S).
+NOTIFIER_JOIN_S = 30.0
+#: While waiting for a boot-up, the receive thread is checked this often [s].
+BOOT_CHECK_S = 0.1
 
 _IDENTITY_NAMES = ("vendor id", "product code", "revision", "serial number")
 
@@ -176,18 +182,28 @@ def configure_drives(bus: can.BusABC, rig: Rig, timeout_s: float) -> None:
         for node in nodes:
             node.node.nmt.send_command(NmtCommand.START)
     finally:
-        notifier.stop(1.0)
+        notifier.stop(NOTIFIER_JOIN_S)
         network.notifier = None
 
 
 def _reset(network: Any, node: _Node, timeout_s: float) -> None:
+    """NMT reset node, then wait for its boot-up; the Notifier's thread is watched meanwhile, so
+    that a receive that failed (the frame that would have answered was never read) is reported
+    as itself, not as a missing drive."""
     node.booted.clear()
     node.node.nmt.send_command(NmtCommand.RESET_NODE)
-    if not node.booted.wait(timeout_s):
-        raise DriveError(
-            f"{node.name}: no boot-up within {timeout_s:g} s of NMT reset node: "
-            "is the drive (or the emulator) on the bus?"
-        )
+    deadline = time.monotonic() + timeout_s
+    while not node.booted.wait(min(BOOT_CHECK_S, max(0.0, deadline - time.monotonic()))):
+        failed = network.notifier.exception
+        if failed is not None:
+            raise DriveError(
+                f"{node.name}: receiving stopped while waiting for its boot-up: {type(failed).__name__}: {failed}"
+            ) from failed
+        if time.monotonic() >= deadline:
+            raise DriveError(
+                f"{node.name}: no boot-up within {timeout_s:g} s of NMT reset node: "
+                "is the drive (or the emulator) on the bus?"
+            )
 
 
 def _check(node: _Node, identity: JointCia402) -> None:

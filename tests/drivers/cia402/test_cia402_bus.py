@@ -4,6 +4,7 @@ plant): configuration with canopen, enable, cycles, stops, and the refusals of b
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import replace
 
 import pytest
@@ -125,6 +126,25 @@ def test_no_drive_no_bootup(rig):
             Cia402Bus(hosted.bus, rig).configure(0.3)
     finally:
         hosted.close()
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnhandledThreadExceptionWarning")  # the Notifier's, on purpose
+def test_a_receive_that_fails_during_the_reset_is_reported_as_itself(rig, hosted):
+    # The co-hosted drives' turn runs inside the Notifier thread's receive: if it raises, that
+    # thread stops and no boot-up can be read. The error says so at once, not after the timeout.
+    slave = hosted.drives.drives[0]
+
+    def broken(command, now_s):
+        raise RuntimeError("emulated drive broke")
+
+    slave.on_nmt = broken
+    started = time.monotonic()
+    with pytest.raises(
+        DriveError,
+        match=r"drive node 1 \(joint1\): receiving stopped while waiting for its boot-up: RuntimeError: emulated drive broke",
+    ):
+        Cia402Bus(hosted.bus, rig).configure(30.0)
+    assert time.monotonic() - started < 5.0
 
 
 def test_bad_rig_settings_refused(rig, hosted):
