@@ -20,22 +20,35 @@ met an estop while enabling cannot bring the service out of ``estop``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import StrEnum
 
-#: Every mode of ``status.mode``.
-MODES = ("idle", "enabling", "running", "stopping", "fault", "estop")
+
+class Mode(StrEnum):
+    """A mode of the service: ``status.mode`` on the wire (the member's value, a plain string)."""
+
+    IDLE = "idle"
+    ENABLING = "enabling"
+    RUNNING = "running"
+    STOPPING = "stopping"
+    FAULT = "fault"
+    ESTOP = "estop"
+
+
+#: Every mode of ``status.mode``, in the table's order.
+MODES: tuple[Mode, ...] = tuple(Mode)
 
 #: mode → the modes it may change to (besides itself).
-TRANSITIONS: dict[str, frozenset[str]] = {
-    "idle": frozenset({"enabling", "running", "stopping", "fault", "estop"}),
-    "enabling": frozenset({"running", "idle", "stopping", "fault", "estop"}),
-    "running": frozenset({"idle", "stopping", "fault", "estop"}),
-    "stopping": frozenset({"idle", "fault", "estop"}),
-    "fault": frozenset({"idle", "estop"}),
-    "estop": frozenset({"idle"}),
+TRANSITIONS: dict[Mode, frozenset[Mode]] = {
+    Mode.IDLE: frozenset({Mode.ENABLING, Mode.RUNNING, Mode.STOPPING, Mode.FAULT, Mode.ESTOP}),
+    Mode.ENABLING: frozenset({Mode.RUNNING, Mode.IDLE, Mode.STOPPING, Mode.FAULT, Mode.ESTOP}),
+    Mode.RUNNING: frozenset({Mode.IDLE, Mode.STOPPING, Mode.FAULT, Mode.ESTOP}),
+    Mode.STOPPING: frozenset({Mode.IDLE, Mode.FAULT, Mode.ESTOP}),
+    Mode.FAULT: frozenset({Mode.IDLE, Mode.ESTOP}),
+    Mode.ESTOP: frozenset({Mode.IDLE}),
 }
 
 #: Modes that only ``clear-fault`` leaves.
-LATCHED = frozenset({"fault", "estop"})
+LATCHED = frozenset({Mode.FAULT, Mode.ESTOP})
 
 
 class TransitionRefused(ValueError):
@@ -49,18 +62,18 @@ class Supervisor:
     Attributes
     ----------
     mode
-        One of :data:`MODES`.
+        One of :class:`Mode`.
     holding
         ``idle`` only: the loop still holds the last point under control, drives enabled.
     stop_reason
         Why the mode is what it is (a fault's or estop's reason; None while running).
     """
 
-    mode: str = "idle"
+    mode: Mode = Mode.IDLE
     holding: bool = False
     stop_reason: str | None = None
 
-    def check(self, mode: str, holding: bool = False, clearing: bool = False) -> None:
+    def check(self, mode: Mode | str, holding: bool = False, clearing: bool = False) -> None:
         """Refuse a change the table does not allow.
 
         Parameters
@@ -76,19 +89,21 @@ class Supervisor:
             With the reason.
         """
         if mode not in MODES:
-            raise TransitionRefused(f"unknown mode {mode!r}")
-        if holding and mode != "idle":
+            raise TransitionRefused(f"unknown mode {str(mode)!r}")
+        if holding and mode != Mode.IDLE:
             raise TransitionRefused(f"holding is a flag of idle, not of {mode}")
         if mode == self.mode:
             return
         if mode not in TRANSITIONS[self.mode]:
             raise TransitionRefused(f"{self.mode} → {mode} is not a transition of the supervisor")
-        if self.mode in LATCHED and not clearing and mode != "estop":
+        if self.mode in LATCHED and not clearing and mode != Mode.ESTOP:
             raise TransitionRefused(f"{self.mode} is left only by clear-fault (no automatic resume)")
-        if self.mode == "idle" and mode == "running" and not self.holding:
+        if self.mode == Mode.IDLE and mode == Mode.RUNNING and not self.holding:
             raise TransitionRefused("idle → running without enabling is only a start taken over while holding")
 
-    def change(self, mode: str, reason: str | None, holding: bool = False, clearing: bool = False) -> tuple[str, bool]:
+    def change(
+        self, mode: Mode | str, reason: str | None, holding: bool = False, clearing: bool = False
+    ) -> tuple[Mode, bool]:
         """Change the mode (see :meth:`check`); returns the previous (mode, holding).
 
         ``stop_reason`` becomes ``reason`` when one is given or the mode is ``idle`` or
@@ -96,7 +111,7 @@ class Supervisor:
         """
         self.check(mode, holding, clearing)
         before = (self.mode, self.holding)
-        self.mode, self.holding = mode, holding
-        if reason is not None or mode in ("idle", "running"):
-            self.stop_reason = reason if mode != "running" else None
+        self.mode, self.holding = Mode(mode), holding
+        if reason is not None or mode in (Mode.IDLE, Mode.RUNNING):
+            self.stop_reason = reason if mode != Mode.RUNNING else None
         return before

@@ -27,7 +27,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from hil.telemetry.keys import VERBS
+from hil.telemetry.keys import VERBS, Verb
 
 #: Longest payload accepted [bytes] (an estop's is never refused: :func:`estop_reason`).
 MAX_PAYLOAD = 4096
@@ -39,13 +39,13 @@ MAX_ECHO = 200
 MAX_DURATION_S = 600.0
 
 #: verb → key → (type name, required)
-_SCHEMAS: dict[str, dict[str, tuple[str, bool]]] = {
-    "start": {"trajectory": ("str", False), "controller": ("str", False), "duration_s": ("duration", False)},
-    "stop": {},
-    "estop": {"reason": ("str", False)},
-    "clear-fault": {},
-    "set-controller": {"controller": ("str", True)},
-    "set-trajectory": {"trajectory": ("str", True), "duration_s": ("duration", False)},
+_SCHEMAS: dict[Verb, dict[str, tuple[str, bool]]] = {
+    Verb.START: {"trajectory": ("str", False), "controller": ("str", False), "duration_s": ("duration", False)},
+    Verb.STOP: {},
+    Verb.ESTOP: {"reason": ("str", False)},
+    Verb.CLEAR_FAULT: {},
+    Verb.SET_CONTROLLER: {"controller": ("str", True)},
+    Verb.SET_TRAJECTORY: {"trajectory": ("str", True), "duration_s": ("duration", False)},
 }
 
 
@@ -60,12 +60,12 @@ class Command:
     Attributes
     ----------
     verb
-        One of :data:`hil.telemetry.keys.VERBS`.
+        The command (:class:`hil.telemetry.keys.Verb`: its value is the key chunk).
     args
         The payload's keys, checked for this verb.
     """
 
-    verb: str
+    verb: Verb
     args: dict[str, Any]
 
 
@@ -91,11 +91,12 @@ def parse_command(verb: str, payload: bytes) -> Command:
         args = {}
     if not isinstance(args, dict):
         raise CommandError(f"{verb}: payload must be a JSON object, got {type(args).__name__}")
-    if verb == "set-gains":
+    checked = Verb(verb)
+    if checked == Verb.SET_GAINS:
         if not args:
             raise CommandError('set-gains: give at least one gain, e.g. {"kp_per_s": 10}')
-        return Command(verb, args)  # the law's own gains decide (hil.control.gains)
-    schema = _SCHEMAS[verb]
+        return Command(checked, args)  # the law's own gains decide (hil.control.gains)
+    schema = _SCHEMAS[checked]
     for key in args:
         if key not in schema:
             known = ", ".join(schema) or "none"
@@ -106,7 +107,7 @@ def parse_command(verb: str, payload: bytes) -> Command:
                 raise CommandError(f"{verb}: missing key {key!r}")
             continue
         _check(verb, key, kind, args[key])
-    return Command(verb, args)
+    return Command(checked, args)
 
 
 def estop_reason(payload: bytes) -> str:

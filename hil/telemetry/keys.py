@@ -8,9 +8,23 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from enum import StrEnum
+
+
+class Verb(StrEnum):
+    """A mode command of ``hil/<rig>/cmd/<verb>`` (the member's value is the key chunk)."""
+
+    START = "start"
+    STOP = "stop"
+    ESTOP = "estop"
+    CLEAR_FAULT = "clear-fault"
+    SET_CONTROLLER = "set-controller"
+    SET_GAINS = "set-gains"
+    SET_TRAJECTORY = "set-trajectory"
+
 
 #: Mode commands a controller service answers on ``hil/<rig>/cmd/<verb>``.
-VERBS = ("start", "stop", "estop", "clear-fault", "set-controller", "set-gains", "set-trajectory")
+VERBS: tuple[Verb, ...] = tuple(Verb)
 
 #: What a rig name may be: one key-expression chunk without wildcards or separators.
 _RIG_NAME = re.compile(r"^[A-Za-z0-9_.\-]+$")
