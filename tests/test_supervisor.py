@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import itertools
+import json
 
 import pytest
 
-from hil.supervisor import LATCHED, MODES, TRANSITIONS, Supervisor, TransitionRefused
+from hil.supervisor import LATCHED, MODES, TRANSITIONS, Mode, Supervisor, TransitionRefused
 
 
 def test_the_normal_cycle_is_idle_enabling_running_stopping_idle():
@@ -70,3 +71,20 @@ def test_running_clears_the_stop_reason_and_a_fault_keeps_its_reason():
     assert supervisor.stop_reason == "torque-rate: joint 2 …"
     supervisor.change("estop", None)
     assert supervisor.stop_reason == "torque-rate: joint 2 …"
+
+
+def test_the_modes_and_their_table_are_the_old_strings():
+    """status.mode goes on the wire as the member's value: the strings of before the enum."""
+    assert MODES == ("idle", "enabling", "running", "stopping", "fault", "estop")
+    assert all(isinstance(mode, Mode) and json.dumps(mode) == f'"{mode.value}"' for mode in MODES)
+    old = {
+        "idle": {"enabling", "running", "stopping", "fault", "estop"},
+        "enabling": {"running", "idle", "stopping", "fault", "estop"},
+        "running": {"idle", "stopping", "fault", "estop"},
+        "stopping": {"idle", "fault", "estop"},
+        "fault": {"idle", "estop"},
+        "estop": {"idle"},
+    }
+    assert {str(mode): {str(to) for to in targets} for mode, targets in TRANSITIONS.items()} == old
+    assert LATCHED == {"fault", "estop"}
+    assert Supervisor().change("enabling", None) == ("idle", False) and Supervisor(mode="fault").mode == "fault"

@@ -54,7 +54,7 @@ from hil.cli.common import (
 )
 from hil.cli.run import RUN_INPUT_ERRORS, add_run_arguments, checked_can_spec, plan_from_args, realtime_setup, report
 from hil.host.parent_watch import child_env
-from hil.loop.controller_loop import LoopRequest
+from hil.loop.requests import StartRequest
 from hil.loop.session import RunPlan, cohosted_bus, open_controller_bus
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
@@ -341,7 +341,7 @@ def _run(plan: RunPlan, bus: can.BusABC, session: Any) -> dict[str, Any]:
         endpoint = ServiceEndpoint(service, session)
         endpoint.start()
         try:
-            request = LoopRequest("start", payload=(plan.controller, plan.trajectory, {}))
+            request = StartRequest(plan.controller, plan.trajectory)
             service.run_once(request)
             if not request.ok:
                 raise DriveError(request.message.removeprefix("cannot start: "))

@@ -31,6 +31,7 @@ from drivers.rig import Rig, load_rig
 from hil.faults.bench import Bench, free_tcp_port
 from hil.faults.scenarios import Observation, _bench_rig, _clean_run_outcome, cycles_of, fault_cycle
 from hil.host.parent_watch import child_env
+from hil.loop.outcome import StopKind
 from hil.recording.reader import RecordingError, read_recording
 
 #: Length of scenario 17's runs [s] (4000 cycles at 1 kHz, 1600 at 400 Hz).
@@ -323,8 +324,8 @@ def zenoh_link_lost(rig: str) -> Observation:
                     "stop: the run stopped into the hold (drives still under control)",
                     bench.service.holding and bench.service.mode == "idle",
                 )
-                stop = str((bench.service.last_outcome.stop_reason if bench.service.last_outcome else "") or "")
-                obs.check("stop: by the loss's stop request", stop.startswith("stopped by command"))
+                stop = bench.service.last_outcome.stop_kind if bench.service.last_outcome else None
+                obs.check("stop: by the loss's stop request", stop == StopKind.STOPPED)
                 obs.time_to_safe_ms = held * 1e3
                 obs.time_to_safe = f"stop: holding {held * 1e3:.0f} ms after the router died"
                 lines.append(f"stop: holding {held * 1e3:.0f} ms after the router died")

@@ -135,12 +135,6 @@ class Scenario:
 # -- shared steps -----------------------------------------------------------------------------
 
 
-def _cycle_of(reason: str | None, period_s: float) -> int | None:
-    """The cycle a stop reason names (``… at t = 0.5230 s``), on a control period of ``period_s`` [s]."""
-    match = re.search(r"at t = ([0-9.]+) s", reason or "")
-    return None if match is None else int(round(float(match.group(1)) / period_s))
-
-
 def _recorded_fault(recording: Recording | None, kind: str | None) -> bool:
     """The recording holds a ``fault`` event of the stop's kind."""
     if recording is None:
@@ -170,7 +164,7 @@ def _safe_stop(
     )
     if outcome is not None and outcome.time_to_safe is not None:
         period_s = bench.rig.period_s
-        detected = _cycle_of(outcome.stop_reason, period_s)
+        detected = outcome.stop_cycle
         record = outcome.time_to_safe
         start = round(FAULT_AT_S / period_s) if fault_cycle is None else fault_cycle
         cycles = None if detected is None else detected - start
@@ -493,7 +487,7 @@ def encoder_bursts(rig: str) -> Observation:
         )
         obs.check(
             f"safe stop after {misses} misses in a row",
-            _cycle_of(outcome.stop_reason, _bench_rig(rig).period_s) == fault_cycle(rig) + misses - 1,
+            outcome.stop_cycle == fault_cycle(rig) + misses - 1,
         )
     return obs
 
@@ -708,7 +702,7 @@ def _corrupted_without_crc(rig: str) -> Observation:
         _finish(bench, obs, obs.details.get("stop_kind"))
     if outcome is not None and obs.details.get("stop_kind"):
         period_s = _bench_rig(rig).period_s
-        detected = _cycle_of(outcome.stop_reason, period_s)
+        detected = outcome.stop_cycle
         cycles = None if detected is None else detected - fault_cycle(rig)
         obs.details["time_to_safe_cycles"] = cycles
         obs.time_to_safe_ms = None if cycles is None else cycles * period_s * 1e3

@@ -55,11 +55,10 @@ before it is sent. A violation ends the run before anything computed from it rea
 from __future__ import annotations
 
 import math
-import threading
 import time
 from collections import deque
 from contextlib import nullcontext
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Callable
 
 import can
@@ -73,7 +72,9 @@ from hil.control.user_laws import OVERRUN_CYCLES, budget_ns
 from hil.host.machine import rss_mb
 from hil.loop.estimator import VelocityEstimator
 from hil.loop.limits import CycleGuard, Violation
+from hil.loop.outcome import LoopEnd, LoopOutcome, LoopPhase, Stop, StopKind, TimeToSafe
 from hil.loop.realtime import frozen_gc, short_switch_interval, sleep_until
+from hil.loop.requests import EstopRequest, LoopRequest, StartRequest, StopRequest, SwitchRequest
 from hil.loop.timing import CycleTimes
 from hil.run.record import Run
 from hil.telemetry.state import PHASE_APPROACH
@@ -109,130 +110,6 @@ def approach_distance_rad(q_rad: tuple[float, float], target_rad: tuple[float, f
 
 
 @dataclass
-class LoopOutcome:
-    """What a run of the loop leaves.
-
-    Attributes
-    ----------
-    run
-        The time series of the cycles that ran (measured q, estimated q̇, commanded torque).
-    times
-        Per-cycle timing.
-    stop_reason
-        None when the run completed; else why it stopped safely.
-    encoder_misses
-        Missed ENCODER frames per joint over the run.
-    rejected
-        Rejected frames per kind.
-    rss_mb_start, rss_mb_end
-        Resident set size of the process before the first cycle (every per-cycle array
-        allocated and written) and after the last [MB].
-    notes
-        One line each on realtime set-up (priority, memory locking).
-    ended
-        How the loop ended: ``completed`` (the trajectory's end, drives disabled), ``stopped``
-        (a stop request), ``estop``, ``safe-stop`` (see ``stop_reason``), ``handover`` (a
-        start request while holding: the drives stay enabled for the next run), ``held`` (the
-        trajectory ended and the loop went on holding: only seen by ``on_trajectory_end``).
-    handover
-        The start request to hand to the next run (``ended == "handover"``).
-    closing
-        The stop or estop request that ended the run, not yet answered: its message is set,
-        and whoever runs the loop answers it once the drives are disabled and the outcome
-        is dealt with (the controller service: once its mode says so).
-    stop_kind
-        What stopped a safe-stopped run: a :class:`hil.loop.limits.Violation` kind, or
-        ``encoder-missing``, ``drive-fault``, ``law-error``, ``law-overrun`` (a user law over
-        its time budget, :mod:`hil.control.user_laws`), ``non-finite-torque``, ``bus-error``,
-        ``no-first-sample``; ``estop`` or ``stopped`` for a request.
-    time_to_safe
-        For every stop: monotonic [ns] of the detection (``detected_ns``), of the zero
-        currents going out (``zeroed_ns``) and of the last drive confirming in STATUS
-        (``confirmed_ns``, None if one did not), the delays ``zeroed_after_us`` and
-        ``confirmed_after_ms``, and how late the detecting cycle woke (``lateness_us``) and the
-        largest lateness of the 100 cycles before (``lateness_us_recent_max``), paced cycles
-        only: a host stall shows here.
-    approach
-        None when the trajectory started at once; else the move to its first point: ``policy``,
-        ``from_rad``, ``to_rad``, ``distance_rad`` (per joint [rad]), ``move_s`` (the move),
-        ``settle_s`` (at rest after it), ``duration_s`` (``cycles`` periods: both, rounded up
-        to whole cycles), ``peak_speed_rad_s``, ``peak_accel_rad_s2`` (of the reference).
-    """
-
-    run: Run
-    times: CycleTimes
-    stop_reason: str | None
-    encoder_misses: list[int]
-    rejected: dict[str, int]
-    rss_mb_start: float
-    rss_mb_end: float
-    notes: list[str] = field(default_factory=list)
-    ended: str = "completed"
-    handover: "LoopRequest | None" = None
-    closing: "LoopRequest | None" = None
-    stop_kind: str | None = None
-    time_to_safe: dict[str, Any] | None = None
-    approach: dict[str, Any] | None = None
-
-
-@dataclass
-class LoopRequest:
-    """A request the service queues for the loop's next cycle boundary.
-
-    Attributes
-    ----------
-    verb
-        ``stop``, ``estop``, ``switch`` (to ``controller``) or ``start`` (the next run, while
-        holding).
-    controller
-        The law to switch to (``switch``).
-    payload
-        Anything the service needs back with a ``start`` handover; ``"disable"`` with a
-        ``stop``: disable the drives even where the rig would hold (the service shutting down).
-    ok, message
-        The loop's answer, set before :attr:`done`.
-    """
-
-    verb: str
-    controller: Controller | None = None
-    payload: Any = None
-    ok: bool = False
-    message: str = ""
-    done: threading.Event = field(default_factory=threading.Event)
-    #: ``queued`` → ``taken`` (the main thread has it, a start not yet enabling the drives) →
-    #: ``committed`` (carried out, whatever comes); ``withdrawn``: its sender gave up first.
-    stage: str = "queued"
-    #: An estop's: monotonic [ns] of the zero currents it caused (for its reply).
-    zeroed_ns: int | None = None
-    _stage_lock: threading.Lock = field(default_factory=threading.Lock, repr=False, compare=False)
-
-    def answer(self, ok: bool, message: str) -> None:
-        """Set the answer and wake whoever waits for it."""
-        self.ok, self.message = ok, message
-        self.done.set()
-
-    def claim(self, commit: bool = True) -> bool:
-        """Take the request to carry it out; False when its sender withdrew it first.
-        ``commit`` False: taken, but still withdrawable until :meth:`claim` commits it (a
-        start is committed just before the drives are enabled)."""
-        with self._stage_lock:
-            if self.stage == "withdrawn":
-                return False
-            if self.stage != "committed":
-                self.stage = "committed" if commit else "taken"
-            return True
-
-    def withdraw(self) -> bool:
-        """The sender gives up (its deadline passed): True when nothing was done and nothing
-        will be; False when it is committed (under way or done)."""
-        with self._stage_lock:
-            if self.stage == "committed":
-                return False
-            self.stage = "withdrawn"
-            return True
-
-
-@dataclass
 class ServiceHooks:
     """What the controller service gives a loop run.
 
@@ -259,7 +136,7 @@ class ServiceHooks:
     enabled
         The drives are already enabled (a handover from a holding run): skip start-up.
     on_mode
-        Called in the loop thread with ``running``, ``holding`` when the phase changes.
+        Called in the loop thread with the :class:`~hil.loop.outcome.LoopPhase` when it changes.
     on_pace
         Called with (t0 [ns], period [ns]) whenever cycles start being paced by the monotonic
         clock (cycle k due at t0 + k·period), so that the publisher can do its work between
@@ -282,7 +159,7 @@ class ServiceHooks:
     wait_for_room: Callable[[], None] | None = None
     backlog: int = 2048
     enabled: bool = False
-    on_mode: Callable[[str], None] = lambda mode: None
+    on_mode: Callable[[LoopPhase], None] = lambda phase: None
     on_pace: Callable[[int, int], None] = lambda origin_ns, period_ns: None
     on_event: Callable[..., None] = lambda kind, message, level="info", **data: None
     before_enable: Callable[[], None] = lambda: None
@@ -297,7 +174,7 @@ def torque_limits(rig: Rig, robot: Robot, drives: DriveBus | None = None) -> tup
 class _Ended(Exception):
     """Raised by a step of the cycle to end the run: why, and how."""
 
-    def __init__(self, reason: str | None, kind: str | None = None, ended: str | None = None) -> None:
+    def __init__(self, reason: str | None, kind: StopKind | None = None, ended: LoopEnd | None = None) -> None:
         super().__init__(reason)
         self.reason, self.kind, self.ended = reason, kind, ended
 
@@ -376,7 +253,7 @@ class _RunState:
         self.violation: Violation | None = None
         self.closing: LoopRequest | None = None  # answered after the drives are disabled
         self.handover: LoopRequest | None = None
-        self.ended = "completed"
+        self.ended = LoopEnd.COMPLETED
         # a user law's time budget per evaluation [ns] (None: a built-in law, not timed) and
         # its evaluations over it in a row
         self.budget_ns: int | None = None
@@ -590,26 +467,26 @@ class ControllerLoop:
             try:
                 if not (self.hooks and self.hooks.enabled):
                     if self.hooks:
-                        self.hooks.on_mode("enabling")
+                        self.hooks.on_mode(LoopPhase.ENABLING)
                     self.start_drives()
                 elif self.rig.approach.policy == "refuse":
                     self.refuse_if_far()  # a start taken over while holding: the drives are enabled
                 outcome = self._cycles()
-                handover = outcome.ended == "handover"
+                handover = outcome.ended == LoopEnd.HANDOVER
             finally:
                 if not handover:  # the next run takes over the enabled drives within a cycle
                     self.stop_drives()
         outcome.notes.extend(self.notes)
-        if not handover and outcome.time_to_safe is not None:
-            self._time_to_safe(outcome.time_to_safe)
+        if not handover and outcome.stop is not None and outcome.stop.safe is not None:
+            self._time_to_safe(outcome.stop.safe)
         return outcome
 
-    def _time_to_safe(self, record: dict[str, Any]) -> None:
+    def _time_to_safe(self, record: TimeToSafe) -> None:
         """Complete the stop's timing with when the zeros went out and the drives confirmed."""
-        detected = record["detected_ns"]
-        record["zeroed_ns"], record["confirmed_ns"] = self._zeroed_ns, self._confirmed_ns
-        record["zeroed_after_us"] = None if self._zeroed_ns is None else (self._zeroed_ns - detected) / 1e3
-        record["confirmed_after_ms"] = None if self._confirmed_ns is None else (self._confirmed_ns - detected) / 1e6
+        detected = record.detected_ns
+        record.zeroed_ns, record.confirmed_ns = self._zeroed_ns, self._confirmed_ns
+        record.zeroed_after_us = None if self._zeroed_ns is None else (self._zeroed_ns - detected) / 1e3
+        record.confirmed_after_ms = None if self._confirmed_ns is None else (self._confirmed_ns - detected) / 1e6
 
     def _setup(self) -> None:
         """What every cycle of this run uses, computed once before the first."""
@@ -646,7 +523,7 @@ class ControllerLoop:
         self._rss_start = rss_mb()
         self.drives.discard_pending()
         if hooks:
-            hooks.on_mode("running")
+            hooks.on_mode(LoopPhase.RUNNING)
         s.start_ns = s.due_ns = s.woke_ns = clock()
         if hooks and s.pace:
             hooks.on_pace(s.start_ns, self._period_ns)
@@ -685,8 +562,9 @@ class ControllerLoop:
         s.holding, s.trajectory_cycles, s.hold_ref = True, trajectory_cycles, hold_ref
         s.old_law, s.old_params, s.old_memory, s.old_ref = s.law, s.params, s.memory, s.ref
         s.blend_cycles = s.blend_left = self._blend_steps
-        hooks.on_trajectory_end(self._outcome(trajectory_cycles, reason, "held"))
-        hooks.on_mode("holding")
+        stop = None if reason is None else Stop(StopKind.STOPPED, s.k - s.k0, reason)
+        hooks.on_trajectory_end(self._outcome(trajectory_cycles, stop, LoopEnd.HELD))
+        hooks.on_mode(LoopPhase.HOLDING)
 
     def _hold_paced(self) -> None:
         """Lockstep holds at the wall-clock period: no reason to race."""
@@ -708,20 +586,21 @@ class ControllerLoop:
         """Carry out one request at this cycle boundary; False when it ends the run."""
         if not request.claim():  # a withdrawn one is dropped
             return True
-        s, hooks, verb = self._state, self.hooks, request.verb
+        s, hooks = self._state, self.hooks
         t = self._t()
-        if verb == "estop":
+        if isinstance(request, EstopRequest):
             if hooks:
-                hooks.on_mode("stopping")
+                hooks.on_mode(LoopPhase.STOPPING)
             s.closing, request.message = request, "drives zeroed and disabled"
-            raise _Ended(f"estop at t = {t:.4f} s: {request.payload or 'requested'}", None, "estop")
-        if verb == "stop":
-            if s.holding or hooks is None or hooks.end_of_run == "disable" or request.payload == "disable":
+            raise _Ended(f"estop at t = {t:.4f} s: {request.reason or 'requested'}", StopKind.ESTOP, LoopEnd.ESTOP)
+        if isinstance(request, StopRequest):
+            if s.holding or hooks is None or hooks.end_of_run == "disable" or request.disables:
                 if hooks:
-                    hooks.on_mode("stopping")
+                    hooks.on_mode(LoopPhase.STOPPING)
                 s.closing, request.message = request, "stopped, drives disabled"
                 # mid-trajectory: the result says why it is short
-                raise _Ended(None if s.holding else f"stopped by command at t = {t:.4f} s", None, "stopped")
+                reason = None if s.holding else f"stopped by command at t = {t:.4f} s"
+                raise _Ended(reason, StopKind.STOPPED, LoopEnd.STOPPED)
             # none of the trajectory if stopped in the approach; the hold is where the arm is, at rest
             self._enter_hold(
                 Reference(s.position, (0.0, 0.0), (0.0, 0.0)),
@@ -731,7 +610,7 @@ class ControllerLoop:
             # answered after on_mode, so that the answer says the mode it left
             request.answer(True, f"stopped at t = {t:.4f} s, holding the position under control")
             self._hold_paced()
-        elif verb == "switch" and request.controller is not None:
+        elif isinstance(request, SwitchRequest):
             s.old_law, s.old_params, s.old_memory, s.old_ref = s.law, s.params, s.memory, None
             s.law, s.params = request.controller.law, request.controller.params
             s.memory = request.controller.initial_memory()
@@ -741,11 +620,11 @@ class ControllerLoop:
             request.answer(
                 True, f"switched to {request.controller.name} at t = {t:.4f} s (blended over {s.blend_cycles} cycles)"
             )
-        elif verb == "start" and s.holding:
-            s.ended, s.handover = "handover", request  # answered by the next run
+        elif isinstance(request, StartRequest) and s.holding:
+            s.ended, s.handover = LoopEnd.HANDOVER, request  # answered by the next run
             return False
         else:
-            request.answer(False, f"{verb} cannot be applied now")
+            request.answer(False, f"{request.verb} cannot be applied now")
         return True
 
     def _measure(self) -> tuple[tuple[float, float], tuple[float, float], JointReading]:
@@ -762,7 +641,7 @@ class ControllerLoop:
         complete = fresh[0] and fresh[1]
         self._count_misses(fresh, complete)
         if drives.fault_reported and (faults := drives.drive_faults()):
-            raise _Ended(f"{'; '.join(faults)} at t = {self._t():.4f} s", "drive-fault")
+            raise _Ended(f"{'; '.join(faults)} at t = {self._t():.4f} s", StopKind.DRIVE_FAULT)
         guard = self._guard
         if guard is not None:
             self._guard_bus(guard)
@@ -791,7 +670,8 @@ class ControllerLoop:
         name = self.drives.sample_name
         if s.first and not complete:
             raise _Ended(
-                f"no {name[:-1] if name.endswith('s') else name} from every drive in the first cycle", "no-first-sample"
+                f"no {name[:-1] if name.endswith('s') else name} from every drive in the first cycle",
+                StopKind.NO_FIRST_SAMPLE,
             )
         limit = self.rig.loop.max_consecutive_misses
         if misses[0] >= limit or misses[1] >= limit:
@@ -799,7 +679,7 @@ class ControllerLoop:
             raise _Ended(
                 f"{misses[j]} {name} in a row missing from drive node {joints[j].node_id} "
                 f"({joints[j].name}) at t = {self._t():.4f} s",
-                "encoder-missing",
+                StopKind.ENCODER_MISSING,
             )
 
     def _guard_bus(self, guard: CycleGuard) -> None:
@@ -909,10 +789,13 @@ class ControllerLoop:
                 w = 1.0 - s.blend_left / s.blend_cycles
                 demand = (w * demand[0] + (1.0 - w) * previous[0], w * demand[1] + (1.0 - w) * previous[1])
         except LAW_ERRORS as error:
-            raise _Ended(f"control law stopped at t = {self._t():.4f} s (cycle {s.k}): {error}", "law-error") from None
+            raise _Ended(
+                f"control law stopped at t = {self._t():.4f} s (cycle {s.k}): {error}", StopKind.LAW_ERROR
+            ) from None
         if not math.isfinite(demand[0] + demand[1]):
             raise _Ended(
-                f"control law returned torque {demand} at t = {self._t():.4f} s (cycle {s.k})", "non-finite-torque"
+                f"control law returned torque {demand} at t = {self._t():.4f} s (cycle {s.k})",
+                StopKind.NON_FINITE_TORQUE,
             )
         lim1, lim2 = self._limits
         tau = (min(max(demand[0], -lim1), lim1), min(max(demand[1], -lim2), lim2))
@@ -939,7 +822,7 @@ class ControllerLoop:
             raise _Ended(
                 f"control law {s.law_name!r} over its time budget at t = {self._t():.4f} s (cycle {s.k}): "
                 f"{took / 1e3:.0f} µs > {budget / 1e3:.0f} µs, {s.overruns} evaluations in a row",
-                "law-overrun",
+                StopKind.LAW_OVERRUN,
             )
         return demand
 
@@ -951,7 +834,7 @@ class ControllerLoop:
             currents = self.drives.write(tau)
         except can.CanError as error:
             raise _Ended(
-                f"bus error sending the torque commands at t = {self._t():.4f} s: {error}", "bus-error"
+                f"bus error sending the torque commands at t = {self._t():.4f} s: {error}", StopKind.BUS_ERROR
             ) from None
         s.sent_tau = tau
         return currents, time.monotonic_ns()
@@ -1026,34 +909,34 @@ class ControllerLoop:
 
     # -- the run's end -------------------------------------------------------------------
 
-    def _finish(self, stop_reason: str | None, stop_kind: str | None) -> LoopOutcome:
+    def _finish(self, stop_reason: str | None, stop_kind: StopKind | None) -> LoopOutcome:
         """Zero the drives at once on a stop, then the outcome with how and why it ended."""
         s, clock = self._state, time.monotonic_ns
-        detected_ns = 0
+        stop = None
         violation = s.violation
         if stop_reason is not None or s.closing is not None or violation is not None:
             detected_ns = clock()
             self._zero_now()  # before anything else: the outcome below takes a while to build
-        if violation is not None:
-            stop_reason, stop_kind = f"{violation.kind}: {violation.message} at t = {self._t():.4f} s", violation.kind
+            if violation is not None:
+                stop_reason = f"{violation.kind}: {violation.message} at t = {self._t():.4f} s"
+                stop_kind = violation.kind
+            assert stop_kind is not None  # every _Ended of a stop names its kind
+            safe = TimeToSafe(
+                detected_ns,
+                None if violation is None else violation.joint,
+                # how late the detecting cycle woke, and the cycles before it (a host stall shows here)
+                (s.woke_ns - s.due_ns) / 1e3 if s.pace else None,
+                self._recent_lateness_us(self._times, s.holding, s.pace),
+            )
+            stop = Stop(stop_kind, s.k - s.k0, stop_reason, safe)
         ended = s.ended
-        if stop_reason is not None and ended not in ("estop", "stopped"):
-            ended = "safe-stop"
-        elif ended == "completed" and s.holding:
-            ended = "stopped"
+        if stop_reason is not None and ended not in (LoopEnd.ESTOP, LoopEnd.STOPPED):
+            ended = LoopEnd.SAFE_STOP
+        elif ended == LoopEnd.COMPLETED and s.holding:
+            ended = LoopEnd.STOPPED
         done = s.trajectory_cycles if s.holding else self._times.count
-        outcome = self._outcome(done, stop_reason, ended)
+        outcome = self._outcome(done, stop, ended)
         outcome.handover, outcome.closing = s.handover, s.closing
-        if detected_ns:
-            outcome.stop_kind = stop_kind or ended
-            outcome.time_to_safe = {
-                "detected_ns": detected_ns,
-                "joint": None if violation is None else violation.joint,
-                # how late the detecting cycle woke, and the cycles before it
-                # (a host stall shows here)
-                "lateness_us": (s.woke_ns - s.due_ns) / 1e3 if s.pace else None,
-                "lateness_us_recent_max": self._recent_lateness_us(self._times, s.holding, s.pace),
-            }
         return outcome
 
     @staticmethod
@@ -1065,12 +948,12 @@ class ControllerLoop:
             return None
         return float(times.lateness_ns[max(0, count - RECENT_CYCLES) : count].max()) / 1e3
 
-    def _outcome(self, done: int, stop_reason: str | None, ended: str) -> LoopOutcome:
+    def _outcome(self, done: int, stop: Stop | None, ended: LoopEnd) -> LoopOutcome:
         """The outcome of the first ``done`` cycles (a copy of the rows: the loop may go on)."""
         return LoopOutcome(
             Run.from_rows(self._rows[:done].copy()),
             self._times,
-            stop_reason,
+            stop,
             list(self._state.missed_total),
             dict(self.drives.health.rejected),
             self._rss_start,

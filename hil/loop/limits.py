@@ -25,6 +25,7 @@ import math
 from typing import NamedTuple, Sequence
 
 from drivers.rig import Rig, SafetySettings
+from hil.loop.outcome import StopKind
 from hil_common.models.two_link import TwoLinkArm
 
 
@@ -42,7 +43,7 @@ class Violation(NamedTuple):
         One line with the values and the limit.
     """
 
-    kind: str
+    kind: StopKind
     joint: int | None
     message: str
 
@@ -101,7 +102,7 @@ class CycleGuard:
     def frames(self, k: int, corrupted: int, error_frames: int, bus_off: bool) -> Violation | None:
         """Bus checks at cycle ``k`` from the drive client's running totals."""
         if bus_off:
-            return Violation("bus-off", None, "the CAN controller reported bus-off (error frame class 0x40)")
+            return Violation(StopKind.BUS_OFF, None, "the CAN controller reported bus-off (error frame class 0x40)")
         slot = k % self._window
         safety = self.safety
         if k == 0:  # the client's totals include what came before this run
@@ -109,14 +110,14 @@ class CycleGuard:
             self._errors = [error_frames] * self._window
         if corrupted - self._corrupted[slot] > safety.bad_frame_limit:
             return Violation(
-                "corrupted-frames",
+                StopKind.CORRUPTED_FRAMES,
                 None,
                 f"{corrupted - self._corrupted[slot]} corrupted frames (CRC, length) within "
                 f"{safety.frame_window_s:g} s, limit {safety.bad_frame_limit}",
             )
         if error_frames - self._errors[slot] > safety.error_frame_limit:
             return Violation(
-                "error-frames",
+                StopKind.ERROR_FRAMES,
                 None,
                 f"{error_frames - self._errors[slot]} CAN error frames within "
                 f"{safety.frame_window_s:g} s, limit {safety.error_frame_limit}",
@@ -171,7 +172,7 @@ class CycleGuard:
         for j in (0, 1):
             if not q_min[j] <= q[j] <= q_max[j]:
                 return Violation(
-                    "position", j, f"joint {j + 1} at {q[j]:.4f} rad, outside [{q_min[j]:g}, {q_max[j]:g}] rad"
+                    StopKind.POSITION, j, f"joint {j + 1} at {q[j]:.4f} rad, outside [{q_min[j]:g}, {q_max[j]:g}] rad"
                 )
         band = self._cos_band
         if band is not None and not band[0] <= math.cos(q[1]) <= band[1]:
@@ -180,7 +181,7 @@ class CycleGuard:
             limits = self.safety.workspace_radius_m
             assert limits is not None
             return Violation(
-                "workspace",
+                StopKind.WORKSPACE,
                 None,
                 f"end effector {radius:.4f} m from the base, outside [{limits[0]:g}, {limits[1]:g}] m",
             )
@@ -188,7 +189,7 @@ class CycleGuard:
         for j in (0, 1):
             if received[j] and abs(q[j] - q_previous[j]) > jump[j] * periods[j]:
                 return Violation(
-                    "encoder-jump",
+                    StopKind.ENCODER_JUMP,
                     j,
                     f"joint {j + 1} moved {q[j] - q_previous[j]:+.4f} rad in "
                     f"{periods[j]} periods, more than {jump[j]:g} rad per period",
@@ -196,7 +197,7 @@ class CycleGuard:
         dq_max = self._dq_max
         for j in (0, 1):
             if not abs(dq[j]) <= dq_max[j]:
-                return Violation("velocity", j, f"joint {j + 1} at {dq[j]:.3f} rad/s, limit {dq_max[j]:g} rad/s")
+                return Violation(StopKind.VELOCITY, j, f"joint {j + 1} at {dq[j]:.3f} rad/s, limit {dq_max[j]:g} rad/s")
         return self._plausible(q, received, tau_applied)
 
     def _plausible(
@@ -217,7 +218,7 @@ class CycleGuard:
                 still[j] += 1
                 if still[j] >= self._frozen_cycles:
                     return Violation(
-                        "encoder-frozen",
+                        StopKind.ENCODER_FROZEN,
                         j,
                         f"joint {j + 1}'s angle stood at {q[j]:.6f} rad for {still[j]} cycles under a net "
                         f"torque of {net[j]:+.2f} N·m (> {threshold[j]:g}): encoder frozen",
@@ -248,14 +249,16 @@ class CycleGuard:
             for j in (0, 1):
                 if abs(demand[j]) > tau_max[j]:
                     return Violation(
-                        "torque", j, f"joint {j + 1}: the law demands {demand[j]:.2f} N·m, limit {tau_max[j]:g} N·m"
+                        StopKind.TORQUE,
+                        j,
+                        f"joint {j + 1}: the law demands {demand[j]:.2f} N·m, limit {tau_max[j]:g} N·m",
                     )
         if previous is not None:
             step_max = self._step_max
             for j in (0, 1):
                 if abs(tau[j] - previous[j]) > step_max[j]:
                     return Violation(
-                        "torque-rate",
+                        StopKind.TORQUE_RATE,
                         j,
                         f"joint {j + 1}: torque step {previous[j]:.2f} → {tau[j]:.2f} N·m in one period, "
                         f"limit {step_max[j]:g} N·m ({self.safety.torque_rate_limit_nm_per_s[j]:g} N·m/s)",

@@ -42,7 +42,7 @@ import zenoh
 from hil.loop.realtime import set_rt_priority
 from hil.service.controller_service import COMMAND_TIMEOUT_S, ControllerService
 from hil.telemetry import messages
-from hil.telemetry.keys import RigKeys, verb_of
+from hil.telemetry.keys import RigKeys, Verb, verb_of
 from hil.telemetry.publisher import TelemetryPublisher
 
 #: How often the config thread looks for a query [s].
@@ -106,7 +106,7 @@ class ServiceEndpoint:
         #: Queries answered ``busy`` (the command queue was full).
         self.busy_replies = 0
         self._estop: Any = session.declare_queryable(
-            self.keys.command("estop"), zenoh.handlers.Callback(self._carry_out_estop, indirect=True), complete=True
+            self.keys.command(Verb.ESTOP), zenoh.handlers.Callback(self._carry_out_estop, indirect=True), complete=True
         )
         self._commands: Any = session.declare_queryable(
             self.keys.commands, zenoh.handlers.Callback(self._sort_query, indirect=True)
@@ -155,14 +155,14 @@ class ServiceEndpoint:
             self._estop_thread_raised = True  # once: this thread serves only the estop queryable
             set_rt_priority(self.estop_priority)
         payload = query.payload.to_bytes() if query.payload is not None else b""
-        reply = self.service.handle("estop", payload)  # never raises; an estop is never refused
+        reply = self.service.handle(Verb.ESTOP, payload)  # never raises; an estop is never refused
         self._send(query, bool(reply["ok"]), messages.dumps(reply))
 
     def _sort_query(self, query: zenoh.Query) -> None:
         """The commands' callback thread: a command to the bounded queue, or ``busy`` at
         once; returns within microseconds."""
         verb = verb_of(str(query.key_expr))
-        if verb == "estop":  # the estop queryable has it too, and answers it
+        if verb == Verb.ESTOP:  # the estop queryable has it too, and answers it
             with query:
                 return
         item = (query, verb, deadline_of(query, time.monotonic_ns()))

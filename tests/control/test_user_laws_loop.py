@@ -84,7 +84,8 @@ def test_a_misbehaving_user_law_stops_the_run_safely_with_the_reason(tmp_path, h
     result, outcome, emulator = run_in_process(plan_run(resolve_rig("scara"), str(path), None, DURATION_S))
     assert outcome.ended == "safe-stop" and outcome.stop_kind == kind
     assert re.search(reason, result["stop_reason"]), result["stop_reason"]
-    stopped_at = int(re.search(r"cycle (\d+)", result["stop_reason"]).group(1))
+    stopped_at = outcome.stop_cycle  # the stop's cycle is a field: the reason names the same one
+    assert stopped_at is not None and f"(cycle {stopped_at})" in result["stop_reason"]
     assert result["cycles"] == stopped_at  # nothing of the offending cycle was sent or recorded
     assert [d["state"] for d in emulator["drives"]] == ["disabled", "disabled"]
     assert [d["current_a"] for d in emulator["drives"]] == [0.0, 0.0]

@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 
 from drivers.client import DriveError
 from drivers.rig import Rig
-from hil.loop.controller_loop import ControllerLoop, LoopOutcome, LoopRequest, ServiceHooks, StartRefused
+from hil.loop.controller_loop import ControllerLoop, LoopOutcome, ServiceHooks, StartRefused
+from hil.loop.requests import LoopRequest, StartRequest, StopRequest
 from hil.loop.session import RunPlan, cohosted_bus, plan_run, resolve_rig, result_of, run_in_process
 from hil.telemetry.publisher import RAW_FIELDS
 from hil.telemetry.state import PHASE_APPROACH, PHASE_HOLD, PHASE_TRAJECTORY
@@ -165,11 +166,11 @@ def test_a_stop_in_the_approach_holds_where_the_arm_is_with_no_trajectory_cycle(
 
     def on_trajectory_end(outcome: LoopOutcome) -> None:
         held.append(outcome)
-        inbox.append(LoopRequest("stop"))  # and now stop the hold too
+        inbox.append(StopRequest())  # and now stop the hold too
 
     def on_event(kind: str, message: str, level: str = "info", **data: Any) -> None:
         if kind == "approach":  # the first sample decided: stop at the next cycle boundary
-            inbox.append(LoopRequest("stop"))
+            inbox.append(StopRequest())
 
     hooks = ServiceHooks(
         run_number=1,
@@ -313,7 +314,7 @@ def test_the_service_answers_a_refused_start_and_stays_idle_with_the_drives_disa
     endpoint = ServiceEndpoint(service, hub_session)
     endpoint.start()
     try:
-        request = LoopRequest("start", payload=(service.controller, service.trajectory, {}))
+        request = StartRequest(service.controller, service.trajectory)
         service.run_once(request)
         summary = bus.emulator.summary()
     finally:

@@ -9,7 +9,7 @@ import json
 import pytest
 
 from hil.service.commands import MAX_PAYLOAD, Command, CommandError, parse_command
-from hil.telemetry.keys import VERBS
+from hil.telemetry.keys import VERBS, Verb
 
 # -- accepted ------------------------------------------------------------------------------
 
@@ -40,6 +40,16 @@ ACCEPTED = [
         {"trajectory": "bertol-wave", "duration_s": 1e-3},
     ),
 ]
+
+
+def test_the_verbs_are_the_old_strings():
+    """A verb is the last chunk of ``hil/<rig>/cmd/<verb>`` and the reply's ``verb``: the strings
+    of before the enum."""
+    assert VERBS == ("start", "stop", "estop", "clear-fault", "set-controller", "set-gains", "set-trajectory")
+    assert all(isinstance(verb, Verb) and json.dumps(verb) == f'"{verb.value}"' for verb in VERBS)
+    assert ", ".join(VERBS) == "start, stop, estop, clear-fault, set-controller, set-gains, set-trajectory"
+    command = parse_command("set-gains", b'{"kp_per_s": 1}')
+    assert command.verb is Verb.SET_GAINS and json.dumps({"verb": command.verb}) == '{"verb": "set-gains"}'
 
 
 def test_the_table_covers_every_verb():

@@ -24,9 +24,10 @@ import pytest
 import zenoh
 
 import hil.service.controller_service as controller_service
+import hil.service.dispatch as dispatch
 from drivers.rig import load_rig
 from hil.faults.bench import Bench
-from hil.loop.controller_loop import LoopRequest
+from hil.loop.requests import StopRequest
 from hil.service.endpoint import COMMAND_QUEUE, DEADLINE_SHARE, MAX_TIMEOUT_S, deadline_of
 from hil.telemetry.keys import RigKeys
 
@@ -93,7 +94,7 @@ def never_enabled_after(bench: Bench, since: int) -> bool:
 
 def test_estop_while_a_start_is_being_checked_is_answered_at_once_and_the_start_is_refused(bench, monkeypatch):
     checking, checked = threading.Event(), threading.Event()
-    real_check = controller_service.check_reachable
+    real_check = dispatch.check_reachable
 
     def spied_check(*args: Any) -> None:  # the real check, with its start and end seen
         checking.set()
@@ -102,7 +103,7 @@ def test_estop_while_a_start_is_being_checked_is_answered_at_once_and_the_start_
         finally:
             checked.set()
 
-    monkeypatch.setattr(controller_service, "check_reachable", spied_check)
+    monkeypatch.setattr(dispatch, "check_reachable", spied_check)
     runs = bench.service.run_number
     start = send(bench, "start", {"duration_s": 120})  # 120 000 reference points to check
     assert checking.wait(10.0)
@@ -119,14 +120,14 @@ def test_estop_while_a_start_is_being_checked_is_answered_at_once_and_the_start_
 def test_estop_while_a_controller_file_is_being_loaded_stops_the_run_at_once(bench, monkeypatch):
     start_running(bench)
     loading = threading.Event()
-    real_load = controller_service.load_controller
+    real_load = dispatch.load_controller
 
     def slow_load(*args: Any, **kwargs: Any) -> Any:  # stand-in for a slow disk: the real load, 2 s late
         loading.set()
         time.sleep(2.0)
         return real_load(*args, **kwargs)
 
-    monkeypatch.setattr(controller_service, "load_controller", slow_load)
+    monkeypatch.setattr(dispatch, "load_controller", slow_load)
     switch = send(bench, "set-controller", {"controller": "pd-mbt"})
     assert loading.wait(10.0)
     sent_ns = time.monotonic_ns()
@@ -190,13 +191,13 @@ def test_a_start_whose_sender_gave_up_is_never_carried_out(bench):
 
 
 def test_a_command_queued_past_its_deadline_is_refused_unapplied(bench, monkeypatch):
-    real_load = controller_service.load_controller
+    real_load = dispatch.load_controller
 
     def slow_load(*args: Any, **kwargs: Any) -> Any:  # stand-in for a slow disk
         time.sleep(1.0)
         return real_load(*args, **kwargs)
 
-    monkeypatch.setattr(controller_service, "load_controller", slow_load)
+    monkeypatch.setattr(dispatch, "load_controller", slow_load)
     first = send(bench, "set-controller", {"controller": "pd-mbt"})
     time.sleep(0.1)
     late = send(bench, "set-trajectory", {"trajectory": "bertol-wave", "duration_s": 5}, timeout_s=0.5)
@@ -212,13 +213,13 @@ def test_a_command_queued_past_its_deadline_is_refused_unapplied(bench, monkeypa
 
 def test_a_full_command_queue_answers_busy_at_once(bench, monkeypatch):
     gate = threading.Event()
-    real_load = controller_service.load_controller
+    real_load = dispatch.load_controller
 
     def held_load(*args: Any, **kwargs: Any) -> Any:  # holds the command thread until released
         gate.wait(20.0)
         return real_load(*args, **kwargs)
 
-    monkeypatch.setattr(controller_service, "load_controller", held_load)
+    monkeypatch.setattr(dispatch, "load_controller", held_load)
     handlers = [send(bench, "set-controller", {"controller": "pd"}) for _ in range(COMMAND_QUEUE + 10)]
     bench.wait("busy replies", lambda: bench.endpoint.busy_replies >= 9)
     reply, took = estop(bench, "queue full")  # not queued behind them
@@ -256,12 +257,12 @@ def test_an_estop_is_never_refused_and_echoes_only_printable_text(bench, raw):
 
 
 def test_a_request_is_withdrawn_until_committed_and_a_start_only_commits_before_enable():
-    queued = LoopRequest("stop")
+    queued = StopRequest()
     assert queued.withdraw() and not queued.claim()  # withdrawn first: never carried out
-    taken = LoopRequest("start")
+    taken = StopRequest()
     assert taken.claim(commit=False) and taken.withdraw()  # taken, not yet enabling: still withdrawable
     assert not taken.claim()
-    committed = LoopRequest("start")
+    committed = StopRequest()
     assert committed.claim(commit=False) and committed.claim() and not committed.withdraw()
     assert committed.claim()  # again: still committed
 
