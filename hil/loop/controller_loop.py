@@ -72,7 +72,7 @@ from hil.control.user_laws import OVERRUN_CYCLES, budget_ns
 from hil.host.machine import rss_mb
 from hil.loop.estimator import VelocityEstimator
 from hil.loop.limits import CycleGuard, Violation
-from hil.loop.outcome import LoopEnd, LoopOutcome, LoopPhase, Stop, StopKind, TimeToSafe
+from hil.loop.outcome import Approach, LoopEnd, LoopOutcome, LoopPhase, Stop, StopKind, TimeToSafe
 from hil.loop.realtime import frozen_gc, short_switch_interval, sleep_until
 from hil.loop.requests import EstopRequest, LoopRequest, StartRequest, StopRequest, SwitchRequest
 from hil.loop.timing import CycleTimes
@@ -310,7 +310,7 @@ class ControllerLoop:
         self._zeroed_ns: int | None = None
         self._confirmed_ns: int | None = None
         #: The approach of this run, once the first sample decided (:attr:`LoopOutcome.approach`).
-        self._approach: dict[str, Any] | None = None
+        self._approach: Approach | None = None
 
     # -- start and stop ------------------------------------------------------------------
 
@@ -416,18 +416,18 @@ class ControllerLoop:
         move = plan_approach(self.robot.arm, self.trajectory, q, settings.max_speed_rad_s, settings.max_accel_rad_s2)
         joint = move.joint if isinstance(move, OperationalApproach) else move
         cycles = max(1, math.ceil((joint.duration_s + settings.settle_s) / period_s - 1e-9))
-        self._approach = {
-            "policy": settings.policy,
-            "from_rad": list(q),
-            "to_rad": list(target),
-            "distance_rad": list(distance),
-            "move_s": joint.duration_s,
-            "settle_s": settings.settle_s,
-            "duration_s": cycles * period_s,
-            "cycles": cycles,
-            "peak_speed_rad_s": list(joint.peak_speed_rad_s),
-            "peak_accel_rad_s2": list(joint.peak_accel_rad_s2),
-        }
+        self._approach = Approach(
+            settings.policy,
+            (q[0], q[1]),
+            (target[0], target[1]),
+            (distance[0], distance[1]),
+            joint.duration_s,
+            settings.settle_s,
+            cycles * period_s,
+            cycles,
+            (joint.peak_speed_rad_s[0], joint.peak_speed_rad_s[1]),
+            (joint.peak_accel_rad_s2[0], joint.peak_accel_rad_s2[1]),
+        )
         return cycles, move
 
     def _zero_now(self) -> None:
@@ -754,10 +754,10 @@ class ControllerLoop:
         if on_event is not None and (a := self._approach) is not None:
             on_event(
                 "approach",
-                f"approach to the trajectory's first point: {a['distance_rad'][0]:.4f} / "
-                f"{a['distance_rad'][1]:.4f} rad away, {a['duration_s']:.3f} s "
-                f"({a['move_s']:.3f} s moving, {a['settle_s']:g} s at rest)",
-                **a,
+                f"approach to the trajectory's first point: {a.distance_rad[0]:.4f} / "
+                f"{a.distance_rad[1]:.4f} rad away, {a.duration_s:.3f} s "
+                f"({a.move_s:.3f} s moving, {a.settle_s:g} s at rest)",
+                **a.as_dict(),
             )
 
     def _reference(self, q: tuple[float, float]) -> Reference:
@@ -959,5 +959,5 @@ class ControllerLoop:
             self._rss_start,
             rss_mb(),
             ended=ended,
-            approach=None if self._approach is None else dict(self._approach),
+            approach=self._approach,
         )

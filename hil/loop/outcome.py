@@ -113,6 +113,44 @@ class TimeToSafe:
         return dataclasses.asdict(self)
 
 
+@dataclass(frozen=True)
+class Approach:
+    """The move to the trajectory's first point before its time starts (rig ``[approach]``); its
+    JSON form (:meth:`as_dict`) is the run's ``approach`` and the ``approach`` event's data.
+
+    Attributes
+    ----------
+    policy
+        The rig's approach policy.
+    from_rad, to_rad, distance_rad
+        Where the arm was, the first point, and |from − to| per joint [rad].
+    move_s, settle_s
+        The move, and the rest after it [s].
+    duration_s, cycles
+        Both, rounded up to whole cycles [s], and those cycles.
+    peak_speed_rad_s, peak_accel_rad_s2
+        Per joint, the peaks of the move's reference [rad/s], [rad/s²].
+    """
+
+    policy: str
+    from_rad: tuple[float, float]
+    to_rad: tuple[float, float]
+    distance_rad: tuple[float, float]
+    move_s: float
+    settle_s: float
+    duration_s: float
+    cycles: int
+    peak_speed_rad_s: tuple[float, float]
+    peak_accel_rad_s2: tuple[float, float]
+
+    def as_dict(self) -> dict[str, Any]:
+        """The JSON form: the fields in their order, per-joint pairs as lists."""
+        return {
+            f.name: list(value) if isinstance(value := getattr(self, f.name), tuple) else value
+            for f in dataclasses.fields(self)
+        }
+
+
 @dataclass
 class Stop:
     """What stopped a run, and when.
@@ -168,10 +206,7 @@ class LoopOutcome:
         and whoever runs the loop answers it once the drives are disabled and the outcome
         is dealt with (the controller service: once its mode says so).
     approach
-        None when the trajectory started at once; else the move to its first point: ``policy``,
-        ``from_rad``, ``to_rad``, ``distance_rad`` (per joint [rad]), ``move_s`` (the move),
-        ``settle_s`` (at rest after it), ``duration_s`` (``cycles`` periods: both, rounded up
-        to whole cycles), ``peak_speed_rad_s``, ``peak_accel_rad_s2`` (of the reference).
+        None when the trajectory started at once; else the move to its first point.
     """
 
     run: Run
@@ -185,7 +220,7 @@ class LoopOutcome:
     ended: LoopEnd = LoopEnd.COMPLETED
     handover: LoopRequest | None = None
     closing: LoopRequest | None = None
-    approach: dict[str, Any] | None = None
+    approach: Approach | None = None
 
     @property
     def stop_reason(self) -> str | None:

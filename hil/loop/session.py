@@ -158,7 +158,7 @@ def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float) -> dict[str, A
         rss_mb_start=outcome.rss_mb_start,
         rss_mb_end=outcome.rss_mb_end,
         # the move to the trajectory's first point before its time started (not in the figures)
-        approach=outcome.approach,
+        approach=None if outcome.approach is None else outcome.approach.as_dict(),
     )
     return result
 

@@ -11,7 +11,7 @@ from dataclasses import fields, replace
 import numpy as np
 import pytest
 
-from hil.loop.outcome import LoopEnd, LoopOutcome, LoopPhase, Stop, StopKind, TimeToSafe
+from hil.loop.outcome import Approach, LoopEnd, LoopOutcome, LoopPhase, Stop, StopKind, TimeToSafe
 from hil.loop.requests import (
     ClearFaultRequest,
     EstopRequest,
@@ -78,6 +78,24 @@ def test_time_to_safe_as_json_is_the_old_dict_in_its_order():
     }
     assert record.as_dict() == old and list(record.as_dict()) == list(old)
     assert messages.dumps({"time_to_safe": record.as_dict()}) == messages.dumps({"time_to_safe": old})
+
+
+def test_the_approach_as_json_is_the_old_dict_in_its_order():
+    approach = Approach("move", (0.1, -1.2), (0.5, -1.0), (0.4, 0.2), 0.8, 0.2, 1.0, 1000, (1.0, 0.5), (2.0, 1.0))
+    old = {  # as the loop built it
+        "policy": "move",
+        "from_rad": [0.1, -1.2],
+        "to_rad": [0.5, -1.0],
+        "distance_rad": [0.4, 0.2],
+        "move_s": 0.8,
+        "settle_s": 0.2,
+        "duration_s": 1.0,
+        "cycles": 1000,
+        "peak_speed_rad_s": [1.0, 0.5],
+        "peak_accel_rad_s2": [2.0, 1.0],
+    }
+    assert approach.as_dict() == old and list(approach.as_dict()) == list(old)
+    assert messages.dumps(approach.as_dict()) == messages.dumps(old)
 
 
 def _outcome(stop: Stop | None, ended: LoopEnd) -> LoopOutcome:
