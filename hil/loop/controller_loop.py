@@ -82,6 +82,18 @@ from hil.trajectories.approach import JointApproach, OperationalApproach, approa
 from hil.trajectories.base import OPERATIONAL, Reference, Trajectory
 from hil_common.robots import Robot
 
+# LoopOutcome and LoopRequest live in hil.loop.outcome and hil.loop.requests; importable from here too.
+__all__ = [
+    "ControllerLoop",
+    "LoopOutcome",
+    "LoopRequest",
+    "SafeStop",
+    "ServiceHooks",
+    "StartRefused",
+    "approach_distance_rad",
+    "torque_limits",
+]
+
 #: A stop's record gives the largest lateness of this many cycles before it.
 RECENT_CYCLES = 100
 
@@ -528,7 +540,7 @@ class ControllerLoop:
         if hooks and s.pace:
             hooks.on_pace(s.start_ns, self._period_ns)
         stop_reason: str | None = None
-        stop_kind: str | None = None
+        stop_kind: StopKind | None = None
         try:
             while True:
                 if not s.holding and s.k - s.k0 == self.cycles and not self._trajectory_end():

@@ -19,7 +19,8 @@ from drivers.transport import open_bus, parse_can_spec
 from hil.control import load_controller
 from hil.control.base import Controller
 from hil.fitting.quality import assess_map
-from hil.loop.controller_loop import ControllerLoop, LoopOutcome
+from hil.loop.controller_loop import ControllerLoop
+from hil.loop.outcome import LoopOutcome
 from hil.run import metrics
 from hil.run.record import summarise
 from hil.run.start import check_reachable, check_start, start_state
