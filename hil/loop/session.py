@@ -19,7 +19,8 @@ from drivers.transport import open_bus, parse_can_spec
 from hil.control import load_controller
 from hil.control.base import Controller
 from hil.fitting.quality import assess_map
-from hil.loop.controller_loop import ControllerLoop, LoopOutcome
+from hil.loop.controller_loop import ControllerLoop
+from hil.loop.outcome import LoopOutcome
 from hil.run import metrics
 from hil.run.record import summarise
 from hil.run.start import check_reachable, check_start, start_state
@@ -158,7 +159,7 @@ def result_of(plan: RunPlan, outcome: LoopOutcome, wall_s: float) -> dict[str, A
         rss_mb_start=outcome.rss_mb_start,
         rss_mb_end=outcome.rss_mb_end,
         # the move to the trajectory's first point before its time started (not in the figures)
-        approach=outcome.approach,
+        approach=None if outcome.approach is None else outcome.approach.as_dict(),
     )
     return result
 
