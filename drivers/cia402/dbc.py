@@ -46,6 +46,7 @@ from drivers.cia402.codec import (
     TARGET_TORQUE,
     TORQUE_ACTUAL,
     VELOCITY_ACTUAL,
+    DriveMapping,
     MappedObject,
     PdoLayout,
     rig_mappings,
@@ -215,24 +216,12 @@ def _pdo_signals(layout: PdoLayout, joint: "JointDrive", rated_torque_nm: float)
     return tuple(signals)
 
 
-def rig_frames(rig: "Rig") -> tuple[DbcFrame, ...]:
-    """Every frame of ``rig``'s cia402 bus, in COB-ID order.
-
-    Raises
-    ------
-    ValueError
-        For a rig that is not on cia402 (naming it and its protocol).
-    """
-    settings = rig.drive.settings
-    if not isinstance(settings, Cia402Settings):
-        raise ValueError(
-            f"rig {rig.name} ({rig.path}): drive protocol {rig.drive.protocol!r}, not cia402: no CiA 402 DBC"
-        )
-    drives = tuple(_identifier(joint.name) for joint in rig.joints)
+def _controller_frames(settings: Cia402Settings, drives: tuple[str, ...]) -> list[DbcFrame]:
+    """The frames the controller sends to every drive: NMT, SYNC and its own heartbeat."""
     c = CONTROLLER_NODE
     counter = settings.sync_counter_overflow
     sync_signals = (DbcSignal("counter", 0, 8, comment=f"1..{counter}, 0x1019"),) if counter else ()
-    frames = [
+    return [
         DbcFrame(
             "NMT",
             FunctionCode.NMT,
@@ -264,80 +253,93 @@ def rig_frames(rig: "Rig") -> tuple[DbcFrame, ...]:
             "the controller's heartbeat, consumed by the drives (0x1016) as their watchdog",
         ),
     ]
+
+
+def _pdo_frames(joint: "JointDrive", drive: str, mapping: DriveMapping, rated_torque_nm: float) -> list[DbcFrame]:
+    """One drive's cyclic frames: the RPDOs the controller sends, then the TPDOs it answers with."""
+    c = CONTROLLER_NODE
+    n = joint.node_id
+    rpdos = [
+        DbcFrame(
+            f"{layout.name}_{drive}",
+            layout.cob_id,
+            layout.dlc,
+            c,
+            (drive,),
+            _pdo_signals(layout, joint, rated_torque_nm),
+            f"{layout.name} of node {n}, synchronous: acts at the next SYNC",
+        )
+        for layout in mapping.rpdos
+    ]
+    tpdos = [
+        DbcFrame(
+            f"{layout.name}_{drive}",
+            layout.cob_id,
+            layout.dlc,
+            drive,
+            (c,),
+            _pdo_signals(layout, joint, rated_torque_nm),
+            f"{layout.name} of node {n}, answers every SYNC",
+        )
+        for layout in mapping.tpdos
+    ]
+    return rpdos + tpdos
+
+
+def _service_frames(n: int, drive: str) -> list[DbcFrame]:
+    """One drive's acyclic frames: its EMCY, the SDO pair to and from it, its heartbeat."""
+    c = CONTROLLER_NODE
+    emcy = (
+        DbcSignal(
+            "error_code",
+            0,
+            16,
+            comment="CiA 301 / 402 error code (0x603F); 0: error reset",
+            choices={code: _identifier(text) for code, text in ERROR_CODES.items()},
+        ),
+        DbcSignal("error_register", 16, 8, comment="0x1001"),
+        DbcSignal("manufacturer", 24, 40, comment="manufacturer-specific error field"),
+    )
+    sdo = (
+        DbcSignal("command", 0, 8, comment="SDO command specifier"),
+        DbcSignal("index", 8, 16, comment="object index (initiate and expedited frames)"),
+        DbcSignal("subindex", 24, 8),
+        DbcSignal("data", 32, 32, comment="expedited data, size or abort code"),
+    )
+    return [
+        DbcFrame(f"EMCY_{drive}", FunctionCode.EMCY + n, EMCY_DLC, drive, (c,), emcy, f"emergency of node {n}"),
+        DbcFrame(f"SDO_TX_{drive}", FunctionCode.SDO_TX + n, 8, drive, (c,), sdo, f"SDO server to client of node {n}"),
+        DbcFrame(f"SDO_RX_{drive}", FunctionCode.SDO_RX + n, 8, c, (drive,), sdo, f"SDO client to server of node {n}"),
+        DbcFrame(
+            f"HEARTBEAT_{drive}",
+            FunctionCode.HEARTBEAT + n,
+            1,
+            drive,
+            (c,),
+            (DbcSignal("nmt_state", 0, 8, choices=NMT_STATE_CHOICES),),
+            f"heartbeat (0x1017) or boot-up of node {n}",
+        ),
+    ]
+
+
+def rig_frames(rig: "Rig") -> tuple[DbcFrame, ...]:
+    """Every frame of ``rig``'s cia402 bus, in COB-ID order.
+
+    Raises
+    ------
+    ValueError
+        For a rig that is not on cia402 (naming it and its protocol).
+    """
+    settings = rig.drive.settings
+    if not isinstance(settings, Cia402Settings):
+        raise ValueError(
+            f"rig {rig.name} ({rig.path}): drive protocol {rig.drive.protocol!r}, not cia402: no CiA 402 DBC"
+        )
+    drives = tuple(_identifier(joint.name) for joint in rig.joints)
+    frames = _controller_frames(settings, drives)
     for joint, drive, mapping, own in zip(rig.joints, drives, rig_mappings(rig), settings.joints):
-        n = joint.node_id
-        for layout in mapping.rpdos:
-            frames.append(
-                DbcFrame(
-                    f"{layout.name}_{drive}",
-                    layout.cob_id,
-                    layout.dlc,
-                    c,
-                    (drive,),
-                    _pdo_signals(layout, joint, own.rated_torque_nm),
-                    f"{layout.name} of node {n}, synchronous: acts at the next SYNC",
-                )
-            )
-        for layout in mapping.tpdos:
-            frames.append(
-                DbcFrame(
-                    f"{layout.name}_{drive}",
-                    layout.cob_id,
-                    layout.dlc,
-                    drive,
-                    (c,),
-                    _pdo_signals(layout, joint, own.rated_torque_nm),
-                    f"{layout.name} of node {n}, answers every SYNC",
-                )
-            )
-        frames.append(
-            DbcFrame(
-                f"EMCY_{drive}",
-                FunctionCode.EMCY + n,
-                EMCY_DLC,
-                drive,
-                (c,),
-                (
-                    DbcSignal(
-                        "error_code",
-                        0,
-                        16,
-                        comment="CiA 301 / 402 error code (0x603F); 0: error reset",
-                        choices={code: _identifier(text) for code, text in ERROR_CODES.items()},
-                    ),
-                    DbcSignal("error_register", 16, 8, comment="0x1001"),
-                    DbcSignal("manufacturer", 24, 40, comment="manufacturer-specific error field"),
-                ),
-                f"emergency of node {n}",
-            )
-        )
-        sdo = (
-            DbcSignal("command", 0, 8, comment="SDO command specifier"),
-            DbcSignal("index", 8, 16, comment="object index (initiate and expedited frames)"),
-            DbcSignal("subindex", 24, 8),
-            DbcSignal("data", 32, 32, comment="expedited data, size or abort code"),
-        )
-        frames.append(
-            DbcFrame(
-                f"SDO_TX_{drive}", FunctionCode.SDO_TX + n, 8, drive, (c,), sdo, f"SDO server to client of node {n}"
-            )
-        )
-        frames.append(
-            DbcFrame(
-                f"SDO_RX_{drive}", FunctionCode.SDO_RX + n, 8, c, (drive,), sdo, f"SDO client to server of node {n}"
-            )
-        )
-        frames.append(
-            DbcFrame(
-                f"HEARTBEAT_{drive}",
-                FunctionCode.HEARTBEAT + n,
-                1,
-                drive,
-                (c,),
-                (DbcSignal("nmt_state", 0, 8, choices=NMT_STATE_CHOICES),),
-                f"heartbeat (0x1017) or boot-up of node {n}",
-            )
-        )
+        frames += _pdo_frames(joint, drive, mapping, own.rated_torque_nm)
+        frames += _service_frames(joint.node_id, drive)
     return tuple(sorted(frames, key=lambda f: f.frame_id))
 
 
