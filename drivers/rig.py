@@ -473,6 +473,9 @@ def _read_joint(table: Table, protocol: str) -> tuple[JointDrive, Table | None]:
 def load_rig(name_or_path: str | Path) -> Rig:
     """Read and validate a rig file.
 
+    The top-level keys come first: the loop's defaults and limits, the safety windows and the
+    watchdog follow from the control period.
+
     Raises
     ------
     ConfigError
@@ -493,70 +496,11 @@ def load_rig(name_or_path: str | Path) -> Rig:
     watchdog = top.number("watchdog_s", 0.020, positive=True)
     velocity_source = top.string("velocity_source", "encoder", choices=VELOCITY_SOURCES)
     status_period = top.number("status_period_s", 0.1, positive=True)
-
-    bus_table = top.table("bus")
-    bus = BusSettings(
-        interface=bus_table.string("interface"),
-        channel=bus_table.string("channel"),
-        bitrate_bit_s=bus_table.integer("bitrate_bit_s", minimum=10_000),
-    )
-    bus_table.finish()
-
-    drive_table = top.table("drive", optional=True)
-    protocol_name = drive_table.string("protocol", DEFAULT_PROTOCOL, choices=tuple(PROTOCOLS))
-    read = [_read_joint(table, protocol_name) for table in top.tables("joints")]
-    reader = protocol_of(protocol_name).settings_reader()
-    settings = None
-    if reader is not None:
-        settings = reader(drive_table, [own for _, own in read if own is not None])  # all, with settings
-    drive_table.finish()
-    joints = tuple(joint for joint, _ in read)
-    if settings is not None and getattr(settings, "joints", None) is not None:
-        joints = tuple(replace(joint, protocol_settings=own) for joint, own in zip(joints, settings.joints))
-    if len(joints) != 2:
-        raise ConfigError(path, "joints", f"the arms here have 2 joints; got {len(joints)}")
-    nodes = [j.node_id for j in joints]
-    if len(set(nodes)) != len(nodes):
-        raise ConfigError(path, "joints", f"node ids must differ, got {nodes}")
-
-    loop_table = top.table("controller_loop", optional=True)
-    loop = LoopSettings(
-        encoder_deadline_s=loop_table.number("encoder_deadline_s", 0.5 * period, positive=True),
-        lockstep_deadline_s=loop_table.number("lockstep_deadline_s", 0.25, positive=True),
-        max_consecutive_misses=loop_table.integer("max_consecutive_misses", 5, minimum=1),
-        velocity_estimator=loop_table.string("velocity_estimator", "backward-difference", choices=VELOCITY_ESTIMATORS),
-        velocity_cutoff_hz=loop_table.number("velocity_cutoff_hz", 0.0, non_negative=True),
-        startup_timeout_s=loop_table.number("startup_timeout_s", 2.0, positive=True),
-    )
-    loop_table.finish()
-    if loop.encoder_deadline_s >= period:
-        raise ConfigError(path, "controller_loop.encoder_deadline_s", f"must be shorter than period_s ({period} s)")
-    if loop.velocity_cutoff_hz >= 0.5 / period:
-        raise ConfigError(
-            path, "controller_loop.velocity_cutoff_hz", f"must be below the Nyquist frequency {0.5 / period:g} Hz"
-        )
-
-    emulator_table = top.table("emulator", optional=True)
-    emulator = EmulatorSettings(
-        encoder_noise_counts=emulator_table.number("encoder_noise_counts", 0.0, non_negative=True),
-        encoder_latency_cycles=emulator_table.integer("encoder_latency_cycles", 0, minimum=0),
-        seed=emulator_table.integer("seed", 1, minimum=0),
-        lockstep_wall_watchdog_s=emulator_table.number("lockstep_wall_watchdog_s", 1.0, positive=True),
-    )
-    emulator_table.finish()
-    if emulator.encoder_latency_cycles > MAX_LATENCY_CYCLES:
-        raise ConfigError(
-            path,
-            "emulator.encoder_latency_cycles",
-            f"at most {MAX_LATENCY_CYCLES} SYNCs, got {emulator.encoder_latency_cycles}",
-        )
-    service_table = top.table("service", optional=True)
-    service = ServiceSettings(
-        end_of_run=service_table.string("end_of_run", "hold", choices=END_OF_RUN),
-        switch_blend_s=service_table.number("switch_blend_s", 0.05, non_negative=True),
-        zenoh_loss=service_table.string("zenoh_loss", "continue", choices=ZENOH_LOSS),
-    )
-    service_table.finish()
+    bus = _read_bus(top.table("bus"))
+    drive, joints = _read_drive_and_joints(top)
+    loop = _read_loop(top.table("controller_loop", optional=True), period)
+    emulator = _read_emulator(top.table("emulator", optional=True))
+    service = _read_service(top.table("service", optional=True))
     safety = _read_safety(top.table("safety"), period) if top.has("safety") else None
     approach = _read_approach(top.table("approach"), safety) if top.has("approach") else ApproachSettings()
     top.finish()
@@ -580,12 +524,92 @@ def load_rig(name_or_path: str | Path) -> Rig:
         service=service,
         safety=safety,
         approach=approach,
-        drive=DriveSettings(protocol_name, settings),
+        drive=drive,
     )
-    check = protocol_of(protocol_name).rig_checker()
+    check = protocol_of(drive.protocol).rig_checker()
     if check is not None:
         check(rig)  # what spans the protocol's tables and the rest of the rig
     return rig
+
+
+def _read_bus(table: Table) -> BusSettings:
+    """The ``[bus]`` table."""
+    bus = BusSettings(
+        interface=table.string("interface"),
+        channel=table.string("channel"),
+        bitrate_bit_s=table.integer("bitrate_bit_s", minimum=10_000),
+    )
+    table.finish()
+    return bus
+
+
+def _read_drive_and_joints(top: Table) -> tuple[DriveSettings, tuple[JointDrive, ...]]:
+    """The ``[drive]`` table and the ``[[joints]]``: the protocol, what its settings reader makes
+    of the drive table and of every joint's ``[joints.<protocol>]``, and two drives on distinct
+    node ids."""
+    drive_table = top.table("drive", optional=True)
+    protocol_name = drive_table.string("protocol", DEFAULT_PROTOCOL, choices=tuple(PROTOCOLS))
+    read = [_read_joint(table, protocol_name) for table in top.tables("joints")]
+    reader = protocol_of(protocol_name).settings_reader()
+    settings = None
+    if reader is not None:
+        settings = reader(drive_table, [own for _, own in read if own is not None])  # all, with settings
+    drive_table.finish()
+    joints = tuple(joint for joint, _ in read)
+    if settings is not None and getattr(settings, "joints", None) is not None:
+        joints = tuple(replace(joint, protocol_settings=own) for joint, own in zip(joints, settings.joints))
+    if len(joints) != 2:
+        raise ConfigError(top.path, "joints", f"the arms here have 2 joints; got {len(joints)}")
+    nodes = [j.node_id for j in joints]
+    if len(set(nodes)) != len(nodes):
+        raise ConfigError(top.path, "joints", f"node ids must differ, got {nodes}")
+    return DriveSettings(protocol_name, settings), joints
+
+
+def _read_loop(table: Table, period_s: float) -> LoopSettings:
+    """The ``[controller_loop]`` table: the encoder deadline within the period, the velocity
+    filter's cutoff below the Nyquist frequency of the control rate."""
+    loop = LoopSettings(
+        encoder_deadline_s=table.number("encoder_deadline_s", 0.5 * period_s, positive=True),
+        lockstep_deadline_s=table.number("lockstep_deadline_s", 0.25, positive=True),
+        max_consecutive_misses=table.integer("max_consecutive_misses", 5, minimum=1),
+        velocity_estimator=table.string("velocity_estimator", "backward-difference", choices=VELOCITY_ESTIMATORS),
+        velocity_cutoff_hz=table.number("velocity_cutoff_hz", 0.0, non_negative=True),
+        startup_timeout_s=table.number("startup_timeout_s", 2.0, positive=True),
+    )
+    table.finish()
+    if loop.encoder_deadline_s >= period_s:
+        raise table.error("encoder_deadline_s", f"must be shorter than period_s ({period_s} s)")
+    if loop.velocity_cutoff_hz >= 0.5 / period_s:
+        raise table.error("velocity_cutoff_hz", f"must be below the Nyquist frequency {0.5 / period_s:g} Hz")
+    return loop
+
+
+def _read_emulator(table: Table) -> EmulatorSettings:
+    """The ``[emulator]`` table."""
+    emulator = EmulatorSettings(
+        encoder_noise_counts=table.number("encoder_noise_counts", 0.0, non_negative=True),
+        encoder_latency_cycles=table.integer("encoder_latency_cycles", 0, minimum=0),
+        seed=table.integer("seed", 1, minimum=0),
+        lockstep_wall_watchdog_s=table.number("lockstep_wall_watchdog_s", 1.0, positive=True),
+    )
+    table.finish()
+    if emulator.encoder_latency_cycles > MAX_LATENCY_CYCLES:
+        raise table.error(
+            "encoder_latency_cycles", f"at most {MAX_LATENCY_CYCLES} SYNCs, got {emulator.encoder_latency_cycles}"
+        )
+    return emulator
+
+
+def _read_service(table: Table) -> ServiceSettings:
+    """The ``[service]`` table."""
+    service = ServiceSettings(
+        end_of_run=table.string("end_of_run", "hold", choices=END_OF_RUN),
+        switch_blend_s=table.number("switch_blend_s", 0.05, non_negative=True),
+        zenoh_loss=table.string("zenoh_loss", "continue", choices=ZENOH_LOSS),
+    )
+    table.finish()
+    return service
 
 
 def _pair(table: Table, key: str, positive: bool = True, default: Sequence[float] | None = None) -> tuple[float, float]:
