@@ -21,7 +21,7 @@ The NMT state
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING, Any, Callable
 
 import can
 
@@ -37,7 +37,7 @@ from drivers.cia402.objects import (
     abort_text,
     object_name,
 )
-from drivers.cia402.settings import Cia402Settings
+from drivers.cia402.settings import Cia402Settings, JointCia402
 from drivers.cia402.states import FAULT_STATES, state_of
 from drivers.scan import FoundDrive, Seen, compare_with_rig, listen
 
@@ -191,6 +191,30 @@ def _seen(node: int, heard: _Listener, values: dict[str, int | str]) -> Seen:
     return Seen(", ".join(parts), identity, "; ".join(faults) or "none", dict(details))
 
 
+def _probe_device_types(
+    bus: can.BusABC, heard: _Listener, silent: list[int], timeout_s: float, clock: Callable[[], float]
+) -> dict[int, int | str]:
+    """The device type 0x1000 of each node of ``silent`` that answers, or its abort (one line),
+    by node id: one upload request to each at once, then one answer window for the whole bus."""
+    for node in silent:
+        _request(bus, node, Obj.DEVICE_TYPE, 0)
+    answered: dict[int, int | str] = {}
+
+    def collect(msg: can.Message) -> None:
+        heard.take(msg)
+        for node, data in list(heard.answers.items()):
+            try:
+                answered[node] = int.from_bytes(sdo_client.parse_response(data, Obj.DEVICE_TYPE, 0), "little")
+            except sdo_client.SdoAborted as abort:
+                answered[node] = f"SDO abort 0x{abort.code:08X} ({abort_text(abort.code)})"
+            except FrameError:
+                pass
+            del heard.answers[node]
+
+    listen(bus, timeout_s, collect, clock)
+    return answered
+
+
 def scan(
     bus: can.BusABC,
     rig: "Rig | None",
@@ -225,25 +249,8 @@ def scan(
     nodes = set(heard.nmt) | set(heard.emcy) | ({j.node_id for j in rig.joints} if rig is not None else set())
     types: dict[int, int | str] = {}
     if probe:
-        silent = [n for n in NODE_IDS if n not in nodes]
-        for node in silent:  # all at once: one answer window for the whole bus
-            _request(bus, node, Obj.DEVICE_TYPE, 0)
-        answered: dict[int, int | str] = {}
-
-        def collect(msg: can.Message) -> None:
-            heard.take(msg)
-            for node, data in list(heard.answers.items()):
-                try:
-                    answered[node] = int.from_bytes(sdo_client.parse_response(data, Obj.DEVICE_TYPE, 0), "little")
-                except sdo_client.SdoAborted as abort:
-                    answered[node] = f"SDO abort 0x{abort.code:08X} ({abort_text(abort.code)})"
-                except FrameError:
-                    pass
-                del heard.answers[node]
-
-        listen(bus, timeout_s, collect, clock)
-        types.update(answered)
-        nodes |= set(answered)
+        types = _probe_device_types(bus, heard, [n for n in NODE_IDS if n not in nodes], timeout_s, clock)
+        nodes |= set(types)
     seen: dict[int, Seen] = {}
     for node in sorted(nodes):
         values = _read_node(bus, heard, node, timeout_s, clock, types.get(node))
@@ -254,34 +261,38 @@ def scan(
     def differences(index: int, joint: "JointDrive", what: Seen) -> list[str]:
         if not isinstance(settings, Cia402Settings):
             return [f"the rig's protocol is {rig.drive.protocol if rig is not None else '?'}, not cia402"]
-        expected = settings.joints[index]
-        got = what.details
-        device = got.get("device_type")
-        if not isinstance(device, int):
-            return [f"device type {object_name(Obj.DEVICE_TYPE)}: {device}"]
-        wrong = []
-        if device & 0xFFFF != PROFILE_402:
-            wrong.append(
-                f"device type {object_name(Obj.DEVICE_TYPE)} is 0x{device:08X} (profile {device & 0xFFFF}), "
-                "not a CiA 402 drive"
-            )
-        for (name, sub), want in zip(_IDENTITY, expected.identity):
-            value = got.get(name.replace(" ", "_"))
-            if value != want:
-                shown = f"0x{value:08X}" if isinstance(value, int) else str(value)
-                wrong.append(f"{name} {object_name(Obj.IDENTITY, sub)} is {shown}, the rig gives 0x{want:08X}")
-        modes = got.get("supported_modes")
-        if isinstance(modes, int) and not modes & SUPPORTED_MODE_CST_BIT:
-            wrong.append(
-                f"supported drive modes {object_name(Obj.SUPPORTED_MODES)} 0x{modes:08X} lack cyclic "
-                "synchronous torque (bit 9)"
-            )
-        rated = got.get("rated_torque")
-        if rated is not None and rated != expected.rated_torque_mnm:
-            wrong.append(
-                f"rated torque {object_name(Obj.RATED_TORQUE)} is {rated} mN·m, the rig gives "
-                f"{expected.rated_torque_mnm} mN·m"
-            )
-        return wrong
+        return _differences(settings.joints[index], what.details)
 
     return compare_with_rig(PROTOCOL, rig, seen, differences)
+
+
+def _differences(expected: JointCia402, got: dict[str, Any]) -> list[str]:
+    """How the objects read of one node (``got``: :class:`Seen` details) differ from what its
+    joint's ``[joints.cia402]`` table expects; empty when configure's checks would pass."""
+    device = got.get("device_type")
+    if not isinstance(device, int):
+        return [f"device type {object_name(Obj.DEVICE_TYPE)}: {device}"]
+    wrong = []
+    if device & 0xFFFF != PROFILE_402:
+        wrong.append(
+            f"device type {object_name(Obj.DEVICE_TYPE)} is 0x{device:08X} (profile {device & 0xFFFF}), "
+            "not a CiA 402 drive"
+        )
+    for (name, sub), want in zip(_IDENTITY, expected.identity):
+        value = got.get(name.replace(" ", "_"))
+        if value != want:
+            shown = f"0x{value:08X}" if isinstance(value, int) else str(value)
+            wrong.append(f"{name} {object_name(Obj.IDENTITY, sub)} is {shown}, the rig gives 0x{want:08X}")
+    modes = got.get("supported_modes")
+    if isinstance(modes, int) and not modes & SUPPORTED_MODE_CST_BIT:
+        wrong.append(
+            f"supported drive modes {object_name(Obj.SUPPORTED_MODES)} 0x{modes:08X} lack cyclic "
+            "synchronous torque (bit 9)"
+        )
+    rated = got.get("rated_torque")
+    if rated is not None and rated != expected.rated_torque_mnm:
+        wrong.append(
+            f"rated torque {object_name(Obj.RATED_TORQUE)} is {rated} mN·m, the rig gives "
+            f"{expected.rated_torque_mnm} mN·m"
+        )
+    return wrong

@@ -18,7 +18,7 @@ import can
 
 from drivers.odrive import codec
 from drivers.odrive.codec import CmdId, FrameError, Heartbeat, Version, error_names
-from drivers.odrive.settings import settings_of
+from drivers.odrive.settings import OdriveSettings, settings_of
 from drivers.scan import FoundDrive, Seen, compare_with_rig, listen
 
 if TYPE_CHECKING:
@@ -72,6 +72,27 @@ def scan(
     list of FoundDrive
         See :func:`drivers.scan.compare_with_rig`; a mismatch names the version that differs.
     """
+    heartbeats, versions = _listen_and_ask(bus, rig, listen_s, probe, clock)
+    seen = {node: _seen(heartbeats.get(node), versions.get(node)) for node in sorted(set(heartbeats) | set(versions))}
+    settings = settings_of(rig.drive.settings) if rig is not None else None
+
+    def differences(index: int, joint: "JointDrive", what: Seen) -> list[str]:
+        assert settings is not None
+        hw = settings.joints[index].hw_version if index < len(settings.joints) else None
+        return _differences(settings, hw, heartbeats.get(joint.node_id), versions.get(joint.node_id))
+
+    return compare_with_rig(PROTOCOL, rig, seen, differences)
+
+
+def _listen_and_ask(
+    bus: can.BusABC, rig: "Rig | None", listen_s: float, probe: bool, clock: Callable[[], float]
+) -> tuple[dict[int, Heartbeat], dict[int, Version]]:
+    """Every axis's last Heartbeat and its Get_Version answer, by node id.
+
+    Listens ``listen_s`` [s] for Heartbeats (and versions another client asked for), then sends
+    a Get_Version RTR to every node heard, in the rig, or (``probe``) any id not yet answered,
+    and waits up to :data:`REPLY_S` for the answers.
+    """
     heartbeats: dict[int, Heartbeat] = {}
     versions: dict[int, Version] = {}
 
@@ -102,47 +123,46 @@ def scan(
             )
         )
     listen(bus, REPLY_S, take, clock, until=lambda: ask <= set(versions))
+    return heartbeats, versions
 
-    seen: dict[int, Seen] = {}
-    for node in sorted(set(heartbeats) | set(versions)):
-        beat, version = heartbeats.get(node), versions.get(node)
-        state = "no heartbeat" if beat is None else beat.axis_state.name.lower().replace("_", " ")
-        fault = "-" if beat is None else error_names(beat.axis_error)
-        details: dict[str, object] = {
-            "heartbeat": beat is not None,
-            "version": None
-            if version is None
-            else {
-                "protocol": version.protocol_version,
-                "hw": _dotted(version.hw_version),
-                "fw": _dotted(version.fw_version),
-                "fw_unreleased": version.fw_version_unreleased,
-            },
-        }
-        if beat is not None:
-            details.update(
-                axis_error=beat.axis_error, axis_state=beat.axis_state.name, procedure_result=beat.procedure_result.name
-            )
-        seen[node] = Seen(state, _describe(version), fault, dict(details))
 
-    settings = settings_of(rig.drive.settings) if rig is not None else None
+def _seen(beat: Heartbeat | None, version: Version | None) -> Seen:
+    """What one node showed: its axis state and error from the Heartbeat, its versions."""
+    state = "no heartbeat" if beat is None else beat.axis_state.name.lower().replace("_", " ")
+    fault = "-" if beat is None else error_names(beat.axis_error)
+    details: dict[str, object] = {
+        "heartbeat": beat is not None,
+        "version": None
+        if version is None
+        else {
+            "protocol": version.protocol_version,
+            "hw": _dotted(version.hw_version),
+            "fw": _dotted(version.fw_version),
+            "fw_unreleased": version.fw_version_unreleased,
+        },
+    }
+    if beat is not None:
+        details.update(
+            axis_error=beat.axis_error, axis_state=beat.axis_state.name, procedure_result=beat.procedure_result.name
+        )
+    return Seen(state, _describe(version), fault, dict(details))
 
-    def differences(index: int, joint: "JointDrive", what: Seen) -> list[str]:
-        assert settings is not None
-        version = versions.get(joint.node_id)
-        if version is None:
-            return [f"no Get_Version answer within {REPLY_S:g} s of its RTR"]
-        wrong = []
-        if version.fw_version != settings.fw_version or version.fw_version_unreleased:
-            dev = "-dev" if version.fw_version_unreleased else ""
-            wrong.append(f"firmware {_dotted(version.fw_version)}{dev} (rig: {_dotted(settings.fw_version)})")
-        if version.protocol_version != settings.protocol_version:
-            wrong.append(f"protocol version {version.protocol_version} (rig: {settings.protocol_version})")
-        hw = settings.joints[index].hw_version if index < len(settings.joints) else None
-        if hw is not None and version.hw_version != hw:
-            wrong.append(f"hardware {_dotted(version.hw_version)} (rig: {_dotted(hw)})")
-        if heartbeats.get(joint.node_id) is None:
-            wrong.append("no Heartbeat heard (can.heartbeat_msg_rate_ms 0?)")
-        return wrong
 
-    return compare_with_rig(PROTOCOL, rig, seen, differences)
+def _differences(
+    settings: OdriveSettings, hw: tuple[int, ...] | None, beat: Heartbeat | None, version: Version | None
+) -> list[str]:
+    """How one axis differs from the rig's ``[drive]`` versions and its joint's ``hw_version``
+    (None: not stated); empty when it matches."""
+    if version is None:
+        return [f"no Get_Version answer within {REPLY_S:g} s of its RTR"]
+    wrong = []
+    if version.fw_version != settings.fw_version or version.fw_version_unreleased:
+        dev = "-dev" if version.fw_version_unreleased else ""
+        wrong.append(f"firmware {_dotted(version.fw_version)}{dev} (rig: {_dotted(settings.fw_version)})")
+    if version.protocol_version != settings.protocol_version:
+        wrong.append(f"protocol version {version.protocol_version} (rig: {settings.protocol_version})")
+    if hw is not None and version.hw_version != hw:
+        wrong.append(f"hardware {_dotted(version.hw_version)} (rig: {_dotted(hw)})")
+    if beat is None:
+        wrong.append("no Heartbeat heard (can.heartbeat_msg_rate_ms 0?)")
+    return wrong
