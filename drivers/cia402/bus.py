@@ -127,12 +127,39 @@ class Cia402Bus(DriveBus):
 
     def __init__(self, bus: can.BusABC, rig: Rig, clock: Callable[[], float] = time.monotonic) -> None:
         super().__init__(bus, rig, clock)
+        settings, self._limit_permille = self._check_rig(bus, rig)
+        self.settings = settings
+        self.health = BusHealth(rejected=dict.fromkeys(FRAME_ERROR_KINDS, 0))
+        self.fault_reported = False
+        self._velocity = rig.velocity_source == "drive"
+        self.reading = JointReading.empty(len(rig.joints), self._velocity)
+        self._set_up_codecs(rig, settings)
+        self._set_up_drive_state(rig)
+        self._set_up_sync_and_heartbeat(rig, settings)
+        self._commands = [can.Message(arbitration_id=c.cob_id, is_extended_id=False, dlc=c.dlc) for c in self._rpdo]
+        # write()'s per-drive constants, resolved once: (index, joint, direction, ‰ limit, ‰ per N·m, encode, frame)
+        self._write_plan = tuple(
+            (i, j, j.direction, limit, per_nm, codec.encode, msg)
+            for i, (j, limit, per_nm, codec, msg) in enumerate(
+                zip(rig.joints, self._limit_permille, self._permille_per_nm, self._rpdo, self._commands)
+            )
+        )
+
+    @staticmethod
+    def _check_rig(bus: can.BusABC, rig: Rig) -> tuple[Cia402Settings, list[int]]:
+        """The rig's cia402 settings and each drive's torque limit [‰ of rated torque].
+
+        Raises
+        ------
+        DriveError
+            Naming the rig file and key, where this bus cannot keep the rig: the controller on
+            a drive's node id, its heartbeat no faster than the drives' watchdog, a torque limit
+            beyond INT16 ‰, kernel SYNC on an interface without a periodic sender of its own.
+        """
         settings = rig.drive.settings
         if not isinstance(settings, Cia402Settings):
             raise DriveError(f"rig {rig.name} has no cia402 settings (protocol {rig.drive.protocol!r})")
-        self.settings = settings
-        joints = rig.joints
-        if settings.controller_node_id in {j.node_id for j in joints}:
+        if settings.controller_node_id in {j.node_id for j in rig.joints}:
             raise DriveError(
                 f"rig {rig.path}: drive.controller_node_id {settings.controller_node_id} is a drive's node id"
             )
@@ -142,22 +169,30 @@ class Cia402Bus(DriveBus):
                 f"shorter than watchdog_s ({rig.watchdog_s} s), the drives' consumer heartbeat time"
             )
         try:
-            self._limit_permille = [max_torque_permille(j, s) for j, s in zip(joints, settings.joints)]
+            limits = [max_torque_permille(j, s) for j, s in zip(rig.joints, settings.joints)]
         except ValueError as error:
             raise DriveError(f"rig {rig.path}: {error}") from None
-        self.health = BusHealth(rejected=dict.fromkeys(FRAME_ERROR_KINDS, 0))
-        self.fault_reported = False
-        self._velocity = rig.velocity_source == "drive"
-        self.reading = JointReading.empty(len(joints), self._velocity)
+        if kernel_sync(rig) and type(bus)._send_periodic_internal is can.BusABC._send_periodic_internal:
+            raise DriveError(
+                f'rig {rig.path}: drive.sync_source = "kernel" needs an interface that sends periodic frames '
+                f"itself (socketcan's broadcast manager); {type(bus).__name__} would send them from a Python thread"
+            )
+        return settings, limits
+
+    def _set_up_codecs(self, rig: Rig, settings: Cia402Settings) -> None:
+        """The PDO codecs of every drive's cyclic mapping, the torque scaling, and the route of
+        each COB-ID the bus takes to (kind, joint index)."""
         mappings = rig_mappings(rig)
         self._rpdo = [PdoCodec(m.rpdos[0]) for m in mappings]
         self._tpdo1 = [PdoCodec(m.tpdos[0]) for m in mappings]
         self._tpdo2 = [PdoCodec(m.tpdos[1]) if self._velocity else None for m in mappings]
         self._torque_actual = settings.torque_actual
         # joint N·m → ‰ of rated torque: direction · τ / (gear · rated) · 1000
-        self._permille_per_nm = [1000.0 / (j.gear_ratio * s.rated_torque_nm) for j, s in zip(joints, settings.joints)]
+        self._permille_per_nm = [
+            1000.0 / (j.gear_ratio * s.rated_torque_nm) for j, s in zip(rig.joints, settings.joints)
+        ]
         self._routes: dict[int, tuple[int, int]] = {}
-        for i, j in enumerate(joints):
+        for i, j in enumerate(rig.joints):
             n = j.node_id
             self._routes[FunctionCode.TPDO1 + n] = (_TPDO1, i)
             if self._velocity:
@@ -165,7 +200,13 @@ class Cia402Bus(DriveBus):
             self._routes[FunctionCode.EMCY + n] = (_EMCY, i)
             self._routes[FunctionCode.HEARTBEAT + n] = (_HEARTBEAT, i)
             self._routes[FunctionCode.SDO_TX + n] = (_SDO, i)
-        count = len(joints)
+        if kernel_sync(rig):
+            self._routes[settings.sync_cob_id] = (_SYNC, -1)  # the kernel's SYNC, received back
+
+    def _set_up_drive_state(self, rig: Rig) -> None:
+        """What the bus knows of each drive, nothing yet: its last statusword and CiA 402 state,
+        raw PDO values, EMCY, heartbeat and NMT state, the cycle's answers, the unwrapping."""
+        count = len(rig.joints)
         self._statusword: list[int | None] = [None] * count
         self._state: list[State | None] = [None] * count
         self._position_raw = [0] * count
@@ -182,11 +223,15 @@ class Cia402Bus(DriveBus):
         self._tpdo1_in = [False] * count
         self._tpdo2_in = [not self._velocity] * count
         self._from_home = [0] * count
-        self._previous_raw = [j.home_count for j in joints]
+        self._previous_raw = [j.home_count for j in rig.joints]
         self._unwrapped = False
         self._last_fresh_s = [float("-inf")] * count
         self._running = False  # enabled: a drive leaving OPERATION ENABLED is a fault
         self._configured = False
+
+    def _set_up_sync_and_heartbeat(self, rig: Rig, settings: Cia402Settings) -> None:
+        """The SYNC frame (sent by the loop, or by the interface's periodic sender) and the
+        controller's heartbeat, due every ``ceil(controller_heartbeat_s / period_s)`` cycles."""
         self._sync_counter = 0
         self._sync_overflow = settings.sync_counter_overflow
         self._sync = can.Message(arbitration_id=settings.sync_cob_id, is_extended_id=False, data=b"")
@@ -200,13 +245,6 @@ class Cia402Bus(DriveBus):
         self._sync_new = False  # a SYNC came since the last sample was taken
         self._sync_ns = 0  # when it was sent, monotonic [ns]
         self._sync_clock_s = 0.0  # the same on the bus's clock [s]
-        if self._kernel_sync:
-            if type(bus)._send_periodic_internal is can.BusABC._send_periodic_internal:
-                raise DriveError(
-                    f'rig {rig.path}: drive.sync_source = "kernel" needs an interface that sends periodic frames '
-                    f"itself (socketcan's broadcast manager); {type(bus).__name__} would send them from a Python thread"
-                )
-            self._routes[settings.sync_cob_id] = (_SYNC, -1)
         self._heartbeat = can.Message(
             arbitration_id=FunctionCode.HEARTBEAT + settings.controller_node_id,
             is_extended_id=False,
@@ -215,14 +253,6 @@ class Cia402Bus(DriveBus):
         self._heartbeat_cycles = max(1, math.ceil(settings.controller_heartbeat_s / rig.period_s - 1e-9))
         self._cycles_since_heartbeat = 0
         self._next_heartbeat_s = float("-inf")
-        self._commands = [can.Message(arbitration_id=c.cob_id, is_extended_id=False, dlc=c.dlc) for c in self._rpdo]
-        # write()'s per-drive constants, resolved once: (index, joint, direction, ‰ limit, ‰ per N·m, encode, frame)
-        self._write_plan = tuple(
-            (i, j, j.direction, limit, per_nm, codec.encode, msg)
-            for i, (j, limit, per_nm, codec, msg) in enumerate(
-                zip(joints, self._limit_permille, self._permille_per_nm, self._rpdo, self._commands)
-            )
-        )
 
     # -- the protocol's frames ------------------------------------------------------------
 
@@ -385,45 +415,60 @@ class Cia402Bus(DriveBus):
         """Heartbeat if due, the frames queued, SYNC, then the TPDOs answering it until
         ``deadline_s``. A joint's first position is taken relative to its home count (within
         ±2**31 increments), every later one as the step from the one before (32-bit wrap)."""
-        bus, clock, handle = self.bus, self.clock, self._handle
         self._cycles_since_heartbeat += 1
-        now = clock()
+        now = self.clock()
         if self._cycles_since_heartbeat >= self._heartbeat_cycles or now >= self._next_heartbeat_s:
             self._send_heartbeat(now)
+        bus, handle = self.bus, self._handle
         for _ in range(MAX_READS_PER_CYCLE):  # whatever came since: heartbeats, EMCYs, late TPDOs
             msg = bus.recv(0.0)
             if msg is None:
                 break
             handle(msg)
+        if self._kernel_sync:
+            sampled_ns = self._collect_after_kernel_sync(deadline_s)
+        else:
+            sampled_ns = self._collect_after_sync(deadline_s)
+        self.reading.sampled_ns = sampled_ns
+        self._check_heartbeats(self.clock())
+        self._take_positions(sampled_ns / 1e9)
+        return self.reading
+
+    def _collect_after_sync(self, deadline_s: float) -> int:
+        """Send this cycle's SYNC and take the TPDOs answering it until every joint answered,
+        ``deadline_s`` or :data:`MAX_READS_PER_CYCLE` frames. Returns the SYNC's instant [ns,
+        monotonic]."""
+        bus, clock, handle = self.bus, self.clock, self._handle
         tpdo1_in, tpdo2_in = self._tpdo1_in, self._tpdo2_in
         count = len(tpdo1_in)
-        reading = self.reading
-        if self._kernel_sync:
-            reading.sampled_ns = sampled_ns = self._collect_after_kernel_sync(deadline_s)
-        else:
-            for i in range(count):
-                tpdo1_in[i] = False
-                tpdo2_in[i] = not self._velocity
-            self._send_sync()
-            reading.sampled_ns = sampled_ns = time.monotonic_ns()
-            self._collecting = True
-            answered = 0
-            try:
-                for _ in range(MAX_READS_PER_CYCLE):
-                    remaining = deadline_s - clock()
-                    msg = bus.recv(remaining if remaining > 0 else 0.0)
-                    if msg is None:
+        for i in range(count):
+            tpdo1_in[i] = False
+            tpdo2_in[i] = not self._velocity
+        self._send_sync()
+        sampled_ns = time.monotonic_ns()
+        self._collecting = True
+        answered = 0
+        try:
+            for _ in range(MAX_READS_PER_CYCLE):
+                remaining = deadline_s - clock()
+                msg = bus.recv(remaining if remaining > 0 else 0.0)
+                if msg is None:
+                    break
+                if handle(msg) >= 0:
+                    answered += 1
+                    if answered == count:
                         break
-                    if handle(msg) >= 0:
-                        answered += 1
-                        if answered == count:
-                            break
-            finally:
-                self._collecting = False
-        self._check_heartbeats(clock())
+        finally:
+            self._collecting = False
+        return sampled_ns
+
+    def _take_positions(self, now_s: float) -> None:
+        """The cycle's joint angles and velocities from the raw TPDO values of the joints that
+        answered (fresh); the others keep their last value and age from ``now_s`` [s]."""
+        reading, tpdo1_in, tpdo2_in = self.reading, self._tpdo1_in, self._tpdo2_in
         joints, from_home, raw = self.rig.joints, self._from_home, self._position_raw
         position, fresh, age = reading.position_rad, reading.fresh, reading.age_s
-        now_s = sampled_ns / 1e9
+        count = len(tpdo1_in)
         first = not self._unwrapped
         for j in range(count):
             if tpdo1_in[j] and tpdo2_in[j]:
@@ -446,7 +491,6 @@ class Cia402Bus(DriveBus):
             for j in range(count):
                 if fresh[j]:
                     velocity[j] = joints[j].direction * self._velocity_raw[j] / joints[j].counts_per_rad
-        return reading
 
     def _collect_after_kernel_sync(self, deadline_s: float) -> int:
         """The TPDOs of the newest SYNC the kernel sent (started here at the first cycle).
@@ -600,65 +644,81 @@ class Cia402Bus(DriveBus):
         kind, i = route
         data = msg.data
         try:
-            if kind == _SYNC:
-                self._take_sync(msg)
-                return -1
             if kind == _TPDO1:
-                values = self._tpdo1[i].decode(data)
-                state = state_of(values[0])
-                if state is None:
-                    raise FrameError("value", f"TPDO1 statusword 0x{values[0]:04X} is no CiA 402 state")
-                self._take_state(i, values[0], state)
-                if not self._collecting:
-                    health.rejected["stale"] += 1
-                    return -1
-                if self._tpdo1_in[i]:
-                    health.rejected["repeated"] += 1
-                    return -1
-                self._position_raw[i] = values[1]
-                if self._torque_actual:
-                    self._torque_raw[i] = values[2]
-                self._tpdo1_in[i] = True
-                return i if self._tpdo2_in[i] else -1
+                return self._take_tpdo1(i, data)
             if kind == _TPDO2:
-                codec = self._tpdo2[i]
-                assert codec is not None
-                (velocity,) = codec.decode(data)
-                if not self._collecting:
-                    health.rejected["stale"] += 1
-                    return -1
-                if self._tpdo2_in[i]:
-                    health.rejected["repeated"] += 1
-                    return -1
-                self._velocity_raw[i] = velocity
-                self._tpdo2_in[i] = True
-                return i if self._tpdo1_in[i] else -1
+                return self._take_tpdo2(i, data)
             if kind == _HEARTBEAT:
-                state_byte = decode_heartbeat(data)
-                self._heartbeat_s[i] = self.clock()
-                self._nmt[i] = state_byte
-                if state_byte == NmtState.BOOT_UP and self._configured:
-                    self._rebooted[i] = True
-                    self.fault_reported = True
-                return -1
-            if kind == _EMCY:
-                emcy = decode_emcy(data)
-                if emcy.is_reset:
-                    self._emcy[i] = None
-                else:
-                    self._emcy[i] = emcy
-                    self.fault_reported = True
-                return -1
-            # SDO response
-            if len(data) != 8:
-                raise FrameError("dlc", f"SDO response of {len(data)} bytes")
-            self._sdo_response[i] = bytes(data)
+                self._take_heartbeat(i, data)
+            elif kind == _EMCY:
+                self._take_emcy(i, data)
+            elif kind == _SDO:
+                if len(data) != 8:
+                    raise FrameError("dlc", f"SDO response of {len(data)} bytes")
+                self._sdo_response[i] = bytes(data)
+            else:
+                self._take_sync(msg)
             return -1
         except FrameError as error:
             health.rejected[error.kind] += 1
             if error.kind in CORRUPTION_KINDS:
                 health.corrupted += 1
             return -1
+
+    def _take_tpdo1(self, i: int, data: bytearray) -> int:
+        """Drive ``i``'s TPDO1: its statusword always; in a cycle's answer window (once) its
+        position and torque too. Returns ``i`` when the drive's answer is complete, else −1."""
+        values = self._tpdo1[i].decode(data)
+        state = state_of(values[0])
+        if state is None:
+            raise FrameError("value", f"TPDO1 statusword 0x{values[0]:04X} is no CiA 402 state")
+        self._take_state(i, values[0], state)
+        if not self._collecting:
+            self.health.rejected["stale"] += 1
+            return -1
+        if self._tpdo1_in[i]:
+            self.health.rejected["repeated"] += 1
+            return -1
+        self._position_raw[i] = values[1]
+        if self._torque_actual:
+            self._torque_raw[i] = values[2]
+        self._tpdo1_in[i] = True
+        return i if self._tpdo2_in[i] else -1
+
+    def _take_tpdo2(self, i: int, data: bytearray) -> int:
+        """Drive ``i``'s TPDO2 (velocity actual), in a cycle's answer window and once. Returns
+        ``i`` when the drive's answer is complete, else −1."""
+        codec = self._tpdo2[i]
+        assert codec is not None
+        (velocity,) = codec.decode(data)
+        if not self._collecting:
+            self.health.rejected["stale"] += 1
+            return -1
+        if self._tpdo2_in[i]:
+            self.health.rejected["repeated"] += 1
+            return -1
+        self._velocity_raw[i] = velocity
+        self._tpdo2_in[i] = True
+        return i if self._tpdo1_in[i] else -1
+
+    def _take_heartbeat(self, i: int, data: bytearray) -> None:
+        """Drive ``i``'s heartbeat: when it was heard and its NMT state; a boot-up after
+        configuration means the drive reset itself (a fault)."""
+        state_byte = decode_heartbeat(data)
+        self._heartbeat_s[i] = self.clock()
+        self._nmt[i] = state_byte
+        if state_byte == NmtState.BOOT_UP and self._configured:
+            self._rebooted[i] = True
+            self.fault_reported = True
+
+    def _take_emcy(self, i: int, data: bytearray) -> None:
+        """Drive ``i``'s EMCY: an error code is a fault until an error-reset EMCY clears it."""
+        emcy = decode_emcy(data)
+        if emcy.is_reset:
+            self._emcy[i] = None
+        else:
+            self._emcy[i] = emcy
+            self.fault_reported = True
 
     def _take_state(self, i: int, word: int, state: State) -> None:
         self._statusword[i] = word
