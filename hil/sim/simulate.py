@@ -68,18 +68,11 @@ def simulate(
         torques: :class:`hil.laws.LawError`), or the law returns a non-finite torque;
         the message gives the time and cycle.
     """
-    if controller.space != trajectory.space:
-        raise TrajectoryError(
-            f"controller {controller.name} works in {controller.space} space but trajectory "
-            f"{trajectory.name} is in {trajectory.space} space"
-        )
+    cycles = _cycles(controller, trajectory, duration_s, period_s)
     arm = robot.arm
     integrator = Rk4Integrator(arm, substeps)
     lim1, lim2 = robot.torque_limit_nm
     operational = trajectory.space == OPERATIONAL
-    cycles = int(round(duration_s / period_s))
-    if cycles < 1:
-        raise TrajectoryError(f"duration {duration_s} s is shorter than one control period ({period_s} s)")
     rows = np.empty((cycles, Run.COLUMNS))  # t, q(2), dq(2), ref(2), pos(2), tau(2), saturated, compute_ns
     q, dq = q0, dq0
     memory = controller.initial_memory()
@@ -92,27 +85,38 @@ def simulate(
         try:
             demand, memory = law(q, dq, ref, params, memory)
         except LAW_ERRORS as error:  # a user law's LawError too: it raised, or gave no two torques
-            raise SimulationError(f"stopped at t = {t:.4f} s (cycle {k}): {error}") from None
+            raise _stopped(t, k, error) from None
         compute = clock() - started
         if not math.isfinite(demand[0] + demand[1]):
-            raise SimulationError(f"stopped at t = {t:.4f} s (cycle {k}): law returned torque {demand}")
+            raise _stopped(t, k, f"law returned torque {demand}")
         tau1 = min(max(demand[0], -lim1), lim1)
         tau2 = min(max(demand[1], -lim2), lim2)
+        saturated = tau1 != demand[0] or tau2 != demand[1]
         position = arm.forward_kinematics(q) if operational else q
-        rows[k] = (
-            t,
-            q[0],
-            q[1],
-            dq[0],
-            dq[1],
-            ref.pos[0],
-            ref.pos[1],
-            position[0],
-            position[1],
-            tau1,
-            tau2,
-            tau1 != demand[0] or tau2 != demand[1],
-            compute,
-        )
+        rows[k] = (t, *q, *dq, *ref.pos, *position, tau1, tau2, saturated, compute)
         q, dq = integrator.step(q, dq, (tau1, tau2), period_s)
     return Run.from_rows(rows)
+
+
+def _cycles(controller: Controller, trajectory: Trajectory, duration_s: float, period_s: float) -> int:
+    """The number of control periods in ``duration_s``, for a law and a reference in one space.
+
+    Raises
+    ------
+    TrajectoryError
+        When the trajectory's space is not the controller's, or the run is shorter than a period.
+    """
+    if controller.space != trajectory.space:
+        raise TrajectoryError(
+            f"controller {controller.name} works in {controller.space} space but trajectory "
+            f"{trajectory.name} is in {trajectory.space} space"
+        )
+    cycles = int(round(duration_s / period_s))
+    if cycles < 1:
+        raise TrajectoryError(f"duration {duration_s} s is shorter than one control period ({period_s} s)")
+    return cycles
+
+
+def _stopped(t_s: float, cycle: int, why: object) -> SimulationError:
+    """The error that stops a run at ``t_s`` [s], cycle ``cycle``, saying why."""
+    return SimulationError(f"stopped at t = {t_s:.4f} s (cycle {cycle}): {why}")
