@@ -18,8 +18,8 @@ from __future__ import annotations
 import random
 from typing import Any
 
-from drivers.frame_roles import frame_roles
-from drivers.rig import Rig
+from drivers.frame_roles import PositionField, frame_roles
+from drivers.rig import JointDrive, Rig
 
 
 def census(
@@ -65,53 +65,67 @@ def census(
         ref = reference(rig if isinstance(rig, str) else loaded.name)
         q_range_rad = (ref["q1_min"], ref["q1_max"])
     limit = loaded.safety.encoder_jump_rad[0] if loaded.safety is not None else float("inf")
-    per_count = field.from_counts(node, 1.0)  # the field's unit per encoder count
-    modulus = roles.position_modulus
-    robot_reach_m = _reach_m(loaded.robot)
     rng = random.Random(f"hil corruption census {seed} {bits}")
     template = field.template(node)
-    position_bits = set(field.bits(node, template))
     counts = {"rejected": 0, "caught": 0, "accepted": 0, "accepted_moved": 0, "accepted_other": 0}
     worst = 0.0
     for _ in range(frames):
-        q = rng.uniform(*q_range_rad)
-        true_counts = joint.home_count + joint.counts_from_home(q)
-        true_counts = float(int(true_counts))
-        data = field.write(node, template, field.from_counts(node, true_counts))
-        true = field.read(node, data)
-        flipped = bytearray(data)
-        positions = rng.sample(range(8 * len(data)), min(bits, 8 * len(data)))
-        for bit in positions:
-            flipped[bit // 8] ^= 1 << (bit % 8)
-        try:
-            read = field.read(node, bytes(flipped))
-        except ValueError:
+        data = _sample(field, joint, template, rng.uniform(*q_range_rad))
+        error_rad = _position_error_rad(field, joint, roles.position_modulus, data, _flipped(data, bits, rng))
+        if error_rad is None:
             counts["rejected"] += 1
-            continue
-        delta = (read - true) / per_count  # counts
-        if modulus is not None:  # the controller unwraps: the shortest way round
-            delta = (delta + modulus / 2) % modulus - modulus / 2
-        error_rad = abs(delta) / joint.counts_per_rad if delta == delta else float("inf")
-        if not error_rad <= limit:
+        elif not error_rad <= limit:
             counts["caught"] += 1
-            continue
-        counts["accepted"] += 1
-        if error_rad > 0.0:
-            counts["accepted_moved"] += 1
-            worst = max(worst, error_rad)
-        else:  # only bits outside the position: a statusword, a velocity changed but valid
-            counts["accepted_other"] += 1
+        else:
+            counts["accepted"] += 1
+            if error_rad > 0.0:
+                counts["accepted_moved"] += 1
+                worst = max(worst, error_rad)
+            else:  # only bits outside the position: a statusword, a velocity changed but valid
+                counts["accepted_other"] += 1
     return {
         "protocol": roles.protocol,
         "frames": frames,
         "bits": bits,
         **counts,
         "accepted_max_rad": worst,
-        "accepted_tip_max_m": worst * robot_reach_m,
+        "accepted_tip_max_m": worst * _reach_m(loaded.robot),
         "jump_limit_rad": limit,
-        "position_bits": len(position_bits),
+        "position_bits": len(field.bits(node, template)),
         "payload_bits": 8 * len(template),
     }
+
+
+def _sample(field: PositionField, joint: JointDrive, template: bytes, q_rad: float) -> bytes:
+    """The sample answer of a drive at ``q_rad`` [rad]: ``template`` with the position field
+    set to the whole encoder count there."""
+    true_counts = float(int(joint.home_count + joint.counts_from_home(q_rad)))
+    return field.write(joint.node_id, template, field.from_counts(joint.node_id, true_counts))
+
+
+def _flipped(data: bytes, bits: int, rng: random.Random) -> bytes:
+    """``data`` with ``bits`` distinct bits, drawn by ``rng``, inverted (the proxy's ``corrupt``)."""
+    flipped = bytearray(data)
+    for bit in rng.sample(range(8 * len(data)), min(bits, 8 * len(data))):
+        flipped[bit // 8] ^= 1 << (bit % 8)
+    return bytes(flipped)
+
+
+def _position_error_rad(
+    field: PositionField, joint: JointDrive, modulus: int | None, data: bytes, flipped: bytes
+) -> float | None:
+    """How far the position the protocol's decoder reads in ``flipped`` is from the one in
+    ``data`` [rad, ≥ 0] (infinite for a NaN); None when the decoder refuses the frame."""
+    node = joint.node_id
+    true = field.read(node, data)
+    try:
+        read = field.read(node, flipped)
+    except ValueError:
+        return None
+    delta = (read - true) / field.from_counts(node, 1.0)  # counts
+    if modulus is not None:  # the controller unwraps: the shortest way round
+        delta = (delta + modulus / 2) % modulus - modulus / 2
+    return abs(delta) / joint.counts_per_rad if delta == delta else float("inf")
 
 
 def _reach_m(robot_name: str) -> float:
