@@ -136,6 +136,52 @@ class Model:
         return False
 
 
+def _take_frame(drive: EmulatedDrive, model: Model, codec: NodeCodec, kind: str, payload: bytes, now: float) -> str:
+    """Give a CURRENT_CMD (``cmd``) or DRIVE_CONTROL (``ctl``) payload to the drive and to the
+    model; the drive must take or refuse it as the model does, counting a refusal once under
+    the decoder's kind. Returns what the frame reached (its error kind, or ``<kind> taken``)."""
+    rejected = dict(drive.rejected)
+    decode = codec.decode_current_cmd if kind == "cmd" else codec.decode_drive_control
+    try:
+        decoded = decode(payload)
+    except FrameError as error:
+        expected_kind: str | None = error.kind
+    else:
+        expected_kind = None
+    if kind == "cmd":
+        accepted = drive.on_current_cmd(payload, now)
+        if expected_kind is None:
+            expected_kind = model.command(decoded.current_a, decoded.alive, now)
+        assert accepted == (expected_kind is None)
+    else:
+        needs_status = drive.on_drive_control(payload, now)
+        assert needs_status == (expected_kind is None and model.control(decoded, now))
+    counted = {k: drive.rejected[k] - rejected[k] for k in FRAME_ERROR_KINDS}
+    assert counted == {k: int(k == expected_kind) for k in FRAME_ERROR_KINDS}
+    return expected_kind or f"{kind} taken"
+
+
+def _assert_drive_is_model(drive: EmulatedDrive, model: Model, codec: NodeCodec, joint: JointDrive) -> set[str]:
+    """The drive's state, fault, current and STATUS agree with the model's and with each other.
+    Returns what the drive is in (its state or fault, ``current``, ``refused``)."""
+    assert set(drive.rejected) == set(FRAME_ERROR_KINDS)
+    assert (drive.state, drive.fault, drive.refused_commands) == (model.state, model.fault, model.refused)
+    assert drive.current_a == pytest.approx(model.current_a, abs=1e-12)
+    assert abs(drive.current_a) <= joint.current_limit_a
+    assert drive.torque_nm == joint.torque_nm(drive.current_a)
+    assert (drive.fault is FaultCode.NONE) == (drive.state is not DriveState.FAULT)
+    assert drive.state is DriveState.ENABLED or drive.current_a == 0.0
+    status = codec.decode_status(drive.status_payload())  # always encodable
+    assert (status.state, status.fault) == (drive.state, drive.fault)
+    assert status.rejected_frames == min(255, drive.rejected_total)
+    reached = {drive.fault.name if drive.fault is not FaultCode.NONE else drive.state.name}
+    if drive.current_a:
+        reached.add("current")
+    if drive.refused_commands:
+        reached.add("refused")
+    return reached
+
+
 def test_any_payload_at_any_time_follows_the_state_machine(property_settings, joints):
     seen: set[str] = set()  # what the sessions reached: the property is only as good as they are
 
@@ -150,46 +196,14 @@ def test_any_payload_at_any_time_follows_the_state_machine(property_settings, jo
         now = start_s
         for kind, arg, dt in ops:
             now += dt
-            rejected = dict(drive.rejected)
             if kind == "watchdog":
                 assert drive.check_watchdog(now) == model.watchdog(now)
             elif kind == "sync":
                 payload = drive.on_sync(*arg)
                 assert codec.decode_encoder(payload).sync_counter == arg[1]
             else:
-                decode = codec.decode_current_cmd if kind == "cmd" else codec.decode_drive_control
-                try:
-                    decoded = decode(arg)
-                except FrameError as error:
-                    expected_kind: str | None = error.kind
-                else:
-                    expected_kind = None
-                if kind == "cmd":
-                    accepted = drive.on_current_cmd(arg, now)
-                    if expected_kind is None:
-                        expected_kind = model.command(decoded.current_a, decoded.alive, now)
-                    assert accepted == (expected_kind is None)
-                else:
-                    needs_status = drive.on_drive_control(arg, now)
-                    assert needs_status == (expected_kind is None and model.control(decoded, now))
-                counted = {k: drive.rejected[k] - rejected[k] for k in FRAME_ERROR_KINDS}
-                assert counted == {k: int(k == expected_kind) for k in FRAME_ERROR_KINDS}
-                seen.add(expected_kind or f"{kind} taken")
-            assert set(drive.rejected) == set(FRAME_ERROR_KINDS)
-            assert (drive.state, drive.fault, drive.refused_commands) == (model.state, model.fault, model.refused)
-            assert drive.current_a == pytest.approx(model.current_a, abs=1e-12)
-            assert abs(drive.current_a) <= joint.current_limit_a
-            assert drive.torque_nm == joint.torque_nm(drive.current_a)
-            assert (drive.fault is FaultCode.NONE) == (drive.state is not DriveState.FAULT)
-            assert drive.state is DriveState.ENABLED or drive.current_a == 0.0
-            status = codec.decode_status(drive.status_payload())  # always encodable
-            assert (status.state, status.fault) == (drive.state, drive.fault)
-            assert status.rejected_frames == min(255, drive.rejected_total)
-            seen.add(drive.fault.name if drive.fault is not FaultCode.NONE else drive.state.name)
-            if drive.current_a:
-                seen.add("current")
-            if drive.refused_commands:
-                seen.add("refused")
+                seen.add(_take_frame(drive, model, codec, kind, arg, now))
+            seen.update(_assert_drive_is_model(drive, model, codec, joint))
 
     check()
     assert seen >= {

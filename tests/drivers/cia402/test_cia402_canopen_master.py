@@ -27,11 +27,9 @@ def master_and_drives():
             network.disconnect()
 
 
-def test_canopen_master_configures_remaps_enables_and_reads_tpdos(master_and_drives):
-    rig, network, served = master_and_drives
-    node = BaseNode402(1, str(GENERIC_SERVO_EDS))
-    network.add_node(node)
-    time.sleep(0.05)  # the boot-up of the emulator's first housekeeping
+def _boot_and_read_identity(node: BaseNode402) -> None:
+    """Reset the node, then read its identity over SDO (expedited and segmented) and write a
+    segmented download."""
     node.nmt.send_command(0x81)
     node.nmt.wait_for_bootup(2.0)
     assert node.sdo[0x1000].raw == 0x00020192
@@ -40,7 +38,10 @@ def test_canopen_master_configures_remaps_enables_and_reads_tpdos(master_and_dri
     node.sdo.download(0x1006, 0, (1000).to_bytes(4, "little"), force_segment=True)  # segmented download
     assert node.sdo[0x1006].raw == 1000
 
-    # remap: TPDO1 = statusword + position actual + torque actual, RPDO1 = controlword + target torque
+
+def _remap_for_torque(node: BaseNode402):
+    """TPDO1 = statusword + position actual + torque actual, RPDO1 = controlword + target torque,
+    both synchronous; TPDO2 off. Returns (TPDO1, RPDO1)."""
     node.tpdo.read()
     node.rpdo.read()
     tpdo = node.tpdo[1]
@@ -61,6 +62,12 @@ def test_canopen_master_configures_remaps_enables_and_reads_tpdos(master_and_dri
     rpdo.enabled = True
     rpdo.save()
     assert node.sdo[0x1A00][0].raw == 3 and node.sdo[0x1A00][3].raw == 0x60770010
+    return tpdo, rpdo
+
+
+def _start_in_torque_mode(node: BaseNode402, network: canopen.Network) -> None:
+    """Cyclic synchronous torque (mode 10), zero target, a max torque; OPERATIONAL, and the
+    first SYNC's TPDO1 shows SWITCH ON DISABLED."""
     node.sdo[0x6060].raw = 10
     assert node.sdo[0x6061].raw == 10
     node.sdo[0x6071].raw = 0
@@ -70,6 +77,16 @@ def test_canopen_master_configures_remaps_enables_and_reads_tpdos(master_and_dri
     network.sync.transmit()
     time.sleep(0.05)
     assert node.state == "SWITCH ON DISABLED"
+
+
+def test_canopen_master_configures_remaps_enables_and_reads_tpdos(master_and_drives):
+    rig, network, served = master_and_drives
+    node = BaseNode402(1, str(GENERIC_SERVO_EDS))
+    network.add_node(node)
+    time.sleep(0.05)  # the boot-up of the emulator's first housekeeping
+    _boot_and_read_identity(node)
+    tpdo, rpdo = _remap_for_torque(node)
+    _start_in_torque_mode(node, network)
     network.sync.start(0.01)
     rpdo.start(0.01)  # a synchronous RPDO goes every cycle; it takes effect at the next SYNC
     try:
