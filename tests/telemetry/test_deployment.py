@@ -26,7 +26,7 @@ from hil_process import HilProcess
 from hil.cli.cmd import main as cmd_main
 from hil.cli.router import main as router_main
 from hil.cli.router import multicast_warning
-from hil.telemetry.deployment import USERS, DeploymentError, make_deployment
+from hil.telemetry.deployment import USERS, Deployment, DeploymentError, make_deployment
 from hil.telemetry.zenoh_session import ZenohSetupError, close_session, load_config, open_session
 
 needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="the openssl command makes the certificates")
@@ -184,13 +184,10 @@ class Watcher:
         return [event for event in self.events if event.get("kind") == "command"]
 
 
-@needs_openssl
-def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flows(
-    tmp_path, tls_endpoint, processes, capsys
-):
-    begun = time.monotonic()
-    made = make_deployment(tmp_path / "bench", tls_endpoint)
-    reader_config, operator_config = str(made.clients["reader"]), str(made.clients["operator"])
+def _start_bench(
+    made: Deployment, tmp_path: Path, processes: list[HilProcess]
+) -> tuple[HilProcess, HilProcess, HilProcess]:
+    """The router (ready, no warning), the service on it and the recorder: (router, served, recorder)."""
     router = HilProcess("router", "--zenoh-config", str(made.router))
     processes.append(router)
     assert router.wait_for(r"^hil router: ready") == (
@@ -203,111 +200,116 @@ def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flow
     recording = tmp_path / "bench.mcap"
     recorder = HilProcess("record", str(recording), "--rig", "scara", "--zenoh-config", str(made.clients["recorder"]))
     processes.append(recorder)
-    timings = {"up": time.monotonic() - begun}
+    return router, served, recorder
 
-    reader = open_session(load_config(made.clients["reader"]), "reader")
-    try:
-        watcher = Watcher(reader)
-        watcher.wait_for_mode("idle", after_s=0.0)
 
-        # (a) the reader's commands: no reply, the service never sees them, the router logs them
-        first_refusal = time.monotonic()
-        assert list(reader.get("hil/scara/cmd/start", payload=b"{}", timeout=5.0)) == []
-        router.wait_for(r"^hil router: denied: user reader .* on hil/scara/cmd/start$")
-        for verb in ("start", "clear-fault"):
-            since, t0 = len(router.lines), time.monotonic()
-            assert cmd_main([verb, "--rig", "scara", "--zenoh-config", reader_config, "--timeout", "5"]) == 3
-            assert time.monotonic() - t0 < 3.0  # dropped at the router: zenoh ends the query at once
-            captured = capsys.readouterr()
-            assert captured.out == ""
-            assert captured.err == (
-                f"hil cmd: no controller answering on hil/scara/cmd/{verb}: the query got no reply "
-                "at all (no queryable there, or a router's access control refused it: "
-                "see the router's log)\n"
-            )
-            router.wait_for(
-                rf"^hil router: denied: user reader \(session [0-9a-f]{{8}}\): "
-                rf"Query \(ingress\) on hil/scara/cmd/{verb}$",
-                since=since,
-            )
-        # ... nor may it pose as the controller: its telemetry and its queryable go nowhere
-        impostor = open_session(load_config(made.clients["reader"]), "impostor")
-        try:
-            since = len(router.lines)
-            impostor.put("hil/scara/status", json.dumps({"mode": "spoofed", "run": 0}))
-            router.wait_for(r"^hil router: denied: user reader .*: Put \(ingress\) on hil/scara/status$", since=since)
-            impostor.declare_queryable("hil/scara/cmd/*", lambda query: None)
-            router.wait_for(
-                r"^hil router: denied: user reader .*: Declare Queryable \(ingress\) on hil/scara/cmd/\*$", since=since
-            )
-        finally:
-            close_session(impostor)
-        refused_at = time.monotonic()
-        assert watcher.wait_for_mode("idle", after_s=refused_at, timeout_s=3.0)["run"] in (0, None)
-        assert watcher.commands() == []
-        timings["refused"] = time.monotonic() - begun
-
-        # (b) wrong password, unknown user, no credentials: no session at all
-        bad = tmp_path / "bad.json5"
-        for key, value, refusal in [
-            ("transport/auth/usrpwd/password", '"not-the-password"', "wrong password"),
-            ("transport/auth/usrpwd/user", '"intruder"', "unknown user"),
-            ("transport/auth/usrpwd", "{}", "no user name and password given"),
-        ]:
-            config = load_config(made.clients["reader"])
-            config.insert_json5(key, value)
-            with pytest.raises(ZenohSetupError, match=r"cannot open the Zenoh session: Unable to connect"):
-                open_session(config)
-            router.wait_for(rf"^hil router: refused a session: {refusal}$")
-        bad.write_text(made.clients["reader"].read_text().replace(made.passwords["reader"], "not-the-password"))
-        assert cmd_main(["start", "--rig", "scara", "--zenoh-config", str(bad)]) == 2
-        err = capsys.readouterr().err
-        assert err.startswith("hil cmd: error: cannot open the Zenoh session (hil cmd): Unable to connect")
-        assert err.count("\n") == 1
-
-        # (c) plain TCP to the TLS port, and TLS without trusting the bench's CA: no session either
-        config = load_config(made.clients["operator"])
-        config.insert_json5("connect/endpoints", json.dumps([made.endpoint.replace("tls/", "tcp/")]))
-        with pytest.raises(ZenohSetupError, match="Unable to connect"):
-            open_session(config)
-        router.wait_for(r"^hil router: refused a connection that is not TLS")
-        config = load_config(made.clients["operator"])
-        config.insert_json5("transport/link/tls/root_ca_certificate", "null")  # the system's CAs instead
-        with pytest.raises(ZenohSetupError, match="Unable to connect"):
-            open_session(config)
-        router.wait_for(
-            r"^hil router: a client broke off the TLS handshake \(received fatal alert: UnknownCA: "
-            r"it does not trust the router's certificate\)$"
+def _reader_commands_are_dropped(reader: zenoh.Session, router: HilProcess, reader_config: str, capsys) -> None:
+    """(a) the reader's commands: no reply, the service never sees them, the router logs them."""
+    assert list(reader.get("hil/scara/cmd/start", payload=b"{}", timeout=5.0)) == []
+    router.wait_for(r"^hil router: denied: user reader .* on hil/scara/cmd/start$")
+    for verb in ("start", "clear-fault"):
+        since, t0 = len(router.lines), time.monotonic()
+        assert cmd_main([verb, "--rig", "scara", "--zenoh-config", reader_config, "--timeout", "5"]) == 3
+        assert time.monotonic() - t0 < 3.0  # dropped at the router: zenoh ends the query at once
+        captured = capsys.readouterr()
+        assert captured.out == ""
+        assert captured.err == (
+            f"hil cmd: no controller answering on hil/scara/cmd/{verb}: the query got no reply "
+            "at all (no queryable there, or a router's access control refused it: "
+            "see the router's log)\n"
         )
-        timings["intruders"] = time.monotonic() - begun
+        router.wait_for(
+            rf"^hil router: denied: user reader \(session [0-9a-f]{{8}}\): "
+            rf"Query \(ingress\) on hil/scara/cmd/{verb}$",
+            since=since,
+        )
 
-        # (d) the operator's start runs; its stop is obeyed; the reader and the recorder saw it all
-        assert watcher.commands() == []
-        recorder.wait_for(r"^hil record: ready")
-        t0 = time.monotonic()  # a long run (lockstep runs it faster than real time), stopped once seen running
-        assert cmd_main(["start", "duration_s=60", "--rig", "scara", "--zenoh-config", operator_config]) == 0
-        assert capsys.readouterr().out.startswith("ok: run 1 started: ")
-        assert watcher.wait_for_mode("running", after_s=t0)["run"] == 1
-        stopped = time.monotonic()
-        assert cmd_main(["stop", "--rig", "scara", "--zenoh-config", operator_config]) == 0
-        assert capsys.readouterr().out.startswith("ok: ")
-        watcher.wait_for_mode("idle", after_s=stopped)
-        deadline = time.monotonic() + 3.0
-        while len(watcher.commands()) < 2 and time.monotonic() < deadline:
-            time.sleep(0.02)
-        assert [(e["data"]["verb"], e["data"]["ok"]) for e in watcher.commands()] == [("start", True), ("stop", True)]
-        timings["operator"] = time.monotonic() - begun
 
-        # telemetry reached the reader all along: status (1 Hz and on every change) from before the
-        # first refusal to after the operator's stop, never a second and a half without one; the
-        # impostor's never
-        assert "spoofed" not in [status["mode"] for _, status in watcher.status]
-        arrivals = [at for at, _ in watcher.status]
-        gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
-        assert arrivals[0] < first_refusal and arrivals[-1] > t0 and max(gaps) < 1.5, gaps
+def _reader_cannot_pose_as_the_controller(made: Deployment, router: HilProcess) -> None:
+    """... nor may it pose as the controller: its telemetry and its queryable go nowhere."""
+    impostor = open_session(load_config(made.clients["reader"]), "impostor")
+    try:
+        since = len(router.lines)
+        impostor.put("hil/scara/status", json.dumps({"mode": "spoofed", "run": 0}))
+        router.wait_for(r"^hil router: denied: user reader .*: Put \(ingress\) on hil/scara/status$", since=since)
+        impostor.declare_queryable("hil/scara/cmd/*", lambda query: None)
+        router.wait_for(
+            r"^hil router: denied: user reader .*: Declare Queryable \(ingress\) on hil/scara/cmd/\*$", since=since
+        )
     finally:
-        close_session(reader)
+        close_session(impostor)
 
+
+def _bad_credentials_open_no_session(made: Deployment, router: HilProcess, tmp_path: Path, capsys) -> None:
+    """(b) wrong password, unknown user, no credentials: no session at all."""
+    bad = tmp_path / "bad.json5"
+    for key, value, refusal in [
+        ("transport/auth/usrpwd/password", '"not-the-password"', "wrong password"),
+        ("transport/auth/usrpwd/user", '"intruder"', "unknown user"),
+        ("transport/auth/usrpwd", "{}", "no user name and password given"),
+    ]:
+        config = load_config(made.clients["reader"])
+        config.insert_json5(key, value)
+        with pytest.raises(ZenohSetupError, match=r"cannot open the Zenoh session: Unable to connect"):
+            open_session(config)
+        router.wait_for(rf"^hil router: refused a session: {refusal}$")
+    bad.write_text(made.clients["reader"].read_text().replace(made.passwords["reader"], "not-the-password"))
+    assert cmd_main(["start", "--rig", "scara", "--zenoh-config", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("hil cmd: error: cannot open the Zenoh session (hil cmd): Unable to connect")
+    assert err.count("\n") == 1
+
+
+def _plain_tcp_and_an_untrusted_ca_open_no_session(made: Deployment, router: HilProcess) -> None:
+    """(c) plain TCP to the TLS port, and TLS without trusting the bench's CA: no session either."""
+    config = load_config(made.clients["operator"])
+    config.insert_json5("connect/endpoints", json.dumps([made.endpoint.replace("tls/", "tcp/")]))
+    with pytest.raises(ZenohSetupError, match="Unable to connect"):
+        open_session(config)
+    router.wait_for(r"^hil router: refused a connection that is not TLS")
+    config = load_config(made.clients["operator"])
+    config.insert_json5("transport/link/tls/root_ca_certificate", "null")  # the system's CAs instead
+    with pytest.raises(ZenohSetupError, match="Unable to connect"):
+        open_session(config)
+    router.wait_for(
+        r"^hil router: a client broke off the TLS handshake \(received fatal alert: UnknownCA: "
+        r"it does not trust the router's certificate\)$"
+    )
+
+
+def _operator_starts_and_stops_a_run(watcher: Watcher, recorder: HilProcess, operator_config: str, capsys) -> float:
+    """(d) the operator's start runs; its stop is obeyed; the reader saw both commands. Returns
+    when the start was sent (monotonic) [s]."""
+    assert watcher.commands() == []
+    recorder.wait_for(r"^hil record: ready")
+    t0 = time.monotonic()  # a long run (lockstep runs it faster than real time), stopped once seen running
+    assert cmd_main(["start", "duration_s=60", "--rig", "scara", "--zenoh-config", operator_config]) == 0
+    assert capsys.readouterr().out.startswith("ok: run 1 started: ")
+    assert watcher.wait_for_mode("running", after_s=t0)["run"] == 1
+    stopped = time.monotonic()
+    assert cmd_main(["stop", "--rig", "scara", "--zenoh-config", operator_config]) == 0
+    assert capsys.readouterr().out.startswith("ok: ")
+    watcher.wait_for_mode("idle", after_s=stopped)
+    deadline = time.monotonic() + 3.0
+    while len(watcher.commands()) < 2 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert [(e["data"]["verb"], e["data"]["ok"]) for e in watcher.commands()] == [("start", True), ("stop", True)]
+    return t0
+
+
+def _assert_telemetry_flowed(watcher: Watcher, first_refusal: float, started: float) -> None:
+    """Telemetry reached the reader all along: status (1 Hz and on every change) from before the
+    first refusal to after the operator's start, never a second and a half without one; the
+    impostor's never."""
+    assert "spoofed" not in [status["mode"] for _, status in watcher.status]
+    arrivals = [at for at, _ in watcher.status]
+    gaps = [b - a for a, b in zip(arrivals, arrivals[1:])]
+    assert arrivals[0] < first_refusal and arrivals[-1] > started and max(gaps) < 1.5, gaps
+
+
+def _assert_the_bench_ends_cleanly(router: HilProcess, served: HilProcess, recorder: HilProcess) -> None:
+    """The recorder recorded the operator's run, every process exits 0, and the router's log holds
+    exactly the reader's five denials, every line of it read as the router's."""
     assert recorder.stop() == 0
     summary = recorder.wait_for(r"^hil record: wrote ")
     run = re.search(r"; run 1: (\d+) samples, 0 gaps\b", summary)  # from start to the operator's stop
@@ -322,6 +324,36 @@ def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flow
     ]
     assert all(" user reader " in line for line in denials), denials
     assert all(line.startswith("hil router: ") for line in router.lines), router.lines  # zenoh's lines all read
+
+
+@needs_openssl
+def test_only_the_operator_commands_and_refusals_are_logged_while_telemetry_flows(
+    tmp_path, tls_endpoint, processes, capsys
+):
+    begun = time.monotonic()
+    made = make_deployment(tmp_path / "bench", tls_endpoint)
+    router, served, recorder = _start_bench(made, tmp_path, processes)
+    timings = {"up": time.monotonic() - begun}
+    reader = open_session(load_config(made.clients["reader"]), "reader")
+    try:
+        watcher = Watcher(reader)
+        watcher.wait_for_mode("idle", after_s=0.0)
+        first_refusal = time.monotonic()
+        _reader_commands_are_dropped(reader, router, str(made.clients["reader"]), capsys)
+        _reader_cannot_pose_as_the_controller(made, router)
+        refused_at = time.monotonic()
+        assert watcher.wait_for_mode("idle", after_s=refused_at, timeout_s=3.0)["run"] in (0, None)
+        assert watcher.commands() == []
+        timings["refused"] = time.monotonic() - begun
+        _bad_credentials_open_no_session(made, router, tmp_path, capsys)
+        _plain_tcp_and_an_untrusted_ca_open_no_session(made, router)
+        timings["intruders"] = time.monotonic() - begun
+        started = _operator_starts_and_stops_a_run(watcher, recorder, str(made.clients["operator"]), capsys)
+        timings["operator"] = time.monotonic() - begun
+        _assert_telemetry_flowed(watcher, first_refusal, started)
+    finally:
+        close_session(reader)
+    _assert_the_bench_ends_cleanly(router, served, recorder)
     timings["total"] = time.monotonic() - begun
     print("timings [s]:", {k: round(v, 2) for k, v in timings.items()}, file=sys.__stderr__)
 
