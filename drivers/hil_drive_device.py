@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import math
 
+from drivers.encoder_faults import EncoderFaults
 from drivers.protocol import (
     ENCODER_MODULUS,
     FRAME_ERROR_KINDS,
@@ -120,11 +121,8 @@ class EmulatedDrive:
         self._fed_s = 0.0  # when the watchdog was last fed, on the caller's (wall) clock [s]
         self._fed_plant_s = 0.0  # the same instant in plant time [s]
         self._fresh = False  # a valid command was accepted since the previous SYNC
-        # Sensor faults: one flag keeps the fault-free SYNC path to a single test.
-        self._sensor_faulted = False
-        self._freezes = 0  # active freezes (they may overlap)
-        self._stuck_count: int | None = None  # the count a frozen encoder repeats; None: not read yet
-        self._count_offset = 0  # counts added by active jumps
+        # Sensor faults: their one flag keeps the fault-free SYNC path to a single test.
+        self._encoder_faults: EncoderFaults[int] = EncoderFaults(f"drive node {joint.node_id}")
 
     # -- derived values ----------------------------------------------------------------------
 
@@ -329,32 +327,20 @@ class EmulatedDrive:
 
     def freeze_encoder(self) -> None:
         """A stuck sensor: from the next SYNC on, the count of that reading is repeated."""
-        self._freezes += 1
-        self._sensor_faulted = True
+        self._encoder_faults.freeze()
 
     def release_encoder(self) -> None:
         """End one :meth:`freeze_encoder`; after the last, the count follows the joint again."""
-        if self._freezes == 0:
-            raise RuntimeError(f"drive node {self.joint.node_id}: encoder released without a freeze")
-        self._freezes -= 1
-        if self._freezes == 0:
-            self._stuck_count = None
-        self._sensor_faulted = self._freezes > 0 or self._count_offset != 0
+        self._encoder_faults.release()
 
     def shift_encoder(self, counts: int) -> None:
         """Add ``counts`` [counts] to every reported count (a slipped encoder); the negative
         amount undoes it. A frozen encoder keeps its stuck count."""
-        self._count_offset += counts
-        self._sensor_faulted = self._freezes > 0 or self._count_offset != 0
+        self._encoder_faults.shift(counts)
 
     def _faulted_count(self, count: int) -> int:
         """The count a faulty sensor reports instead of ``count``."""
-        count = (count + self._count_offset) % ENCODER_MODULUS
-        if self._freezes:
-            if self._stuck_count is None:
-                self._stuck_count = count  # the reading it sticks at
-            return self._stuck_count
-        return count
+        return self._encoder_faults.hold((count + self._encoder_faults.offset_counts) % ENCODER_MODULUS)
 
     # -- answers -----------------------------------------------------------------------------
 
@@ -400,7 +386,7 @@ class EmulatedDrive:
             Sensor noise [counts].
         """
         count = self.encoder_count(q_rad, noise_counts)
-        if self._sensor_faulted:
+        if self._encoder_faults.active:
             count = self._faulted_count(count)
         payload = self.codec.encode_encoder(count, sync_counter, self.encoder_status())
         self._fresh = False

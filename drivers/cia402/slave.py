@@ -64,6 +64,7 @@ from drivers.cia402.objects import (
 from drivers.cia402.sdo_server import SdoAbortError, SdoServer
 from drivers.cia402.settings import JointCia402
 from drivers.cia402.states import FAULT_STATES, QUICK_STOP_STAYS, State, next_state, statusword
+from drivers.encoder_faults import EncoderFaults
 from drivers.rig import JointDrive
 
 #: Slack on watchdog comparisons [s] (plant time is a multiple of the period).
@@ -194,9 +195,7 @@ class Cia402Slave:
         self._rpdos: dict[int, _Pdo] = {}
         self._tpdos: list[_Pdo] = []
         self._sync_tpdos: list[_Pdo] = []
-        self._freezes = 0
-        self._stuck: int | None = None
-        self._offset = 0
+        self._encoder_faults: EncoderFaults[int] = EncoderFaults(f"drive node {self.node}")
         self.refused_commands = 0
         self._heartbeat_written = False
         self._reset_application()
@@ -667,26 +666,20 @@ class Cia402Slave:
         """0x6064 at joint angle ``q_rad``: whole increments from home, plus ``home_count``,
         as a wrapping 32-bit counter (a stuck or slipped sensor as the fault schedule says)."""
         count = wrap_int32(
-            math.floor(self.joint.counts_from_home(q_rad) + noise_counts) + self.joint.home_count + self._offset
+            math.floor(self.joint.counts_from_home(q_rad) + noise_counts)
+            + self.joint.home_count
+            + self._encoder_faults.offset_counts
         )
-        if self._freezes:
-            if self._stuck is None:
-                self._stuck = count
-            return self._stuck
-        return count
+        return self._encoder_faults.hold(count)
 
     def freeze_encoder(self) -> None:
         """A stuck sensor: from the next SYNC the count of that reading is repeated."""
-        self._freezes += 1
+        self._encoder_faults.freeze()
 
     def release_encoder(self) -> None:
         """End one :meth:`freeze_encoder`."""
-        if self._freezes == 0:
-            raise RuntimeError(f"drive node {self.node}: encoder released without a freeze")
-        self._freezes -= 1
-        if self._freezes == 0:
-            self._stuck = None
+        self._encoder_faults.release()
 
     def shift_encoder(self, counts: int) -> None:
         """Add ``counts`` to every reported position (a slipped encoder)."""
-        self._offset += counts
+        self._encoder_faults.shift(counts)

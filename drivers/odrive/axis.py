@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from drivers.encoder_faults import EncoderFaults
 from drivers.odrive import codec
 from drivers.odrive.codec import AxisError, AxisState, ControlMode, FrameError, InputMode, ProcedureResult, Version
 from drivers.rig import JointDrive
@@ -120,9 +121,7 @@ class EmulatedAxis:
         self._fed_s = 0.0
         self._fed_plant_s = 0.0
         self._cpr = joint.counts_per_motor_rev
-        self._freezes = 0
-        self._stuck: tuple[float, float] | None = None
-        self._offset_counts = 0
+        self._encoder_faults: EncoderFaults[tuple[float, float]] = EncoderFaults(f"ODrive node {joint.node_id}")
 
     # -- what the plant and the fault schedule read ------------------------------------------
 
@@ -312,19 +311,15 @@ class EmulatedAxis:
 
     def freeze_encoder(self) -> None:
         """A stuck sensor: from the next reading on, that reading is repeated."""
-        self._freezes += 1
+        self._encoder_faults.freeze()
 
     def release_encoder(self) -> None:
         """End one :meth:`freeze_encoder`."""
-        if self._freezes == 0:
-            raise RuntimeError(f"ODrive node {self.joint.node_id}: encoder released without a freeze")
-        self._freezes -= 1
-        if self._freezes == 0:
-            self._stuck = None
+        self._encoder_faults.release()
 
     def shift_encoder(self, counts: int) -> None:
         """Add ``counts`` to every reading (a slipped encoder); the negative undoes it."""
-        self._offset_counts += counts
+        self._encoder_faults.shift(counts)
 
     # -- answers --------------------------------------------------------------------------
 
@@ -332,12 +327,14 @@ class EmulatedAxis:
         """(position [motor turns], velocity [motor turns/s]) the axis reports at joint angle
         ``q_rad`` and velocity ``dq_rad_s``, with ``noise_counts`` of sensor noise."""
         joint = self.joint
-        count = math.floor(joint.counts_from_home(q_rad) + noise_counts) + joint.home_count + self._offset_counts
+        count = (
+            math.floor(joint.counts_from_home(q_rad) + noise_counts)
+            + joint.home_count
+            + self._encoder_faults.offset_counts
+        )
         reading = (count / self._cpr, joint.motor_velocity_rad_s(dq_rad_s) / _TWO_PI)
-        if self._freezes:
-            if self._stuck is None:
-                self._stuck = (reading[0], 0.0)
-            return self._stuck
+        if self._encoder_faults.freezes:  # stuck at the position of the first frozen reading, at rest
+            return self._encoder_faults.hold((reading[0], 0.0))
         return reading
 
     def heartbeat_payload(self) -> bytes:
