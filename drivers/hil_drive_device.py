@@ -27,8 +27,9 @@ current and feed the watchdog only while ENABLED. Bad frames are counted per kin
 :data:`drivers.protocol.FRAME_ERROR_KINDS` and never acted on.
 
 Sensor faults (injected by :mod:`plant_emulator.faults`): a stuck encoder keeps reporting the
-count of its first reading after :meth:`EmulatedDrive.freeze_encoder`; a slipped one reports its
-count shifted by :meth:`EmulatedDrive.shift_encoder`. Either way the ENCODER frame itself stays
+count of its first reading after a freeze of its ``encoder_faults``
+(:class:`drivers.encoder_faults.EncoderFaults`); a slipped one reports its count shifted by
+their offset. Either way the ENCODER frame itself stays
 valid (fresh SYNC counter, status bits, CRC): the sensor lies, the link does not.
 """
 
@@ -97,6 +98,9 @@ class EmulatedDrive:
         Rejected frames of this node per kind of ``FRAME_ERROR_KINDS``.
     refused_commands
         DRIVE_CONTROL commands the state machine refused (enable while in FAULT).
+    encoder_faults
+        The stuck or slipped sensor the fault schedule injects: from the next SYNC on, a
+        frozen encoder repeats the count of that reading; a shift adds to every count.
     """
 
     def __init__(
@@ -122,7 +126,7 @@ class EmulatedDrive:
         self._fed_plant_s = 0.0  # the same instant in plant time [s]
         self._fresh = False  # a valid command was accepted since the previous SYNC
         # Sensor faults: their one flag keeps the fault-free SYNC path to a single test.
-        self._encoder_faults: EncoderFaults[int] = EncoderFaults(f"drive node {joint.node_id}")
+        self.encoder_faults: EncoderFaults[int] = EncoderFaults(f"drive node {joint.node_id}")
 
     # -- derived values ----------------------------------------------------------------------
 
@@ -325,22 +329,9 @@ class EmulatedDrive:
 
     # -- sensor faults -----------------------------------------------------------------------
 
-    def freeze_encoder(self) -> None:
-        """A stuck sensor: from the next SYNC on, the count of that reading is repeated."""
-        self._encoder_faults.freeze()
-
-    def release_encoder(self) -> None:
-        """End one :meth:`freeze_encoder`; after the last, the count follows the joint again."""
-        self._encoder_faults.release()
-
-    def shift_encoder(self, counts: int) -> None:
-        """Add ``counts`` [counts] to every reported count (a slipped encoder); the negative
-        amount undoes it. A frozen encoder keeps its stuck count."""
-        self._encoder_faults.shift(counts)
-
     def _faulted_count(self, count: int) -> int:
         """The count a faulty sensor reports instead of ``count``."""
-        return self._encoder_faults.hold((count + self._encoder_faults.offset_counts) % ENCODER_MODULUS)
+        return self.encoder_faults.hold((count + self.encoder_faults.offset_counts) % ENCODER_MODULUS)
 
     # -- answers -----------------------------------------------------------------------------
 
@@ -386,7 +377,7 @@ class EmulatedDrive:
             Sensor noise [counts].
         """
         count = self.encoder_count(q_rad, noise_counts)
-        if self._encoder_faults.active:
+        if self.encoder_faults.active:
             count = self._faulted_count(count)
         payload = self.codec.encode_encoder(count, sync_counter, self.encoder_status())
         self._fresh = False

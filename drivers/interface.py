@@ -442,7 +442,8 @@ class EmulatedDrives(abc.ABC):
         ``in_fault``, ``watchdog_tripped`` (in fault by its own watchdog), ``torque_nm`` (applied joint torque [N·m]), ``watchdog_deadline_s``
         (None when not armed), ``check_watchdog(now_s, plant_s=None) -> bool`` (True when it
         tripped), ``trip_internal() -> bool`` (its own protection; True when it changed),
-        ``freeze_encoder()``, ``release_encoder()``, ``shift_encoder(counts)``, and
+        ``encoder_faults`` (:class:`drivers.encoder_faults.EncoderFaults`: the fault schedule's
+        stuck and slipped sensor), and
         ``summary() -> dict``.
     silent
         Per joint whether its transceiver is dead (set by the emulator's fault schedule): a

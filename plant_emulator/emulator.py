@@ -556,11 +556,11 @@ class Emulator(PlantPort):
         drive_set = self.drive_set
         if kind == "encoder-freeze":
             if event.starts:
-                drive.freeze_encoder()
+                drive.encoder_faults.freeze()
             else:
-                drive.release_encoder()
+                drive.encoder_faults.release()
         elif kind == "encoder-jump":
-            drive.shift_encoder(fault.counts if event.starts else -fault.counts)
+            drive.encoder_faults.shift(fault.counts if event.starts else -fault.counts)
         elif kind == "drive-fault":
             if drive.trip_internal():  # its own protection: zero current, announced at once
                 drive_set.announce(index, now_s)

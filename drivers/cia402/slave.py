@@ -158,6 +158,9 @@ class Cia402Slave:
     watchdog_due_s
         The wall-clock instant [s] from which :meth:`check_watchdog` judges the consumer's
         silence late (inf while not monitoring); it trips only in OPERATION ENABLED.
+    encoder_faults
+        The stuck or slipped sensor the fault schedule injects: from the next SYNC on, a
+        frozen encoder repeats the count of that reading; a shift adds to 0x6064.
     """
 
     def __init__(
@@ -195,7 +198,7 @@ class Cia402Slave:
         self._rpdos: dict[int, _Pdo] = {}
         self._tpdos: list[_Pdo] = []
         self._sync_tpdos: list[_Pdo] = []
-        self._encoder_faults: EncoderFaults[int] = EncoderFaults(f"drive node {self.node}")
+        self.encoder_faults: EncoderFaults[int] = EncoderFaults(f"drive node {self.node}")
         self.refused_commands = 0
         self._heartbeat_written = False
         self._reset_application()
@@ -668,18 +671,6 @@ class Cia402Slave:
         count = wrap_int32(
             math.floor(self.joint.counts_from_home(q_rad) + noise_counts)
             + self.joint.home_count
-            + self._encoder_faults.offset_counts
+            + self.encoder_faults.offset_counts
         )
-        return self._encoder_faults.hold(count)
-
-    def freeze_encoder(self) -> None:
-        """A stuck sensor: from the next SYNC the count of that reading is repeated."""
-        self._encoder_faults.freeze()
-
-    def release_encoder(self) -> None:
-        """End one :meth:`freeze_encoder`."""
-        self._encoder_faults.release()
-
-    def shift_encoder(self, counts: int) -> None:
-        """Add ``counts`` to every reported position (a slipped encoder)."""
-        self._encoder_faults.shift(counts)
+        return self.encoder_faults.hold(count)

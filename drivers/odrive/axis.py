@@ -93,6 +93,9 @@ class EmulatedAxis:
         Set_Axis_State requests refused.
     ignored_setpoints
         Set_Input_Torque received while not applying torque (idle, or another mode).
+    encoder_faults
+        The stuck or slipped sensor the fault schedule injects: a frozen axis reports the
+        position of its first frozen reading, at rest; a shift adds to every count.
     """
 
     def __init__(
@@ -121,7 +124,7 @@ class EmulatedAxis:
         self._fed_s = 0.0
         self._fed_plant_s = 0.0
         self._cpr = joint.counts_per_motor_rev
-        self._encoder_faults: EncoderFaults[tuple[float, float]] = EncoderFaults(f"ODrive node {joint.node_id}")
+        self.encoder_faults: EncoderFaults[tuple[float, float]] = EncoderFaults(f"ODrive node {joint.node_id}")
 
     # -- what the plant and the fault schedule read ------------------------------------------
 
@@ -307,20 +310,6 @@ class EmulatedAxis:
             return False
         return self.clear_errors()
 
-    # -- sensor faults --------------------------------------------------------------------
-
-    def freeze_encoder(self) -> None:
-        """A stuck sensor: from the next reading on, that reading is repeated."""
-        self._encoder_faults.freeze()
-
-    def release_encoder(self) -> None:
-        """End one :meth:`freeze_encoder`."""
-        self._encoder_faults.release()
-
-    def shift_encoder(self, counts: int) -> None:
-        """Add ``counts`` to every reading (a slipped encoder); the negative undoes it."""
-        self._encoder_faults.shift(counts)
-
     # -- answers --------------------------------------------------------------------------
 
     def estimates(self, q_rad: float, dq_rad_s: float, noise_counts: float = 0.0) -> tuple[float, float]:
@@ -330,11 +319,11 @@ class EmulatedAxis:
         count = (
             math.floor(joint.counts_from_home(q_rad) + noise_counts)
             + joint.home_count
-            + self._encoder_faults.offset_counts
+            + self.encoder_faults.offset_counts
         )
         reading = (count / self._cpr, joint.motor_velocity_rad_s(dq_rad_s) / _TWO_PI)
-        if self._encoder_faults.freezes:  # stuck at the position of the first frozen reading, at rest
-            return self._encoder_faults.hold((reading[0], 0.0))
+        if self.encoder_faults.freezes:  # stuck at the position of the first frozen reading, at rest
+            return self.encoder_faults.hold((reading[0], 0.0))
         return reading
 
     def heartbeat_payload(self) -> bytes:

@@ -184,14 +184,14 @@ def test_lockstep_samples_once_per_cycle_at_the_first_axis_rtr(rig: Rig) -> None
 def test_sensor_faults_freeze_and_shift_the_estimates(rig: Rig) -> None:
     emu = Axes(rig)
     axis = emu.axes.drives[0]
-    axis.freeze_encoder()
+    axis.encoder_faults.freeze()
     first = axis.estimates(0.5, 1.0)
     assert axis.estimates(0.7, 1.0) == first and first[1] == 0.0
-    axis.release_encoder()
-    axis.shift_encoder(100)
+    axis.encoder_faults.release()
+    axis.encoder_faults.shift(100)
     assert axis.estimates(0.5, 0.0)[0] == pytest.approx(first[0] + 100 / 4096)
     with pytest.raises(RuntimeError, match="released without a freeze"):
-        axis.release_encoder()
+        axis.encoder_faults.release()
 
 
 def test_a_silent_axis_neither_receives_nor_sends_but_the_plant_is_still_sampled(rig: Rig) -> None:
