@@ -673,11 +673,7 @@ class Cia402Bus(DriveBus):
         if state is None:
             raise FrameError("value", f"TPDO1 statusword 0x{values[0]:04X} is no CiA 402 state")
         self._take_state(i, values[0], state)
-        if not self._collecting:
-            self.health.rejected["stale"] += 1
-            return -1
-        if self._tpdo1_in[i]:
-            self.health.rejected["repeated"] += 1
+        if not self._first_in_window(self._tpdo1_in, i):
             return -1
         self._position_raw[i] = values[1]
         if self._torque_actual:
@@ -691,15 +687,23 @@ class Cia402Bus(DriveBus):
         codec = self._tpdo2[i]
         assert codec is not None
         (velocity,) = codec.decode(data)
-        if not self._collecting:
-            self.health.rejected["stale"] += 1
-            return -1
-        if self._tpdo2_in[i]:
-            self.health.rejected["repeated"] += 1
+        if not self._first_in_window(self._tpdo2_in, i):
             return -1
         self._velocity_raw[i] = velocity
         self._tpdo2_in[i] = True
         return i if self._tpdo1_in[i] else -1
+
+    def _first_in_window(self, answered: list[bool], i: int) -> bool:
+        """Whether a TPDO of drive ``i`` is this cycle's answer (``answered``: which drives sent
+        that TPDO since the SYNC): outside the answer window it is stale, a second one in it
+        repeated; either is counted and not taken."""
+        if not self._collecting:
+            self.health.rejected["stale"] += 1
+            return False
+        if answered[i]:
+            self.health.rejected["repeated"] += 1
+            return False
+        return True
 
     def _take_heartbeat(self, i: int, data: bytearray) -> None:
         """Drive ``i``'s heartbeat: when it was heard and its NMT state; a boot-up after
