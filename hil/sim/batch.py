@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import math
 import multiprocessing
-import re
 import time
 from dataclasses import dataclass
 from functools import partial
@@ -389,8 +388,6 @@ class Population:
 
 # -- scalar members and population chunks, in worker processes ---------------------------------
 
-_SIMULATION_CYCLE = re.compile(r"stopped at t = [^ ]+ s \(cycle (\d+)\)")
-
 #: Populations below twice this size are not split between worker processes.
 MIN_CHUNK = 32
 
@@ -405,8 +402,7 @@ def scalar_result(robot: Robot, controller: Controller, trajectory: Trajectory, 
     try:
         run = simulate(robot, controller, trajectory, *run_args)
     except SimulationError as error:
-        match = _SIMULATION_CYCLE.match(str(error))
-        return failed_result(robot, controller, period_s, int(match.group(1)) if match else None, str(error))
+        return failed_result(robot, controller, period_s, error.cycle, str(error))
     except TrajectoryError:
         raise
     except Exception as error:  # a user law's own failure must not stop the others

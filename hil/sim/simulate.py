@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Any
 
 import numpy as np
 
@@ -21,7 +22,15 @@ from hil_common.robots import Robot
 
 
 class SimulationError(RuntimeError):
-    """The simulation had to stop (non-finite input, or outside a fuzzy map); the message says where."""
+    """The simulation had to stop (non-finite input, or outside a fuzzy map); the message says
+    where, and :attr:`cycle` is the cycle it stopped at (None where it names none)."""
+
+    def __init__(self, message: str, cycle: int | None = None) -> None:
+        super().__init__(message)
+        self.cycle = cycle
+
+    def __reduce__(self) -> tuple[Any, tuple[str, int | None]]:
+        return type(self), (str(self), self.cycle)  # the cycle survives a worker process's pickle
 
 
 def simulate(
@@ -119,4 +128,4 @@ def _cycles(controller: Controller, trajectory: Trajectory, duration_s: float, p
 
 def _stopped(t_s: float, cycle: int, why: object) -> SimulationError:
     """The error that stops a run at ``t_s`` [s], cycle ``cycle``, saying why."""
-    return SimulationError(f"stopped at t = {t_s:.4f} s (cycle {cycle}): {why}")
+    return SimulationError(f"stopped at t = {t_s:.4f} s (cycle {cycle}): {why}", cycle)

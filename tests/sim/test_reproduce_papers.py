@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import pickle
 
 import pytest
 
@@ -137,5 +138,7 @@ def test_non_finite_reference_stops_the_simulation_and_says_where():
 
     controller = load_controller("pd-mbt", robot)
     q0, dq0 = start_state(robot.arm, paper, "on-trajectory")
-    with pytest.raises(SimulationError, match=r"t = 0\.5000 s \(cycle 500\)"):
+    with pytest.raises(SimulationError, match=r"t = 0\.5000 s \(cycle 500\)") as stopped:
         simulate(robot, controller, BrokenAfterHalfSecond(), q0, dq0, 1.0, 0.001, 2)
+    assert stopped.value.cycle == 500  # a field, so nothing parses the message
+    assert pickle.loads(pickle.dumps(stopped.value)).cycle == 500  # as a worker process hands it back
