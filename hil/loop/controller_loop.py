@@ -21,7 +21,7 @@ the loop, the last frames it sends are zero currents and DISABLE. Nothing here k
 the other end is the emulator or a real drive.
 
 Run by the controller service (:mod:`hil.service`), the loop also takes :class:`ServiceHooks`:
-each cycle it appends one raw telemetry tuple to a deque (the publisher thread does the rest),
+each cycle it appends one telemetry sample to a deque (the publisher thread does the rest),
 and at each cycle boundary it takes the requests the service queued (stop, estop, a controller
 switch, the next start). After the trajectory's end, or on ``stop``, it either disables the
 drives or holds the last point under control (the rig's ``end_of_run``: the CICESE arm falls
@@ -76,7 +76,7 @@ from hil.loop.limits import CycleGuard, Violation
 from hil.loop.realtime import frozen_gc, short_switch_interval, sleep_until
 from hil.loop.timing import CycleTimes
 from hil.run.record import Run
-from hil.telemetry.state import PHASE_APPROACH
+from hil.telemetry.state import PHASE_APPROACH, CycleSample
 from hil.trajectories.approach import JointApproach, OperationalApproach, approach_target, plan_approach
 from hil.trajectories.base import OPERATIONAL, Reference, Trajectory
 from hil_common.robots import Robot
@@ -239,9 +239,9 @@ class ServiceHooks:
     Attributes
     ----------
     run_number
-        Counted by the service; in every telemetry tuple.
+        Counted by the service; in every telemetry sample.
     samples
-        The publisher's deque: one tuple of :data:`hil.telemetry.publisher.RAW_FIELDS` per cycle.
+        The publisher's deque: one :class:`hil.telemetry.state.CycleSample` per cycle.
     wait_for_room
         Called in lockstep when ``samples`` is longer than ``backlog``: blocks until the
         publisher caught up (lockstep telemetry is lossless). None in realtime.
@@ -274,7 +274,7 @@ class ServiceHooks:
     """
 
     run_number: int
-    samples: deque[tuple[Any, ...]]
+    samples: deque[CycleSample]
     inbox: deque[LoopRequest]
     end_of_run: str
     blend_cycles: int
@@ -977,8 +977,11 @@ class ControllerLoop:
         approaching = k < k0 and not s.holding
         sync_ns = reading.sampled_ns
         if hooks is not None:
+            # In CycleSample's field order: a call by keyword costs about 1.5 µs more per cycle
+            # here (docs/zenoh.md, "Cost in the loop"); tests/telemetry/test_cycle_sample.py pins
+            # each field to what the run recorded.
             hooks.samples.append(
-                (
+                CycleSample(
                     hooks.run_number,
                     k,
                     PHASE_APPROACH if approaching else int(s.holding),
@@ -987,20 +990,13 @@ class ControllerLoop:
                     s.woke_ns - s.due_ns,
                     compute_ns,
                     sent_ns - sync_ns,
-                    q[0],
-                    q[1],
-                    dq[0],
-                    dq[1],
-                    ref.pos[0],
-                    ref.pos[1],
-                    position[0],
-                    position[1],
-                    tau[0],
-                    tau[1],
-                    currents[0],
-                    currents[1],
-                    saturated1,
-                    saturated2,
+                    q,
+                    dq,
+                    ref.pos,
+                    position,
+                    tau,
+                    (currents[0], currents[1]),
+                    (saturated1, saturated2),
                     self._operational,
                 )
             )

@@ -1,10 +1,10 @@
 """The telemetry publisher: a thread that puts what the control loop produced on Zenoh.
 
-The loop never touches Zenoh. Once per cycle it appends one tuple of plain numbers
-(:data:`RAW_FIELDS`) to :attr:`TelemetryPublisher.samples`, a bounded deque; everything else
+The loop never touches Zenoh. Once per cycle it appends one :class:`hil.telemetry.state.CycleSample`
+to :attr:`TelemetryPublisher.samples`, a bounded deque; everything else
 (forward kinematics for x, the error, encoding, ``put``) happens here, on a thread that wakes
 every millisecond. Measured on this host, a direct ``put`` from a 1 kHz loop costs 19–41 µs
-per cycle (waking Zenoh's TX thread), the hand-off (building the tuple, appending it) about
+per cycle (waking Zenoh's TX thread), the hand-off (building the sample, appending it) about
 1 µs (docs/zenoh.md, "Cost in the loop").
 
 State samples are dropped, never waited for, in realtime: the deque keeps the newest
@@ -27,7 +27,6 @@ the drive client's frame counters, once per second.
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections import deque
@@ -38,33 +37,7 @@ import zenoh
 
 from hil.telemetry import messages, state
 from hil.telemetry.keys import RigKeys
-
-#: The tuple the loop appends per cycle, in order (operational: whether ref/pos are x, not q).
-RAW_FIELDS = (
-    "run",
-    "cycle",
-    "phase",
-    "t_s",
-    "stamp_ns",
-    "lateness_ns",
-    "compute_ns",
-    "latency_ns",
-    "q1",
-    "q2",
-    "dq1",
-    "dq2",
-    "ref1",
-    "ref2",
-    "pos1",
-    "pos2",
-    "tau1",
-    "tau2",
-    "i1",
-    "i2",
-    "sat1",
-    "sat2",
-    "operational",
-)
+from hil.telemetry.state import CycleSample
 
 #: Samples kept while the publisher thread is late, in realtime (older ones are dropped) [samples].
 REALTIME_BACKLOG = 4096
@@ -127,8 +100,8 @@ class TelemetryPublisher:
         self.bus_counters = bus_counters
         self.bitrate_bit_s = bitrate_bit_s
         self.json_state = json_state
-        #: The loop appends one tuple of :data:`RAW_FIELDS` per cycle.
-        self.samples: deque[tuple[Any, ...]] = deque(maxlen=LOCKSTEP_MAX_BACKLOG if lossless else REALTIME_BACKLOG)
+        #: The loop appends one :class:`CycleSample` per cycle.
+        self.samples: deque[CycleSample] = deque(maxlen=LOCKSTEP_MAX_BACKLOG if lossless else REALTIME_BACKLOG)
         self._messages: deque[tuple[str, bytes]] = deque()
         block, drop = zenoh.CongestionControl.BLOCK, zenoh.CongestionControl.DROP
         self._state_pub = session.declare_publisher(
@@ -164,7 +137,7 @@ class TelemetryPublisher:
         published (None before the first). In lockstep the queue can be thousands of cycles
         ahead of what was published."""
         try:
-            return int(self.samples[-1][1])
+            return int(self.samples[-1].cycle)
         except IndexError:  # nothing queued (or emptied by the publisher just now)
             return self._last[1] if self._last[0] >= 0 else None
 
@@ -246,61 +219,14 @@ class TelemetryPublisher:
             key, payload = pending.popleft()
             self._pubs[key].put(payload)
 
-    def _encode(self, raw: tuple[Any, ...]) -> bytes:
-        (
-            run,
-            cycle,
-            phase,
-            t_s,
-            stamp_ns,
-            lateness_ns,
-            compute_ns,
-            latency_ns,
-            q1,
-            q2,
-            dq1,
-            dq2,
-            ref1,
-            ref2,
-            pos1,
-            pos2,
-            tau1,
-            tau2,
-            i1,
-            i2,
-            sat1,
-            sat2,
-            operational,
-        ) = raw
+    def _encode(self, sample: CycleSample) -> bytes:
+        run, cycle = sample.run, sample.cycle
         last_run, last_cycle = self._last
         if run == last_run and cycle > last_cycle + 1:
             self.dropped += cycle - last_cycle - 1  # the deque was full: the oldest went
         self._last = (run, cycle)
-        self._window.append((lateness_ns, compute_ns, latency_ns))
-        nan = (math.nan, math.nan)
-        if operational:
-            x, x_d, q_d = (pos1, pos2), (ref1, ref2), nan
-        else:
-            x, x_d, q_d = self.forward_kinematics((q1, q2)), nan, (ref1, ref2)
-        payload = state.encode(
-            run,
-            cycle,
-            phase,
-            t_s,
-            stamp_ns,
-            lateness_ns,
-            compute_ns,
-            latency_ns,
-            (q1, q2),
-            (dq1, dq2),
-            q_d,
-            x,
-            x_d,
-            (ref1 - pos1, ref2 - pos2),
-            (tau1, tau2),
-            (i1, i2),
-            (sat1, sat2),
-        )
+        self._window.append((sample.lateness_ns, sample.compute_ns, sample.latency_ns))
+        payload = state.encode_cycle(sample, self.forward_kinematics)
         return state.encode_json(state.decode(payload)) if self.json_state else payload
 
     def _put_status(self) -> None:

@@ -18,6 +18,10 @@ joint-space laws. ``error`` is the reference minus the position in the law's spa
 A JSON form of the same sample (``--state-encoding json``) uses the field names as keys, pairs
 as two-element lists and NaN as null.
 
+The loop does not build this layout: once per cycle it hands over a :class:`CycleSample`, the
+numbers it has at hand, and :func:`encode_cycle` derives the rest (x, the reference in the other
+space, the error) on the publisher's thread.
+
 This module is pure: struct and json only, no Zenoh.
 """
 
@@ -27,7 +31,7 @@ import json
 import math
 import struct
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable, NamedTuple
 
 #: Zenoh encoding strings of the two forms of a state sample.
 BINARY_ENCODING = "application/octet-stream;hil.state.v1"
@@ -102,6 +106,56 @@ NAMES = tuple(f.name for f in FIELDS)
 PAIR = 2
 
 
+class CycleSample(NamedTuple):
+    """One control cycle as the loop hands it over, before anything is derived from it.
+
+    Built by the loop (:mod:`hil.loop.controller_loop`) and read by name by whatever encodes it
+    (:func:`encode_cycle`). A NamedTuple so that it is still a tuple, nearly as cheap to build
+    as the plain tuple it replaced; the loop builds it in field order, since a call by keyword
+    costs more than the whole hand-off did (docs/zenoh.md, "Cost in the loop").
+
+    Attributes
+    ----------
+    run, cycle, phase, t_s, stamp_ns, lateness_ns, compute_ns, latency_ns
+        As the state sample's fields of those names (:data:`FIELDS`; ``phase`` one of
+        :data:`PHASES`, times [s] and [ns]).
+    q_rad
+        Measured joint angles, shape (2,) [rad].
+    dq_rad_s
+        Joint velocities as estimated (or reported by the drives), shape (2,) [rad/s].
+    reference
+        The reference's position in the law's space, shape (2,): x_d [m] for an
+        operational-space law, q_d [rad] for a joint-space law.
+    position
+        The measured position in the same space, shape (2,): x [m] or q [rad].
+    tau_nm
+        Commanded joint torque after saturation, shape (2,) [N·m].
+    current_a
+        Commanded drive current, shape (2,) [A].
+    saturated
+        Per joint, the law's demand exceeded its torque limit, shape (2,).
+    operational
+        The law works in operational space: ``reference`` and ``position`` are x, not q.
+    """
+
+    run: int
+    cycle: int
+    phase: int
+    t_s: float
+    stamp_ns: int
+    lateness_ns: int
+    compute_ns: int
+    latency_ns: int
+    q_rad: tuple[float, float]
+    dq_rad_s: tuple[float, float]
+    reference: tuple[float, float]
+    position: tuple[float, float]
+    tau_nm: tuple[float, float]
+    current_a: tuple[float, float]
+    saturated: tuple[bool, bool]
+    operational: bool
+
+
 class StateDecodeError(ValueError):
     """A payload that is not a state sample; says why."""
 
@@ -153,6 +207,52 @@ def encode(
         *current,
         PAIR,
         *saturated,
+    )
+
+
+def encode_cycle(
+    sample: CycleSample, forward_kinematics: Callable[[tuple[float, float]], tuple[float, float]]
+) -> bytes:
+    """The binary state sample of one loop cycle (:data:`SIZE` bytes).
+
+    Parameters
+    ----------
+    sample
+        What the loop handed over.
+    forward_kinematics
+        q [rad] → x [m] of the arm: ``x_m`` of a joint-space law's sample (an operational-space
+        law's ``position`` is x already).
+
+    Returns
+    -------
+    bytes
+        :func:`encode` of the sample: the reference in the law's space is ``x_d_m`` or
+        ``q_d_rad`` and the other one NaN; ``error`` is reference − position.
+    """
+    reference, position = sample.reference, sample.position
+    nan = (math.nan, math.nan)
+    if sample.operational:
+        x, x_d, q_d = position, reference, nan
+    else:
+        x, x_d, q_d = forward_kinematics(sample.q_rad), nan, reference
+    return encode(
+        sample.run,
+        sample.cycle,
+        sample.phase,
+        sample.t_s,
+        sample.stamp_ns,
+        sample.lateness_ns,
+        sample.compute_ns,
+        sample.latency_ns,
+        sample.q_rad,
+        sample.dq_rad_s,
+        q_d,
+        x,
+        x_d,
+        (reference[0] - position[0], reference[1] - position[1]),
+        sample.tau_nm,
+        sample.current_a,
+        sample.saturated,
     )
 
 

@@ -19,12 +19,7 @@ from drivers.client import DriveError
 from drivers.rig import Rig
 from hil.loop.controller_loop import ControllerLoop, LoopOutcome, LoopRequest, ServiceHooks, StartRefused
 from hil.loop.session import RunPlan, cohosted_bus, plan_run, resolve_rig, result_of, run_in_process
-from hil.telemetry.publisher import RAW_FIELDS
-from hil.telemetry.state import PHASE_APPROACH, PHASE_HOLD, PHASE_TRAJECTORY
-
-PHASE, CYCLE, T = RAW_FIELDS.index("phase"), RAW_FIELDS.index("cycle"), RAW_FIELDS.index("t_s")
-DQ = (RAW_FIELDS.index("dq1"), RAW_FIELDS.index("dq2"))
-TAU = (RAW_FIELDS.index("tau1"), RAW_FIELDS.index("tau2"))
+from hil.telemetry.state import PHASE_APPROACH, PHASE_HOLD, PHASE_TRAJECTORY, CycleSample
 
 #: Far from the first point: the SCARA where an estop left it (inside its limits, elbow right),
 #: the CICESE arm hanging.
@@ -39,11 +34,11 @@ def moving(rig_name: str, policy: str = "move", **changes: Any) -> Rig:
 def run_with_telemetry(
     plan: RunPlan,
     inbox: deque[LoopRequest] | None = None,
-) -> tuple[dict[str, Any], LoopOutcome, list[tuple[Any, ...]], list[tuple[Any, ...]], dict[str, Any]]:
+) -> tuple[dict[str, Any], LoopOutcome, list[CycleSample], list[tuple[Any, ...]], dict[str, Any]]:
     """The loop over the co-hosted emulator with service hooks: result, outcome, telemetry
-    tuples, events and the emulator's summary."""
+    samples, events and the emulator's summary."""
     rig, bus, emulator_bus = cohosted_bus(plan.rig, plan.robot, plan.trajectory, plan.start)
-    samples: deque[tuple[Any, ...]] = deque()
+    samples: deque[CycleSample] = deque()
     events: list[tuple[Any, ...]] = []
     hooks = ServiceHooks(
         run_number=1,
@@ -63,11 +58,11 @@ def run_with_telemetry(
         emulator_bus.shutdown()
 
 
-def approach_measures(samples: list[tuple[Any, ...]], period_s: float) -> dict[str, list[float]]:
+def approach_measures(samples: list[CycleSample], period_s: float) -> dict[str, list[float]]:
     """Over the approach cycles: the largest |q̇| [rad/s] and torque step per cycle [N·m] per
     joint (the first command, from the drives' zero, excluded as the supervisor does)."""
-    rows = np.array([[s[DQ[0]], s[DQ[1]], s[TAU[0]], s[TAU[1]]] for s in samples if s[PHASE] == PHASE_APPROACH])
-    everything = np.array([[s[TAU[0]], s[TAU[1]]] for s in samples])
+    rows = np.array([[*s.dq_rad_s, *s.tau_nm] for s in samples if s.phase == PHASE_APPROACH])
+    everything = np.array([s.tau_nm for s in samples])
     return {
         "max_speed_rad_s": np.max(np.abs(rows[:, :2]), axis=0).tolist(),
         "max_torque_step_nm": np.max(np.abs(np.diff(rows[:, 2:], axis=0)), axis=0).tolist(),
@@ -94,8 +89,8 @@ def test_an_on_trajectory_start_publishes_no_approach_sample():
     plan = plan_run(moving("cicese"), "sfc-ff", None, 0.5, "on-trajectory")
     result, outcome, samples, events, _ = run_with_telemetry(plan)
     assert result["approach"] is None and not [e for e in events if e[0] == "approach"]
-    assert {s[PHASE] for s in samples} == {PHASE_TRAJECTORY} and len(samples) == result["cycles"] == 200
-    assert [s[CYCLE] for s in samples] == list(range(200)) and samples[0][T] == 0.0
+    assert {s.phase for s in samples} == {PHASE_TRAJECTORY} and len(samples) == result["cycles"] == 200
+    assert [s.cycle for s in samples] == list(range(200)) and samples[0].t_s == 0.0
 
 
 # -- starts far away: the approach -----------------------------------------------------------
@@ -122,11 +117,11 @@ def test_a_far_start_approaches_first_and_trips_no_limit(rig_name, controller, d
         assert approach["peak_speed_rad_s"][j] <= rig.approach.max_speed_rad_s[j] * (1 + 1e-12)
         assert approach["peak_accel_rad_s2"][j] <= rig.approach.max_accel_rad_s2[j] * (1 + 1e-12)
     # telemetry: n approach cycles before the trajectory's, at negative times, one cycle index
-    phases = [s[PHASE] for s in samples]
+    phases = [s.phase for s in samples]
     trajectory_cycles = int(round(duration_s / rig.period_s))
     assert phases == [PHASE_APPROACH] * n + [PHASE_TRAJECTORY] * trajectory_cycles
-    assert [s[CYCLE] for s in samples] == list(range(n + trajectory_cycles))
-    assert samples[0][T] == pytest.approx(-n * rig.period_s) and samples[n - 1][T] < 0 and samples[n][T] == 0.0
+    assert [s.cycle for s in samples] == list(range(n + trajectory_cycles))
+    assert samples[0].t_s == pytest.approx(-n * rig.period_s) and samples[n - 1].t_s < 0 and samples[n].t_s == 0.0
     assert [e[0] for e in events] == ["approach"] and "rad away" in events[0][1]
     # the figures are the trajectory's: its cycles only
     assert result["cycles"] == trajectory_cycles and len(outcome.run.time_s) == trajectory_cycles
@@ -160,7 +155,7 @@ def test_a_stop_in_the_approach_holds_where_the_arm_is_with_no_trajectory_cycle(
     inbox: deque[LoopRequest] = deque()
     plan = plan_run(moving("scara"), "pd", None, 1.0, FAR["scara"])
     rig, bus, emulator_bus = cohosted_bus(plan.rig, plan.robot, plan.trajectory, plan.start)
-    samples: deque[tuple[Any, ...]] = deque()
+    samples: deque[CycleSample] = deque()
     held: list[LoopOutcome] = []
 
     def on_trajectory_end(outcome: LoopOutcome) -> None:
@@ -187,7 +182,7 @@ def test_a_stop_in_the_approach_holds_where_the_arm_is_with_no_trajectory_cycle(
         emulator_bus.shutdown()
     assert held and len(held[0].run.time_s) == 0 and held[0].approach is not None
     assert held[0].stop_reason is not None and "t = -" in held[0].stop_reason
-    assert outcome.ended == "stopped" and {s[PHASE] for s in samples} <= {PHASE_APPROACH, PHASE_HOLD}
+    assert outcome.ended == "stopped" and {s.phase for s in samples} <= {PHASE_APPROACH, PHASE_HOLD}
 
 
 # -- refusal ---------------------------------------------------------------------------------
@@ -229,7 +224,7 @@ def test_direct_runs_the_trajectory_from_wherever_the_arm_is():
     plan = plan_run(resolve_rig("cicese"), "sfc-ff", None, 0.5)
     assert plan.start == "hanging" and plan.rig.approach.policy == "direct"
     result, outcome, samples, _, _ = run_with_telemetry(plan)
-    assert result["approach"] is None and {s[PHASE] for s in samples} == {PHASE_TRAJECTORY}
+    assert result["approach"] is None and {s.phase for s in samples} == {PHASE_TRAJECTORY}
     assert outcome.run.q_rad[0] == pytest.approx((0.0, 0.0), abs=1e-5)
 
 
