@@ -977,7 +977,7 @@ class ControllerLoop:
         approaching = k < k0 and not s.holding
         sync_ns = reading.sampled_ns
         if hooks is not None:
-            # In CycleSample's field order: a call by keyword costs about 1.5 µs more per cycle
+            # In CycleSample's field order: a call by keyword costs about 1 µs more per cycle
             # here (docs/zenoh.md, "Cost in the loop"); tests/telemetry/test_cycle_sample.py pins
             # each field to what the run recorded.
             hooks.samples.append(
