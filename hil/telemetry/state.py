@@ -20,7 +20,7 @@ as two-element lists and NaN as null.
 
 The loop does not build this layout: once per cycle it hands over a :class:`CycleSample`, the
 numbers it has at hand, and :func:`encode_cycle` derives the rest (x, the reference in the other
-space, the error) on the publisher's thread.
+space, the error) in a sink, on the telemetry pump's thread (:mod:`hil.telemetry.pump`).
 
 This module is pure: struct and json only, no Zenoh.
 """
