@@ -67,13 +67,13 @@ REMOVED = [
     ("hil_common", "drivers"),
     ("hil.laws", "plant_emulator"),  # the laws took their arm model from the emulator
     ("hil.control", "plant_emulator"),
-    ("hil.loop", "hil.bench"),  # hil.bench.machine
+    ("hil.loop", "hil.benchmarks"),  # hil.benchmarks.machine
     ("hil.loop", "hil.sim"),  # hil.sim.start, .metrics, .simulate (Run, summarise)
     ("hil.telemetry", "hil.service"),  # messages <-> supervisor was a cycle
     ("hil.faults", "hil.cli"),  # hil.cli.parent_watch
-    ("hil.faults", "hil.bench"),
-    ("hil.recording", "hil.bench"),
-    ("hil.bench", "hil.cli"),  # UsageError
+    ("hil.faults", "hil.benchmarks"),
+    ("hil.recording", "hil.benchmarks"),
+    ("hil.benchmarks", "hil.cli"),  # UsageError
 ]
 
 

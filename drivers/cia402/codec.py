@@ -298,7 +298,7 @@ def codec_cases(
     rig_or_mapping: "Rig | DriveMapping",
 ) -> dict[tuple[str, str], tuple[Callable[..., Any], tuple[Any, ...]]]:
     """(frame, ``encode`` | ``decode``) → (function, arguments) for every cyclic frame, in the
-    shape of :func:`hil.bench.codec.codec_cases` (for ``hil bench codec``).
+    shape of :func:`hil.benchmarks.codec.codec_cases` (for ``hil bench codec``).
 
     Parameters
     ----------

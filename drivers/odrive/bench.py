@@ -1,4 +1,4 @@
-"""The ODrive codec's cases for ``hil bench codec`` (the shape of :func:`hil.bench.codec.codec_cases`).
+"""The ODrive codec's cases for ``hil bench codec`` (the shape of :func:`hil.benchmarks.codec.codec_cases`).
 
 Each case is one call on a fixed, valid frame of what a torque-controlled run sends and takes:
 the per-cycle frames (Get_Encoder_Estimates, Set_Input_Torque) and the others (Heartbeat,
@@ -18,7 +18,7 @@ __all__ = ["codec_cases"]
 def codec_cases(node: int = 1) -> dict[tuple[str, str], tuple[Callable[..., Any], tuple[Any, ...]]]:
     """(frame, ``encode`` | ``decode``) → (function, arguments) for every frame the protocol uses.
 
-    ``node`` is accepted for the shape of :func:`hil.bench.codec.codec_cases`: CANSimple payloads
+    ``node`` is accepted for the shape of :func:`hil.benchmarks.codec.codec_cases`: CANSimple payloads
     do not depend on the node (only the identifier does, :func:`codec.arbitration_id`), so it
     only names the identifier each case's frame would go under.
     """

@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, bounded_int, output_directory, run
-from hil.control.registry import PairingError
 
 DEFAULT_OUT = Path(__file__).resolve().parents[2] / "benchmarks" / "results"
 
@@ -30,7 +29,7 @@ MAX_BATCHES, MAX_CASES, MAX_REPEATS, MAX_TRIES = 100_000, 10_000, 100, 10_000
 
 
 def _controllers(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.controllers import DuplicateNameError, format_results, run_benchmark
+    from hil.benchmarks.controllers import DuplicateNameError, format_results, run_benchmark
 
     try:
         results = run_benchmark(args.batches, args.cases, args.controller)
@@ -44,21 +43,21 @@ def _controllers(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
 
 
 def _fuzzy(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.fuzzy import benchmark_fuzzy, format_fuzzy
+    from hil.benchmarks.fuzzy import benchmark_fuzzy, format_fuzzy
 
     results = benchmark_fuzzy(repeats=args.batches)
     return {"cases": results}, format_fuzzy(results), f"{args.batches} batches of 1000 calls per case."
 
 
 def _simulate(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.simulation import benchmark_simulation, format_simulation
+    from hil.benchmarks.simulation import benchmark_simulation, format_simulation
 
     results = benchmark_simulation(args.repeats)
     return results, format_simulation(results), f"{args.repeats} runs per pairing, median and max wall time."
 
 
 def _codec(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.codec import benchmark_codec, format_codec
+    from hil.benchmarks.codec import benchmark_codec, format_codec
 
     results = benchmark_codec(batches=args.batches)
     note = (
@@ -69,7 +68,7 @@ def _codec(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
 
 
 def _lockstep(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.lockstep import benchmark_lockstep, format_lockstep
+    from hil.benchmarks.lockstep import benchmark_lockstep, format_lockstep
 
     results = benchmark_lockstep(args.repeats)
     note = (
@@ -80,7 +79,7 @@ def _lockstep(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
 
 
 def _realtime(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.realtime import NOTE, PACING_S, benchmark_realtime, format_realtime
+    from hil.benchmarks.realtime import NOTE, PACING_S, benchmark_realtime, format_realtime
 
     results = benchmark_realtime(args.repeats)
     note = NOTE.format(repeats=args.repeats, pacing=PACING_S)
@@ -88,7 +87,7 @@ def _realtime(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
 
 
 def _telemetry(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.telemetry import DURATION_S, TARGET_US, benchmark_telemetry, format_telemetry
+    from hil.benchmarks.telemetry import DURATION_S, TARGET_US, benchmark_telemetry, format_telemetry
 
     results = benchmark_telemetry(args.repeats)
     note = (
@@ -103,7 +102,7 @@ def _telemetry(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
 
 
 def _safety(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.safety import CALLS, benchmark_safety, format_safety
+    from hil.benchmarks.safety import CALLS, benchmark_safety, format_safety
 
     results = benchmark_safety(args.batches, args.repeats)
     note = (
@@ -115,7 +114,7 @@ def _safety(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
 
 
 def _estop(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.estop import FLOOD, benchmark_estop, format_estop
+    from hil.benchmarks.estop import FLOOD, benchmark_estop, format_estop
 
     results = benchmark_estop(args.tries)
     note = (
@@ -130,7 +129,7 @@ def _estop(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
 
 
 def _batch(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
-    from hil.bench.batch import POPULATION, benchmark_batch, format_batch
+    from hil.benchmarks.batch import POPULATION, benchmark_batch, format_batch
 
     results = benchmark_batch(args.repeats)
     note = (
@@ -141,8 +140,9 @@ def _batch(args: argparse.Namespace) -> tuple[dict[str, Any], str, str]:
     return results, format_batch(results), note
 
 
+#: The suites by name, in the order ``hil --help`` lists them: each returns its results, its
+#: table and the note kept with them.
 SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]]] = {
-    "batch": _batch,
     "controllers": _controllers,
     "fuzzy": _fuzzy,
     "simulate": _simulate,
@@ -152,6 +152,7 @@ SUITES: dict[str, Callable[[argparse.Namespace], tuple[dict[str, Any], str, str]
     "telemetry": _telemetry,
     "safety": _safety,
     "estop": _estop,
+    "batch": _batch,
 }
 
 
@@ -204,6 +205,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run ``hil bench``; returns the exit status."""
+    from hil.control.registry import PairingError  # imports numpy: not for ``hil --help``
+
     given = sys.argv[2:] if argv is None else argv
     args = build_parser().parse_args(given)
     args.command = "hil bench " + " ".join(shlex.quote(a) for a in given)

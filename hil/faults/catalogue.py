@@ -6,7 +6,7 @@ derive from the rig."""
 from __future__ import annotations
 
 from hil.faults import process_scenarios as process
-from hil.faults import scenarios as bench
+from hil.faults import scenarios as in_process
 from hil.faults.scenarios import Scenario
 
 SCENARIOS: tuple[Scenario, ...] = (
@@ -23,7 +23,7 @@ SCENARIOS: tuple[Scenario, ...] = (
         "commands-stop",
         "proxy drops every CURRENT_CMD from t = 0.5 s; SYNC, DRIVE_CONTROL pass",
         "watchdog trips on valid commands only: ≤ watchdog_s + one period",
-        bench.commands_stop,
+        in_process.commands_stop,
     ),
     Scenario(
         3,
@@ -38,91 +38,91 @@ SCENARIOS: tuple[Scenario, ...] = (
         "encoder-burst-loss",
         "node 1's ENCODER lost in bursts of 4, 4, then 50",
         "short bursts held over; safe stop after 5 in a row",
-        bench.encoder_bursts,
+        in_process.encoder_bursts,
     ),
     Scenario(
         5,
         "delayed-reordered",
         "node 1's ENCODER 150 ms late, node 2's reordered, every 100 cycles",
         "rejected by the SYNC counter, no velocity spike",
-        bench.delayed_reordered,
+        in_process.delayed_reordered,
     ),
     Scenario(
         6,
         "duplicates",
         "every frame both ways duplicated for 300 cycles",
         "copies ignored; the result equals the fault-free run",
-        bench.duplicates,
+        in_process.duplicates,
     ),
     Scenario(
         7,
         "corrupted",
         "every other ENCODER of node 1 with 3 bits flipped",
         "rejected by CRC; fault after the bad-frame limit",
-        bench.corrupted,
+        in_process.corrupted,
     ),
     Scenario(
         8,
         "spoofed",
         "node 2's ENCODER under node 1's id; node 1's as node 3",
         "rejected (CRC, foreign node); result unchanged",
-        bench.spoofed,
+        in_process.spoofed,
     ),
     Scenario(
         9,
         "babbling",
         "a node babbles at 8 kHz on id 0x180",
         "bounded reads per cycle, rate-anomaly event; completes (or stops safely if starved)",
-        bench.babbling,
+        in_process.babbling,
     ),
     Scenario(
         10,
         "encoder-wrap",
         "joint 1's 24-bit counter starts 1000 counts from its wrap",
         "continuous position, no velocity spike, result unchanged",
-        bench.wraparound,
+        in_process.wraparound,
     ),
     Scenario(
         11,
         "encoder-frozen",
         "joint 1's encoder freezes at t = 0.5 s while the arm moves",
         "plausibility fault (count still under net torque)",
-        bench.encoder_frozen,
+        in_process.encoder_frozen,
     ),
     Scenario(
         12,
         "encoder-jump",
         "joint 2's count jumps by 3 × encoder_jump_rad (10 000 counts = 0.15 rad on the SCARA)",
         "fault in the same cycle",
-        bench.encoder_jump,
+        in_process.encoder_jump,
     ),
     Scenario(
         13,
         "drive-fault",
         "drive 1 trips its own protection at t = 0.5 s",
         "both axes zero current, disabled",
-        bench.drive_fault,
+        in_process.drive_fault,
     ),
     Scenario(
         14,
         "controller-switch",
         "set-controller pd (pd-ff on the CICESE arm) mid-motion",
         "blended over switch_blend_s: no torque step beyond the stated bound",
-        bench.controller_switch,
+        in_process.controller_switch,
     ),
     Scenario(
         15,
         "bad-law-output",
         "the law returns NaN, inf, 1e6 N·m from t = 0.5 s",
         "never on the bus: stopped before sending",
-        bench.bad_law_output,
+        in_process.bad_law_output,
     ),
     Scenario(
         16,
         "bus-off",
         "bus-off at t = 0.5 s (then repaired); error frames at 500/s",
         "stop commanding, fault, no automatic resume",
-        bench.bus_off,
+        in_process.bus_off,
     ),
     Scenario(
         17,

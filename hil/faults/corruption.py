@@ -52,9 +52,9 @@ def census(
         ``accepted_tip_max_m`` (what it moves the tip at most: that angle × the arm's reach
         [m]); ``jump_limit_rad``; ``position_bits`` and ``payload_bits``.
     """
-    from hil.faults.scenarios import _bench_rig, reference
+    from hil.faults.scenarios import reference, scenario_rig
 
-    loaded = rig if isinstance(rig, Rig) else _bench_rig(rig)
+    loaded = rig if isinstance(rig, Rig) else scenario_rig(rig)
     roles = frame_roles(loaded)
     field = roles.position
     if field is None:

@@ -28,8 +28,8 @@ from typing import Any
 
 from drivers.frame_roles import FrameRoles, frame_roles
 from drivers.rig import Rig, load_rig
-from hil.faults.bench import Bench, free_tcp_port
-from hil.faults.scenarios import Observation, _bench_rig, _clean_run_outcome, cycles_of, fault_cycle
+from hil.faults.scenarios import Observation, _clean_run_outcome, cycles_of, fault_cycle, scenario_rig
+from hil.faults.stand import ScenarioStand, free_tcp_port
 from hil.host.parent_watch import child_env
 from hil.recording.reader import RecordingError, read_recording
 
@@ -174,9 +174,6 @@ def _controller_silenced(rig_name: str, can_spec: str, how: signal.Signals) -> O
     rig = load_rig(rig_name)
     roles = frame_roles(rig)
     nodes = [joint.node_id for joint in rig.joints]
-    samples = frozenset().union(*(roles.ids("sample", node) or frozenset() for node in nodes))
-    sample_remote = roles.role_remote("sample")
-    commands = frozenset().union(*(roles.ids("command", node) or frozenset() for node in nodes))
     # the limit, one period, and what a VM under software emulation adds to both processes
     slack_s = 10.0 if os.environ.get("HIL_IN_VM") else 0.5
     bound_s = watchdog_limit_s(rig) + rig.period_s + slack_s
@@ -189,14 +186,7 @@ def _controller_silenced(rig_name: str, can_spec: str, how: signal.Signals) -> O
         _wait_line(emulator, "hil emulate: ready", PROCESS_READY_S)
         _progress(began, f"emulator ready ({rig.name}, {rig.drive.protocol})")
         controller = _popen("run", "--rig", rig_name, "--can", can_spec, "--lockstep", "--duration", "60")
-        answered, deadline = 0, time.monotonic() + PROCESS_READY_S
-        while answered < SAMPLES_BEFORE and time.monotonic() < deadline and controller.poll() is None:
-            msg = listener.recv(1.0)  # the loop is running: mid-move
-            answered += (
-                msg is not None
-                and msg.arbitration_id in samples
-                and (sample_remote is None or msg.is_remote_frame == sample_remote)
-            )
+        answered = _samples_answered(listener, roles, nodes, controller)
         if not obs.check(
             f"the controller's loop ran ({answered} sample frames{_ended_how(controller)})", answered >= SAMPLES_BEFORE
         ):
@@ -215,14 +205,7 @@ def _controller_silenced(rig_name: str, can_spec: str, how: signal.Signals) -> O
         )  # a VM may run the emulator seconds behind
         if how == signal.SIGSTOP:  # a frozen controller that wakes up must not drive on
             os.kill(controller.pid, signal.SIGCONT)
-            woke, torque = 0, 0
-            end = time.monotonic() + RESUME_WATCH_S
-            while time.monotonic() < end:
-                msg = listener.recv(0.1)
-                if msg is not None and msg.arbitration_id in commands:
-                    decoded = roles.decode_command(msg)
-                    woke += 1
-                    torque += decoded is not None and decoded[1] != 0.0
+            woke, torque = _commands_after_waking(listener, roles, nodes)
             # the command the frozen cycle had computed may still go out, one per drive; a loop
             # that drove on would send one per drive and cycle
             obs.check(
@@ -236,16 +219,54 @@ def _controller_silenced(rig_name: str, can_spec: str, how: signal.Signals) -> O
                 os.kill(controller.pid, signal.SIGCONT)
             _end(controller)
         listener.shutdown()
-        emulator.terminate()
-        stdout, _ = emulator.communicate(timeout=60)
-        try:
-            summary = emulator_summary(stdout)
-        except ValueError as error:
-            obs.check(str(error), False)
+        summary = _emulator_ended(emulator, obs)
         _progress(began, "processes ended")
     if summary is not None:
         judge_silenced(obs, summary, rig, silenced, how.name, slack_s)
     return obs
+
+
+def _samples_answered(listener: Any, roles: FrameRoles, nodes: list[int], controller: subprocess.Popen[str]) -> int:
+    """Count the drives' ``sample`` frames on ``listener`` until :data:`SAMPLES_BEFORE` (the
+    loop is running: mid-move), the controller ended, or :data:`PROCESS_READY_S` passed."""
+    samples = frozenset().union(*(roles.ids("sample", node) or frozenset() for node in nodes))
+    sample_remote = roles.role_remote("sample")
+    answered, deadline = 0, time.monotonic() + PROCESS_READY_S
+    while answered < SAMPLES_BEFORE and time.monotonic() < deadline and controller.poll() is None:
+        msg = listener.recv(1.0)
+        answered += (
+            msg is not None
+            and msg.arbitration_id in samples
+            and (sample_remote is None or msg.is_remote_frame == sample_remote)
+        )
+    return answered
+
+
+def _commands_after_waking(listener: Any, roles: FrameRoles, nodes: list[int]) -> tuple[int, int]:
+    """The ``command`` frames a woken controller sends in :data:`RESUME_WATCH_S`: how many, and
+    how many of them ask for a current."""
+    commands = frozenset().union(*(roles.ids("command", node) or frozenset() for node in nodes))
+    woke, torque = 0, 0
+    end = time.monotonic() + RESUME_WATCH_S
+    while time.monotonic() < end:
+        msg = listener.recv(0.1)
+        if msg is not None and msg.arbitration_id in commands:
+            decoded = roles.decode_command(msg)
+            woke += 1
+            torque += decoded is not None and decoded[1] != 0.0
+    return woke, torque
+
+
+def _emulator_ended(emulator: subprocess.Popen[str], obs: Observation) -> dict[str, Any] | None:
+    """End ``hil emulate`` (SIGTERM: it prints its summary) and read the summary; None, and a
+    failed check saying why, when it printed none."""
+    emulator.terminate()
+    stdout, _ = emulator.communicate(timeout=60)
+    try:
+        return emulator_summary(stdout)
+    except ValueError as error:
+        obs.check(str(error), False)
+        return None
 
 
 def _await_reports(
@@ -288,52 +309,59 @@ def zenoh_link_lost(rig: str) -> Observation:
     obs = Observation()
     lines = []
     for policy in ("continue", "stop"):
-        base = _bench_rig(rig)
-        bench_rig = replace(base, service=replace(base.service, zenoh_loss=policy))
+        base = scenario_rig(rig)
+        stand_rig = replace(base, service=replace(base.service, zenoh_loss=policy))
         endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
         router = _popen("router", "--listen", endpoint)
-        bench = None
         try:
             _wait_line(router, "hil router: ready", 30.0)
-            bench = Bench(bench_rig, duration_s=ZENOH_RUN_S, router=endpoint, record=False)
-            bench.start()
-            bench.start_run()
-            publisher = bench.service.publisher
-            assert publisher is not None
-            kill_at = fault_cycle(rig)
-            bench.wait(f"cycle {kill_at}", lambda: (publisher.last_cycle or 0) >= kill_at)  # noqa: B023 (called in this iteration)
-            router.kill()
-            killed = time.monotonic()
-            if policy == "continue":
-                _clean_run_outcome(bench, obs)
-                result = bench.service.last_result or {}
-                cycles = result.get("cycles")
-                obs.check(f"continue: all {cycles} cycles ran", cycles == cycles_of(rig, ZENOH_RUN_S))
-                busy_ms = float(result.get("busy_us_max") or 0.0) / 1e3
-                bound_ms = bench.rig.loop.lockstep_deadline_s * 1e3 + 10.0
-                obs.check(
-                    f"continue: nothing blocked the loop (longest cycle {busy_ms:.1f} ms < {bound_ms:g} ms)",
-                    busy_ms < bound_ms,
-                )
-                lines.append(f"continue: {cycles} cycles, longest {busy_ms:.1f} ms")
-            else:
-                bench.wait("the hold after the loss", lambda: bench.service.holding, 10.0)  # noqa: B023 (called in this iteration)
-                held = time.monotonic() - killed
-                obs.check(
-                    "stop: the run stopped into the hold (drives still under control)",
-                    bench.service.holding and bench.service.mode == "idle",
-                )
-                stop = str((bench.service.last_outcome.stop_reason if bench.service.last_outcome else "") or "")
-                obs.check("stop: by the loss's stop request", stop.startswith("stopped by command"))
-                obs.time_to_safe_ms = held * 1e3
-                obs.time_to_safe = f"stop: holding {held * 1e3:.0f} ms after the router died"
-                lines.append(f"stop: holding {held * 1e3:.0f} ms after the router died")
+            with ScenarioStand(stand_rig, duration_s=ZENOH_RUN_S, router=endpoint, record=False) as stand:
+                stand.start_run()
+                publisher = stand.service.publisher
+                assert publisher is not None
+                kill_at = fault_cycle(rig)
+                stand.wait(f"cycle {kill_at}", lambda: (publisher.last_cycle or 0) >= kill_at)  # noqa: B023 (called in this iteration)
+                router.kill()
+                killed = time.monotonic()
+                if policy == "continue":
+                    lines.append(_went_on(stand, obs, rig))
+                else:
+                    lines.append(_held(stand, obs, killed))
         finally:
-            if bench is not None:
-                bench.close()
             _end(router)
     obs.observed = "; ".join(lines)
     return obs
+
+
+def _went_on(stand: ScenarioStand, obs: Observation, rig: str) -> str:
+    """17 under ``zenoh_loss = "continue"``: every cycle ran, none blocked by the lost link."""
+    _clean_run_outcome(stand, obs)
+    result = stand.service.last_result or {}
+    cycles = result.get("cycles")
+    obs.check(f"continue: all {cycles} cycles ran", cycles == cycles_of(rig, ZENOH_RUN_S))
+    busy_ms = float(result.get("busy_us_max") or 0.0) / 1e3
+    bound_ms = stand.rig.loop.lockstep_deadline_s * 1e3 + 10.0
+    obs.check(
+        f"continue: nothing blocked the loop (longest cycle {busy_ms:.1f} ms < {bound_ms:g} ms)",
+        busy_ms < bound_ms,
+    )
+    return f"continue: {cycles} cycles, longest {busy_ms:.1f} ms"
+
+
+def _held(stand: ScenarioStand, obs: Observation, killed: float) -> str:
+    """17 under ``zenoh_loss = "stop"``: the run stopped into the hold, ``killed`` (monotonic
+    [s]) being when the router died."""
+    stand.wait("the hold after the loss", lambda: stand.service.holding, 10.0)
+    held = time.monotonic() - killed
+    obs.check(
+        "stop: the run stopped into the hold (drives still under control)",
+        stand.service.holding and stand.service.mode == "idle",
+    )
+    stop = str((stand.service.last_outcome.stop_reason if stand.service.last_outcome else "") or "")
+    obs.check("stop: by the loss's stop request", stop.startswith("stopped by command"))
+    obs.time_to_safe_ms = held * 1e3
+    obs.time_to_safe = f"stop: holding {held * 1e3:.0f} ms after the router died"
+    return f"stop: holding {held * 1e3:.0f} ms after the router died"
 
 
 # -- 18: the recorder killed ------------------------------------------------------------------
@@ -345,46 +373,41 @@ def recorder_killed(rig: str) -> Observation:
     obs = Observation()
     workdir = Path(tempfile.mkdtemp(prefix="hil-faults-"))
     path = workdir / "killed.mcap"
-    bench = Bench(_bench_rig(rig), duration_s=RECORDED_S, record=False, workdir=workdir)
-    recorder = None
-    try:
-        bench.start()
-        endpoint = bench.endpoint_address
-        recorder = _popen("record", "--rig", bench.rig.name, "--zenoh-endpoint", endpoint, str(path))
-        _wait_line(recorder, "hil record: ready", 60.0)
-        time.sleep(0.3)
-        bench.start_run()
-        publisher = bench.service.publisher
-        assert publisher is not None
-        started = time.monotonic()
-        # mid-run, with at least one chunk on disk (the recorder ends a chunk every second)
-        bench.wait(
-            "1.5 s of the run", lambda: time.monotonic() - started >= 1.5 and (publisher.last_cycle or 0) > 0, 30.0
-        )
-        recorder.kill()
-        killed_at = publisher.last_cycle or 0
-        _clean_run_outcome(bench, obs)
-        result = bench.service.last_result or {}
-        cycles_run = round(RECORDED_S / bench.rig.period_s)
-        obs.check(f"killed mid-run (cycle {killed_at} of {cycles_run})", killed_at < cycles_run)
-        obs.check(f"the run completed all {result.get('cycles')} cycles", result.get("cycles") == cycles_run)
-        obs.check(f"no telemetry dropped ({publisher.dropped})", publisher.dropped == 0)
+    with ScenarioStand(scenario_rig(rig), duration_s=RECORDED_S, record=False, workdir=workdir) as stand:
+        recorder = _popen("record", "--rig", stand.rig.name, "--zenoh-endpoint", stand.endpoint_address, str(path))
         try:
-            recording = read_recording(path)
-            samples = sum(len(run.state["cycle"]) for run in recording.runs if run.state is not None)
-            obs.check(f"the killed file reads back ({samples} state samples)", samples > 0)
-            cycles = [c for run in recording.runs if run.state is not None for c in run.state["cycle"]]
-            contiguous = bool(cycles) and all(b == a + 1 for a, b in zip(cycles, cycles[1:]))
-            obs.check("its samples are contiguous up to where it was killed", contiguous)
-            obs.observed = (
-                f"file {path.stat().st_size} B read back: {samples} state samples up to cycle "
-                f"{max(cycles) if cycles else None}, contiguous; the run went on to "
-                f"{result.get('cycles')} cycles, {publisher.dropped} dropped"
+            _wait_line(recorder, "hil record: ready", 60.0)
+            time.sleep(0.3)
+            stand.start_run()
+            publisher = stand.service.publisher
+            assert publisher is not None
+            started = time.monotonic()
+            # mid-run, with at least one chunk on disk (the recorder ends a chunk every second)
+            stand.wait(
+                "1.5 s of the run", lambda: time.monotonic() - started >= 1.5 and (publisher.last_cycle or 0) > 0, 30.0
             )
-        except RecordingError as error:
-            obs.check(f"the killed file reads back ({error})", False)
-    finally:
-        if recorder is not None:
+            recorder.kill()
+            killed_at = publisher.last_cycle or 0
+            _clean_run_outcome(stand, obs)
+            result = stand.service.last_result or {}
+            cycles_run = round(RECORDED_S / stand.rig.period_s)
+            obs.check(f"killed mid-run (cycle {killed_at} of {cycles_run})", killed_at < cycles_run)
+            obs.check(f"the run completed all {result.get('cycles')} cycles", result.get("cycles") == cycles_run)
+            obs.check(f"no telemetry dropped ({publisher.dropped})", publisher.dropped == 0)
+            try:
+                recording = read_recording(path)
+                samples = sum(len(run.state["cycle"]) for run in recording.runs if run.state is not None)
+                obs.check(f"the killed file reads back ({samples} state samples)", samples > 0)
+                cycles = [c for run in recording.runs if run.state is not None for c in run.state["cycle"]]
+                contiguous = bool(cycles) and all(b == a + 1 for a, b in zip(cycles, cycles[1:]))
+                obs.check("its samples are contiguous up to where it was killed", contiguous)
+                obs.observed = (
+                    f"file {path.stat().st_size} B read back: {samples} state samples up to cycle "
+                    f"{max(cycles) if cycles else None}, contiguous; the run went on to "
+                    f"{result.get('cycles')} cycles, {publisher.dropped} dropped"
+                )
+            except RecordingError as error:
+                obs.check(f"the killed file reads back ({error})", False)
+        finally:
             _end(recorder)
-        bench.close()
     return obs

@@ -11,7 +11,7 @@ from typing import Any, Iterable, cast
 from drivers.rig import Rig
 from drivers.transport import socketcan_available
 from hil.faults.catalogue import SCENARIOS
-from hil.faults.scenarios import FAULT_AT_S, BenchBody, Observation, ProcessBody, Scenario
+from hil.faults.scenarios import FAULT_AT_S, InProcessBody, Observation, ProcessBody, Scenario
 
 
 @dataclass
@@ -102,7 +102,7 @@ def run_one(scenario: Scenario, rig: str, can_spec: str | None) -> Outcome:
         if scenario.needs == "kernel-can":  # the rig's two processes on the shared channel
             observation = cast(ProcessBody, scenario.body)(rig, can_spec or "")
         else:
-            observation = cast(BenchBody, scenario.body)(rig)
+            observation = cast(InProcessBody, scenario.body)(rig)
         status = "n/a" if observation.not_applicable else "pass" if observation.passed else "FAIL"
     except Exception as error:  # noqa: BLE001 - one row says what broke; the suite goes on
         observation = Observation(

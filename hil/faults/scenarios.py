@@ -1,7 +1,7 @@
 """The fault scenarios of ``hil faults run``: each injects one fault into a whole rig and checks
 the safe behaviour, measuring the time to safe.
 
-Each scenario builds a :class:`hil.faults.bench.Bench` (emulator ↔ fault proxy ↔ controller
+Each scenario builds a :class:`hil.faults.stand.ScenarioStand` (emulator ↔ fault proxy ↔ controller
 service, Zenoh, MCAP recorder), starts a run of the rig robot's task in lockstep, injects its fault
 at :data:`FAULT_AT_S` = 0.5 s (cycle 500 at 1 kHz, 200 at 400 Hz: :func:`fault_cycle`), and
 checks what a bench engineer needs to be true:
@@ -42,7 +42,7 @@ from drivers.frame_roles import FrameRoles, frame_roles
 from drivers.rig import Rig, load_rig
 from hil.control import load_controller
 from hil.control.base import Controller
-from hil.faults.bench import Bench
+from hil.faults.stand import ScenarioStand
 from hil.loop.controller_loop import LoopOutcome
 from hil.recording.reader import Recording
 from hil.run.start import start_state
@@ -100,7 +100,7 @@ class Observation:
 
 
 #: A scenario run in this process on a rig: ``body(rig_name)``.
-BenchBody = Callable[[str], "Observation"]
+InProcessBody = Callable[[str], "Observation"]
 #: A process scenario: ``body(rig_name, can_spec)`` (a kernel CAN channel two processes share).
 ProcessBody = Callable[[str, str], "Observation"]
 
@@ -128,7 +128,7 @@ class Scenario:
     name: str
     fault: str
     expected: str
-    body: BenchBody | ProcessBody
+    body: InProcessBody | ProcessBody
     needs: str = ""
 
 
@@ -152,24 +152,24 @@ def _recorded_fault(recording: Recording | None, kind: str | None) -> bool:
 
 
 def _safe_stop(
-    bench: Bench, obs: Observation, kinds: tuple[str, ...], fault_cycle: int | None = None
+    stand: ScenarioStand, obs: Observation, kinds: tuple[str, ...], fault_cycle: int | None = None
 ) -> LoopOutcome | None:
     """Wait for the safe stop and check the common facts: fault mode, the stop's kind, drives
     zeroed and out of ENABLED, and a start refused until clear-fault. Returns the outcome."""
-    bench.wait_mode(("fault",))
-    outcome = bench.service.last_outcome
-    if not bench.drives_safe():
-        bench.wait("the drives zeroed and out of enabled", bench.drives_safe, 3.0)
-    obs.check("mode fault", bench.service.mode == "fault")
+    stand.wait_mode(("fault",))
+    outcome = stand.service.last_outcome
+    if not stand.drives_safe():
+        stand.wait("the drives zeroed and out of enabled", stand.drives_safe, 3.0)
+    obs.check("mode fault", stand.service.mode == "fault")
     kind = outcome.stop_kind if outcome else None
     obs.check(f"stop kind in {kinds}", kind in kinds)
-    obs.check("drives zero current, not enabled", bench.drives_safe())
-    refused = bench.command("start")
+    obs.check("drives zero current, not enabled", stand.drives_safe())
+    refused = stand.command("start")
     obs.check(
         "start refused until clear-fault", not refused["ok"] and "clear-fault first" in str(refused.get("reason"))
     )
     if outcome is not None and outcome.time_to_safe is not None:
-        period_s = bench.rig.period_s
+        period_s = stand.rig.period_s
         detected = _cycle_of(outcome.stop_reason, period_s)
         record = outcome.time_to_safe
         start = round(FAULT_AT_S / period_s) if fault_cycle is None else fault_cycle
@@ -181,18 +181,17 @@ def _safe_stop(
             f"{confirmed:.1f} ms" if confirmed is not None else "never"
         )
         obs.details.update(
-            stop_kind=kind, stop_reason=outcome.stop_reason, time_to_safe=record, drive_states=bench.drive_states()
+            stop_kind=kind, stop_reason=outcome.stop_reason, time_to_safe=record, drive_states=stand.drive_states()
         )
-        obs.observed = f"{outcome.stop_reason}; drives {', '.join(bench.drive_states())}"
+        obs.observed = f"{outcome.stop_reason}; drives {', '.join(stand.drive_states())}"
     return outcome
 
 
-def _finish(bench: Bench, obs: Observation, kind: str | None = None) -> Recording | None:
-    """Close the bench; check the recording says why (when ``kind`` is given)."""
-    recording = bench.close()
+def _check_recorded(stand: ScenarioStand, obs: Observation, kind: str | None) -> None:
+    """Check that the closed stand's recording says why the run stopped: a ``fault`` event of
+    the stop's ``kind`` (nothing to check for None: the run did not stop)."""
     if kind is not None:
-        obs.check("the recording holds the fault event", _recorded_fault(recording, kind))
-    return recording
+        obs.check("the recording holds the fault event", _recorded_fault(stand.recording, kind))
 
 
 def _fault_run(
@@ -207,34 +206,30 @@ def _fault_run(
 ) -> tuple[Observation, LoopOutcome | None]:
     """A run that must end in a safe stop of one of ``kinds``."""
     obs = Observation()
-    bench = Bench(
-        rig_override or _bench_rig(rig),
+    with ScenarioStand(
+        rig_override or scenario_rig(rig),
         emulator_faults=emulator_faults,
         bus_faults=bus_faults,
         controller=controller,
         duration_s=RUN_S,
-    )
-    outcome = None
-    try:
-        bench.start()
-        bench.start_run()
-        outcome = _safe_stop(bench, obs, kinds, fault_cycle)
-        obs.details["drive_faults"] = bench.emulator.summary()["faults"]
-    finally:
-        _finish(bench, obs, outcome.stop_kind if outcome else None)
+    ) as stand:
+        stand.start_run()
+        outcome = _safe_stop(stand, obs, kinds, fault_cycle)
+        obs.details["drive_faults"] = stand.emulator.summary()["faults"]
+    _check_recorded(stand, obs, outcome.stop_kind if outcome else None)
     return obs, outcome
 
 
-def _clean_run_outcome(bench: Bench, obs: Observation) -> LoopOutcome | None:
+def _clean_run_outcome(stand: ScenarioStand, obs: Observation) -> LoopOutcome | None:
     """Wait for the run to end by itself (holding), checking it was not stopped."""
-    bench.wait("the trajectory's end", lambda: bench.service.holding or bench.service.mode == "fault", 30.0)
-    bench.wait("the run-end summary", lambda: bench.service.last_result is not None, 10.0)
-    obs.check("the run completed (holding, not in fault)", bench.service.holding and bench.service.mode == "idle")
-    return bench.service.last_outcome
+    stand.wait("the trajectory's end", lambda: stand.service.holding or stand.service.mode == "fault", 30.0)
+    stand.wait("the run-end summary", lambda: stand.service.last_result is not None, 10.0)
+    obs.check("the run completed (holding, not in fault)", stand.service.holding and stand.service.mode == "idle")
+    return stand.service.last_outcome
 
 
 @lru_cache(maxsize=4)
-def _bench_rig(rig_name: str) -> Rig:
+def scenario_rig(rig_name: str) -> Rig:
     """The rig as the scenarios run it: lockstep, a lost ENCODER frame given up after 0.1 s
     (threads of one process hand a frame over in well under a millisecond, but a loaded CI
     host stalls them for tens) and the lockstep wall-clock watchdog at 0.5 s (a silent
@@ -251,12 +246,12 @@ def _bench_rig(rig_name: str) -> Rig:
 @lru_cache(maxsize=8)
 def roles_of(rig_name: str) -> FrameRoles:
     """The rig protocol's frames by role."""
-    return frame_roles(_bench_rig(rig_name))
+    return frame_roles(scenario_rig(rig_name))
 
 
 def cycles_of(rig: str, seconds: float) -> int:
     """``seconds`` of plant time in the rig's control periods (rounded)."""
-    return int(round(seconds / _bench_rig(rig).period_s))
+    return int(round(seconds / scenario_rig(rig).period_s))
 
 
 def fault_cycle(rig: str) -> int:
@@ -271,7 +266,7 @@ def fault_sync(rig: str) -> int:
 
 def counts_per_rad(rig: str, joint: int) -> float:
     """Encoder counts per joint radian of ``joint`` (0-based) [counts/rad]."""
-    drive = _bench_rig(rig).joints[joint]
+    drive = scenario_rig(rig).joints[joint]
     return float(drive.counts_from_home(1.0) - drive.counts_from_home(0.0))
 
 
@@ -279,7 +274,7 @@ def jump_counts(rig: str, joint: int) -> int:
     """The size of scenario 12's jump [counts]: three times the rig's ``encoder_jump_rad`` of
     ``joint`` (0-based), rounded up to 10 000 counts (10 000 = 0.15 rad on the SCARA, 3.1 × its
     0.05 rad; 50 000 = 0.31 rad on the CICESE arm, 3.1 × its 0.1 rad)."""
-    safety = _bench_rig(rig).safety
+    safety = scenario_rig(rig).safety
     assert safety is not None
     return int(math.ceil(3.0 * safety.encoder_jump_rad[joint] * abs(counts_per_rad(rig, joint)) / 10_000) * 10_000)
 
@@ -325,16 +320,12 @@ _WATCHDOG_FAULT = re.compile(r"watchdog|heartbeat|life ?guard", re.IGNORECASE)
 def reference(rig_name: str, controller: str | None = None) -> dict[str, Any]:
     """The fault-free run of the scenarios' task (with the rig's law, or ``controller``): its
     result, largest per-cycle steps and its torques (``torque_nm``, shape (cycles, 2) [N·m])."""
-    bench = Bench(_bench_rig(rig_name), controller=controller, duration_s=RUN_S)
-    try:
-        bench.start()
-        bench.start_run()
+    with ScenarioStand(scenario_rig(rig_name), controller=controller, duration_s=RUN_S) as stand:
+        stand.start_run()
         obs = Observation()
-        _clean_run_outcome(bench, obs)
-        result = dict(bench.service.last_result or {})
-        outcome = bench.service.last_outcome
-    finally:
-        bench.close()
+        _clean_run_outcome(stand, obs)
+        result = dict(stand.service.last_result or {})
+        outcome = stand.service.last_outcome
     q1 = outcome.run.q_rad[:, 0] if outcome is not None else np.zeros(1)
     torque = outcome.run.torque_nm if outcome is not None else np.zeros((1, 2))
     return {
@@ -360,7 +351,7 @@ def switch_target(rig: str) -> str:
     from hil.control.registry import PairingError
     from hil_common import CONFIG_DIR
 
-    base = _bench_rig(rig)
+    base = scenario_rig(rig)
     robot = load_robot(base.robot)
     names = ["pd"] + sorted(path.stem for path in (CONFIG_DIR / "controllers").glob("*.toml"))
     for name in names:
@@ -419,18 +410,16 @@ def commands_stop(rig: str) -> Observation:
     # what the drives' watchdog watches: the commands (hil-drive, ODrive), or the controller's
     # heartbeat (CiA 402's consumer heartbeat: a CANopen drive does not watch its RPDOs)
     feed = "current-cmd" if roles.ids("watchdog-feed") == roles.ids("command") else "watchdog-feed"
-    bench = Bench(
-        _bench_rig(rig),
+    with ScenarioStand(
+        scenario_rig(rig),
         bus_faults=(f"drop:frame={feed},direction=to-drives,at_sync={fault_sync(rig)}",),
         duration_s=RUN_S,
-    )
-    try:
-        bench.start()
-        bench.start_run()
-        outcome = _safe_stop(bench, obs, ("drive-fault",))
-        faults = bench.emulator.summary()["faults"]
+    ) as stand:
+        stand.start_run()
+        outcome = _safe_stop(stand, obs, ("drive-fault",))
+        faults = stand.emulator.summary()["faults"]
         watchdog = [f for f in faults if _WATCHDOG_FAULT.search(str(f["fault"]))]
-        period, limit = bench.rig.period_s, bench.rig.watchdog_s
+        period, limit = stand.rig.period_s, stand.rig.watchdog_s
         last_command_s = (
             fault_cycle(rig) - 1
         ) * period  # the last command accepted holds from the SYNC before the fault's
@@ -444,8 +433,8 @@ def commands_stop(rig: str) -> Observation:
         # cycles before watchdog_s of plant time (16 ms seen on a loaded host), ending the run
         tripped_cycle = round(min(f["plant_time_s"] for f in watchdog) / period) if watchdog else fault_cycle(rig)
         obs.check(
-            f"SYNCs kept reaching the drives until the trip (other traffic continued: {bench.emulator.syncs})",
-            bool(watchdog) and bench.emulator.syncs >= tripped_cycle,
+            f"SYNCs kept reaching the drives until the trip (other traffic continued: {stand.emulator.syncs})",
+            bool(watchdog) and stand.emulator.syncs >= tripped_cycle,
         )
         if trip_s:
             obs.time_to_safe_ms = max(trip_s) * 1e3
@@ -460,17 +449,16 @@ def commands_stop(rig: str) -> Observation:
             if feed == "current-cmd"
             else "the controller's heartbeat dropped (the drives' consumer heartbeat is CiA 402's command watchdog): "
         ) + (
-            f"drives {', '.join(bench.drive_states())} at plant {trips} s; controller stop: "
+            f"drives {', '.join(stand.drive_states())} at plant {trips} s; controller stop: "
             f"{outcome.stop_kind if outcome else None}"
         )
-    finally:
-        _finish(bench, obs, "drive-fault")
+    _check_recorded(stand, obs, "drive-fault")
     return obs
 
 
 def encoder_bursts(rig: str) -> Observation:
     """4: bursts of lost ENCODER frames: short ones are held over, N in a row stop the run."""
-    misses = _bench_rig(rig).loop.max_consecutive_misses
+    misses = scenario_rig(rig).loop.max_consecutive_misses
     short = misses - 1
     first = cycles_of(rig, 0.2)  # the short bursts at 0.2 s and 0.35 s, the long one at FAULT_AT_S
     obs, outcome = _fault_run(
@@ -493,7 +481,7 @@ def encoder_bursts(rig: str) -> Observation:
         )
         obs.check(
             f"safe stop after {misses} misses in a row",
-            _cycle_of(outcome.stop_reason, _bench_rig(rig).period_s) == fault_cycle(rig) + misses - 1,
+            _cycle_of(outcome.stop_reason, scenario_rig(rig).period_s) == fault_cycle(rig) + misses - 1,
         )
     return obs
 
@@ -503,21 +491,19 @@ def delayed_reordered(rig: str) -> Observation:
     if "counter" not in roles_of(rig).detects:
         return _late_without_counter(rig)
     obs = Observation()
-    base = _bench_rig(rig)
+    base = scenario_rig(rig)
     # a frame later than the ENCODER deadline answers an older SYNC when it arrives
-    bench = Bench(
+    with ScenarioStand(
         base,
         bus_faults=(
             f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.15,at_sync={fault_sync(rig)},burst=1,every={cycles_of(rig, 0.1)}",
             f"reorder:frame=encoder,node=2,direction=to-controller,at_sync={fault_sync(rig) + cycles_of(rig, 0.05)},burst=1,every={cycles_of(rig, 0.1)}",
         ),
         duration_s=RUN_S,
-    )
-    try:
-        bench.start()
-        bench.start_run()
-        outcome = _clean_run_outcome(bench, obs)
-        rejected = bench.service.drives.health.rejected
+    ) as stand:
+        stand.start_run()
+        outcome = _clean_run_outcome(stand, obs)
+        rejected = stand.service.drives.health.rejected
         steps = _steps(outcome)
         ref = reference(rig)
         obs.check(f"late and reordered frames rejected as stale ({rejected['stale']})", rejected["stale"] >= 4)
@@ -536,8 +522,6 @@ def delayed_reordered(rig: str) -> Observation:
             f"{ref['dq_step_max']:.3f})"
         )
         obs.details.update(rejected=dict(rejected), steps=steps, reference_steps=_scalars(ref))
-    finally:
-        _finish(bench, obs)
     return obs
 
 
@@ -554,22 +538,22 @@ _STOPS_ON_BAD_READING = (
 )
 
 
-def _ends_safe(bench: Bench, obs: Observation) -> LoopOutcome | None:
+def _ends_safe(stand: ScenarioStand, obs: Observation) -> LoopOutcome | None:
     """Wait for the run's end or a safe stop; check that either the run completed or it stopped
     with the drives safe. Notes which in ``details``."""
-    bench.wait(
-        "the trajectory's end or a safe stop", lambda: bench.service.holding or bench.service.mode == "fault", 30.0
+    stand.wait(
+        "the trajectory's end or a safe stop", lambda: stand.service.holding or stand.service.mode == "fault", 30.0
     )
-    bench.wait("the run-end summary", lambda: bench.service.last_result is not None, 10.0)
-    outcome = bench.service.last_outcome
-    stopped = bench.service.mode == "fault"
-    if stopped and not bench.drives_safe():
-        bench.wait("the drives zeroed and out of enabled", bench.drives_safe, 3.0)
-    completed = bench.service.holding and bench.service.mode == "idle"
+    stand.wait("the run-end summary", lambda: stand.service.last_result is not None, 10.0)
+    outcome = stand.service.last_outcome
+    stopped = stand.service.mode == "fault"
+    if stopped and not stand.drives_safe():
+        stand.wait("the drives zeroed and out of enabled", stand.drives_safe, 3.0)
+    completed = stand.service.holding and stand.service.mode == "idle"
     kind = outcome.stop_kind if outcome and stopped else None
     obs.check(
         "the run completed, or stopped safely (drives zero torque, not enabled)",
-        completed or (stopped and bench.drives_safe() and kind in _STOPS_ON_BAD_READING),
+        completed or (stopped and stand.drives_safe() and kind in _STOPS_ON_BAD_READING),
     )
     obs.details.update(
         completed=completed, stop_kind=kind, stop_reason=outcome.stop_reason if outcome and stopped else None
@@ -582,35 +566,31 @@ def _late_without_counter(rig: str) -> Observation:
     arriving before the fresh one is taken as the cycle's reading. What it does to the run is
     measured; it must end safe."""
     obs = Observation()
-    bench = Bench(
-        _bench_rig(rig),
+    with ScenarioStand(
+        scenario_rig(rig),
         bus_faults=(
             f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.15,at_sync={fault_sync(rig)},burst=1,every={cycles_of(rig, 0.1)}",
             f"reorder:frame=encoder,node=2,direction=to-controller,at_sync={fault_sync(rig) + cycles_of(rig, 0.05)},burst=1,every={cycles_of(rig, 0.1)}",
         ),
         duration_s=RUN_S,
-    )
-    try:
-        bench.start()
-        bench.start_run()
-        outcome = _ends_safe(bench, obs)
-        rejected = bench.service.drives.health.rejected
+    ) as stand:
+        stand.start_run()
+        outcome = _ends_safe(stand, obs)
+        rejected = stand.service.drives.health.rejected
         late = {k: rejected[k] for k in ("stale", "repeated") if k in rejected}
         steps, ref = _steps(outcome), reference(rig)
-        faults = bench.proxy.summary()["faults"]
+        faults = stand.proxy.summary()["faults"]
         how = (
             f"stopped: {obs.details['stop_reason']}"
             if obs.details["stop_kind"]
             else f"completed; largest q̇ step {steps['dq_step_max']:.3f} rad/s (fault-free {ref['dq_step_max']:.3f}), "
-            + _error_versus(bench.service.last_result or {}, ref["result"])
+            + _error_versus(stand.service.last_result or {}, ref["result"])
         )
         obs.observed = (
             f"no SYNC counter: {faults[0]['delayed']} delayed, {faults[1]['reordered']} reordered; the "
             f"controller counted {late or 'nothing'} (a late frame before the fresh one is a reading); {how}"
         )
         obs.details.update(rejected=dict(rejected), steps=steps, reference_steps=_scalars(ref), proxy=faults)
-    finally:
-        _finish(bench, obs)
     return obs
 
 
@@ -632,22 +612,20 @@ def duplicates(rig: str) -> Observation:
                 ("watchdog-feed", "to-drives", 300),
             )
         )
-    bench = Bench(_bench_rig(rig), bus_faults=faults, duration_s=RUN_S)
-    try:
-        bench.start()
-        bench.start_run()
-        _clean_run_outcome(bench, obs)
-        controller = bench.service.drives.health.rejected.get("repeated", 0)
-        drives = sum(d["rejected_frames"].get("repeated", 0) for d in bench.emulator.summary()["drives"])
-        syncs = bench.emulator.summary()["bus_rejected_frames"].get("repeated", 0)
+    with ScenarioStand(scenario_rig(rig), bus_faults=faults, duration_s=RUN_S) as stand:
+        stand.start_run()
+        _clean_run_outcome(stand, obs)
+        controller = stand.service.drives.health.rejected.get("repeated", 0)
+        drives = sum(d["rejected_frames"].get("repeated", 0) for d in stand.emulator.summary()["drives"])
+        syncs = stand.emulator.summary()["bus_rejected_frames"].get("repeated", 0)
         if "counter" in roles_of(rig).detects:
             obs.check(f"the controller rejected the repeated ENCODER frames ({controller})", controller >= 200)
             obs.check(f"the drives rejected the repeated commands ({drives})", drives >= 200)
             obs.check(f"the drives ignored the repeated SYNCs ({syncs})", syncs >= 100)
         else:  # no counters: a copy is the same value again; what counts is the result
             obs.details.update(repeated={"controller": controller, "drives": drives, "sample_requests": syncs})
-        _same_result(obs, rig, bench.service.last_result or {})
-        copies = sum(f["duplicated"] for f in bench.proxy.summary()["faults"])
+        _same_result(obs, rig, stand.service.last_result or {})
+        copies = sum(f["duplicated"] for f in stand.proxy.summary()["faults"])
         obs.observed = (
             (
                 f"{controller} repeats rejected by the controller, {drives} commands and {syncs} SYNCs by the "
@@ -660,8 +638,6 @@ def duplicates(rig: str) -> Observation:
                 + ("unchanged" if obs.passed else "changed")
             )
         )
-    finally:
-        _finish(bench, obs)
     return obs
 
 
@@ -669,7 +645,7 @@ def corrupted(rig: str) -> Observation:
     """7: every other ENCODER frame of node 1 has bits flipped: CRC rejects, fault after N."""
     if "crc" not in roles_of(rig).detects:
         return _corrupted_without_crc(rig)
-    limit = _bench_rig(rig).safety.bad_frame_limit  # type: ignore[union-attr]
+    limit = scenario_rig(rig).safety.bad_frame_limit  # type: ignore[union-attr]
     obs, outcome = _fault_run(
         rig,
         ("corrupted-frames",),
@@ -691,23 +667,20 @@ def _corrupted_without_crc(rig: str) -> Observation:
     from hil.faults.corruption import census
 
     obs = Observation()
-    bench = Bench(
-        _bench_rig(rig),
+    with ScenarioStand(
+        scenario_rig(rig),
         bus_faults=(
             f"corrupt:frame=encoder,node=1,direction=to-controller,bits=3,at_sync={fault_sync(rig)},burst=1,every=2",
         ),
         duration_s=RUN_S,
-    )
-    try:
-        bench.start()
-        bench.start_run()
-        outcome = _ends_safe(bench, obs)
+    ) as stand:
+        stand.start_run()
+        outcome = _ends_safe(stand, obs)
         rejected = {k: v for k, v in (outcome.rejected if outcome else {}).items() if v}
-        corrupted = bench.proxy.summary()["faults"][0]["corrupted"]
-    finally:
-        _finish(bench, obs, obs.details.get("stop_kind"))
+        corrupted = stand.proxy.summary()["faults"][0]["corrupted"]
+    _check_recorded(stand, obs, obs.details.get("stop_kind"))
     if outcome is not None and obs.details.get("stop_kind"):
-        period_s = _bench_rig(rig).period_s
+        period_s = scenario_rig(rig).period_s
         detected = _cycle_of(outcome.stop_reason, period_s)
         cycles = None if detected is None else detected - fault_cycle(rig)
         obs.details["time_to_safe_cycles"] = cycles
@@ -737,28 +710,24 @@ def spoofed(rig: str) -> Observation:
     if "crc" not in roles.detects:
         return _spoofed_without_crc(rig, roles)
     obs = Observation()
-    bench = Bench(
-        _bench_rig(rig),
+    with ScenarioStand(
+        scenario_rig(rig),
         bus_faults=(
             f"spoof:frame=encoder,node=2,direction=to-controller,as_id=0x181,at_sync={fault_sync(rig)},burst=10",
             f"spoof:frame=encoder,node=1,direction=to-controller,as_id=0x183,at_sync={fault_sync(rig)},burst=10",
         ),
         duration_s=RUN_S,
-    )
-    try:
-        bench.start()
-        bench.start_run()
-        _clean_run_outcome(bench, obs)
-        client = bench.service.drives.health
+    ) as stand:
+        stand.start_run()
+        _clean_run_outcome(stand, obs)
+        client = stand.service.drives.health
         obs.check(f"wrong-node payloads fail node 1's CRC ({client.rejected['crc']})", client.rejected["crc"] == 10)
         obs.check(f"the foreign node is seen and counted ({sorted(client.foreign_nodes)})", client.foreign_nodes == {3})
-        _same_result(obs, rig, bench.service.last_result or {})
+        _same_result(obs, rig, stand.service.last_result or {})
         obs.observed = (
             f"{client.rejected['crc']} CRC rejects, {client.rejected['unknown-id']} unknown ids, "
             f"foreign nodes {sorted(client.foreign_nodes)}; result unchanged"
         )
-    finally:
-        _finish(bench, obs)
     return obs
 
 
@@ -768,27 +737,23 @@ def _spoofed_without_crc(rig: str, roles: FrameRoles) -> Observation:
     seen, counted, and change nothing."""
     obs = Observation()
     foreign = min(roles.ids("sample", 3) or {0})
-    bench = Bench(
-        _bench_rig(rig),
+    with ScenarioStand(
+        scenario_rig(rig),
         bus_faults=(
             f"spoof:frame=encoder,node=1,direction=to-controller,as_id=0x{foreign:03X},at_sync={fault_sync(rig)},burst=10",
         ),
         duration_s=RUN_S,
-    )
-    try:
-        bench.start()
-        bench.start_run()
-        _clean_run_outcome(bench, obs)
-        client = bench.service.drives.health
+    ) as stand:
+        stand.start_run()
+        _clean_run_outcome(stand, obs)
+        client = stand.service.drives.health
         obs.check(f"the foreign node is seen and counted ({sorted(client.foreign_nodes)})", client.foreign_nodes == {3})
-        _same_result(obs, rig, bench.service.last_result or {})
+        _same_result(obs, rig, stand.service.last_result or {})
         obs.observed = (
             f"{client.rejected['unknown-id']} unknown ids, foreign nodes {sorted(client.foreign_nodes)}; "
             f"result unchanged. Node 2's payload as node 1's: n/a for {roles.protocol} (no CRC over the id: "
             "it is a reading of node 1)"
         )
-    finally:
-        _finish(bench, obs)
     return obs
 
 
@@ -796,37 +761,35 @@ def babbling(rig: str) -> Observation:
     """9: a node babbles on id 0x180 (the highest-priority id the controller's filters pass)."""
     obs = Observation()
     babble_id = roles_of(rig).babble_id
-    bench = Bench(
-        _bench_rig(rig),
+    with ScenarioStand(
+        scenario_rig(rig),
         bus_faults=(f"babble:id=0x{babble_id:03X},rate_hz=8000,direction=to-controller,at_s=0",),
         duration_s=RUN_S,
-    )
-    try:
-        bench.start()
-        bench.start_run()
+    ) as stand:
+        stand.start_run()
         # Safe either way: the run completes, or, when a host stall let the babble pile up
         # beyond what the bounded reads drain, it stops for lost ENCODER frames, drives safe.
-        bench.wait(
-            "the trajectory's end or a safe stop", lambda: bench.service.holding or bench.service.mode == "fault", 30.0
+        stand.wait(
+            "the trajectory's end or a safe stop", lambda: stand.service.holding or stand.service.mode == "fault", 30.0
         )
-        bench.wait("the run-end summary", lambda: bench.service.last_result is not None, 10.0)
-        outcome = bench.service.last_outcome
-        starved = bench.service.mode == "fault" and outcome is not None and outcome.stop_kind == "encoder-missing"
+        stand.wait("the run-end summary", lambda: stand.service.last_result is not None, 10.0)
+        outcome = stand.service.last_outcome
+        starved = stand.service.mode == "fault" and outcome is not None and outcome.stop_kind == "encoder-missing"
         if starved:
-            bench.wait("the drives zeroed and out of enabled", bench.drives_safe, 3.0)
+            stand.wait("the drives zeroed and out of enabled", stand.drives_safe, 3.0)
         obs.check(
             "the run completed, or stopped safely for lost ENCODER frames",
-            (bench.service.holding and bench.service.mode == "idle") or (starved and bench.drives_safe()),
+            (stand.service.holding and stand.service.mode == "idle") or (starved and stand.drives_safe()),
         )
-        client = bench.service.drives.health
-        anomalies = bench.events_of("rate-anomaly")
+        client = stand.service.drives.health
+        anomalies = stand.events_of("rate-anomaly")
         obs.check(
             f"babble counted as unknown ids ({client.rejected['unknown-id']})", client.rejected["unknown-id"] > 1000
         )
         obs.check("a rate-anomaly event", len(anomalies) >= 1)
-        busy_us = (bench.service.last_result or {}).get("busy_us_max")
+        busy_us = (stand.service.last_result or {}).get("busy_us_max")
         busy_ms = math.nan if busy_us is None else float(busy_us) / 1e3
-        bound_ms = bench.rig.loop.lockstep_deadline_s * 1e3 + 10.0  # the ENCODER wait, then at most 64 reads
+        bound_ms = stand.rig.loop.lockstep_deadline_s * 1e3 + 10.0  # the ENCODER wait, then at most 64 reads
         if busy_us is not None or not starved:
             obs.check(f"cycle time bounded (max {busy_ms:.1f} ms < {bound_ms:g} ms)", busy_ms < bound_ms)
         # else: starved before the trajectory's first cycle (the approach's cycles are not timed)
@@ -834,15 +797,12 @@ def babbling(rig: str) -> Observation:
             f"{client.rejected['unknown-id']} babble frames rejected, {len(anomalies)} rate-anomaly events, "
             f"max cycle {busy_ms:.2f} ms" + ("; starved after a stall: safe stop" if starved else "; completed")
         )
-        recording = _finish(bench, obs)
-        obs.check(
-            "the recording holds the rate-anomaly event",
-            recording is not None and any(e.message.get("kind") == "rate-anomaly" for e in recording.events),
-        )
-        return obs
-    except BaseException:
-        bench.close()
-        raise
+    recording = stand.recording
+    obs.check(
+        "the recording holds the rate-anomaly event",
+        recording is not None and any(e.message.get("kind") == "rate-anomaly" for e in recording.events),
+    )
+    return obs
 
 
 def wraparound(rig: str) -> Observation:
@@ -854,7 +814,7 @@ def wraparound(rig: str) -> Observation:
     # a signed field (CiA 402's INT32) wraps at +2**31 → −2**31: shift counts by half the range
     shift = modulus // 2 if roles.position_signed else 0
     obs = Observation()
-    base = _bench_rig(rig)
+    base = scenario_rig(rig)
     robot = load_robot(base.robot)
     q0 = start_state(robot.arm, load_trajectory(robot.trajectory, RUN_S), "on-trajectory")[0]
     # the home count that puts the start 1000 counts from the wrap, on the side joint 1 moves to
@@ -866,11 +826,9 @@ def wraparound(rig: str) -> Observation:
         start_count = modulus - 1000 if up else 1000
         near = (start_count - int(base.joints[0].counts_from_home(q0[0]))) % modulus
     joints = (replace(base.joints[0], home_count=near), base.joints[1])
-    bench = Bench(replace(base, joints=joints), duration_s=RUN_S)
-    try:
-        bench.start()
-        bench.start_run()
-        outcome = _clean_run_outcome(bench, obs)
+    with ScenarioStand(replace(base, joints=joints), duration_s=RUN_S) as stand:
+        stand.start_run()
+        outcome = _clean_run_outcome(stand, obs)
         q = outcome.run.q_rad[:, 0] if outcome else np.zeros(1)
         counts = [joints[0].counts_from_home(v) + near for v in (q.min(), q.max())]
         obs.check("the count crossed the wrap", (min(counts) + shift) // modulus != (max(counts) + shift) // modulus)
@@ -880,7 +838,7 @@ def wraparound(rig: str) -> Observation:
             f"no velocity spike (largest step {steps['dq_step_max']:.4f} = fault-free {ref['dq_step_max']:.4f})",
             steps["dq_step_max"] <= ref["dq_step_max"] * 1.0001,
         )
-        _same_result(obs, rig, bench.service.last_result or {})
+        _same_result(obs, rig, stand.service.last_result or {})
         bits = modulus.bit_length() - 1
         field = f"INT{bits}" if shift else f"mod 2**{bits}"
         obs.observed = (
@@ -888,15 +846,13 @@ def wraparound(rig: str) -> Observation:
             f"{(min(counts) + shift) % modulus - shift:.0f} → {(max(counts) + shift) % modulus - shift:.0f}); "
             "result unchanged"
         )
-    finally:
-        _finish(bench, obs)
     return obs
 
 
 def encoder_frozen(rig: str) -> Observation:
     """11: joint 1's encoder freezes at t = 0.5 s while the arm moves under the law's torque."""
     obs, outcome = _fault_run(rig, ("encoder-frozen",), emulator_faults=(f"encoder-freeze:joint=1,at_s={FAULT_AT_S}",))
-    window = round(_bench_rig(rig).safety.frozen_window_s / _bench_rig(rig).period_s)  # type: ignore[union-attr]
+    window = round(scenario_rig(rig).safety.frozen_window_s / scenario_rig(rig).period_s)  # type: ignore[union-attr]
     cycles = obs.details.get("time_to_safe_cycles")
     obs.check(
         f"within the plausibility window + 50 cycles ({window + 50})", cycles is not None and cycles <= window + 50
@@ -949,21 +905,19 @@ def controller_switch(rig: str) -> Observation:
     """14: set-controller pd (or the robot's other law: :func:`switch_target`) mid-motion: the
     torque moves over the blend, no step beyond the bound."""
     obs = Observation()
-    bench = Bench(_bench_rig(rig), duration_s=RUN_S)
-    try:
-        bench.start()
-        bench.start_run()
-        publisher = bench.service.publisher
+    with ScenarioStand(scenario_rig(rig), duration_s=RUN_S) as stand:
+        stand.start_run()
+        publisher = stand.service.publisher
         assert publisher is not None
         switch_at = fault_cycle(rig)
-        bench.wait(f"cycle {switch_at}", lambda: (publisher.last_cycle or 0) >= switch_at)
+        stand.wait(f"cycle {switch_at}", lambda: (publisher.last_cycle or 0) >= switch_at)
         target = switch_target(rig)
-        reply = bench.command("set-controller", {"controller": target})
+        reply = stand.command("set-controller", {"controller": target})
         obs.check("switch accepted", reply["ok"])
-        outcome = _clean_run_outcome(bench, obs)
+        outcome = _clean_run_outcome(stand, obs)
         steps = _steps(outcome)
         ref = reference(rig)
-        blend = max(1, round(bench.rig.service.switch_blend_s / bench.rig.period_s))
+        blend = max(1, round(stand.rig.service.switch_blend_s / stand.rig.period_s))
         # the bound: the law's own largest step plus 1/blend of the largest difference of the laws
         gap = law_gap_nm(rig, target)
         bound = ref["tau_step_max"] + gap / blend
@@ -976,8 +930,6 @@ def controller_switch(rig: str) -> Observation:
             f"{reply.get('message', '')}; largest step {steps['tau_step_max']:.2f} N·m over {steps['cycles']} cycles"
         )
         obs.details.update(steps=steps, reference_steps=_scalars(ref), bound_nm=bound, law_gap_nm=gap)
-    finally:
-        _finish(bench, obs)
     return obs
 
 
@@ -1003,24 +955,22 @@ class MisbehavingLaw:
 def bad_law_output(rig: str) -> Observation:
     """15: a law returning NaN, inf or 1e6 N·m: none of it reaches the bus."""
     obs = Observation()
-    robot = load_robot(_bench_rig(rig).robot)
-    base = load_controller(_bench_rig(rig).controller, robot)
-    lines, limit = [], _bench_rig(rig).joints[0].current_limit_a
+    robot = load_robot(scenario_rig(rig).robot)
+    base = load_controller(scenario_rig(rig).controller, robot)
+    lines, limit = [], scenario_rig(rig).joints[0].current_limit_a
     for value, kinds in (
         (math.nan, ("non-finite-torque",)),
         (math.inf, ("non-finite-torque",)),
         (1e6, ("torque-rate",)),
     ):
         misbehaving = MisbehavingLaw(base, value, fault_cycle(rig)).law()
-        bench = Bench(_bench_rig(rig), controller=misbehaving, duration_s=RUN_S)
-        try:
-            bench.start()
-            bench.start_run()
+        with ScenarioStand(scenario_rig(rig), controller=misbehaving, duration_s=RUN_S) as stand:
+            stand.start_run()
             sub = Observation()
-            outcome = _safe_stop(bench, sub, kinds)
-            seen = [abs(c) for _, node, c in bench.commands_seen if node == bench.rig.joints[0].node_id]
+            outcome = _safe_stop(stand, sub, kinds)
+            seen = [abs(c) for _, node, c in stand.commands_seen if node == stand.rig.joints[0].node_id]
             obs.checks += [(f"{value}: {name}", ok) for name, ok in sub.checks]
-            after = [c for t, node, c in bench.commands_seen]
+            after = [c for t, node, c in stand.commands_seen]
             obs.check(
                 f"{value}: no current command beyond the joint's limit reached the drives (max {max(seen):.3f} A)",
                 bool(seen) and max(seen) <= limit and all(math.isfinite(c) for c in after),
@@ -1028,8 +978,7 @@ def bad_law_output(rig: str) -> Observation:
             lines.append(f"{value}: {outcome.stop_kind if outcome else None}")
             obs.time_to_safe = sub.time_to_safe
             obs.time_to_safe_ms = sub.time_to_safe_ms
-        finally:
-            _finish(bench, obs, outcome.stop_kind if outcome else None)
+        _check_recorded(stand, obs, outcome.stop_kind if outcome else None)
     obs.observed = "; ".join(lines) + " — stopped before sending"
     return obs
 
@@ -1042,29 +991,27 @@ def _cycles_text(cycles: int | None) -> str:
 def bus_off(rig: str) -> Observation:
     """16: bus-off, then error frames: stop commanding, fault, no automatic resume."""
     obs = Observation()
-    bench = Bench(_bench_rig(rig), bus_faults=(f"bus-off:at_sync={fault_sync(rig)}",), duration_s=RUN_S)
-    outcome = None
-    try:
-        bench.start()
-        bench.start_run()
-        outcome = _safe_stop(bench, obs, ("bus-off",))
-        cleared = bench.command("clear-fault")
+    with ScenarioStand(
+        scenario_rig(rig), bus_faults=(f"bus-off:at_sync={fault_sync(rig)}",), duration_s=RUN_S
+    ) as stand:
+        stand.start_run()
+        outcome = _safe_stop(stand, obs, ("bus-off",))
+        cleared = stand.command("clear-fault")
         obs.check("clear-fault fails while the bus is off (the drives cannot answer)", not cleared["ok"])
-        bench.proxy.repair()
+        stand.proxy.repair()
         repaired = time.time()
         time.sleep(0.5)
-        obs.check("still in fault after the bus came back (no automatic resume)", bench.service.mode == "fault")
+        obs.check("still in fault after the bus came back (no automatic resume)", stand.service.mode == "fault")
         obs.check(
             "no current command reached the drives after the bus came back",
-            not [c for t, _, c in bench.commands_seen if t > repaired],
+            not [c for t, _, c in stand.commands_seen if t > repaired],
         )
         obs.check(
-            "clear-fault, then start, works again", bench.command("clear-fault")["ok"] and bench.command("start")["ok"]
+            "clear-fault, then start, works again", stand.command("clear-fault")["ok"] and stand.command("start")["ok"]
         )
-        blocked = bench.proxy.summary()["directions"]["to-drives"]["blocked"]
+        blocked = stand.proxy.summary()["directions"]["to-drives"]["blocked"]
         obs.observed += f"; {blocked} frames to the drives lost while off"
-    finally:
-        _finish(bench, obs, outcome.stop_kind if outcome else None)
+    _check_recorded(stand, obs, outcome.stop_kind if outcome else None)
     # error frames alone, beyond their limit within the window
     errors, _ = _fault_run(
         rig,

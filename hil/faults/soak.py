@@ -1,7 +1,7 @@
 """The soak: a long realtime run of the whole rig with a random fault every few seconds and
 random mode commands, then an account of every safe stop.
 
-One :class:`hil.faults.bench.Bench` in realtime timing, co-hosted (the controller's reads turn
+One :class:`hil.faults.stand.ScenarioStand` in realtime timing, co-hosted (the controller's reads turn
 the fault proxy and the emulator, no threads between them: the way ``hil serve --in-process``
 runs realtime), with its service on Zenoh, and ``hil record`` as a process of its own writing
 the MCAP file. Faults are drawn up front from a seeded generator, so that a soak can be
@@ -37,7 +37,7 @@ from typing import Any
 
 from drivers.rig import load_rig
 from hil.control.gains import gains_of
-from hil.faults.bench import Bench
+from hil.faults.stand import ScenarioStand
 from hil.host.machine import rss_mb
 from hil.host.parent_watch import child_env
 from hil.recording.reader import read_recording
@@ -174,14 +174,14 @@ class SoakReport:
 class _Operator:
     """Random mode commands, one every ``every_s``, from a thread of its own."""
 
-    def __init__(self, bench: Bench, every_s: float, seed: int, report: SoakReport) -> None:
-        self.bench, self.every_s, self.rng, self.report = bench, every_s, random.Random(seed + 1), report
+    def __init__(self, stand: ScenarioStand, every_s: float, seed: int, report: SoakReport) -> None:
+        self.stand, self.every_s, self.rng, self.report = stand, every_s, random.Random(seed + 1), report
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, name="soak-operator", daemon=True)
 
     def _send(self, verb: str, payload: dict[str, Any] | None = None) -> dict[str, Any]:
         self.report.commands[verb] = self.report.commands.get(verb, 0) + 1
-        reply = self.bench.command(verb, payload)
+        reply = self.stand.command(verb, payload)
         self.report.replies_refused += not reply["ok"]
         return reply
 
@@ -189,14 +189,14 @@ class _Operator:
         """Between runs: disable a hold, clear a fault, put the arm back at the task's start
         (by hand, as on a bench: a safe stop leaves it coasting) and start; while running: a
         random stop, controller switch, gain change or estop."""
-        service, rng = self.bench.service, self.rng
+        service, rng = self.stand.service, self.rng
         while not self.stop.wait(self.every_s):
             if service.mode in ("fault", "estop"):
                 self._send("clear-fault")
             elif service.mode == "idle" and service.holding:
                 self._send("stop")  # the hold ends, drives disabled
             elif service.mode == "idle":
-                self.bench.place_arm_at_start()
+                self.stand.place_arm_at_start()
                 time.sleep(0.05)
                 self._send("start")
             elif service.mode == "running":
@@ -239,7 +239,7 @@ def run_soak(
     path = workdir / "soak.mcap"
     # The recorder is a process of its own, as on a bench: in this one it would compete for
     # the interpreter lock with the realtime loop, the emulator and the proxy.
-    bench = Bench(
+    stand = ScenarioStand(
         rig,
         emulator_faults=[f.spec for f in faults if f.where == "emulator"],
         bus_faults=[f.spec for f in faults if f.where == "proxy"],
@@ -250,11 +250,9 @@ def run_soak(
         tap=False,
         cohosted=True,
     )
-    operator = _Operator(bench, command_every_s, seed, report)
+    operator = _Operator(stand, command_every_s, seed, report)
     began = time.monotonic()
-    recorder = None
-    try:
-        bench.start()
+    with stand:
         recorder = subprocess.Popen(
             [
                 sys.executable,
@@ -264,7 +262,7 @@ def run_soak(
                 "--rig",
                 rig.name,
                 "--zenoh-endpoint",
-                bench.endpoint_address,
+                stand.endpoint_address,
                 str(path),
             ],
             stdout=subprocess.DEVNULL,
@@ -272,29 +270,28 @@ def run_soak(
             text=True,
             env=child_env(),
         )  # no orphan if we die
-        assert recorder.stderr is not None
-        while not recorder.stderr.readline().startswith("hil record: ready"):
-            if recorder.poll() is not None:
-                raise RuntimeError("hil record exited before it was ready")
-        time.sleep(0.5)
-        report.rss_mb_start = rss_mb()
-        bench.start_run()
-        operator.start()
-        while time.monotonic() - began < duration_s:
+        try:
+            assert recorder.stderr is not None
+            while not recorder.stderr.readline().startswith("hil record: ready"):
+                if recorder.poll() is not None:
+                    raise RuntimeError("hil record exited before it was ready")
             time.sleep(0.5)
-            bench.clear_events()  # the recording keeps them; the bench's own list would grow
-        operator.join()
-        report.rss_mb_end = rss_mb()
-        report.runs = bench.service.run_number
-        publisher = bench.service.publisher
-        report.dropped_samples = publisher.dropped if publisher is not None else 0
-    finally:
-        operator.join()
-        time.sleep(0.5)  # the last events on their way
-        if recorder is not None:
+            report.rss_mb_start = rss_mb()
+            stand.start_run()
+            operator.start()
+            while time.monotonic() - began < duration_s:
+                time.sleep(0.5)
+                stand.clear_events()  # the recording keeps them; the stand's own list would grow
+            operator.join()
+            report.rss_mb_end = rss_mb()
+            report.runs = stand.service.run_number
+            publisher = stand.service.publisher
+            report.dropped_samples = publisher.dropped if publisher is not None else 0
+        finally:
+            operator.join()
+            time.sleep(0.5)  # the last events on their way
             recorder.send_signal(signal.SIGINT)  # it closes the file properly
             recorder.communicate(timeout=60)
-        bench.close()
     report.recording = str(path)
     recording = read_recording(path)
     report.recorded_events = len(recording.events)

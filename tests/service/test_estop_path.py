@@ -1,5 +1,5 @@
 """The estop's own path and the command path's promises, on a whole rig over real Zenoh
-sessions on loopback (:class:`hil.faults.bench.Bench`, co-hosted realtime SCARA: the loop
+sessions on loopback (:class:`hil.faults.stand.ScenarioStand`, co-hosted realtime SCARA: the loop
 paced at 1 kHz, the emulator turned by its reads, the service on Zenoh, a client session).
 
 - an estop reaches the loop and is answered whatever else the command path is doing: a start
@@ -25,7 +25,7 @@ import zenoh
 
 import hil.service.controller_service as controller_service
 from drivers.rig import load_rig
-from hil.faults.bench import Bench
+from hil.faults.stand import ScenarioStand
 from hil.loop.controller_loop import LoopRequest
 from hil.service.endpoint import COMMAND_QUEUE, DEADLINE_SHARE, MAX_TIMEOUT_S, deadline_of
 from hil.telemetry.keys import RigKeys
@@ -35,13 +35,15 @@ ESTOP_BOUND_S = 0.5
 
 
 @pytest.fixture
-def bench() -> Iterator[Bench]:
+def bench() -> Iterator[ScenarioStand]:
     rig = replace(load_rig("scara"), timing="realtime")
-    with Bench(rig, duration_s=20.0, record=False, tap=False, cohosted=True) as made:
+    with ScenarioStand(rig, duration_s=20.0, record=False, tap=False, cohosted=True) as made:
         yield made
 
 
-def send(bench: Bench, verb: str, payload: Any = None, timeout_s: float = 15.0, raw: bytes | None = None) -> Any:
+def send(
+    bench: ScenarioStand, verb: str, payload: Any = None, timeout_s: float = 15.0, raw: bytes | None = None
+) -> Any:
     """A query as ``hil cmd`` sends it (timeout in the attachment); returns zenoh's handler."""
     body = raw if raw is not None else json.dumps(payload or {}).encode()
     priority = zenoh.Priority.REAL_TIME if verb == "estop" else zenoh.Priority.INTERACTIVE_HIGH
@@ -68,7 +70,7 @@ def replies(handler: Any) -> list[dict[str, Any]]:
     return out
 
 
-def estop(bench: Bench, reason: str = "test") -> tuple[dict[str, Any], float]:
+def estop(bench: ScenarioStand, reason: str = "test") -> tuple[dict[str, Any], float]:
     """Send an estop; its one reply and the seconds it took."""
     sent = time.monotonic()
     got = replies(send(bench, "estop", {"reason": reason}))
@@ -77,13 +79,13 @@ def estop(bench: Bench, reason: str = "test") -> tuple[dict[str, Any], float]:
     return got[0], took
 
 
-def start_running(bench: Bench, payload: Any = None) -> None:
+def start_running(bench: ScenarioStand, payload: Any = None) -> None:
     reply = replies(send(bench, "start", payload))
     assert len(reply) == 1 and reply[0]["ok"], reply
     bench.wait_mode(["running"])
 
 
-def never_enabled_after(bench: Bench, since: int) -> bool:
+def never_enabled_after(bench: ScenarioStand, since: int) -> bool:
     """No run started after run ``since`` (the drives were not enabled for one)."""
     return bench.service.run_number == since and all(s == "disabled/none" for s in bench.drive_states())
 

@@ -237,7 +237,7 @@ def test_decoders_take_any_bytes(name, property_settings):
 
 
 def test_codec_cases_run_and_meet_the_target():
-    from hil.bench.codec import TARGET_NS, time_ns
+    from hil.benchmarks.codec import TARGET_NS, time_ns
 
     cases = c.codec_cases(c.cyclic_mapping(1, True, True))
     assert {frame for frame, _ in cases} >= {"SYNC", "RPDO1", "TPDO1", "TPDO2", "EMCY", "HEARTBEAT"}

@@ -28,7 +28,7 @@ from drivers.odrive.codec import (
     ProcedureResult,
     Version,
 )
-from hil.bench.codec import TARGET_NS, time_ns
+from hil.benchmarks.codec import TARGET_NS, time_ns
 
 PAYLOADS = st.binary(min_size=0, max_size=8)
 

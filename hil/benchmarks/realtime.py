@@ -1,5 +1,5 @@
 """``hil bench realtime``: the SCARA's 20-s task paced by the wall clock at 1 kHz, on the SCARA
-rig of each drive protocol (:data:`hil.bench.lockstep.PROTOCOL_RIGS`: hil-drive, cia402,
+rig of each drive protocol (:data:`hil.benchmarks.lockstep.PROTOCOL_RIGS`: hil-drive, cia402,
 odrive), side by side in one run.
 
 Emulator and controller share one process over python-can's virtual bus (this host has no
@@ -29,7 +29,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from hil.bench.lockstep import PROTOCOL_RIGS
+from hil.benchmarks.lockstep import PROTOCOL_RIGS
 from hil.loop.realtime import SPIN_NS, choose_realtime, query_limits, realtime_thread, sleep_until
 from hil.loop.session import plan_run, resolve_rig, run_in_process
 from hil.loop.timing import TIMING_KEYS

@@ -5,7 +5,14 @@ from __future__ import annotations
 
 import pytest
 
-from hil.bench.telemetry import RUN_KEYS, TARGET_US, benchmark_telemetry, count_gaps, format_telemetry, summarise_runs
+from hil.benchmarks.telemetry import (
+    RUN_KEYS,
+    TARGET_US,
+    benchmark_telemetry,
+    count_gaps,
+    format_telemetry,
+    summarise_runs,
+)
 
 
 @pytest.mark.parametrize(
@@ -129,7 +136,7 @@ def test_the_table():
 
 
 def test_a_stopped_run_is_repeated_and_kept_aside(monkeypatch):
-    import hil.bench.telemetry as bench
+    import hil.benchmarks.telemetry as bench
 
     tries = {"without": 0, "with": 0}
 

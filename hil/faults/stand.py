@@ -5,7 +5,7 @@ service, on a real Zenoh session over loopback, recorded to MCAP.
 
     ControllerService ── virtual "<id>-ctl" ── ProxyPump(FaultProxy) ── virtual "<id>-drv" ── Emulator
           │ (ServiceEndpoint: telemetry, events, cmd/*)
-    Zenoh hub tcp/127.0.0.1:<free port>  ◀── Recorder (MCAP) ── and the bench's own event subscriber
+    Zenoh hub tcp/127.0.0.1:<free port>  ◀── Recorder (MCAP) ── and the stand's own event subscriber
 
 Every part is the production code; only the buses are python-can's in-process ``virtual``
 (this host has no kernel CAN: the process scenarios, which need one, run over vcan0 in the VM).
@@ -64,13 +64,13 @@ def faults_of(specs: Sequence[str | FaultSpec]) -> list[FaultSpec]:
     return [parse_fault(spec) if isinstance(spec, str) else spec for spec in specs]
 
 
-class Bench:
+class ScenarioStand:
     """One rig, its emulator, a fault proxy, the controller service, a recorder.
 
     Parameters
     ----------
     rig
-        Rig name or file, or a loaded rig (its bus is replaced by the bench's virtual buses).
+        Rig name or file, or a loaded rig (its bus is replaced by the stand's virtual buses).
     emulator_faults, bus_faults
         Faults of the emulator (:mod:`plant_emulator.faults`) and of the proxy
         (:mod:`hil.faults.proxy`), as ``--fault`` text or specs.
@@ -125,7 +125,6 @@ class Bench:
         self.rig = replace(base, bus=replace(base.bus, interface="virtual", channel=f"{name}-ctl"))
         self.robot = load_robot(self.rig.robot)
         self.trajectory = load_trajectory(self.robot.trajectory, duration_s)
-        q0, dq0 = start_state(self.robot.arm, self.trajectory, start)
         law = (
             controller
             if isinstance(controller, Controller)
@@ -134,17 +133,45 @@ class Bench:
         self.keys = RigKeys(self.rig.name)
         self.workdir = workdir or Path(tempfile.mkdtemp(prefix="hil-faults-"))
         self.recording_path = self.workdir / f"{name}.mcap" if record else None
+        #: The recording read back by :meth:`close` (None before, or without one).
+        self.recording: Recording | None = None
+        self._closed = False
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
+        self._service_thread: threading.Thread | None = None
+        self._recorder_thread: threading.Thread | None = None
+        self._build_buses(name, start, faults_of(emulator_faults), faults_of(bus_faults), seed, tap, cohosted)
+        self.service = ControllerService(
+            self.rig, self._controller_bus, controller=law, trajectory=self.trajectory, start=start
+        )
+        self._open_zenoh(router)
+        self.recorder: Recorder | None = None
+        self.recorder_summary: dict[str, Any] | None = None
+        self._service_shutdown = threading.Event()
+
+    def _build_buses(
+        self,
+        name: str,
+        start: str,
+        emulator_faults: list[FaultSpec],
+        bus_faults: list[FaultSpec],
+        seed: int,
+        tap: bool,
+        cohosted: bool,
+    ) -> None:
+        """The emulator on the drives' channel ``<name>-drv``, the fault proxy between it and the
+        controller's channel ``<name>-ctl`` (a pump thread, or turned by the controller's reads
+        when ``cohosted``), and the tap on the drives' side."""
+        q0, dq0 = start_state(self.robot.arm, self.trajectory, start)
         # the drive side
         self._drive_bus = LeanVirtualBus(channel=f"{name}-drv")
         self._proxy_drive_bus = LeanVirtualBus(channel=f"{name}-drv")
-        self.emulator = Emulator(self.rig, self.robot, self._drive_bus, q0, dq0, faults=faults_of(emulator_faults))
+        self.emulator = Emulator(self.rig, self.robot, self._drive_bus, q0, dq0, faults=emulator_faults)
         # the proxy, and the controller's side of it
         self._proxy_controller_bus = LeanVirtualBus(channel=f"{name}-ctl")
         #: The rig protocol's frames by role (what the proxy's faults and the tap act on).
         self.roles: FrameRoles = frame_roles(self.rig)
-        self.proxy = FaultProxy(faults_of(bus_faults), seed=seed, roles=self.roles)
+        self.proxy = FaultProxy(bus_faults, seed=seed, roles=self.roles)
         self.pump: ProxyPump | None = None
         # No receive filters here: python-can filters a virtual bus in software and would drop
         # the error frames that SocketCAN delivers past the id filters (CAN_RAW_ERR_FILTER).
@@ -166,29 +193,29 @@ class Bench:
         #: (monotonic [s], node, current [A]) of every valid command (CURRENT_CMD, RPDO1,
         #: Set_Input_Torque) seen on the drives' side, as the motor current it amounts to.
         self.commands_seen: list[tuple[float, int, float]] = []
-        self.service = ControllerService(
-            self.rig, self._controller_bus, controller=law, trajectory=self.trajectory, start=start
-        )
-        # Zenoh: the service's session listens, the bench and the recorder connect (or all
-        # three connect to a router)
+
+    def _open_zenoh(self, router: str | None) -> None:
+        """The service's session listens, the stand and the recorder connect (or all three
+        connect to ``router``); the stand subscribes to the rig's events."""
         endpoint = router or f"tcp/127.0.0.1:{free_tcp_port()}"
         #: Where the other sessions connect (the hub's listening endpoint, or the router).
         self.endpoint_address = endpoint
-        self.hub = open_session(default_config(endpoint, CONNECT if router else LISTEN), "fault bench hub")
-        self.client = open_session(default_config(endpoint, CONNECT), "fault bench client")
+        self.hub = open_session(default_config(endpoint, CONNECT if router else LISTEN), "scenario stand hub")
+        self.client = open_session(default_config(endpoint, CONNECT), "scenario stand client")
         self._zenoh_config = default_config(endpoint, CONNECT)
         self.events: list[dict[str, Any]] = []
         self._events_lock = threading.Lock()
         self._subscriber: Any = self.client.declare_subscriber(self.keys.events, self._on_event)
-        self.endpoint = ServiceEndpoint(self.service, self.hub, estop_priority=rt_priority)
-        self.recorder: Recorder | None = None
-        self.recorder_summary: dict[str, Any] | None = None
-        self._service_shutdown = threading.Event()
+        self.endpoint = ServiceEndpoint(self.service, self.hub, estop_priority=self.rt_priority)
 
     # -- life cycle ------------------------------------------------------------------------
 
-    def __enter__(self) -> "Bench":
-        self.start()
+    def __enter__(self) -> "ScenarioStand":
+        try:
+            self.start()
+        except BaseException:
+            self.close()  # what did start is stopped; the error goes on
+            raise
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -205,12 +232,12 @@ class Bench:
         self.emulator.poll(0.0)
         if self.pump is not None:
             pump = self.pump
-            self._thread(lambda: self.emulator.serve(self._stop.is_set), "bench-emulator")
-            self._thread(lambda: pump.serve(self._stop.is_set), "bench-proxy")
+            self._thread(lambda: self.emulator.serve(self._stop.is_set), "stand-emulator")
+            self._thread(lambda: pump.serve(self._stop.is_set), "stand-proxy")
         if self._tap_bus is not None:
-            self._thread(self._tap, "bench-tap")
+            self._thread(self._tap, "stand-tap")
         self.endpoint.start()
-        self._service_thread = threading.Thread(target=self._serve, name="bench-service", daemon=True)
+        self._service_thread = threading.Thread(target=self._serve, name="stand-service", daemon=True)
         self._service_thread.start()
         if self.recording_path is not None:
             ready = threading.Event()
@@ -220,7 +247,7 @@ class Bench:
             def record() -> None:
                 self.recorder_summary = recorder.run(on_ready=ready.set)
 
-            self._recorder_thread = threading.Thread(target=record, name="bench-recorder", daemon=True)
+            self._recorder_thread = threading.Thread(target=record, name="stand-recorder", daemon=True)
             self._recorder_thread.start()
             if not ready.wait(WAIT_S):
                 raise RuntimeError("the recorder did not get ready")
@@ -234,18 +261,23 @@ class Bench:
 
     def close(self) -> Recording | None:
         """Stop everything (the service first: its drives end disabled); returns the recording
-        read back, or None without one."""
+        read back (also kept as :attr:`recording`), or None without one. A second call only
+        returns it again."""
+        if self._closed:
+            return self.recording
+        self._closed = True
         self._service_shutdown.set()
-        self._service_thread.join(WAIT_S)
+        if self._service_thread is not None:
+            self._service_thread.join(WAIT_S)
         self.endpoint.close()
-        recording = None
         if self.recorder is not None:
             time.sleep(0.2)  # the last events on their way
-            self.recorder.request_stop("bench closed")
-            self._recorder_thread.join(WAIT_S)
+            self.recorder.request_stop("stand closed")
+            if self._recorder_thread is not None:
+                self._recorder_thread.join(WAIT_S)
             self.recorder = None
             assert self.recording_path is not None
-            recording = read_recording(self.recording_path)
+            self.recording = read_recording(self.recording_path)
         self._stop.set()
         for thread in self._threads:
             thread.join(WAIT_S)
@@ -261,7 +293,7 @@ class Bench:
         ):
             if bus is not None:
                 bus.shutdown()
-        return recording
+        return self.recording
 
     # -- observing -------------------------------------------------------------------------
 

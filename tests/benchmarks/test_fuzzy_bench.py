@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import time
 
-from hil.bench.fuzzy import benchmark_fuzzy, format_fuzzy, time_callable
+from hil.benchmarks.fuzzy import benchmark_fuzzy, format_fuzzy, time_callable
 
 
 def test_time_callable_measures_a_known_delay() -> None:

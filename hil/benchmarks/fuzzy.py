@@ -1,6 +1,6 @@
 """``hil bench fuzzy``: timing of the fuzzy evaluators (SEED_NOTES 000-11: measure, do not assume).
 
-``hil bench fuzzy`` (or ``python -m hil.bench.fuzzy``) prints the median and 99th-percentile time
+``hil bench fuzzy`` (or ``python -m hil.benchmarks.fuzzy``) prints the median and 99th-percentile time
 per call of the compiled paths used in the control loop. Speed targets are judged from these
 numbers, not asserted by timed tests.
 """

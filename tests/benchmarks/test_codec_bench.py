@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from hil.bench.codec import PROTOCOL_CASES, TARGET_NS, benchmark_codec, codec_cases, format_codec, time_ns
+from hil.benchmarks.codec import PROTOCOL_CASES, TARGET_NS, benchmark_codec, codec_cases, format_codec, time_ns
 from hil.cli import main
 
 FRAMES = ("SYNC", "CURRENT_CMD", "ENCODER", "STATUS", "DRIVE_CONTROL", "VELOCITY")

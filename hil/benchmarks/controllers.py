@@ -16,7 +16,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from hil.bench.opcount import count_operations, counting
+from hil.benchmarks.opcount import count_operations, counting
 from hil.control import Controller, load_controller
 from hil.control.registry import PAPER_CONTROLLERS, controller_path
 from hil.trajectories import OPERATIONAL, Reference, load_trajectory
@@ -64,7 +64,7 @@ def _batch_timer(controller: Controller, cases: list[Case]) -> Callable[[], floa
 
 
 def operation_counts(controller: Controller, case: Case) -> dict[str, int]:
-    """Arithmetic operations of one evaluation on ``case`` (see :mod:`hil.bench.opcount`).
+    """Arithmetic operations of one evaluation on ``case`` (see :mod:`hil.benchmarks.opcount`).
 
     Generated fuzzy evaluators keep ``math`` in their own globals, which get the counting shim.
     """

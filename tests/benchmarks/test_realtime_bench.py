@@ -4,8 +4,8 @@ import os
 
 import pytest
 
-from hil.bench.lockstep import PROTOCOL_RIGS
-from hil.bench.realtime import WATCHDOG_FAULTS, benchmark_realtime, format_realtime, realtime_run
+from hil.benchmarks.lockstep import PROTOCOL_RIGS
+from hil.benchmarks.realtime import WATCHDOG_FAULTS, benchmark_realtime, format_realtime, realtime_run
 from hil.loop.realtime import DEFAULT_PRIORITY, query_limits
 
 

@@ -1,6 +1,6 @@
 """``hil bench estop``: how long an estop takes to put zero current on the bus, over Zenoh.
 
-One realtime SCARA rig at 1 kHz, co-hosted (:class:`hil.faults.bench.Bench`: the emulator
+One realtime SCARA rig at 1 kHz, co-hosted (:class:`hil.faults.stand.ScenarioStand`: the emulator
 turned by the controller's reads, as ``hil serve --in-process`` runs realtime), its service on
 a Zenoh session listening on loopback and a client session connected to it, in this process,
 so both sides read the same monotonic clock. Per try the client sends ``estop`` and takes
@@ -36,7 +36,7 @@ import zenoh
 
 from drivers.rig import load_rig
 from hil.control.gains import gains_of
-from hil.faults.bench import Bench
+from hil.faults.stand import ScenarioStand
 from hil.telemetry.keys import RigKeys
 
 #: Commands sent at once in the ``flood`` situation.
@@ -114,13 +114,13 @@ def loopback_rtt_us(session: zenoh.Session, client: zenoh.Session, tries: int) -
         queryable.undeclare()
 
 
-def _flood_payloads(bench: Bench, count: int, rng: random.Random) -> list[tuple[str, dict[str, Any]]]:
-    gains = gains_of(bench.service.controller)
+def _flood_payloads(stand: ScenarioStand, count: int, rng: random.Random) -> list[tuple[str, dict[str, Any]]]:
+    gains = gains_of(stand.service.controller)
     choices: list[tuple[str, dict[str, Any]]] = [
         ("start", {"duration_s": 600}),  # refused (running), after its trajectory is checked
         ("set-gains", gains),  # a bumpless switch to the same gains
-        ("set-trajectory", {"trajectory": bench.trajectory.name}),  # refused while running
-        ("set-controller", {"controller": bench.service.controller.name}),
+        ("set-trajectory", {"trajectory": stand.trajectory.name}),  # refused while running
+        ("set-controller", {"controller": stand.service.controller.name}),
     ]
     return [rng.choice(choices) for _ in range(count)]
 
@@ -130,17 +130,17 @@ class _NotInSituation(Exception):
     the try does not measure its situation; its reason is kept."""
 
 
-def _reset(bench: Bench, keys: RigKeys) -> None:
+def _reset(stand: ScenarioStand, keys: RigKeys) -> None:
     """Put the arm back at the task's start by hand (it coasted), as an operator would, and
     clear the fault or estop."""
-    bench.place_arm_at_start()
-    cleared = _command(bench.client, keys.command("clear-fault"))
+    stand.place_arm_at_start()
+    cleared = _command(stand.client, keys.command("clear-fault"))
     if not cleared or not cleared["ok"]:
         raise RuntimeError(f"clear-fault refused: {cleared}")
 
 
-def _one_try(bench: Bench, situation: str, rng: random.Random, keys: RigKeys) -> dict[str, Any]:
-    service, client = bench.service, bench.client
+def _one_try(stand: ScenarioStand, situation: str, rng: random.Random, keys: RigKeys) -> dict[str, Any]:
+    service, client = stand.service, stand.client
     if situation != "idle":
         # the duration every time: a start without one runs the previous start's trajectory
         payload = {"duration_s": 0.1 if situation == "holding" else RUN_S}
@@ -148,19 +148,19 @@ def _one_try(bench: Bench, situation: str, rng: random.Random, keys: RigKeys) ->
         if not reply or not reply["ok"]:
             raise RuntimeError(f"start refused: {reply}")
         if situation == "holding":
-            bench.wait("holding", lambda: service.holding or service.mode == "fault")
+            stand.wait("holding", lambda: service.holding or service.mode == "fault")
         time.sleep(rng.uniform(0.05, 0.3))
         if not (service.holding if situation == "holding" else service.mode == "running"):
             reason = service.stop_reason
-            bench.wait(
+            stand.wait(
                 f"the safe stop (mode {service.mode}, holding {service.holding})",
-                lambda: bench.drives_safe() and service.mode in ("fault", "idle"),
+                lambda: stand.drives_safe() and service.mode in ("fault", "idle"),
             )
-            _reset(bench, keys)
+            _reset(stand, keys)
             raise _NotInSituation(str(reason))
     flood: list[Any] = []
     if situation == "flood":
-        flood = [_query(client, keys.command(verb), payload) for verb, payload in _flood_payloads(bench, FLOOD, rng)]
+        flood = [_query(client, keys.command(verb), payload) for verb, payload in _flood_payloads(stand, FLOOD, rng)]
     sent_ns = time.monotonic_ns()
     reply = _reply_of(_query(client, keys.command("estop"), {"reason": f"bench {situation}"}))
     replied_ns = time.monotonic_ns()
@@ -175,8 +175,8 @@ def _one_try(bench: Bench, situation: str, rng: random.Random, keys: RigKeys) ->
         "flood_busy": sum(bool(r and r.get("busy")) for r in replies),
         "flood_ok": sum(bool(r and r["ok"]) for r in replies),
     }
-    bench.wait("estop", lambda: service.mode == "estop" and bench.drives_safe())
-    _reset(bench, keys)
+    stand.wait("estop", lambda: service.mode == "estop" and stand.drives_safe())
+    _reset(stand, keys)
     return outcome
 
 
@@ -203,10 +203,10 @@ def benchmark_estop(tries: int = 100, seed: int = 1, rt_priority: int = 50) -> d
         "flood": FLOOD,
         "load_1min_before": os.getloadavg()[0],
     }
-    with Bench(rig, duration_s=20.0, record=False, tap=False, cohosted=True, rt_priority=rt_priority) as bench:
+    with ScenarioStand(rig, duration_s=20.0, record=False, tap=False, cohosted=True, rt_priority=rt_priority) as stand:
         keys = RigKeys(rig.name)
-        results["service_realtime"] = bench.service_realtime_line
-        results["rtt_us"] = loopback_rtt_us(bench.hub, bench.client, max(tries, 100))
+        results["service_realtime"] = stand.service_realtime_line
+        results["rtt_us"] = loopback_rtt_us(stand.hub, stand.client, max(tries, 100))
         results["target_us"] = 2 * results["period_us"] + results["rtt_us"]["p99"]
         results["situations"] = {}
         results["not_in_situation"] = []
@@ -214,7 +214,7 @@ def benchmark_estop(tries: int = 100, seed: int = 1, rt_priority: int = 50) -> d
             outcomes: list[dict[str, Any]] = []
             for _ in range(3 * tries):
                 try:
-                    outcomes.append(_one_try(bench, situation, rng, keys))
+                    outcomes.append(_one_try(stand, situation, rng, keys))
                 except _NotInSituation as stopped:
                     results["not_in_situation"].append(f"{situation}: {stopped}")
                 if len(outcomes) == tries:
@@ -227,7 +227,7 @@ def benchmark_estop(tries: int = 100, seed: int = 1, rt_priority: int = 50) -> d
                     key: sum(o[f"flood_{key}"] for o in outcomes) for key in ("ok", "busy", "unanswered")
                 }
             results["situations"][situation] = entry
-        results["busy_replies"] = bench.endpoint.busy_replies
+        results["busy_replies"] = stand.endpoint.busy_replies
     results["load_1min_after"] = os.getloadavg()[0]
     return results
 

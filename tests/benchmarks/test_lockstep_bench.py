@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from hil.bench.lockstep import fidelity, format_lockstep, relative_differences
+from hil.benchmarks.lockstep import fidelity, format_lockstep, relative_differences
 from hil.control import available_controllers
 
 

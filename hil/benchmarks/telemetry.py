@@ -316,13 +316,13 @@ def _free_port() -> int:
 
 
 class _Subscriber:
-    """The subscriber process (``python -m hil.bench.telemetry ENDPOINT RIG``), its stdout
+    """The subscriber process (``python -m hil.benchmarks.telemetry ENDPOINT RIG``), its stdout
     read line by line."""
 
     def __init__(self, endpoint: str, rig: str) -> None:
         self.rig = rig
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "hil.bench.telemetry", endpoint, rig], stdout=subprocess.PIPE, text=True
+            [sys.executable, "-m", "hil.benchmarks.telemetry", endpoint, rig], stdout=subprocess.PIPE, text=True
         )
         self.lines: list[str] = []
         assert self.process.stdout is not None
@@ -370,7 +370,7 @@ class _Subscriber:
 
 
 def subscriber_main(argv: list[str]) -> int:
-    """``python -m hil.bench.telemetry ENDPOINT RIG``: count the state samples of the rig
+    """``python -m hil.benchmarks.telemetry ENDPOINT RIG``: count the state samples of the rig
     until told ``done`` on :func:`control_key` (and nothing came for :data:`QUIET_S`), then
     print one JSON line: ``received``, ``gaps``, ``missing`` (over all runs), ``runs``,
     ``stats_dropped`` (the sum of the stats' ``telemetry_dropped``), ``stats_messages``."""

@@ -4,7 +4,7 @@ asserted (a timed test would pass or fail with the machine's load)."""
 
 from __future__ import annotations
 
-from hil.bench.batch import benchmark_batch, candidates, format_batch
+from hil.benchmarks.batch import benchmark_batch, candidates, format_batch
 from hil.cli.bench import SUITES
 from hil.control import load_controller
 from hil.control.registry import PAPER_CONTROLLERS
