@@ -37,16 +37,26 @@ SUBCOMMANDS = {
         "hil.cli.drives",
         "bring-up: hil drives scan lists what answers on the bus next to the rig (commands nothing)",
     ),
-    "bench": (
-        "hil.cli.bench",
-        "benchmarks that print and keep numbers: controllers, fuzzy, simulate, codec, lockstep, realtime",
-    ),
+    "bench": ("hil.cli.bench", "benchmarks that print and keep numbers"),
 }
+
+#: Subcommands whose line in ``hil --help`` ends with the names of a registry of theirs, read when
+#: the help is printed (a new suite shows without an edit here): subcommand → (module, registry).
+LISTED = {"bench": ("hil.cli.bench", "SUITES")}
+
+
+def _help_line(name: str) -> str:
+    """The one-line help of subcommand ``name``, with the names of its registry if it has one."""
+    text = SUBCOMMANDS[name][1]
+    if name in LISTED:
+        module, registry = LISTED[name]
+        text += ": " + ", ".join(getattr(importlib.import_module(module), registry))
+    return text
 
 
 def _usage() -> str:
     lines = ["usage: hil COMMAND [ARGS] (hil COMMAND --help for each)", "", "commands:"]
-    lines += [f"  {name:<10} {text}" for name, (_, text) in SUBCOMMANDS.items()]
+    lines += [f"  {name:<10} {_help_line(name)}" for name in SUBCOMMANDS]
     return "\n".join(lines)
 
 

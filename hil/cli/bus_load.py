@@ -15,7 +15,7 @@ from dataclasses import asdict
 
 from drivers.busload import DEFAULT_MAX_LOAD, BusLoad, rig_bus_load
 from drivers.rig import load_rig
-from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, run
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, add_rig_argument, run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -23,7 +23,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
         prog="hil bus-load", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--rig", required=True, metavar="FILE|NAME", help="rig name (scara, cicese) or file")
+    add_rig_argument(parser, required=True, metavar="FILE|NAME", help="rig name (scara, cicese) or file")
     parser.add_argument(
         "--max-load",
         type=float,

@@ -42,7 +42,7 @@ from typing import Any
 
 import zenoh
 
-from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, duration, run
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, add_rig_argument, duration, run
 from hil.monitor.discovery import RigDiscoveryError, controller_alive, discover_rig
 from hil.telemetry.keys import VERBS, RigKeys, check_rig_name
 from hil.telemetry.messages import JSON_ENCODING
@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "args", nargs="*", metavar="ARG", help="key=value pairs of the payload, or the verb's main value"
     )
-    parser.add_argument("--rig", help="rig name (default: the rig whose controller is alive, else scara)")
+    add_rig_argument(parser, default=None, help="rig name (default: the rig whose controller is alive, else scara)")
     parser.add_argument("--json-payload", metavar="JSON", help="a JSON object the key=value pairs are added to")
     parser.add_argument(
         "--timeout",

@@ -45,6 +45,94 @@ def add_debug_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
 
 
+# -- the rig and its bus: every subcommand's --rig, --can, --realtime and --lockstep --------------
+
+#: What ``--rig`` takes where a subcommand says no more of it.
+RIG_HELP = "rig name or file"
+#: What ``--can`` means where a subcommand says no more of it (the controller's bus).
+CAN_HELP = "bus, e.g. socketcan:vcan0 (default: the rig's)"
+#: ``--realtime`` and ``--lockstep`` as each side of the bus paces itself: the controller sends
+#: the SYNC, the plant (the emulator) follows it or the clock.
+TIMING_HELP = {
+    "controller": ("pace by the wall clock", "one period per SYNC, back to back"),
+    "plant": (
+        "the plant follows the monotonic clock",
+        "the plant advances one period per SYNC (default: the rig's timing)",
+    ),
+}
+
+
+def add_rig_argument(
+    parser: argparse.ArgumentParser,
+    *,
+    default: str | None = "scara",
+    required: bool = False,
+    help: str | None = None,
+    metavar: str | None = None,
+) -> None:
+    """``--rig``: a rig of ``configs/rigs/`` by name, or a rig file (``args.rig``).
+
+    Parameters
+    ----------
+    default
+        The rig without ``--rig`` (None: none, the subcommand decides).
+    required
+        ``--rig`` must be given (``default`` is then unused).
+    help
+        What the rig is for in this subcommand (default: :data:`RIG_HELP` and the default).
+    metavar
+        Shown for the value (default: ``RIG``).
+    """
+    text = help or (f"{RIG_HELP} (default: {default})" if default is not None else RIG_HELP)
+    extra = {"metavar": metavar} if metavar else {}
+    if required:
+        parser.add_argument("--rig", required=True, help=text, **extra)
+    else:
+        parser.add_argument("--rig", default=default, help=text, **extra)
+
+
+def add_bus_arguments(
+    parser: argparse.ArgumentParser,
+    *,
+    can_help: str = CAN_HELP,
+    metavar: str = "INTERFACE:CHANNEL",
+    checked: bool = False,
+    timing: str | None = None,
+) -> None:
+    """``--can INTERFACE:CHANNEL`` in place of the rig's bus (``args.can``, None: the rig's),
+    and with ``timing`` the exclusive ``--realtime`` / ``--lockstep`` in place of the rig's
+    timing (``args.timing``: ``"realtime"``, ``"lockstep"`` or None for the rig's; see
+    :func:`realtime_flag`). As python-can's ``can.cli.add_bus_arguments``, one definition for
+    every subcommand that opens a rig's bus.
+
+    Parameters
+    ----------
+    can_help
+        What the bus is in this subcommand (default: :data:`CAN_HELP`).
+    metavar
+        Shown for the value.
+    checked
+        Refuse a malformed value while parsing (:func:`can_channel`); otherwise the subcommand
+        checks it when it opens the bus.
+    timing
+        ``"controller"`` or ``"plant"``: the side whose pacing the flags set (their help,
+        :data:`TIMING_HELP`); None: no timing flags.
+    """
+    extra: dict[str, Callable[[str], str]] = {"type": can_channel} if checked else {}
+    parser.add_argument("--can", metavar=metavar, help=can_help, **extra)
+    if timing is None:
+        return
+    realtime_help, lockstep_help = TIMING_HELP[timing]
+    group = parser.add_mutually_exclusive_group()
+    group.add_argument("--realtime", dest="timing", action="store_const", const="realtime", help=realtime_help)
+    group.add_argument("--lockstep", dest="timing", action="store_const", const="lockstep", help=lockstep_help)
+
+
+def realtime_flag(args: argparse.Namespace) -> bool | None:
+    """``--realtime`` (True), ``--lockstep`` (False) or neither (None: the rig's timing)."""
+    return None if args.timing is None else args.timing == "realtime"
+
+
 def run(
     command: Callable[[argparse.Namespace], int],
     args: argparse.Namespace,

@@ -20,7 +20,15 @@ import sys
 import time
 from typing import Any, Callable
 
-from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, bounded_float, can_channel, run
+from hil.cli.common import (
+    ArgumentParser,
+    UsageError,
+    add_bus_arguments,
+    add_debug_flag,
+    add_rig_argument,
+    bounded_float,
+    run,
+)
 
 #: action → (``module:function`` of its ``main(argv) -> int``, one-line help).
 ACTIONS: dict[str, tuple[str, str]] = {
@@ -88,10 +96,10 @@ def build_scan_parser() -> argparse.ArgumentParser:
     parser = ArgumentParser(
         prog="hil drives scan", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument(
-        "--can", type=can_channel, metavar="INTERFACE:CHANNEL", help="the bus, e.g. socketcan:can0 (default: the rig's)"
+    add_bus_arguments(parser, can_help="the bus, e.g. socketcan:can0 (default: the rig's)", checked=True)
+    add_rig_argument(
+        parser, default=None, help="rig name or file to compare with (its protocol is the default --protocol)"
     )
-    parser.add_argument("--rig", help="rig name or file to compare with (its protocol is the default --protocol)")
     parser.add_argument("--protocol", choices=tuple(PROTOCOLS), help="drive protocol (default: the rig's)")
     parser.add_argument(
         "--listen",

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from drivers.rig import Rig, load_rig
-from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, output_file, run
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, add_rig_argument, output_file, run
 
 PROG = "hil drives dbc"
 #: One line for ``hil drives``' list of actions.
@@ -49,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def configure_parser(parser: argparse.ArgumentParser) -> None:
     """Add ``hil drives dbc``'s arguments to ``parser``."""
-    parser.add_argument("--rig", required=True, help="rig name or file, e.g. scara-cia402")
+    add_rig_argument(parser, required=True, help="rig name or file, e.g. scara-cia402")
     parser.add_argument("--out", type=output_file(".dbc"), metavar="FILE.dbc", help="write here (default: stdout)")
     add_debug_flag(parser)
 

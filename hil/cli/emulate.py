@@ -23,7 +23,15 @@ from typing import Any
 
 from drivers.rig import load_rig
 from drivers.transport import BusOpenError, open_bus, parse_can_spec
-from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, on_stop_signals, run
+from hil.cli.common import (
+    ArgumentParser,
+    UsageError,
+    add_bus_arguments,
+    add_debug_flag,
+    add_rig_argument,
+    on_stop_signals,
+    run,
+)
 from hil.host.machine import rss_mb
 from hil.host.parent_watch import watch_parent
 from hil.run.start import StartError, TrajectoryError, start_state
@@ -52,27 +60,8 @@ READY = f"{PROG}: ready"
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil emulate``."""
     parser = ArgumentParser(prog=PROG, description=__doc__)
-    parser.add_argument(
-        "--rig", required=True, help="rig name (scara, scara-cia402, scara-odrive, cicese, ...) or file"
-    )
-    parser.add_argument(
-        "--can", metavar="INTERFACE:CHANNEL", help="bus to serve (default: the rig's, e.g. socketcan:vcan0)"
-    )
-    timing = parser.add_mutually_exclusive_group()
-    timing.add_argument(
-        "--realtime",
-        dest="timing",
-        action="store_const",
-        const="realtime",
-        help="the plant follows the monotonic clock",
-    )
-    timing.add_argument(
-        "--lockstep",
-        dest="timing",
-        action="store_const",
-        const="lockstep",
-        help="the plant advances one period per SYNC (default: the rig's timing)",
-    )
+    add_rig_argument(parser, required=True, help="rig name (scara, scara-cia402, scara-odrive, cicese, ...) or file")
+    add_bus_arguments(parser, can_help="bus to serve (default: the rig's, e.g. socketcan:vcan0)", timing="plant")
     parser.add_argument("--start", help="on-trajectory | hanging | Q1,Q2 [rad], at rest (default: the robot's)")
     parser.add_argument(
         "--trajectory", help="trajectory whose start --start on-trajectory means (default: the robot's)"

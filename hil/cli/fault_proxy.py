@@ -18,7 +18,7 @@ import threading
 from typing import Any
 
 from drivers.transport import BusOpenError, open_bus, parse_can_spec
-from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, on_stop_signals, run, seed
+from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, add_rig_argument, on_stop_signals, run, seed
 from hil_common.fault_spec import FaultSpec, FaultSpecError, load_fault_file, parse_fault
 
 PROG = "hil fault-proxy"
@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="a fault KIND:key=value,... (repeatable; applied after --faults, in order)",
     )
     parser.add_argument("--faults", metavar="FILE", help="a scenario file of [[fault]] tables (configs/faults/*.toml)")
-    parser.add_argument("--rig", default="scara", help="the rig whose drive protocol the frames speak (default scara)")
+    add_rig_argument(parser, help="the rig whose drive protocol the frames speak (default scara)")
     parser.add_argument("--seed", type=seed, default=0, help="seed of every random choice, 0..2**32-1 (default 0)")
     parser.add_argument("--json", action="store_true", help="print the summary as one JSON object on stdout")
     add_debug_flag(parser)

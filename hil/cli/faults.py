@@ -16,7 +16,7 @@ import argparse
 import json
 import sys
 
-from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, can_channel, run
+from hil.cli.common import ArgumentParser, UsageError, add_bus_arguments, add_debug_flag, add_rig_argument, run
 
 PROG = "hil faults"
 
@@ -29,17 +29,16 @@ def build_parser() -> argparse.ArgumentParser:
     run_parser.add_argument("scenarios", nargs="*", metavar="N|NAME", help="scenario numbers or names (default: all)")
     run_parser.add_argument("--list", action="store_true", help="list the scenarios and exit")
     run_parser.add_argument("--json", action="store_true", help="one JSON object per scenario on stdout")
-    run_parser.add_argument(
-        "--rig",
-        default="scara",
+    add_rig_argument(
+        run_parser,
         help="rig of the scenarios, on its protocol (the process scenarios start `hil emulate` "
         "and `hil run` on it): a SCARA or CICESE rig with [safety] (default scara)",
     )
-    run_parser.add_argument(
-        "--can",
+    add_bus_arguments(
+        run_parser,
+        can_help="kernel CAN channel for the process scenarios (socketcan:vcan0); it must exist",
         metavar="socketcan:CHANNEL",
-        type=can_channel,
-        help="kernel CAN channel for the process scenarios (socketcan:vcan0); it must exist",
+        checked=True,
     )
     add_debug_flag(run_parser)
     return parser

@@ -43,6 +43,7 @@ from hil.cli.common import (
     ArgumentParser,
     UsageError,
     add_debug_flag,
+    add_rig_argument,
     bounded_float,
     bounded_int,
     duration,
@@ -85,7 +86,7 @@ MIN_RING, MAX_RING = 16, JSON_FIFO
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil monitor``."""
     parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rig", help="rig name (default: the rig whose controller is alive, else scara)")
+    add_rig_argument(parser, default=None, help="rig name (default: the rig whose controller is alive, else scara)")
     parser.add_argument("--json", action="store_true", help="print every sample and message as a JSON line, no view")
     parser.add_argument(
         "--rate",

@@ -30,7 +30,9 @@ from hil.cli.common import (
     MAX_WALL_DURATION_S,
     ArgumentParser,
     UsageError,
+    add_bus_arguments,
     add_debug_flag,
+    add_rig_argument,
     bounded_float,
     duration,
     on_stop_signals,
@@ -60,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--overwrite", action="store_true", help="replace an existing OUT.mcap (not one another recorder is writing)"
     )
-    parser.add_argument("--rig", default="scara", help="record hil/RIG/** (default: scara)")
+    add_rig_argument(parser, help="record hil/RIG/** (default: scara)")
     parser.add_argument(
         "--duration",
         type=duration(MAX_WALL_DURATION_S),
@@ -78,11 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"with --until-run-end: keep recording S seconds after the event, in [0, {MAX_GRACE_S:g}] "
         f"(default {GRACE_S})",
     )
-    parser.add_argument(
-        "--can",
-        metavar="INTERFACE:CHANNEL",
-        help="also record every frame of this CAN bus, passively (e.g. socketcan:vcan0)",
-    )
+    add_bus_arguments(parser, can_help="also record every frame of this CAN bus, passively (e.g. socketcan:vcan0)")
     parser.add_argument("--json", action="store_true", help="print a JSON summary on stdout at the end")
     add_zenoh_arguments(parser)
     add_debug_flag(parser)

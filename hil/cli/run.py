@@ -15,7 +15,16 @@ from typing import Any
 
 from drivers.interface import DriveError, RigMismatchError
 from drivers.transport import BusOpenError, parse_can_spec
-from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, duration, run
+from hil.cli.common import (
+    ArgumentParser,
+    UsageError,
+    add_bus_arguments,
+    add_debug_flag,
+    add_rig_argument,
+    duration,
+    realtime_flag,
+    run,
+)
 from hil.cli.simulate import format_table
 from hil.control import PairingError
 from hil.loop.realtime import (
@@ -42,7 +51,7 @@ RUN_INPUT_ERRORS: tuple[type[BaseException], ...] = (
 
 def add_run_arguments(parser: argparse.ArgumentParser, default_rig: str | None = "scara") -> None:
     """Arguments shared by ``hil run`` and ``hil demo``."""
-    parser.add_argument("--rig", default=default_rig, help=f"rig name or file (default: {default_rig})")
+    add_rig_argument(parser, default=default_rig)
     parser.add_argument("--controller", help="controller name or file (default: the rig's)")
     parser.add_argument("--trajectory", help="trajectory name or file (default: the robot's paper task)")
     parser.add_argument(
@@ -51,10 +60,7 @@ def add_run_arguments(parser: argparse.ArgumentParser, default_rig: str | None =
         metavar="S",
         help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the robot's)",
     )
-    parser.add_argument("--can", metavar="INTERFACE:CHANNEL", help="bus, e.g. socketcan:vcan0 (default: the rig's)")
-    timing = parser.add_mutually_exclusive_group()
-    timing.add_argument("--realtime", action="store_true", default=None, help="pace by the wall clock")
-    timing.add_argument("--lockstep", dest="realtime", action="store_false", help="one period per SYNC, back to back")
+    add_bus_arguments(parser, timing="controller")
     parser.add_argument(
         "--ideal-sensors",
         action="store_true",
@@ -102,13 +108,13 @@ def plan_from_args(args: argparse.Namespace) -> RunPlan:
     """The run the arguments ask for, checked."""
     if args.can is not None:
         checked_can_spec(args.can)
-    rig = resolve_rig(args.rig, args.can, args.realtime)
+    rig = resolve_rig(args.rig, args.can, realtime_flag(args))
     if args.duration is not None and args.duration < rig.period_s:
         raise UsageError(
             f"--duration {args.duration:g} s is shorter than rig {rig.name}'s control period ({rig.period_s:g} s)"
         )
     emulated_bus = rig.bus.interface == "virtual" or rig.bus.channel.startswith("vcan")
-    if rig.timing == "lockstep" and args.realtime is None and not emulated_bus:
+    if rig.timing == "lockstep" and args.timing is None and not emulated_bus:
         # Lockstep sends the next SYNC as soon as a cycle is done: right for the emulator, wrong
         # for real drives, which expect one SYNC per period.
         raise UsageError(

@@ -17,7 +17,17 @@ import threading
 import can
 
 from drivers.rig import Rig
-from hil.cli.common import ArgumentParser, UsageError, add_debug_flag, duration, on_stop_signals, run
+from hil.cli.common import (
+    ArgumentParser,
+    UsageError,
+    add_bus_arguments,
+    add_debug_flag,
+    add_rig_argument,
+    duration,
+    on_stop_signals,
+    realtime_flag,
+    run,
+)
 from hil.cli.run import RUN_INPUT_ERRORS, checked_can_spec, realtime_choice
 from hil.loop.realtime import realtime_thread
 from hil.loop.session import open_controller_bus, resolve_rig
@@ -40,7 +50,7 @@ READY = f"{PROG}: ready"
 def build_parser() -> argparse.ArgumentParser:
     """Arguments of ``hil serve``."""
     parser = ArgumentParser(prog=PROG, description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--rig", default="scara", help="rig name or file (default: scara)")
+    add_rig_argument(parser)
     parser.add_argument("--controller", help="the first run's controller (default: the rig's)")
     parser.add_argument("--trajectory", help="the first run's trajectory (default: the robot's paper task)")
     parser.add_argument(
@@ -49,10 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help=f"run length [s], in (0, {MAX_DURATION_S:g}] (default: the trajectory's)",
     )
-    parser.add_argument("--can", metavar="INTERFACE:CHANNEL", help="bus, e.g. socketcan:vcan0 (default: the rig's)")
-    timing = parser.add_mutually_exclusive_group()
-    timing.add_argument("--realtime", action="store_true", default=None, help="pace by the wall clock")
-    timing.add_argument("--lockstep", dest="realtime", action="store_false", help="one period per SYNC, back to back")
+    add_bus_arguments(parser, timing="controller")
     parser.add_argument("--ideal-sensors", action="store_true", help="as hil run (the emulator must say so too)")
     parser.add_argument(
         "--in-process",
@@ -93,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
 def _serve(args: argparse.Namespace) -> int:
     if args.can is not None:
         checked_can_spec(args.can)
-    rig = resolve_rig(args.rig, args.can, args.realtime)
+    rig = resolve_rig(args.rig, args.can, realtime_flag(args))
     if args.duration is not None and args.duration < rig.period_s:
         raise UsageError(
             f"--duration {args.duration:g} s is shorter than rig {rig.name}'s control period ({rig.period_s:g} s)"
