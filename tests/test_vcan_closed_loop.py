@@ -7,7 +7,6 @@ Python is ~50× slower, so the runs are short and the timeouts generous.
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 import time
@@ -15,23 +14,15 @@ from dataclasses import replace
 
 import can
 import pytest
+from helpers import CAN_SPEC, CHANNEL, NEEDS_VCAN
 
 from drivers.client import CONTROLLER_FILTERS, DriveClient
 from drivers.protocol import DriveState, FaultCode, FunctionCode, NodeCodec
-from drivers.transport import open_bus, socketcan_available
+from drivers.transport import open_bus
 from hil.cli.demo import EMULATOR_READY_S, wait_ready
 from hil.loop.session import plan_run, resolve_rig, run_in_process, run_plan
 
-CHANNEL = os.environ.get("HIL_VCAN", "vcan0")
-CAN_SPEC = f"socketcan:{CHANNEL}"
-
-pytestmark = [
-    pytest.mark.vcan,
-    pytest.mark.skipif(
-        not socketcan_available(CHANNEL),
-        reason=f"no SocketCAN interface {CHANNEL} ($HIL_VCAN) here; run `bash tests/vcan_vm.sh`",
-    ),
-]
+pytestmark = NEEDS_VCAN
 
 #: Keys that measure the machine rather than the run.
 MACHINE_KEYS = ("wall_s", "compute_us_median", "rss_mb_start", "rss_mb_end", "can")

@@ -5,23 +5,13 @@ each protocol's SCARA rig. Marked ``vcan``: they run where vcan0 exists, and in 
 
 from __future__ import annotations
 
-import os
-
 import pytest
+from helpers import CHANNEL, NEEDS_VCAN
 
-from drivers.transport import socketcan_available
 from hil.faults.catalogue import SCENARIOS
 from hil.faults.runner import format_table, run_one
 
-CHANNEL = os.environ.get("HIL_VCAN", "vcan0")
-
-pytestmark = [
-    pytest.mark.vcan,
-    pytest.mark.skipif(
-        not socketcan_available(CHANNEL),
-        reason=f"no SocketCAN interface {CHANNEL} ($HIL_VCAN) here; run `bash tests/vcan_vm.sh`",
-    ),
-]
+pytestmark = NEEDS_VCAN
 
 
 @pytest.mark.parametrize("rig", ["scara", "scara-cia402", "scara-odrive"])

@@ -17,7 +17,6 @@ that changes a lockstep figure).
 from __future__ import annotations
 
 import json
-import os
 import re
 import statistics
 import subprocess
@@ -26,21 +25,13 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers import CAN_SPEC, CHANNEL, NEEDS_VCAN
 
-from drivers.transport import socketcan_available
 from hil.cli.demo import EMULATOR_READY_S, wait_ready
 
-CHANNEL = os.environ.get("HIL_VCAN", "vcan0")
-CAN_SPEC = f"socketcan:{CHANNEL}"
 REPO = Path(__file__).resolve().parents[1]
 
-pytestmark = [
-    pytest.mark.vcan,
-    pytest.mark.skipif(
-        not socketcan_available(CHANNEL),
-        reason=f"no SocketCAN interface {CHANNEL} ($HIL_VCAN) here; run `bash tests/vcan_vm.sh`",
-    ),
-]
+pytestmark = NEEDS_VCAN
 
 #: Of the task, per protocol [s]: 300 cycles of the SCARA at 1 kHz.
 DURATION_S = 0.3

@@ -9,17 +9,15 @@ timeouts).
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import pytest
 import zenoh
+from helpers import CAN_SPEC, NEEDS_VCAN
 
-from drivers.transport import socketcan_available
 from hil.cli.demo import READY_TIMEOUT_S, wait_ready
 from hil.loop.session import plan_run, resolve_rig, run_in_process
 from hil.telemetry import state
@@ -27,16 +25,7 @@ from hil.telemetry.keys import RigKeys
 from hil.telemetry.zenoh_session import CONNECT, default_config, open_session
 from hil_common import CONFIG_DIR
 
-CHANNEL = os.environ.get("HIL_VCAN", "vcan0")
-CAN_SPEC = f"socketcan:{CHANNEL}"
-
-pytestmark = [
-    pytest.mark.vcan,
-    pytest.mark.skipif(
-        not socketcan_available(CHANNEL),
-        reason=f"no SocketCAN interface {CHANNEL} ($HIL_VCAN) here; run `bash tests/vcan_vm.sh`",
-    ),
-]
+pytestmark = NEEDS_VCAN
 
 
 def wait_for(condition, timeout_s: float, what: str):

@@ -24,7 +24,7 @@ LISTEN_S = 0.25
 _channels = itertools.count()
 
 
-class Bench:
+class ScannedEmulator:
     """The emulator of ``emulated`` and a scan bus on one virtual channel."""
 
     def __init__(self, emulated: Rig, boot_first: bool = False) -> None:
@@ -48,11 +48,11 @@ class Bench:
 
 
 @pytest.fixture
-def bench() -> Iterator[Callable[..., Bench]]:
-    made: list[Bench] = []
+def scanned() -> Iterator[Callable[..., ScannedEmulator]]:
+    made: list[ScannedEmulator] = []
 
-    def make(emulated: Rig, boot_first: bool = False) -> Bench:
-        made.append(Bench(emulated, boot_first))
+    def make(emulated: Rig, boot_first: bool = False) -> ScannedEmulator:
+        made.append(ScannedEmulator(emulated, boot_first))
         return made[-1]
 
     yield make
@@ -81,9 +81,9 @@ def _wrong_identity(rig: Rig) -> Rig:
 
 
 @pytest.mark.parametrize("name", RIGS)
-def test_every_drive_of_the_rig_found_and_matching(bench: Callable[..., Bench], name: str) -> None:
+def test_every_drive_of_the_rig_found_and_matching(scanned: Callable[..., ScannedEmulator], name: str) -> None:
     rig = load_rig(RIGS[name])
-    found = bench(rig).scan(rig, name)
+    found = scanned(rig).scan(rig, name)
     assert sorted(found) == [1, 2]
     for node, joint in zip((1, 2), ("joint1", "joint2")):
         assert found[node].expected == "yes" and found[node].joint == joint and found[node].seen
@@ -103,9 +103,11 @@ def test_every_drive_of_the_rig_found_and_matching(bench: Callable[..., Bench], 
         ("odrive", "idle", "hw 4.4.58, fw 0.6.10, protocol 2"),
     ],
 )
-def test_what_each_protocol_reports(bench: Callable[..., Bench], name: str, state: str, identity: str) -> None:
+def test_what_each_protocol_reports(
+    scanned: Callable[..., ScannedEmulator], name: str, state: str, identity: str
+) -> None:
     rig = load_rig(RIGS[name])
-    node1 = bench(rig).scan(rig, name)[1]
+    node1 = scanned(rig).scan(rig, name)[1]
     assert node1.state == state
     assert node1.identity.startswith(identity)
     if name == "hil-drive":
@@ -113,9 +115,9 @@ def test_what_each_protocol_reports(bench: Callable[..., Bench], name: str, stat
 
 
 @pytest.mark.parametrize("name", RIGS)
-def test_a_silent_drive_is_missing(bench: Callable[..., Bench], name: str) -> None:
+def test_a_silent_drive_is_missing(scanned: Callable[..., ScannedEmulator], name: str) -> None:
     rig = load_rig(RIGS[name])
-    b = bench(rig)
+    b = scanned(rig)
     b.emulator.drive_set.silent[1] = True  # joint2's transceiver is dead
     found = b.scan(rig, name)
     assert found[1].expected == "yes"
@@ -131,18 +133,18 @@ def test_a_silent_drive_is_missing(bench: Callable[..., Bench], name: str) -> No
         ("odrive", "hardware 3.6.56 (rig: 4.4.58)"),
     ],
 )
-def test_a_wrong_identity_is_a_mismatch(bench: Callable[..., Bench], name: str, difference: str) -> None:
+def test_a_wrong_identity_is_a_mismatch(scanned: Callable[..., ScannedEmulator], name: str, difference: str) -> None:
     rig = load_rig(RIGS[name])
-    found = bench(_wrong_identity(rig)).scan(rig, name)
+    found = scanned(_wrong_identity(rig)).scan(rig, name)
     assert found[1].expected == "mismatch"
     assert len(found[1].differences) == 1 and found[1].differences[0].startswith(difference)
     assert found[2].expected == "yes"
 
 
 @pytest.mark.parametrize("name", RIGS)
-def test_a_foreign_node_is_listed_and_the_rigs_missing(bench: Callable[..., Bench], name: str) -> None:
+def test_a_foreign_node_is_listed_and_the_rigs_missing(scanned: Callable[..., ScannedEmulator], name: str) -> None:
     rig = load_rig(RIGS[name])
-    found = bench(_move_node(rig, 1, 5)).scan(rig, name)
+    found = scanned(_move_node(rig, 1, 5)).scan(rig, name)
     assert [(n, f.expected, f.joint) for n, f in found.items()] == [
         (1, "yes", "joint1"),
         (2, "missing", "joint2"),
@@ -151,14 +153,14 @@ def test_a_foreign_node_is_listed_and_the_rigs_missing(bench: Callable[..., Benc
 
 
 @pytest.mark.parametrize("name", RIGS)
-def test_without_a_rig_every_node_is_foreign(bench: Callable[..., Bench], name: str) -> None:
-    found = bench(load_rig(RIGS[name])).scan(None, name)
+def test_without_a_rig_every_node_is_foreign(scanned: Callable[..., ScannedEmulator], name: str) -> None:
+    found = scanned(load_rig(RIGS[name])).scan(None, name)
     assert sorted(found) == [1, 2] and {f.expected for f in found.values()} == {"no"}
 
 
-def test_cia402_probe_finds_a_node_whose_boot_up_was_missed(bench: Callable[..., Bench]) -> None:
+def test_cia402_probe_finds_a_node_whose_boot_up_was_missed(scanned: Callable[..., ScannedEmulator]) -> None:
     rig = load_rig("scara-cia402")
-    b = bench(_move_node(rig, 1, 42), boot_first=True)  # 0x1017 = 0: no heartbeats, boot-ups long gone
+    b = scanned(_move_node(rig, 1, 42), boot_first=True)  # 0x1017 = 0: no heartbeats, boot-ups long gone
     plain = b.scan(rig, "cia402")
     assert sorted(plain) == [1, 2] and plain[1].expected == "yes" and plain[2].expected == "missing"
     assert plain[1].state == "no heartbeat, switch on disabled"  # the rig's node, read by SDO all the same
@@ -167,19 +169,19 @@ def test_cia402_probe_finds_a_node_whose_boot_up_was_missed(bench: Callable[...,
     assert probed[42].identity.endswith("serial 1002")
 
 
-def test_scanning_commands_nothing(bench: Callable[..., Bench]) -> None:
+def test_scanning_commands_nothing(scanned: Callable[..., ScannedEmulator]) -> None:
     """After a scan the drives are where they were: hil-drive's emulator saw no frame at all."""
     rig = load_rig("scara")
-    b = bench(rig)
+    b = scanned(rig)
     b.scan(rig, "hil-drive")
     assert b.emulator.syncs == 0
     assert all(not d.enabled for d in b.emulator.drives)
     assert sum(b.emulator.drive_set.bus_rejected.values()) == 0
 
 
-def test_bad_frames_under_a_status_id_are_not_believed(bench: Callable[..., Bench]) -> None:
+def test_bad_frames_under_a_status_id_are_not_believed(scanned: Callable[..., ScannedEmulator]) -> None:
     rig = load_rig("scara")
-    b = bench(rig)
+    b = scanned(rig)
     b.emulator_bus.send(can.Message(arbitration_id=0x280 + 9, is_extended_id=False, data=bytes(8)))  # CRC wrong
     found = b.scan(rig, "hil-drive")
     assert 9 not in found

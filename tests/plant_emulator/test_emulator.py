@@ -12,6 +12,7 @@ from typing import Any, Callable, Iterator
 
 import can
 import pytest
+from helpers import T0_S, ControllerEnd, FakeClock
 
 from drivers.protocol import (
     ENCODER_MODULUS,
@@ -33,67 +34,17 @@ from plant_emulator.emulator import Emulator
 
 _CHANNELS = itertools.count()
 Q0 = (0.5, -1.0)
-T0_S = 100.0
 
 
-class FakeClock:
-    """A fake monotonic clock [s]: it moves only by :meth:`advance`."""
-
-    def __init__(self, now_s: float = T0_S) -> None:
-        self.now_s = now_s
-
-    def __call__(self) -> float:
-        return self.now_s
-
-    def advance(self, dt_s: float) -> None:
-        self.now_s += dt_s
-
-
-class Bench:
-    """An emulator and the controller's end of the same virtual bus."""
+class EmulatorUnderTest(ControllerEnd):
+    """An emulator and the controller's end of the same virtual bus, the arm at rest at ``q0``."""
 
     def __init__(self, rig: Rig, robot: Robot, timing: str, q0: tuple[float, float] = Q0) -> None:
-        channel = f"test-emulator-{next(_CHANNELS)}"
-        self.rig, self.robot = rig, robot
-        self.clock = FakeClock()
-        self.controller = can.Bus(interface="virtual", channel=channel)
-        self.emulator_bus = can.Bus(interface="virtual", channel=channel)
-        self.emulator = Emulator(rig, robot, self.emulator_bus, q0, (0.0, 0.0), timing=timing, clock=self.clock)
-        self.codecs = [NodeCodec(j.node_id) for j in rig.joints]
-        self.alive = 0
-
-    def close(self) -> None:
-        self.controller.shutdown()
-        self.emulator_bus.shutdown()
-
-    def send(self, arbitration_id: int, data: bytes, poll: bool = True, **flags: Any) -> None:
-        self.controller.send(
-            can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
-            if not flags
-            else can.Message(arbitration_id=arbitration_id, data=data, **flags)
-        )
-        if poll:
-            self.emulator.poll(0.0)
-
-    def control(self, command: ControlCommand, node_index: int | None = None) -> None:
-        for index, codec in enumerate(self.codecs):
-            if node_index is None or index == node_index:
-                self.send(codec.drive_control_id, codec.encode_drive_control(command))
-
-    def command(self, currents_a: tuple[float, float]) -> None:
-        for codec, current in zip(self.codecs, currents_a):
-            self.send(codec.current_cmd_id, codec.encode_current_cmd(current, self.alive))
-        self.alive += 1
+        super().__init__(rig, robot, q0, (0.0, 0.0), timing)
 
     def sync(self, counter: int) -> list[EncoderFrame]:
         self.send(FunctionCode.SYNC, encode_sync(counter))
         return self.encoders()
-
-    def frames(self) -> list[can.Message]:
-        out = []
-        while (msg := self.controller.recv(0.0)) is not None:
-            out.append(msg)
-        return out
 
     def encoders(self) -> list[EncoderFrame]:
         return [
@@ -128,11 +79,11 @@ def scara() -> tuple[Rig, Robot]:
 
 
 @pytest.fixture
-def bench(scara: tuple[Rig, Robot]) -> Iterator[Callable[..., Bench]]:
-    made: list[Bench] = []
+def emulator_end(scara: tuple[Rig, Robot]) -> Iterator[Callable[..., EmulatorUnderTest]]:
+    made: list[EmulatorUnderTest] = []
 
-    def make(timing: str = "lockstep", rig: Rig | None = None, q0: tuple[float, float] = Q0) -> Bench:
-        b = Bench(rig or scara[0], scara[1], timing, q0)
+    def make(timing: str = "lockstep", rig: Rig | None = None, q0: tuple[float, float] = Q0) -> EmulatorUnderTest:
+        b = EmulatorUnderTest(rig or scara[0], scara[1], timing, q0)
         made.append(b)
         return b
 
@@ -151,8 +102,8 @@ def _hand(robot: Robot, q: Any, dq: Any, tau: tuple[float, float], steps: list[f
 # -- STATUS ----------------------------------------------------------------------------------
 
 
-def test_first_poll_sends_every_drives_status_then_every_status_period(bench):
-    b = bench()
+def test_first_poll_sends_every_drives_status_then_every_status_period(emulator_end):
+    b = emulator_end()
     assert b.frames() == []  # constructing sends nothing
     b.emulator.poll(0.0)
     first = b.statuses()
@@ -175,8 +126,8 @@ def test_first_poll_sends_every_drives_status_then_every_status_period(bench):
     assert b.frames() == []
 
 
-def test_state_changes_and_refused_enable_send_status_at_once(bench):
-    b = bench()
+def test_state_changes_and_refused_enable_send_status_at_once(emulator_end):
+    b = emulator_end()
     b.emulator.poll(0.0)
     b.frames()
     b.control(ControlCommand.ENABLE, 0)
@@ -204,8 +155,8 @@ def test_state_changes_and_refused_enable_send_status_at_once(bench):
 # -- lockstep --------------------------------------------------------------------------------
 
 
-def test_lockstep_equals_rk4_by_hand_under_a_constant_command(bench):
-    b = bench()
+def test_lockstep_equals_rk4_by_hand_under_a_constant_command(emulator_end):
+    b = emulator_end()
     b.control(ControlCommand.ENABLE)
     b.frames()
     first = b.sync(0)  # plant time starts here, no integration
@@ -227,10 +178,10 @@ def test_lockstep_equals_rk4_by_hand_under_a_constant_command(bench):
     assert q != Q0
 
 
-def test_lockstep_plant_saturates_torque_at_the_robot_limits(bench, scara):
+def test_lockstep_plant_saturates_torque_at_the_robot_limits(emulator_end, scara):
     rig = scara[0]
     strong = replace(rig, joints=(replace(rig.joints[0], current_limit_a=30.0), rig.joints[1]))  # 600 N·m > 333
-    b = bench(rig=strong)
+    b = emulator_end(rig=strong)
     b.control(ControlCommand.ENABLE)
     b.sync(0)
     b.command((30.0, 0.0))
@@ -240,11 +191,11 @@ def test_lockstep_plant_saturates_torque_at_the_robot_limits(bench, scara):
     assert b.emulator.q_rad == q
 
 
-def test_lockstep_runs_are_deterministic(bench, scara):
+def test_lockstep_runs_are_deterministic(emulator_end, scara):
     rig = replace(scara[0], emulator=replace(scara[0].emulator, encoder_noise_counts=3.0, seed=11))
     runs = []
     for _ in range(2):
-        b = bench(rig=rig)
+        b = emulator_end(rig=rig)
         b.control(ControlCommand.ENABLE)
         frames = b.sync(0)
         for k in range(1, 40):
@@ -254,8 +205,8 @@ def test_lockstep_runs_are_deterministic(bench, scara):
     assert runs[0] == runs[1] and len(runs[0][0]) == 80
 
 
-def test_lockstep_watchdog_trips_on_plant_time_when_syncs_come_without_commands(bench):
-    b = bench()
+def test_lockstep_watchdog_trips_on_plant_time_when_syncs_come_without_commands(emulator_end):
+    b = emulator_end()
     b.control(ControlCommand.ENABLE)
     b.sync(0)
     b.command((1.0, 1.0))  # accepted at plant time 0
@@ -281,8 +232,8 @@ def test_lockstep_watchdog_trips_on_plant_time_when_syncs_come_without_commands(
     assert b.emulator.q_rad == q
 
 
-def test_lockstep_watchdog_also_runs_on_the_wall_clock_with_its_own_limit(bench):
-    b = bench()
+def test_lockstep_watchdog_also_runs_on_the_wall_clock_with_its_own_limit(emulator_end):
+    b = emulator_end()
     wall_s = b.emulator.rig.emulator.lockstep_wall_watchdog_s
     assert wall_s == 1.0 > b.emulator.rig.watchdog_s  # a busy host's stall is not a fault
     b.control(ControlCommand.ENABLE)
@@ -299,8 +250,8 @@ def test_lockstep_watchdog_also_runs_on_the_wall_clock_with_its_own_limit(bench)
     assert b.emulator.summary()["faults"][0]["monotonic_s"] == pytest.approx(T0_S + wall_s)
 
 
-def test_a_command_arriving_after_the_wall_clock_deadline_is_too_late(bench):
-    b = bench()
+def test_a_command_arriving_after_the_wall_clock_deadline_is_too_late(emulator_end):
+    b = emulator_end()
     b.control(ControlCommand.ENABLE)
     b.clock.advance(1.005)  # no poll meanwhile: the watchdog is judged before the frame
     b.command((1.0, 1.0))
@@ -311,8 +262,8 @@ def test_a_command_arriving_after_the_wall_clock_deadline_is_too_late(bench):
 # -- realtime --------------------------------------------------------------------------------
 
 
-def test_realtime_plant_follows_the_clock_in_whole_periods_and_a_remainder(bench):
-    b = bench("realtime")
+def test_realtime_plant_follows_the_clock_in_whole_periods_and_a_remainder(emulator_end):
+    b = emulator_end("realtime")
     b.control(ControlCommand.ENABLE)
     b.command((2.0, 1.0))
     assert b.emulator.q_rad == Q0
@@ -324,8 +275,8 @@ def test_realtime_plant_follows_the_clock_in_whole_periods_and_a_remainder(bench
     assert b.emulator.plant_time_s == pytest.approx(0.0025)
 
 
-def test_realtime_command_takes_effect_when_received_and_sync_latches_now(bench):
-    b = bench("realtime")
+def test_realtime_command_takes_effect_when_received_and_sync_latches_now(emulator_end):
+    b = emulator_end("realtime")
     b.control(ControlCommand.ENABLE)
     b.command((2.0, 0.0))
     b.clock.advance(0.002)
@@ -384,8 +335,8 @@ def test_realtime_frames_take_effect_at_their_timestamp_however_late_they_are_ha
         controller.shutdown()
 
 
-def test_realtime_stalled_controller_leaves_the_arm_moving_until_the_watchdog(bench):
-    b = bench("realtime")
+def test_realtime_stalled_controller_leaves_the_arm_moving_until_the_watchdog(emulator_end):
+    b = emulator_end("realtime")
     b.control(ControlCommand.ENABLE)
     b.command((2.0, -1.0))
     b.clock.advance(0.030)  # the controller stalls; the watchdog trips at 0.020 exactly
@@ -399,8 +350,8 @@ def test_realtime_stalled_controller_leaves_the_arm_moving_until_the_watchdog(be
     assert [f["monotonic_s"] for f in faults] == pytest.approx([T0_S + 0.020] * 2)
 
 
-def test_realtime_watchdog_is_not_fed_by_bad_frames_or_other_traffic(bench):
-    b = bench("realtime")
+def test_realtime_watchdog_is_not_fed_by_bad_frames_or_other_traffic(emulator_end):
+    b = emulator_end("realtime")
     b.control(ControlCommand.ENABLE)
     b.command((1.0, 1.0))
     codec = b.codecs[0]
@@ -476,8 +427,8 @@ BAD_FRAMES = [
 
 
 @pytest.mark.parametrize("name, fields, node, kind", BAD_FRAMES, ids=[f[0] for f in BAD_FRAMES])
-def test_each_bad_frame_is_counted_by_kind_and_not_acted_on(bench, name, fields, node, kind):
-    b = bench()
+def test_each_bad_frame_is_counted_by_kind_and_not_acted_on(emulator_end, name, fields, node, kind):
+    b = emulator_end()
     b.control(ControlCommand.ENABLE)
     b.sync(0)
     b.command((1.0, 1.0))  # alive counter 0 accepted
@@ -504,10 +455,10 @@ def test_each_bad_frame_is_counted_by_kind_and_not_acted_on(bench, name, fields,
 # -- encoders --------------------------------------------------------------------------------
 
 
-def test_seeded_noise_is_reproducible_and_has_the_configured_deviation(bench, scara):
+def test_seeded_noise_is_reproducible_and_has_the_configured_deviation(emulator_end, scara):
     def counts(seed: int, std: float) -> list[int]:
         rig = replace(scara[0], emulator=replace(scara[0].emulator, encoder_noise_counts=std, seed=seed))
-        b = bench(rig=rig)
+        b = emulator_end(rig=rig)
         out = [f.count for k in range(400) for f in b.sync(k)]
         assert b.emulator.q_rad == Q0  # disabled drives, horizontal arm: at rest
         return out
@@ -521,9 +472,9 @@ def test_seeded_noise_is_reproducible_and_has_the_configured_deviation(bench, sc
     assert 45.0 < statistics.pstdev(deviation) < 55.0
 
 
-def test_encoder_latency_in_cycles(bench, scara):
+def test_encoder_latency_in_cycles(emulator_end, scara):
     rig = replace(scara[0], emulator=replace(scara[0].emulator, encoder_latency_cycles=3))
-    b = bench(rig=rig)
+    b = emulator_end(rig=rig)
     b.control(ControlCommand.ENABLE)
     history = []
     reported = []
@@ -539,10 +490,10 @@ def test_encoder_latency_in_cycles(bench, scara):
     assert reported[9] != reported[3]
 
 
-def test_encoder_direction_and_home_count_on_the_wire(bench, scara):
+def test_encoder_direction_and_home_count_on_the_wire(emulator_end, scara):
     rig = scara[0]
     homed = replace(rig, joints=(replace(rig.joints[0], home_count=ENCODER_MODULUS - 1000), rig.joints[1]))
-    b = bench(rig=homed, q0=(0.01, 0.01))
+    b = emulator_end(rig=homed, q0=(0.01, 0.01))
     frames = b.sync(0)
     j1, j2 = rig.joints
     assert frames[0].count == 651 - 1000 + ENCODER_MODULUS  # floor(0.01 · 65 189.86) = 651 above home
@@ -553,8 +504,8 @@ def test_encoder_direction_and_home_count_on_the_wire(bench, scara):
 # -- serving ---------------------------------------------------------------------------------
 
 
-def test_serve_handles_frames_until_told_to_stop(bench):
-    b = bench()
+def test_serve_handles_frames_until_told_to_stop(emulator_end):
+    b = emulator_end()
     b.send(FunctionCode.SYNC, encode_sync(3), poll=False)
     b.send(FunctionCode.SYNC, encode_sync(4), poll=False)
     calls = []
@@ -568,14 +519,14 @@ def test_serve_handles_frames_until_told_to_stop(bench):
     assert [f.sync_counter for f in b.encoders()] == [3, 3, 4, 4]
 
 
-def test_next_timeout_is_bounded_by_period_status_and_watchdog(bench):
-    b = bench()
+def test_next_timeout_is_bounded_by_period_status_and_watchdog(emulator_end):
+    b = emulator_end()
     assert b.emulator.next_timeout_s() == 0.0  # the first STATUS is due
     b.emulator.poll(0.0)
     assert b.emulator.next_timeout_s() == pytest.approx(0.001)
     b.clock.advance(0.0996)
     assert b.emulator.next_timeout_s() == pytest.approx(0.0004)  # the next STATUS, before a period
-    slow = bench(
+    slow = emulator_end(
         rig=replace(
             b.rig,
             period_s=0.5,
@@ -646,7 +597,7 @@ def test_lockstep_throughput_of_the_emulator_alone(scara):
     assert elapsed < 1.0, f"{elapsed:.2f} s for 20 000 cycles"
 
 
-def test_lockstep_with_exact_state_feedback_reproduces_the_offline_simulation(bench, scara):
+def test_lockstep_with_exact_state_feedback_reproduces_the_offline_simulation(emulator_end, scara):
     """The law of ``hil simulate`` fed the emulator's exact state, its torque sent as CURRENT_CMD
     frames: only the 1 mA current quantisation (0.02 N·m) separates the two runs."""
     import numpy as np
@@ -661,7 +612,7 @@ def test_lockstep_with_exact_state_feedback_reproduces_the_offline_simulation(be
     trajectory = load_trajectory(robot.trajectory, 0.5)
     q0, dq0 = start_state(robot.arm, trajectory, robot.start)
     offline = simulate(robot, controller, trajectory, q0, dq0, 0.5, rig.period_s, robot.integrator_substeps)
-    b = bench(q0=q0)
+    b = emulator_end(q0=q0)
     b.control(ControlCommand.ENABLE)
     memory = controller.initial_memory()
     lim = robot.torque_limit_nm

@@ -17,6 +17,7 @@ from typing import Any
 
 import can
 import pytest
+from helpers import FakeClock
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -28,16 +29,6 @@ from plant_emulator.emulator import Emulator
 
 _channels = itertools.count()
 Q0 = (0.5, -1.0)
-
-
-class FakeClock:
-    """A monotonic clock [s] that moves only when told."""
-
-    def __init__(self) -> None:
-        self.now_s = 100.0
-
-    def __call__(self) -> float:
-        return self.now_s
 
 
 @pytest.fixture(scope="module")

@@ -1,6 +1,6 @@
 """Scheduled fault injection in the plant emulator (``plant_emulator.faults``).
 
-The real :class:`Emulator` serves python-can's virtual bus (a fresh channel per bench); the test
+The real :class:`Emulator` serves python-can's virtual bus (a fresh channel per emulator); the test
 is the controller node, sending SYNC, CURRENT_CMD and DRIVE_CONTROL frames built with the
 controller's codecs. Lockstep: plant time is ``k · period`` at the SYNC with counter k (the
 first SYNC is plant time 0), and the fake monotonic clock moves one period per cycle, so every
@@ -16,6 +16,7 @@ from typing import Any, Iterator
 
 import can
 import pytest
+from helpers import T0_S, ControllerEnd
 
 from drivers.hil_drive_device import EmulatedDrive
 from drivers.protocol import (
@@ -41,26 +42,13 @@ from plant_emulator.faults import KINDS, EmulatorFaults, InjectedFault
 _CHANNELS = itertools.count()
 Q0 = (0.5, -1.0)
 MOVING = (1.0, -0.5)  # [rad/s]: the SCARA moves in the horizontal plane, so it keeps moving
-T0_S = 100.0
 PERIOD_S = 0.001  # the SCARA rig's
 WATCHDOG_S = 0.020
 
 
-class FakeClock:
-    """A fake monotonic clock [s] that moves only by :meth:`advance`."""
-
-    def __init__(self) -> None:
-        self.now_s = T0_S
-
-    def __call__(self) -> float:
-        return self.now_s
-
-    def advance(self, dt_s: float) -> None:
-        self.now_s += dt_s
-
-
-class Bench:
-    """One emulator (optionally with faults) and the controller's end of its virtual bus."""
+class FaultedEmulator(ControllerEnd):
+    """One emulator (optionally with faults) and the controller's end of its virtual bus; every
+    frame received is kept in :attr:`received`."""
 
     def __init__(
         self,
@@ -71,38 +59,11 @@ class Bench:
         timing: str = "lockstep",
         **kwargs: Any,
     ) -> None:
-        channel = f"test-faults-{next(_CHANNELS)}"
-        self.clock = FakeClock()
-        self.controller = can.Bus(interface="virtual", channel=channel)
-        self.emulator_bus = can.Bus(interface="virtual", channel=channel)
-        if faults is None and "no_keyword" in kwargs:
-            self.emulator = Emulator(rig, robot, self.emulator_bus, Q0, dq0, timing=timing, clock=self.clock)
-        else:
-            self.emulator = Emulator(
-                rig, robot, self.emulator_bus, Q0, dq0, timing=timing, clock=self.clock, faults=faults
-            )
-        self.codecs = [NodeCodec(j.node_id) for j in rig.joints]
-        self.alive = 0
+        # no_keyword: build the emulator as every caller before faults did, without the keyword
+        options = {} if faults is None and "no_keyword" in kwargs else {"faults": faults}
+        super().__init__(rig, robot, Q0, dq0, timing, **options)
         self.received: list[can.Message] = []
         self.emulator.poll(0.0)  # the first STATUS frames
-
-    def close(self) -> None:
-        self.controller.shutdown()
-        self.emulator_bus.shutdown()
-
-    def send(self, arbitration_id: int, data: bytes) -> None:
-        self.controller.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False))
-        self.emulator.poll(0.0)
-
-    def control(self, command: ControlCommand, index: int | None = None) -> None:
-        for i, codec in enumerate(self.codecs):
-            if index is None or i == index:
-                self.send(codec.drive_control_id, codec.encode_drive_control(command))
-
-    def command(self, currents_a: tuple[float, float]) -> None:
-        for codec, current in zip(self.codecs, currents_a):
-            self.send(codec.current_cmd_id, codec.encode_current_cmd(current, self.alive))
-        self.alive += 1
 
     def sync(self, counter: int) -> list[can.Message]:
         """One cycle's SYNC (after a period of the fake clock); the frames it brought back."""
@@ -111,9 +72,7 @@ class Bench:
         return self.frames()
 
     def frames(self) -> list[can.Message]:
-        out = []
-        while (msg := self.controller.recv(0.0)) is not None:
-            out.append(msg)
+        out = super().frames()
         self.received += out
         return out
 
@@ -139,12 +98,12 @@ def scara() -> tuple[Rig, Robot]:
 
 
 @pytest.fixture
-def bench(scara: tuple[Rig, Robot]) -> Iterator[Any]:
-    made: list[Bench] = []
+def emulator_end(scara: tuple[Rig, Robot]) -> Iterator[Any]:
+    made: list[FaultedEmulator] = []
 
-    def make(*faults: str, rig: Rig | None = None, **kwargs: Any) -> Bench:
+    def make(*faults: str, rig: Rig | None = None, **kwargs: Any) -> FaultedEmulator:
         specs = [parse_fault(text) for text in faults] if faults else kwargs.pop("faults", None)
-        b = Bench(rig or scara[0], scara[1], specs, **kwargs)
+        b = FaultedEmulator(rig or scara[0], scara[1], specs, **kwargs)
         made.append(b)
         return b
 
@@ -153,7 +112,7 @@ def bench(scara: tuple[Rig, Robot]) -> Iterator[Any]:
         b.close()
 
 
-def _count(b: Bench, frames: list[can.Message], index: int) -> int:
+def _count(b: FaultedEmulator, frames: list[can.Message], index: int) -> int:
     encoder = b.encoder(frames, index)
     assert encoder is not None
     return encoder.count
@@ -162,7 +121,7 @@ def _count(b: Bench, frames: list[can.Message], index: int) -> int:
 # -- no faults: nothing changes --------------------------------------------------------------
 
 
-def test_an_emulator_without_faults_answers_byte_identically(bench, scara):
+def test_an_emulator_without_faults_answers_byte_identically(emulator_end, scara):
     # Noise, latency and VELOCITY frames on, so the random stream and every frame kind count.
     rig = replace(
         scara[0],
@@ -170,11 +129,11 @@ def test_an_emulator_without_faults_answers_byte_identically(bench, scara):
         emulator=replace(scara[0].emulator, encoder_noise_counts=3.0, encoder_latency_cycles=2),
     )
     runs = [
-        bench(rig=rig, no_keyword=True),  # as every existing caller builds it
-        bench(rig=rig, faults=None),
-        bench(rig=rig, faults=[]),
-        bench(rig=rig, faults=EmulatorFaults()),
-        bench("drive-silent:joint=1,at_s=1000", rig=rig),  # scheduled, never reached
+        emulator_end(rig=rig, no_keyword=True),  # as every existing caller builds it
+        emulator_end(rig=rig, faults=None),
+        emulator_end(rig=rig, faults=[]),
+        emulator_end(rig=rig, faults=EmulatorFaults()),
+        emulator_end("drive-silent:joint=1,at_s=1000", rig=rig),  # scheduled, never reached
     ]
     for b in runs:
         b.control(ControlCommand.ENABLE)
@@ -194,9 +153,9 @@ def test_an_emulator_without_faults_answers_byte_identically(bench, scara):
 # -- encoder-freeze --------------------------------------------------------------------------
 
 
-def test_encoder_freeze_keeps_the_count_in_valid_frames_then_follows_again(bench):
-    faulty = bench("encoder-freeze:joint=1,at_s=0.010,duration_s=0.010")
-    twin = bench()
+def test_encoder_freeze_keeps_the_count_in_valid_frames_then_follows_again(emulator_end):
+    faulty = emulator_end("encoder-freeze:joint=1,at_s=0.010,duration_s=0.010")
+    twin = emulator_end()
     stuck = -1
     for k in range(30):
         frames, honest = faulty.sync(k), twin.sync(k)
@@ -222,8 +181,8 @@ def test_encoder_freeze_keeps_the_count_in_valid_frames_then_follows_again(bench
     assert faulty.emulator.summary()["faults"] == []  # a sensor fault is no drive fault
 
 
-def test_encoder_freeze_at_0_sticks_at_the_first_reading(bench):
-    b = bench("encoder-freeze:joint=2")
+def test_encoder_freeze_at_0_sticks_at_the_first_reading(emulator_end):
+    b = emulator_end("encoder-freeze:joint=2")
     counts = {_count(b, b.sync(k), 1) for k in range(20)}
     assert len(counts) == 1 and len({_count(b, b.sync(k), 0) for k in range(20, 25)}) == 5
     assert b.injected()[0]["fired_plant_time_s"] == 0.0 and b.injected()[0]["ended_plant_time_s"] is None
@@ -233,9 +192,9 @@ def test_encoder_freeze_at_0_sticks_at_the_first_reading(bench):
 
 
 @pytest.mark.parametrize("counts", [1234, -1234, 1])
-def test_encoder_jump_offsets_by_exactly_counts_for_its_duration(bench, counts):
-    faulty = bench(f"encoder-jump:joint=2,at_s=0.005,counts={counts},duration_s=0.010")
-    twin = bench()
+def test_encoder_jump_offsets_by_exactly_counts_for_its_duration(emulator_end, counts):
+    faulty = emulator_end(f"encoder-jump:joint=2,at_s=0.005,counts={counts},duration_s=0.010")
+    twin = emulator_end()
     for k in range(25):
         frames, honest = faulty.sync(k), twin.sync(k)
         got, expected = _count(faulty, frames, 1), _count(twin, honest, 1)
@@ -246,15 +205,15 @@ def test_encoder_jump_offsets_by_exactly_counts_for_its_duration(bench, counts):
 
 
 @pytest.mark.parametrize("counts", [250, -250])
-def test_encoder_jump_wraps_modulo_2_24(bench, scara, counts):
+def test_encoder_jump_wraps_modulo_2_24(emulator_end, scara, counts):
     # Joint 1 homed so that it reads 100 counts below the wrap (a jump up crosses it), or 100
     # counts above 0 (a jump down crosses it); at rest in the horizontal plane it stays there.
     target = ENCODER_MODULUS - 100 if counts > 0 else 100
     j1, j2 = scara[0].joints
     home = (target - int(j1.counts_from_home(Q0[0]) // 1)) % ENCODER_MODULUS
     rig = replace(scara[0], joints=(replace(j1, home_count=home), j2))
-    faulty = bench(f"encoder-jump:joint=1,counts={counts}", rig=rig, dq0=(0.0, 0.0))
-    twin = bench(rig=rig, dq0=(0.0, 0.0))
+    faulty = emulator_end(f"encoder-jump:joint=1,counts={counts}", rig=rig, dq0=(0.0, 0.0))
+    twin = emulator_end(rig=rig, dq0=(0.0, 0.0))
     got, expected = _count(faulty, faulty.sync(0), 0), _count(twin, twin.sync(0), 0)
     assert expected == target
     assert got == (expected + counts) % ENCODER_MODULUS and count_step(expected, got) == counts
@@ -264,8 +223,8 @@ def test_encoder_jump_wraps_modulo_2_24(bench, scara, counts):
 # -- drive-fault -----------------------------------------------------------------------------
 
 
-def test_drive_fault_trips_at_its_plant_time_and_clear_fault_then_enable_recovers(bench):
-    b = bench("drive-fault:joint=2,at_s=0.005")
+def test_drive_fault_trips_at_its_plant_time_and_clear_fault_then_enable_recovers(emulator_end):
+    b = emulator_end("drive-fault:joint=2,at_s=0.005")
     b.frames()
     b.control(ControlCommand.ENABLE)
     assert [s.state for s in b.statuses(b.frames(), 1)] == [DriveState.ENABLED]
@@ -307,16 +266,16 @@ def test_drive_fault_trips_at_its_plant_time_and_clear_fault_then_enable_recover
     assert record["fired_plant_time_s"] == pytest.approx(0.005) and record["ended_plant_time_s"] is None
 
 
-def test_drive_fault_at_0_is_in_the_first_status(bench):
-    b = bench("drive-fault:joint=1")
+def test_drive_fault_at_0_is_in_the_first_status(emulator_end):
+    b = emulator_end("drive-fault:joint=1")
     # The trip's STATUS, then the first periodic one in the same housekeeping: both say so.
     statuses = b.statuses(b.frames(), 0)
     assert statuses and {(s.state, s.fault) for s in statuses} == {(DriveState.FAULT, FaultCode.INTERNAL)}
     assert b.emulator.summary()["faults"][0]["plant_time_s"] == 0.0
 
 
-def test_drive_fault_in_realtime_trips_at_its_own_instant(bench):
-    b = bench("drive-fault:joint=1,at_s=0.05", timing="realtime")
+def test_drive_fault_in_realtime_trips_at_its_own_instant(emulator_end):
+    b = emulator_end("drive-fault:joint=1,at_s=0.05", timing="realtime")
     b.frames()
     b.clock.advance(0.2)
     b.emulator.poll(0.0)
@@ -340,8 +299,8 @@ def test_a_protection_trip_keeps_the_first_fault_code(scara):
 # -- drive-silent ----------------------------------------------------------------------------
 
 
-def test_drive_silent_sends_nothing_ignores_commands_and_trips_its_own_watchdog(bench):
-    b = bench("drive-silent:joint=1,at_s=0.010,duration_s=0.050")
+def test_drive_silent_sends_nothing_ignores_commands_and_trips_its_own_watchdog(emulator_end):
+    b = emulator_end("drive-silent:joint=1,at_s=0.010,duration_s=0.050")
     b.frames()
     b.control(ControlCommand.ENABLE)
     b.frames()
@@ -388,8 +347,8 @@ def test_drive_silent_sends_nothing_ignores_commands_and_trips_its_own_watchdog(
     assert b.emulator.drives[0].state is DriveState.ENABLED
 
 
-def test_a_silent_drive_at_0_never_sends_its_first_status(bench):
-    b = bench("drive-silent:joint=2")
+def test_a_silent_drive_at_0_never_sends_its_first_status(emulator_end):
+    b = emulator_end("drive-silent:joint=2")
     assert b.statuses(b.frames(), 1) == [] and len(b.statuses(b.received, 0)) == 1
     frames = b.sync(0)
     assert b.encoder(frames, 1) is None and b.encoder(frames, 0) is not None
@@ -566,8 +525,8 @@ def test_hil_emulate_schedules_file_faults_then_command_line_faults():
     ]
 
 
-def test_the_summary_table_lists_injected_faults(bench):
-    b = bench("drive-silent:joint=1,at_s=0,duration_s=0.002", "encoder-jump:joint=2,counts=-7,at_s=5")
+def test_the_summary_table_lists_injected_faults(emulator_end):
+    b = emulator_end("drive-silent:joint=1,at_s=0,duration_s=0.002", "encoder-jump:joint=2,counts=-7,at_s=5")
     for k in range(4):
         b.sync(k)
     text = format_summary(b.emulator.summary())

@@ -10,6 +10,7 @@ from collections import deque
 from typing import Any, Sequence
 
 import can
+from helpers import FakeClock
 
 from drivers.interface import PlantPort
 from drivers.odrive.emulated import EmulatedOdriveAxes
@@ -60,16 +61,6 @@ class StandInPlant(PlantPort):
 
     def state_changed(self, index: int, now_s: float) -> None:
         self.changed.append(index)
-
-
-class FakeClock:
-    """Monotonic time [s] that only moves when told."""
-
-    def __init__(self, start_s: float = 100.0) -> None:
-        self.now_s = start_s
-
-    def __call__(self) -> float:
-        return self.now_s
 
 
 class StandInBus(can.BusABC):
