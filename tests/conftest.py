@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import socket
 from collections.abc import Iterator
 from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, settings
 
+from hil.host.ports import free_tcp_port
 from hil_common.robots import Robot, load_robot
 
 # -- plant_emulator: the two configured robots -----------------------------------------------
@@ -23,13 +23,6 @@ def robot(request: pytest.FixtureRequest) -> Robot:
 
 
 # -- telemetry: real Zenoh sessions over loopback (multicast scouting off, free ports) --------
-
-
-def free_tcp_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 @pytest.fixture

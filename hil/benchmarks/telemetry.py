@@ -34,6 +34,8 @@ import time
 from dataclasses import replace
 from typing import IO, Any
 
+from hil.host.ports import free_tcp_port
+
 #: The cost of telemetry to the loop's median busy time that is acceptable [µs].
 TARGET_US = 5.0
 #: Length of each run [s].
@@ -234,7 +236,7 @@ def run_with(duration_s: float) -> dict[str, Any]:
     robot = load_robot(rig.robot)
     trajectory = load_trajectory(robot.trajectory, duration_s)
     rig, bus, emulator_bus = cohosted_bus(rig, robot, trajectory, robot.start)
-    endpoint_address = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint_address = f"tcp/127.0.0.1:{free_tcp_port()}"
     try:
         service = ControllerService(rig, bus, None, trajectory, start=robot.start)
         session = open_session(default_config(endpoint_address, LISTEN), "bench")
@@ -305,14 +307,6 @@ def benchmark_telemetry(repeats: int = 3, duration_s: float = DURATION_S) -> dic
         "discarded": discarded,
         "summary": summarise_runs(runs),
     }
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 class _Subscriber:

@@ -54,6 +54,7 @@ from hil.cli.common import (
 )
 from hil.cli.run import RUN_INPUT_ERRORS, add_run_arguments, checked_can_spec, plan_from_args, realtime_setup, report
 from hil.host.parent_watch import child_env
+from hil.host.ports import free_tcp_port
 from hil.loop.controller_loop import LoopRequest
 from hil.loop.session import RunPlan, cohosted_bus, open_controller_bus
 from hil.service.controller_service import ControllerService
@@ -129,7 +130,7 @@ def _demo(args: argparse.Namespace) -> int:
     # one run, then the drives off: the demo ends (hil serve's default is to hold)
     plan = replace(plan, rig=replace(plan.rig, service=replace(plan.rig.service, end_of_run="disable")))
     notes = realtime_setup(args)  # the controller's process (in-process: both nodes')
-    endpoint = args.zenoh_endpoint or f"tcp/127.0.0.1:{_free_port()}"
+    endpoint = args.zenoh_endpoint or f"tcp/127.0.0.1:{free_tcp_port()}"
     zenoh_config = load_config(args.zenoh_config) if args.zenoh_config else default_config(endpoint, LISTEN)
     if two_processes:
         print(f"hil demo: emulator and controller as two processes over {args.can}", file=sys.stderr)
@@ -472,14 +473,6 @@ def wait_ready(process: subprocess.Popen[str], timeout_s: float, ready: str = "h
                 break
             raise ChildExited(ready.split(":")[0], process.returncode, said)
     raise DriveError(f"{ready.split(':')[0]} was not ready within {timeout_s:g} s")
-
-
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def _stamp() -> str:

@@ -29,8 +29,9 @@ from typing import Any
 from drivers.frame_roles import FrameRoles, frame_roles
 from drivers.rig import Rig, load_rig
 from hil.faults.scenarios import Observation, _clean_run_outcome, cycles_of, fault_cycle, scenario_rig
-from hil.faults.stand import ScenarioStand, free_tcp_port
+from hil.faults.stand import ScenarioStand
 from hil.host.parent_watch import child_env
+from hil.host.ports import free_tcp_port
 from hil.recording.reader import RecordingError, read_recording
 
 #: Length of scenario 17's runs [s] (4000 cycles at 1 kHz, 1600 at 400 Hz).

@@ -486,19 +486,26 @@ def encoder_bursts(rig: str) -> Observation:
     return obs
 
 
+def _late_and_reordered(rig: str) -> tuple[str, ...]:
+    """Scenario 5's faults: every 0.1 s from :data:`FAULT_AT_S` node 1's ENCODER 150 ms late (later
+    than the deadline: it answers an older SYNC when it arrives), and 50 ms after each, node 2's
+    held back and sent after the next frame that passes."""
+    every = cycles_of(rig, 0.1)
+    return (
+        f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.15,at_sync={fault_sync(rig)},burst=1,every={every}",
+        f"reorder:frame=encoder,node=2,direction=to-controller,at_sync={fault_sync(rig) + cycles_of(rig, 0.05)},burst=1,every={every}",
+    )
+
+
 def delayed_reordered(rig: str) -> Observation:
     """5: late and reordered ENCODER frames are rejected by their SYNC counter; no velocity spike."""
     if "counter" not in roles_of(rig).detects:
         return _late_without_counter(rig)
     obs = Observation()
     base = scenario_rig(rig)
-    # a frame later than the ENCODER deadline answers an older SYNC when it arrives
     with ScenarioStand(
         base,
-        bus_faults=(
-            f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.15,at_sync={fault_sync(rig)},burst=1,every={cycles_of(rig, 0.1)}",
-            f"reorder:frame=encoder,node=2,direction=to-controller,at_sync={fault_sync(rig) + cycles_of(rig, 0.05)},burst=1,every={cycles_of(rig, 0.1)}",
-        ),
+        bus_faults=_late_and_reordered(rig),
         duration_s=RUN_S,
     ) as stand:
         stand.start_run()
@@ -568,10 +575,7 @@ def _late_without_counter(rig: str) -> Observation:
     obs = Observation()
     with ScenarioStand(
         scenario_rig(rig),
-        bus_faults=(
-            f"delay:frame=encoder,node=1,direction=to-controller,delay_s=0.15,at_sync={fault_sync(rig)},burst=1,every={cycles_of(rig, 0.1)}",
-            f"reorder:frame=encoder,node=2,direction=to-controller,at_sync={fault_sync(rig) + cycles_of(rig, 0.05)},burst=1,every={cycles_of(rig, 0.1)}",
-        ),
+        bus_faults=_late_and_reordered(rig),
         duration_s=RUN_S,
     ) as stand:
         stand.start_run()

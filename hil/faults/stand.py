@@ -17,7 +17,6 @@ their own process, and talk only through frames. Commands go through
 from __future__ import annotations
 
 import json
-import socket
 import tempfile
 import threading
 import time
@@ -34,6 +33,7 @@ from drivers.rig import Rig, load_rig
 from hil.control import load_controller
 from hil.control.base import Controller
 from hil.faults.proxy import CoHostedProxy, FaultProxy, ProxyPump
+from hil.host.ports import free_tcp_port
 from hil.loop.realtime import RealtimeChoice, realtime_thread
 from hil.recording.reader import Recording, read_recording
 from hil.recording.recorder import Recorder, RecorderOptions
@@ -50,13 +50,6 @@ from plant_emulator.emulator import Emulator
 
 #: The longest any wait of a scenario may take [s]; each normally ends in milliseconds.
 WAIT_S = 15.0
-
-
-def free_tcp_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
 
 
 def faults_of(specs: Sequence[str | FaultSpec]) -> list[FaultSpec]:
