@@ -84,11 +84,7 @@ def add_rig_argument(
         Shown for the value (default: ``RIG``).
     """
     text = help or (f"{RIG_HELP} (default: {default})" if default is not None else RIG_HELP)
-    extra = {"metavar": metavar} if metavar else {}
-    if required:
-        parser.add_argument("--rig", required=True, help=text, **extra)
-    else:
-        parser.add_argument("--rig", default=default, help=text, **extra)
+    parser.add_argument("--rig", required=required, default=None if required else default, metavar=metavar, help=text)
 
 
 def add_bus_arguments(
@@ -118,8 +114,10 @@ def add_bus_arguments(
         ``"controller"`` or ``"plant"``: the side whose pacing the flags set (their help,
         :data:`TIMING_HELP`); None: no timing flags.
     """
-    extra: dict[str, Callable[[str], str]] = {"type": can_channel} if checked else {}
-    parser.add_argument("--can", metavar=metavar, help=can_help, **extra)
+    if checked:
+        parser.add_argument("--can", type=can_channel, metavar=metavar, help=can_help)
+    else:
+        parser.add_argument("--can", metavar=metavar, help=can_help)
     if timing is None:
         return
     realtime_help, lockstep_help = TIMING_HELP[timing]
