@@ -32,6 +32,7 @@ from hil.faults.scenarios import Observation, _clean_run_outcome, cycles_of, fau
 from hil.faults.stand import ScenarioStand
 from hil.host.parent_watch import child_env
 from hil.host.ports import free_tcp_port
+from hil.loop.outcome import StopKind
 from hil.recording.reader import RecordingError, read_recording
 
 #: Length of scenario 17's runs [s] (4000 cycles at 1 kHz, 1600 at 400 Hz).
@@ -358,8 +359,8 @@ def _held(stand: ScenarioStand, obs: Observation, killed: float) -> str:
         "stop: the run stopped into the hold (drives still under control)",
         stand.service.holding and stand.service.mode == "idle",
     )
-    stop = str((stand.service.last_outcome.stop_reason if stand.service.last_outcome else "") or "")
-    obs.check("stop: by the loss's stop request", stop.startswith("stopped by command"))
+    stop = stand.service.last_outcome.stop_kind if stand.service.last_outcome else None
+    obs.check("stop: by the loss's stop request", stop == StopKind.STOPPED)
     obs.time_to_safe_ms = held * 1e3
     obs.time_to_safe = f"stop: holding {held * 1e3:.0f} ms after the router died"
     return f"stop: holding {held * 1e3:.0f} ms after the router died"
