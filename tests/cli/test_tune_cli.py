@@ -236,14 +236,11 @@ def test_an_unreadable_space_file_is_one_line_with_exit_2(tmp_path, capsys):
 
 
 def test_a_dask_address_where_no_scheduler_listens_is_refused(tmp_path, capsys, monkeypatch):
-    import socket
-
+    from hil.host.ports import free_tcp_port
     from hil.tune import executors
 
     monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT_S", 2.0)
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port = sock.getsockname()[1]
+    port = free_tcp_port()
     status = main([*BASE, "--space", PD_SPACE, "--out", str(tmp_path), "--dask", f"tcp://127.0.0.1:{port}"])
     _, err = capsys.readouterr()
     assert status == 2 and f"--dask tcp://127.0.0.1:{port}: no Dask scheduler answers" in err, err
