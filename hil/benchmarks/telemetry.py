@@ -34,6 +34,8 @@ import time
 from dataclasses import replace
 from typing import IO, Any
 
+from hil.host.ports import free_tcp_port
+
 #: The cost of telemetry to the loop's median busy time that is acceptable [µs].
 TARGET_US = 5.0
 #: Length of each run [s].
@@ -234,7 +236,7 @@ def run_with(duration_s: float) -> dict[str, Any]:
     robot = load_robot(rig.robot)
     trajectory = load_trajectory(robot.trajectory, duration_s)
     rig, bus, emulator_bus = cohosted_bus(rig, robot, trajectory, robot.start)
-    endpoint_address = f"tcp/127.0.0.1:{_free_port()}"
+    endpoint_address = f"tcp/127.0.0.1:{free_tcp_port()}"
     try:
         service = ControllerService(rig, bus, None, trajectory, start=robot.start)
         session = open_session(default_config(endpoint_address, LISTEN), "bench")
@@ -307,22 +309,14 @@ def benchmark_telemetry(repeats: int = 3, duration_s: float = DURATION_S) -> dic
     }
 
 
-def _free_port() -> int:
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 class _Subscriber:
-    """The subscriber process (``python -m hil.bench.telemetry ENDPOINT RIG``), its stdout
+    """The subscriber process (``python -m hil.benchmarks.telemetry ENDPOINT RIG``), its stdout
     read line by line."""
 
     def __init__(self, endpoint: str, rig: str) -> None:
         self.rig = rig
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "hil.bench.telemetry", endpoint, rig], stdout=subprocess.PIPE, text=True
+            [sys.executable, "-m", "hil.benchmarks.telemetry", endpoint, rig], stdout=subprocess.PIPE, text=True
         )
         self.lines: list[str] = []
         assert self.process.stdout is not None
@@ -370,7 +364,7 @@ class _Subscriber:
 
 
 def subscriber_main(argv: list[str]) -> int:
-    """``python -m hil.bench.telemetry ENDPOINT RIG``: count the state samples of the rig
+    """``python -m hil.benchmarks.telemetry ENDPOINT RIG``: count the state samples of the rig
     until told ``done`` on :func:`control_key` (and nothing came for :data:`QUIET_S`), then
     print one JSON line: ``received``, ``gaps``, ``missing`` (over all runs), ``runs``,
     ``stats_dropped`` (the sum of the stats' ``telemetry_dropped``), ``stats_messages``."""
