@@ -59,7 +59,7 @@ import time
 from collections import deque
 from contextlib import nullcontext
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
 import can
 import numpy as np
