@@ -37,6 +37,7 @@ import zenoh
 from drivers.rig import load_rig
 from hil.control.gains import gains_of
 from hil.faults.stand import ScenarioStand
+from hil.supervisor import Mode
 from hil.telemetry.keys import RigKeys
 
 #: Commands sent at once in the ``flood`` situation.
@@ -148,13 +149,13 @@ def _one_try(stand: ScenarioStand, situation: str, rng: random.Random, keys: Rig
         if not reply or not reply["ok"]:
             raise RuntimeError(f"start refused: {reply}")
         if situation == "holding":
-            stand.wait("holding", lambda: service.holding or service.mode == "fault")
+            stand.wait("holding", lambda: service.holding or service.mode == Mode.FAULT)
         time.sleep(rng.uniform(0.05, 0.3))
-        if not (service.holding if situation == "holding" else service.mode == "running"):
+        if not (service.holding if situation == "holding" else service.mode == Mode.RUNNING):
             reason = service.stop_reason
             stand.wait(
                 f"the safe stop (mode {service.mode}, holding {service.holding})",
-                lambda: stand.drives_safe() and service.mode in ("fault", "idle"),
+                lambda: stand.drives_safe() and service.mode in (Mode.FAULT, Mode.IDLE),
             )
             _reset(stand, keys)
             raise _NotInSituation(str(reason))
@@ -175,7 +176,7 @@ def _one_try(stand: ScenarioStand, situation: str, rng: random.Random, keys: Rig
         "flood_busy": sum(bool(r and r.get("busy")) for r in replies),
         "flood_ok": sum(bool(r and r["ok"]) for r in replies),
     }
-    stand.wait("estop", lambda: service.mode == "estop" and stand.drives_safe())
+    stand.wait("estop", lambda: service.mode == Mode.ESTOP and stand.drives_safe())
     _reset(stand, keys)
     return outcome
 

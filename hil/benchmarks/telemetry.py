@@ -35,6 +35,7 @@ from dataclasses import replace
 from typing import IO, Any
 
 from hil.host.ports import free_tcp_port
+from hil.supervisor import Mode
 
 #: The cost of telemetry to the loop's median busy time that is acceptable [µs].
 TARGET_US = 5.0
@@ -250,7 +251,7 @@ def run_with(duration_s: float) -> dict[str, Any]:
 
             def start_then_wait() -> None:
                 started.update(service.handle("start", b""))
-                while not (service.results and service.mode in ("idle", "fault", "estop")):
+                while not (service.results and service.mode in (Mode.IDLE, Mode.FAULT, Mode.ESTOP)):
                     time.sleep(0.01)
                 shutdown.set()
 

@@ -34,6 +34,7 @@ from hil.loop.session import open_controller_bus, resolve_rig
 from hil.service.commands import MAX_DURATION_S
 from hil.service.controller_service import ControllerService
 from hil.service.endpoint import ServiceEndpoint
+from hil.telemetry.messages import EventKind
 from hil.telemetry.zenoh_session import (
     LISTEN,
     ZenohSetupError,
@@ -166,7 +167,7 @@ def _serve_until(
             )
             endpoint.start()
             for note in notes:
-                endpoint.publisher.event("mode", note)
+                endpoint.publisher.event(EventKind.MODE, note)
             print(
                 f"{READY} rig {rig.name} on {rig.bus.interface}:{rig.bus.channel}, "
                 f"zenoh {args.zenoh_config or args.zenoh_endpoint}, mode idle",

@@ -34,6 +34,7 @@ from hil.host.parent_watch import child_env
 from hil.host.ports import free_tcp_port
 from hil.loop.outcome import StopKind
 from hil.recording.reader import RecordingError, read_recording
+from hil.supervisor import Mode
 
 #: Length of scenario 17's runs [s] (4000 cycles at 1 kHz, 1600 at 400 Hz).
 ZENOH_RUN_S = 4.0
@@ -357,7 +358,7 @@ def _held(stand: ScenarioStand, obs: Observation, killed: float) -> str:
     held = time.monotonic() - killed
     obs.check(
         "stop: the run stopped into the hold (drives still under control)",
-        stand.service.holding and stand.service.mode == "idle",
+        stand.service.holding and stand.service.mode == Mode.IDLE,
     )
     stop = stand.service.last_outcome.stop_kind if stand.service.last_outcome else None
     obs.check("stop: by the loss's stop request", stop == StopKind.STOPPED)

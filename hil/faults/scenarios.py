@@ -44,8 +44,11 @@ from hil.control import load_controller
 from hil.control.base import Controller
 from hil.faults.stand import ScenarioStand
 from hil.loop.controller_loop import LoopOutcome
+from hil.loop.outcome import StopKind
 from hil.recording.reader import Recording
 from hil.run.start import start_state
+from hil.supervisor import Mode
+from hil.telemetry.messages import EventKind
 from hil.trajectories import load_trajectory
 from hil_common.robots import load_robot
 
@@ -154,7 +157,7 @@ def _safe_stop(
     outcome = stand.service.last_outcome
     if not stand.drives_safe():
         stand.wait("the drives zeroed and out of enabled", stand.drives_safe, 3.0)
-    obs.check("mode fault", stand.service.mode == "fault")
+    obs.check("mode fault", stand.service.mode == Mode.FAULT)
     kind = outcome.stop_kind if outcome else None
     obs.check(f"stop kind in {kinds}", kind in kinds)
     obs.check("drives zero current, not enabled", stand.drives_safe())
@@ -216,9 +219,9 @@ def _fault_run(
 
 def _clean_run_outcome(stand: ScenarioStand, obs: Observation) -> LoopOutcome | None:
     """Wait for the run to end by itself (holding), checking it was not stopped."""
-    stand.wait("the trajectory's end", lambda: stand.service.holding or stand.service.mode == "fault", 30.0)
+    stand.wait("the trajectory's end", lambda: stand.service.holding or stand.service.mode == Mode.FAULT, 30.0)
     stand.wait("the run-end summary", lambda: stand.service.last_result is not None, 10.0)
-    obs.check("the run completed (holding, not in fault)", stand.service.holding and stand.service.mode == "idle")
+    obs.check("the run completed (holding, not in fault)", stand.service.holding and stand.service.mode == Mode.IDLE)
     return stand.service.last_outcome
 
 
@@ -543,14 +546,14 @@ def _ends_safe(stand: ScenarioStand, obs: Observation) -> LoopOutcome | None:
     """Wait for the run's end or a safe stop; check that either the run completed or it stopped
     with the drives safe. Notes which in ``details``."""
     stand.wait(
-        "the trajectory's end or a safe stop", lambda: stand.service.holding or stand.service.mode == "fault", 30.0
+        "the trajectory's end or a safe stop", lambda: stand.service.holding or stand.service.mode == Mode.FAULT, 30.0
     )
     stand.wait("the run-end summary", lambda: stand.service.last_result is not None, 10.0)
     outcome = stand.service.last_outcome
-    stopped = stand.service.mode == "fault"
+    stopped = stand.service.mode == Mode.FAULT
     if stopped and not stand.drives_safe():
         stand.wait("the drives zeroed and out of enabled", stand.drives_safe, 3.0)
-    completed = stand.service.holding and stand.service.mode == "idle"
+    completed = stand.service.holding and stand.service.mode == Mode.IDLE
     kind = outcome.stop_kind if outcome and stopped else None
     obs.check(
         "the run completed, or stopped safely (drives zero torque, not enabled)",
@@ -768,19 +771,23 @@ def babbling(rig: str) -> Observation:
         # Safe either way: the run completes, or, when a host stall let the babble pile up
         # beyond what the bounded reads drain, it stops for lost ENCODER frames, drives safe.
         stand.wait(
-            "the trajectory's end or a safe stop", lambda: stand.service.holding or stand.service.mode == "fault", 30.0
+            "the trajectory's end or a safe stop",
+            lambda: stand.service.holding or stand.service.mode == Mode.FAULT,
+            30.0,
         )
         stand.wait("the run-end summary", lambda: stand.service.last_result is not None, 10.0)
         outcome = stand.service.last_outcome
-        starved = stand.service.mode == "fault" and outcome is not None and outcome.stop_kind == "encoder-missing"
+        starved = (
+            stand.service.mode == Mode.FAULT and outcome is not None and outcome.stop_kind == StopKind.ENCODER_MISSING
+        )
         if starved:
             stand.wait("the drives zeroed and out of enabled", stand.drives_safe, 3.0)
         obs.check(
             "the run completed, or stopped safely for lost ENCODER frames",
-            (stand.service.holding and stand.service.mode == "idle") or (starved and stand.drives_safe()),
+            (stand.service.holding and stand.service.mode == Mode.IDLE) or (starved and stand.drives_safe()),
         )
         client = stand.service.drives.health
-        anomalies = stand.events_of("rate-anomaly")
+        anomalies = stand.events_of(EventKind.RATE_ANOMALY)
         obs.check(
             f"babble counted as unknown ids ({client.rejected['unknown-id']})", client.rejected["unknown-id"] > 1000
         )
@@ -798,7 +805,7 @@ def babbling(rig: str) -> Observation:
     recording = stand.recording
     obs.check(
         "the recording holds the rate-anomaly event",
-        recording is not None and any(e.message.get("kind") == "rate-anomaly" for e in recording.events),
+        recording is not None and any(e.message.get("kind") == EventKind.RATE_ANOMALY for e in recording.events),
     )
     return obs
 
@@ -999,7 +1006,7 @@ def bus_off(rig: str) -> Observation:
         stand.proxy.repair()
         repaired = time.time()
         time.sleep(0.5)
-        obs.check("still in fault after the bus came back (no automatic resume)", stand.service.mode == "fault")
+        obs.check("still in fault after the bus came back (no automatic resume)", stand.service.mode == Mode.FAULT)
         obs.check(
             "no current command reached the drives after the bus came back",
             not [c for t, _, c in stand.commands_seen if t > repaired],

@@ -41,6 +41,7 @@ from hil.faults.stand import ScenarioStand
 from hil.host.machine import rss_mb
 from hil.host.parent_watch import child_env
 from hil.recording.reader import read_recording
+from hil.supervisor import Mode
 
 #: A safe stop within this long after an injected fault became active is explained by it [s].
 EXPLAIN_S = 1.0
@@ -191,15 +192,15 @@ class _Operator:
         random stop, controller switch, gain change or estop."""
         service, rng = self.stand.service, self.rng
         while not self.stop.wait(self.every_s):
-            if service.mode in ("fault", "estop"):
+            if service.mode in (Mode.FAULT, Mode.ESTOP):
                 self._send("clear-fault")
-            elif service.mode == "idle" and service.holding:
+            elif service.mode == Mode.IDLE and service.holding:
                 self._send("stop")  # the hold ends, drives disabled
-            elif service.mode == "idle":
+            elif service.mode == Mode.IDLE:
                 self.stand.place_arm_at_start()
                 time.sleep(0.05)
                 self._send("start")
-            elif service.mode == "running":
+            elif service.mode == Mode.RUNNING:
                 roll = rng.random()
                 if roll < 0.3:
                     self._send("stop")

@@ -77,6 +77,7 @@ from hil.loop.realtime import frozen_gc, short_switch_interval, sleep_until
 from hil.loop.requests import EstopRequest, LoopRequest, StartRequest, StopRequest, SwitchRequest
 from hil.loop.timing import CycleTimes
 from hil.run.record import Run
+from hil.telemetry.messages import EventKind
 from hil.telemetry.state import PHASE_APPROACH, CycleSample
 from hil.trajectories.approach import JointApproach, OperationalApproach, approach_target, plan_approach
 from hil.trajectories.base import OPERATIONAL, Reference, Trajectory
@@ -704,7 +705,9 @@ class ControllerLoop:
         on_event = self.hooks.on_event if self.hooks else None
         if on_event is not None and (anomaly := guard.rate_anomaly(s.k, health.frames_in)):
             t = self._t()
-            on_event("rate-anomaly", f"{anomaly} at t = {t:.4f} s", "warning", t_s=t, frames_in=health.frames_in)
+            on_event(
+                EventKind.RATE_ANOMALY, f"{anomaly} at t = {t:.4f} s", "warning", t_s=t, frames_in=health.frames_in
+            )
 
     def _velocity(self, q: tuple[float, float], reading: JointReading, complete: bool) -> tuple[float, float]:
         """The drives' velocity, or the differentiated positions; held while a joint is missing."""
@@ -765,7 +768,7 @@ class ControllerLoop:
         on_event = self.hooks.on_event if self.hooks else None
         if on_event is not None and (a := self._approach) is not None:
             on_event(
-                "approach",
+                EventKind.APPROACH,
                 f"approach to the trajectory's first point: {a.distance_rad[0]:.4f} / "
                 f"{a.distance_rad[1]:.4f} rad away, {a.duration_s:.3f} s "
                 f"({a.move_s:.3f} s moving, {a.settle_s:g} s at rest)",

@@ -29,6 +29,7 @@ from mcap.records import Channel, DataEnd, Footer, Header, Message, Metadata, Sc
 from mcap.stream_reader import StreamReader
 
 from hil.recording.continuity import Continuity, RunContinuity
+from hil.telemetry.messages import EventKind
 from hil.telemetry.state import PHASE_TRAJECTORY
 
 MCAP_MAGIC = bytes((137, 77, 67, 65, 80, 48, 13, 10))
@@ -446,9 +447,9 @@ def _assemble(path: Path, c: _Collector, closed: bool, problem: str | None) -> R
         kind, named = timed.message.get("kind"), _event_run(timed.message)
         if named is None:
             continue
-        if kind == "run-start":
+        if kind == EventKind.RUN_START:
             starts[named] = dict(timed.message["data"])
-        elif kind == "run-end":
+        elif kind == EventKind.RUN_END:
             ends[named] = dict(timed.message["data"])
     for name, values in c.metadata.items():  # run-<N> records survive a lost chunk
         if name.startswith("run-") and name[4:].isdigit():

@@ -46,12 +46,14 @@ def run_start_data(plan: "RunPlan", run: int) -> dict[str, Any]:
 def run_start_event(plan: "RunPlan", run: int, stamp_ns: int) -> bytes:
     """The run-start event, as published on ``hil/<rig>/events``."""
     data = run_start_data(plan, run)
-    return messages.dumps(messages.event("run-start", f"run {run} started", stamp_ns, **data))
+    return messages.dumps(messages.event(messages.EventKind.RUN_START, f"run {run} started", stamp_ns, **data))
 
 
 def run_end_event(result: dict[str, Any], run: int, stamp_ns: int) -> bytes:
     """The run-end event carrying the controller's ``result``."""
-    return messages.dumps(messages.event("run-end", f"run {run} ended", stamp_ns, run=run, result=result))
+    return messages.dumps(
+        messages.event(messages.EventKind.RUN_END, f"run {run} ended", stamp_ns, run=run, result=result)
+    )
 
 
 def run_samples(

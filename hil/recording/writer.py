@@ -440,12 +440,12 @@ class RecordingWriter:
 
     def _note_event(self, event: Mapping[str, Any]) -> None:
         kind, data = event.get("kind"), event.get("data")
-        if kind not in ("run-start", "run-end") or not isinstance(data, dict):
+        if kind not in (messages.EventKind.RUN_START, messages.EventKind.RUN_END) or not isinstance(data, dict):
             return
         run = data.get("run")
         if not isinstance(run, int) or isinstance(run, bool):
             return
-        if kind == "run-start":
+        if kind == messages.EventKind.RUN_START:
             self.run_starts.append(run)
             self.add_metadata(f"run-{run}", data)
         else:

@@ -218,7 +218,7 @@ class ControllerService:
             if isinstance(reply.get(key), str):
                 reply[key] = printable(reply[key], 1000)
         self.event(
-            "command",
+            messages.EventKind.COMMAND,
             f"{verb}: " + (reply.get("message") or f"refused: {reply.get('reason')}"),
             "info" if reply["ok"] else "warning",
             verb=verb,
@@ -269,9 +269,15 @@ class ControllerService:
         command would (commands, estop included, cannot reach the service meanwhile)."""
         policy = self.rig.service.zenoh_loss
         if up:
-            self.event("zenoh-link", "Zenoh router reachable", "info", up=True, policy=policy)
+            self.event(messages.EventKind.ZENOH_LINK, "Zenoh router reachable", "info", up=True, policy=policy)
             return
-        self.event("zenoh-link", f"Zenoh link lost: no router reachable ({policy})", "warning", up=False, policy=policy)
+        self.event(
+            messages.EventKind.ZENOH_LINK,
+            f"Zenoh link lost: no router reachable ({policy})",
+            "warning",
+            up=False,
+            policy=policy,
+        )
         if policy == "stop" and self.mode == Mode.RUNNING:  # a hold goes on: its stop would disable
             self._handoff.to_loop_or_main(StopRequest(cause=StopCause.ZENOH_LOSS))
 
@@ -361,13 +367,13 @@ class ControllerService:
             self._zeroed_ns = time.monotonic_ns()
             self.drives.disable(0.0)  # sent; the drives confirm in their own time
         except (can.CanError, ValueError, DriveError) as error:
-            self.event("fault", f"could not send zero current and DISABLE: {error}", "error")
+            self.event(messages.EventKind.FAULT, f"could not send zero current and DISABLE: {error}", "error")
 
     # -- the mode and the events ---------------------------------------------------------
 
     def _fault(self, reason: str, stop_kind: StopKind = StopKind.BUS_ERROR) -> None:
         self.set_mode(Mode.FAULT, reason)
-        self.event("fault", reason, "error", reason=reason, stop_kind=stop_kind)
+        self.event(messages.EventKind.FAULT, reason, "error", reason=reason, stop_kind=stop_kind)
 
     def set_mode(self, mode: Mode, reason: str | None, holding: bool = False, clearing: bool = False) -> bool:
         """Change the mode through the supervisor's table; False (and a warning event) when
@@ -381,7 +387,7 @@ class ControllerService:
                 refused = ""
         if refused:
             self.event(
-                "mode",
+                messages.EventKind.MODE,
                 f"mode {self.mode} kept: {refused}",
                 "warning",
                 mode=self.mode,
@@ -393,7 +399,7 @@ class ControllerService:
         if before != (mode, holding):
             text = f"mode {before[0]}{' (holding)' if before[1] else ''} → {mode}{' (holding)' if holding else ''}"
             self.event(
-                "mode",
+                messages.EventKind.MODE,
                 text + (f": {reason}" if reason else ""),
                 "error" if mode in LATCHED else "info",
                 mode=mode,

@@ -159,7 +159,7 @@ class Dispatcher:
             service.controller = controller
             reply["gains"] = gains_of(controller)
             service.event(
-                "controller",
+                messages.EventKind.CONTROLLER,
                 f"controller {controller.name}, gains {gains_of(controller)}",
                 controller=controller.name,
                 gains=gains_of(controller),

@@ -127,7 +127,7 @@ class ServiceEndpoint:
             thread.start()
         self._token = self.session.liveliness().declare_token(self.keys.alive_token("controller"))
         self.publisher.event(
-            "mode",
+            messages.EventKind.MODE,
             f"controller service of rig {self.service.rig.name} up, mode {self.service.mode}",
             mode=self.service.mode,
         )
@@ -137,7 +137,9 @@ class ServiceEndpoint:
         """Publish what is queued, end the answering threads (a command being carried out is
         answered first) and withdraw the token; the caller closes the session."""
         self.publisher.event(
-            "mode", f"controller service of rig {self.service.rig.name} going down", mode=self.service.mode
+            messages.EventKind.MODE,
+            f"controller service of rig {self.service.rig.name} going down",
+            mode=self.service.mode,
         )
         self.publisher.stop()
         self._estop.undeclare()

@@ -21,6 +21,7 @@ from hil.loop.session import RunPlan, result_of
 from hil.service.handoff import Handoff
 from hil.service.status import run_description
 from hil.supervisor import LATCHED, Mode
+from hil.telemetry.messages import EventKind
 from hil.telemetry.publisher import LOCKSTEP_BACKLOG
 from hil.trajectories.base import Trajectory
 
@@ -95,7 +96,7 @@ class RunLifecycle:
             hooks,
         )
         service.event(
-            "run-start",
+            EventKind.RUN_START,
             f"run {run}: {controller.name} on {trajectory.name} ({trajectory.duration_s:g} s)",
             **run_description(service, run, controller, trajectory),
         )
@@ -163,7 +164,9 @@ class RunLifecycle:
         if service.mode not in LATCHED:
             service.set_mode(Mode.FAULT if in_fault else Mode.IDLE, reason)
         request.answer(False, reason)
-        service.event("run-end", f"run {run} did not start: {error}", "error", run=run, result=None, reason=reason)
+        service.event(
+            EventKind.RUN_END, f"run {run} did not start: {error}", "error", run=run, result=None, reason=reason
+        )
 
     @staticmethod
     def _answer_closing_estop(outcome: LoopOutcome) -> None:
@@ -200,7 +203,7 @@ class RunLifecycle:
         elif outcome.ended == LoopEnd.SAFE_STOP:
             service.set_mode(Mode.FAULT, outcome.stop_reason)
             service.event(
-                "fault",
+                EventKind.FAULT,
                 f"safe stop: {outcome.stop_reason}",
                 "error",
                 reason=outcome.stop_reason,
@@ -257,7 +260,9 @@ class RunLifecycle:
             service.last_result = result
             service.results.append(result)
             ended = outcome.stop_reason or "completed"
-            service.event("run-end", f"run {run} {ended}: {result['cycles']} cycles", "info", run=run, result=result)
+            service.event(
+                EventKind.RUN_END, f"run {run} {ended}: {result['cycles']} cycles", "info", run=run, result=result
+            )
 
         if in_loop:
             # not a daemon: the interpreter waits for it at exit instead of killing it mid-publish

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import math
+from enum import StrEnum
 from typing import Any
 
 from hil.supervisor import MODES as SUPERVISOR_MODES
@@ -25,19 +26,24 @@ MODES = SUPERVISOR_MODES
 #: foxglove.Log levels.
 LEVELS = {"debug": 1, "info": 2, "warning": 3, "error": 4, "fatal": 5}
 
-#: Event kinds.
-EVENT_KINDS = (
-    "mode",
-    "command",
-    "fault",
-    "run-start",
-    "run-end",
-    "controller",
-    "telemetry",
-    "rate-anomaly",
-    "zenoh-link",
-    "approach",
-)
+
+class EventKind(StrEnum):
+    """What an event on ``hil/<rig>/events`` is about: its ``kind`` field, these strings on the wire."""
+
+    MODE = "mode"  # the service's mode changed
+    COMMAND = "command"  # a command was applied
+    FAULT = "fault"  # the supervisor or a drive faulted
+    RUN_START = "run-start"
+    RUN_END = "run-end"
+    CONTROLLER = "controller"  # the control law was switched
+    TELEMETRY = "telemetry"  # the publisher's own health (samples dropped)
+    RATE_ANOMALY = "rate-anomaly"  # the loop ran off its rate
+    ZENOH_LINK = "zenoh-link"  # the router was lost or found again
+    APPROACH = "approach"  # the move to the trajectory's first point
+
+
+#: Event kinds, as the schema lists them.
+EVENT_KINDS = tuple(EventKind)
 
 JSON_ENCODING = "application/json"
 
