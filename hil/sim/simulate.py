@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
 
 import numpy as np
 
@@ -27,10 +26,7 @@ class SimulationError(RuntimeError):
 
     def __init__(self, message: str, cycle: int | None = None) -> None:
         super().__init__(message)
-        self.cycle = cycle
-
-    def __reduce__(self) -> tuple[Any, tuple[str, int | None]]:
-        return type(self), (str(self), self.cycle)  # the cycle survives a worker process's pickle
+        self.cycle = cycle  # in the instance's __dict__: BaseException's pickle keeps it
 
 
 def simulate(
